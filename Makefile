@@ -1,0 +1,57 @@
+# vgd_ros: set-up from nothing (no ROS installation needed), tests and the demo.
+#
+#   make setup   .venv with pinned ROS 2 wheels and libraries, vgd_msgs built and installed
+#                into it, vgd_ros installed (editable). Idempotent: stamps under .venv/.
+#   make test    set-up, then the test suite.
+#   make demo    set-up, then the main job on the default synthetic capture.
+
+PYTHON ?= python3
+VENV := $(CURDIR)/.venv
+VPY := $(VENV)/bin/python
+SITE := $(VENV)/lib/python3.11/site-packages
+MSG_BUILD := $(CURDIR)/build/vgd_msgs
+DEMO_OUT ?= results/demo
+
+MSG_SOURCES := $(wildcard msg_defs/msg/*.msg) msg_defs/CMakeLists.txt msg_defs/package.xml
+
+.PHONY: setup test demo lint clean
+
+setup: $(VENV)/.stamp-vgd_ros
+
+$(VENV)/.stamp-python:
+	$(PYTHON) -m venv $(VENV)
+	touch $@
+
+$(VENV)/.stamp-deps: requirements.txt constraints.txt $(VENV)/.stamp-python
+	$(VPY) -m pip install --disable-pip-version-check -q -r requirements.txt -c constraints.txt
+	touch $@
+
+# The interface package is built with plain cmake against the venv as prefix and installed
+# into it: its libraries land in .venv/lib, which the ROS wheels' start-up hook puts on the
+# library path, and its Python package in site-packages.
+$(VENV)/.stamp-msgs: $(MSG_SOURCES) $(VENV)/.stamp-deps
+	rm -rf $(MSG_BUILD) && mkdir -p $(MSG_BUILD)
+	cd $(MSG_BUILD) && \
+	  export CMAKE_PREFIX_PATH=$(VENV) AMENT_PREFIX_PATH=$(VENV) PATH=$(VENV)/bin:$$PATH \
+	    LD_LIBRARY_PATH=$(VENV)/lib:$$(ls -d $(SITE)/ros_*.libs | tr '\n' ':') && \
+	  cmake $(CURDIR)/msg_defs -DCMAKE_INSTALL_PREFIX=$(VENV) -DPython3_EXECUTABLE=$(VPY) \
+	    -DBUILD_TESTING=OFF > cmake.log 2>&1 || { tail -30 cmake.log; exit 1; } ; \
+	  $(MAKE) -j2 install > build.log 2>&1 || { tail -30 build.log; exit 1; }
+	touch $@
+
+$(VENV)/.stamp-vgd_ros: setup.py setup.cfg package.xml $(VENV)/.stamp-msgs
+	$(VPY) -m pip install --disable-pip-version-check -q --no-deps --no-build-isolation -e .
+	touch $@
+
+test: setup
+	$(VPY) -m pytest test
+
+demo: setup
+	$(VENV)/bin/vgd demo --out $(DEMO_OUT)
+
+lint: setup
+	$(VENV)/bin/ruff check vgd_ros test bench
+	$(VENV)/bin/ruff format --check vgd_ros test bench
+
+clean:
+	rm -rf $(VENV) build install log results *.egg-info

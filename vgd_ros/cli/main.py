@@ -1,0 +1,55 @@
+"""Entry point of the ``vgd`` command.
+
+Each subcommand lives in its own module of this package exposing ``HELP`` (one line),
+``add_arguments(parser)`` and ``run(args) -> int``. Errors that vgd_ros raises on purpose end the
+command with one clear line on stderr and exit code 2 — never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from vgd_ros import __version__
+from vgd_ros.errors import VgdError
+
+#: Subcommand name → module under vgd_ros.cli, in the order ``--help`` lists them.
+COMMANDS: dict[str, str] = {
+    "info": "info",
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="vgd",
+        description=(
+            "Volume Geometric Decomposition of synchronized multi-camera captures: images → "
+            "voxel occupancy → ellipsoids and joints → a Loose-Limbed model refined over time."
+        ),
+    )
+    parser.add_argument("--version", action="version", version=f"vgd_ros {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name, module_name in COMMANDS.items():
+        module = importlib.import_module(f"vgd_ros.cli.{module_name}")
+        command = sub.add_parser(name, help=module.HELP, description=module.HELP)
+        module.add_arguments(command)
+        command.set_defaults(handler=module.run)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.handler(args) or 0)
+    except VgdError as err:
+        print(f"vgd {args.command}: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"vgd {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

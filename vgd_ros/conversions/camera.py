@@ -1,0 +1,244 @@
+"""Stamps, images, camera calibrations and silhouettes: rclpy messages ↔ core types."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Pose
+from sensor_msgs.msg import CameraInfo, Image
+
+from vgd_msgs.msg import MultiViewSilhouettes, RigCalibration
+from vgd_ros.core.rotations import matrix_to_quaternion, quaternion_to_matrix
+from vgd_ros.core.types import CameraModel, Rig, Silhouettes
+from vgd_ros.errors import CalibrationError, MessageError
+
+__all__ = [
+    "IMAGE_ENCODINGS",
+    "array_to_image",
+    "camera_info_to_model",
+    "image_to_array",
+    "ns_to_time",
+    "rig_from_msg",
+    "rig_to_msg",
+    "silhouettes_from_msg",
+    "silhouettes_to_msg",
+    "time_to_ns",
+]
+
+#: Image encodings vgd_ros reads: name → (channels, numpy dtype).
+IMAGE_ENCODINGS: dict[str, tuple[int, np.dtype]] = {
+    "bgr8": (3, np.dtype(np.uint8)),
+    "rgb8": (3, np.dtype(np.uint8)),
+    "mono8": (1, np.dtype(np.uint8)),
+    "32FC1": (1, np.dtype(np.float32)),
+}
+
+
+def time_to_ns(stamp: Time) -> int:
+    """Nanoseconds of a ``builtin_interfaces/Time``."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def ns_to_time(ns: int) -> Time:
+    """``builtin_interfaces/Time`` of a non-negative nanosecond count."""
+    if ns < 0:
+        raise MessageError(f"stamp must be >= 0 ns, got {ns!r}")
+    return Time(sec=int(ns // 1_000_000_000), nanosec=int(ns % 1_000_000_000))
+
+
+def image_to_array(msg: Image, *, field: str = "image") -> np.ndarray:
+    """Pixels of an image message as an (H, W) or (H, W, 3) array (a view, not a copy).
+
+    Raises:
+        MessageError: unsupported encoding, or data length that does not match height × step.
+    """
+    if msg.encoding not in IMAGE_ENCODINGS:
+        supported = ", ".join(IMAGE_ENCODINGS)
+        raise MessageError(
+            f"{field}.encoding {msg.encoding!r} is not supported (supported: {supported})"
+        )
+    channels, dtype = IMAGE_ENCODINGS[msg.encoding]
+    row = msg.width * channels * dtype.itemsize
+    if msg.step < row:
+        raise MessageError(f"{field}.step {msg.step} < width × pixel size {row}")
+    if len(msg.data) != msg.height * msg.step:
+        raise MessageError(
+            f"{field}.data has {len(msg.data)} bytes, expected height × step = "
+            f"{msg.height} × {msg.step} = {msg.height * msg.step}"
+        )
+    raw = np.frombuffer(msg.data, dtype=np.uint8).reshape(msg.height, msg.step)[:, :row]
+    pixels = raw.view(dtype).reshape(msg.height, msg.width, channels)
+    if dtype.byteorder == ">" or (msg.is_bigendian and dtype.itemsize > 1):
+        pixels = pixels.byteswap()
+    return pixels[:, :, 0] if channels == 1 else pixels
+
+
+def array_to_image(
+    pixels: np.ndarray, *, encoding: str, stamp_ns: int, frame_id: str
+) -> Image:
+    """An image message of an (H, W) or (H, W, 3) array in ``encoding``."""
+    if encoding not in IMAGE_ENCODINGS:
+        raise MessageError(f"encoding {encoding!r} is not supported")
+    channels, dtype = IMAGE_ENCODINGS[encoding]
+    pixels = np.ascontiguousarray(pixels, dtype=dtype)
+    if pixels.ndim != (2 if channels == 1 else 3) or (channels == 3 and pixels.shape[2] != 3):
+        raise MessageError(f"array of shape {pixels.shape} does not fit encoding {encoding!r}")
+    msg = Image()
+    msg.header.stamp = ns_to_time(stamp_ns)
+    msg.header.frame_id = frame_id
+    msg.height, msg.width = int(pixels.shape[0]), int(pixels.shape[1])
+    msg.encoding = encoding
+    msg.is_bigendian = 0
+    msg.step = msg.width * channels * dtype.itemsize
+    msg.data = pixels.tobytes()
+    return msg
+
+
+def camera_info_to_model(info: CameraInfo, pose: Pose, name: str) -> CameraModel:
+    """A camera model from its CameraInfo and the pose of its optical frame in the world.
+
+    Raises:
+        CalibrationError: zero, NaN or infinite intrinsics, a zero image size, or a pose with a
+            non-unit quaternion.
+    """
+    K = np.array(info.k, dtype=float).reshape(3, 3)
+    if not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0 or K[2, 2] != 1:
+        raise CalibrationError(f"camera {name!r}: k {list(info.k)} is not a calibrated camera")
+    if info.width == 0 or info.height == 0:
+        raise CalibrationError(f"camera {name!r}: image size {info.width}x{info.height}")
+    D = np.array(info.d, dtype=float)
+    if not np.all(np.isfinite(D)):
+        raise CalibrationError(f"camera {name!r}: d {list(info.d)} is not finite")
+    q = pose.orientation
+    quat = np.array([q.x, q.y, q.z, q.w])
+    position = np.array([pose.position.x, pose.position.y, pose.position.z])
+    if not np.all(np.isfinite(quat)) or abs(np.linalg.norm(quat) - 1) > 1e-3:
+        raise CalibrationError(f"camera {name!r}: orientation {quat.tolist()} is not a unit quaternion")
+    if not np.all(np.isfinite(position)):
+        raise CalibrationError(f"camera {name!r}: position {position.tolist()} is not finite")
+    R_world_from_cam = quaternion_to_matrix(quat)
+    R = R_world_from_cam.T
+    return CameraModel(
+        name=name,
+        width=int(info.width),
+        height=int(info.height),
+        K=K,
+        D=D,
+        distortion_model=info.distortion_model if D.size else "",
+        R=R,
+        t=-R @ position,
+    )
+
+
+def rig_from_msg(msg: RigCalibration) -> tuple[Rig, int, int]:
+    """The rig of a calibration message, with its ``image_kind`` and ``background_until`` (ns).
+
+    Raises:
+        CalibrationError: array lengths that differ, duplicate names or an invalid camera.
+    """
+    n = len(msg.camera_names)
+    if len(msg.camera_infos) != n or len(msg.camera_poses) != n:
+        raise CalibrationError(
+            f"rig calibration lists {n} camera_names, {len(msg.camera_infos)} camera_infos and "
+            f"{len(msg.camera_poses)} camera_poses"
+        )
+    if len(set(msg.camera_names)) != n:
+        raise CalibrationError(f"rig calibration repeats a camera name: {list(msg.camera_names)}")
+    cameras = tuple(
+        camera_info_to_model(info, pose, name)
+        for name, info, pose in zip(msg.camera_names, msg.camera_infos, msg.camera_poses)
+    )
+    rig = Rig(frame_id=msg.header.frame_id, cameras=cameras)
+    return rig, int(msg.image_kind), time_to_ns(msg.background_until)
+
+
+def rig_to_msg(
+    rig: Rig,
+    *,
+    stamp_ns: int,
+    image_kind: int = RigCalibration.IMAGE_KIND_FRAMES,
+    background_until_ns: int = 0,
+) -> RigCalibration:
+    """The calibration message of a rig (camera optical frames are named ``<name>_optical``)."""
+    msg = RigCalibration()
+    msg.header.stamp = ns_to_time(stamp_ns)
+    msg.header.frame_id = rig.frame_id
+    msg.camera_names = list(rig.names)
+    msg.camera_infos = [camera_info(cam, stamp_ns=stamp_ns) for cam in rig.cameras]
+    msg.camera_poses = [camera_pose(cam) for cam in rig.cameras]
+    msg.image_kind = int(image_kind)
+    msg.background_until = ns_to_time(background_until_ns)
+    return msg
+
+
+def camera_info(cam: CameraModel, *, stamp_ns: int) -> CameraInfo:
+    """The CameraInfo of a camera model (``p`` = [K | 0], as for a monocular camera)."""
+    info = CameraInfo()
+    info.header.stamp = ns_to_time(stamp_ns)
+    info.header.frame_id = f"{cam.name}_optical"
+    info.width, info.height = int(cam.width), int(cam.height)
+    info.distortion_model = cam.distortion_model or "plumb_bob"
+    info.d = [float(v) for v in cam.D] if len(cam.D) else [0.0] * 5
+    info.k = [float(v) for v in cam.K.ravel()]
+    info.r = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
+    info.p = [float(v) for v in np.hstack([cam.K, np.zeros((3, 1))]).ravel()]
+    return info
+
+
+def camera_pose(cam: CameraModel) -> Pose:
+    """Pose of a camera's optical frame in the world frame."""
+    pose = Pose()
+    c = cam.center
+    pose.position.x, pose.position.y, pose.position.z = (float(v) for v in c)
+    qx, qy, qz, qw = matrix_to_quaternion(cam.R.T)
+    pose.orientation.x, pose.orientation.y = float(qx), float(qy)
+    pose.orientation.z, pose.orientation.w = float(qz), float(qw)
+    return pose
+
+
+def silhouettes_to_msg(
+    silhouettes: Silhouettes, *, frame_id: str, source_stamps_ns: Sequence[int] | None = None
+) -> MultiViewSilhouettes:
+    """A silhouette set as mono8 images (P × 255, rounded)."""
+    msg = MultiViewSilhouettes()
+    msg.header.stamp = ns_to_time(silhouettes.stamp_ns)
+    msg.header.frame_id = frame_id
+    msg.camera_names = list(silhouettes.names)
+    stamps = source_stamps_ns or [silhouettes.stamp_ns] * len(silhouettes.names)
+    msg.source_stamps = [ns_to_time(s) for s in stamps]
+    msg.silhouettes = [
+        array_to_image(
+            np.rint(np.clip(p, 0.0, 1.0) * 255.0).astype(np.uint8),
+            encoding="mono8",
+            stamp_ns=stamp,
+            frame_id=f"{name}_optical",
+        )
+        for name, p, stamp in zip(silhouettes.names, silhouettes.probabilities, stamps)
+    ]
+    return msg
+
+
+def silhouettes_from_msg(msg: MultiViewSilhouettes) -> Silhouettes:
+    """Foreground probabilities (float32 in [0, 1]) of a silhouette message."""
+    if len(msg.silhouettes) != len(msg.camera_names):
+        raise MessageError(
+            f"silhouettes has {len(msg.silhouettes)} images for {len(msg.camera_names)} cameras"
+        )
+    probabilities = []
+    for name, image in zip(msg.camera_names, msg.silhouettes):
+        pixels = image_to_array(image, field=f"silhouettes[{name!r}]")
+        if image.encoding == "mono8":
+            probabilities.append(pixels.astype(np.float32) / np.float32(255.0))
+        elif image.encoding == "32FC1":
+            probabilities.append(np.clip(pixels, 0.0, 1.0).astype(np.float32))
+        else:
+            raise MessageError(
+                f"silhouettes[{name!r}].encoding {image.encoding!r}: expected mono8 or 32FC1"
+            )
+    return Silhouettes(
+        stamp_ns=time_to_ns(msg.header.stamp),
+        names=tuple(msg.camera_names),
+        probabilities=tuple(probabilities),
+    )

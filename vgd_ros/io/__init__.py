@@ -1,0 +1,1 @@
+"""Everything that touches files: the message typestore, bag reading and writing, importers."""
