@@ -39,8 +39,11 @@ $(VENV)/.stamp-msgs: $(MSG_SOURCES) $(VENV)/.stamp-deps
 	  $(MAKE) -j2 install > build.log 2>&1 || { tail -30 build.log; exit 1; }
 	touch $@
 
+# setup.cfg puts the executables in .venv/lib/vgd_ros, where `ros2 run vgd_ros <node>` looks;
+# the `vgd` command is linked into .venv/bin as well.
 $(VENV)/.stamp-vgd_ros: setup.py setup.cfg package.xml $(VENV)/.stamp-msgs
 	$(VPY) -m pip install --disable-pip-version-check -q --no-deps --no-build-isolation -e .
+	ln -sf ../lib/vgd_ros/vgd $(VENV)/bin/vgd
 	touch $@
 
 test: setup

@@ -8,8 +8,8 @@ import numpy as np
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Pose
 from sensor_msgs.msg import CameraInfo, Image
-
 from vgd_msgs.msg import MultiViewSilhouettes, RigCalibration
+
 from vgd_ros.core.rotations import matrix_to_quaternion, quaternion_to_matrix
 from vgd_ros.core.types import CameraModel, Rig, Silhouettes
 from vgd_ros.errors import CalibrationError, MessageError
@@ -75,9 +75,7 @@ def image_to_array(msg: Image, *, field: str = "image") -> np.ndarray:
     return pixels[:, :, 0] if channels == 1 else pixels
 
 
-def array_to_image(
-    pixels: np.ndarray, *, encoding: str, stamp_ns: int, frame_id: str
-) -> Image:
+def array_to_image(pixels: np.ndarray, *, encoding: str, stamp_ns: int, frame_id: str) -> Image:
     """An image message of an (H, W) or (H, W, 3) array in ``encoding``."""
     if encoding not in IMAGE_ENCODINGS:
         raise MessageError(f"encoding {encoding!r} is not supported")
@@ -115,7 +113,9 @@ def camera_info_to_model(info: CameraInfo, pose: Pose, name: str) -> CameraModel
     quat = np.array([q.x, q.y, q.z, q.w])
     position = np.array([pose.position.x, pose.position.y, pose.position.z])
     if not np.all(np.isfinite(quat)) or abs(np.linalg.norm(quat) - 1) > 1e-3:
-        raise CalibrationError(f"camera {name!r}: orientation {quat.tolist()} is not a unit quaternion")
+        raise CalibrationError(
+            f"camera {name!r}: orientation {quat.tolist()} is not a unit quaternion"
+        )
     if not np.all(np.isfinite(position)):
         raise CalibrationError(f"camera {name!r}: position {position.tolist()} is not finite")
     R_world_from_cam = quaternion_to_matrix(quat)

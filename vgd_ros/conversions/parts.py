@@ -1,0 +1,212 @@
+"""Ellipsoids, joints and their RViz / Foxglove markers: rclpy messages ↔ core types."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from builtin_interfaces.msg import Duration
+from geometry_msgs.msg import Point
+from std_msgs.msg import ColorRGBA
+from vgd_msgs.msg import Ellipsoid as EllipsoidMsg
+from vgd_msgs.msg import EllipsoidArray, JointArray
+from vgd_msgs.msg import Joint as JointMsg
+from visualization_msgs.msg import Marker, MarkerArray
+
+from vgd_ros.conversions.camera import ns_to_time, time_to_ns
+from vgd_ros.core.rotations import matrix_to_quaternion
+from vgd_ros.core.types import DecompositionResult, Ellipsoid, Joint
+from vgd_ros.errors import MessageError
+
+__all__ = [
+    "PALETTE",
+    "decomposition_markers",
+    "ellipsoids_from_msg",
+    "ellipsoids_to_msg",
+    "joints_from_msg",
+    "joints_to_msg",
+    "part_color",
+]
+
+#: Twelve well separated colours (RGB in [0, 1]); part ``i`` gets ``PALETTE[i % 12]``.
+PALETTE: tuple[tuple[float, float, float], ...] = (
+    (0.90, 0.10, 0.29), (0.24, 0.71, 0.29), (1.00, 0.88, 0.10), (0.00, 0.51, 0.78),
+    (0.96, 0.51, 0.19), (0.57, 0.12, 0.71), (0.27, 0.94, 0.94), (0.94, 0.20, 0.90),
+    (0.74, 0.96, 0.05), (0.98, 0.75, 0.83), (0.00, 0.50, 0.50), (0.67, 0.43, 0.16),
+)  # fmt: skip
+
+
+def part_color(index: int, alpha: float = 0.8) -> ColorRGBA:
+    r, g, b = PALETTE[index % len(PALETTE)]
+    return ColorRGBA(r=r, g=g, b=b, a=alpha)
+
+
+def _point(v: np.ndarray) -> Point:
+    return Point(x=float(v[0]), y=float(v[1]), z=float(v[2]))
+
+
+def _vec(v) -> np.ndarray:
+    return np.array([v.x, v.y, v.z], dtype=float)
+
+
+def _set_vector(target, v: np.ndarray) -> None:
+    target.x, target.y, target.z = float(v[0]), float(v[1]), float(v[2])
+
+
+def ellipsoid_to_msg(ellipsoid: Ellipsoid) -> EllipsoidMsg:
+    msg = EllipsoidMsg()
+    msg.id = int(ellipsoid.id)
+    msg.group = int(ellipsoid.group)
+    msg.center = _point(ellipsoid.center)
+    for target, axis in zip((msg.axis_a, msg.axis_b, msg.axis_c), ellipsoid.axes):
+        _set_vector(target, axis)
+    qx, qy, qz, qw = matrix_to_quaternion(ellipsoid.rotation)
+    msg.orientation.x, msg.orientation.y = float(qx), float(qy)
+    msg.orientation.z, msg.orientation.w = float(qz), float(qw)
+    _set_vector(msg.semi_axes, ellipsoid.semi_axes)
+    msg.n_voxels = int(ellipsoid.n_voxels)
+    msg.empty_ratio = float(ellipsoid.empty_ratio)
+    return msg
+
+
+def ellipsoids_to_msg(result: DecompositionResult, *, frame_id: str) -> EllipsoidArray:
+    msg = EllipsoidArray()
+    msg.header.stamp = ns_to_time(result.stamp_ns)
+    msg.header.frame_id = frame_id
+    msg.voxel_size = float(result.geometry.resolution)
+    msg.ellipsoids = [ellipsoid_to_msg(e) for e in result.ellipsoids]
+    return msg
+
+
+def ellipsoids_from_msg(msg: EllipsoidArray) -> tuple[int, tuple[Ellipsoid, ...]]:
+    """The stamp (ns) and ellipsoids of a message.
+
+    Raises:
+        MessageError: a non-finite centre or axis.
+    """
+    ellipsoids = []
+    for e in msg.ellipsoids:
+        axes = np.stack([_vec(e.axis_a), _vec(e.axis_b), _vec(e.axis_c)])
+        center = np.array([e.center.x, e.center.y, e.center.z])
+        if not (np.all(np.isfinite(axes)) and np.all(np.isfinite(center))):
+            raise MessageError(f"ellipsoids[{e.id}]: centre or axes not finite")
+        ellipsoids.append(
+            Ellipsoid(
+                id=int(e.id),
+                center=center,
+                axes=axes,
+                n_voxels=int(e.n_voxels),
+                empty_ratio=float(e.empty_ratio),
+                group=int(e.group),
+            )
+        )
+    return time_to_ns(msg.header.stamp), tuple(ellipsoids)
+
+
+def joints_to_msg(result: DecompositionResult, *, frame_id: str) -> JointArray:
+    msg = JointArray()
+    msg.header.stamp = ns_to_time(result.stamp_ns)
+    msg.header.frame_id = frame_id
+    for joint in result.joints:
+        j = JointMsg()
+        j.id, j.ellipsoid_a, j.ellipsoid_b = (
+            int(joint.id),
+            int(joint.ellipsoid_a),
+            int(joint.ellipsoid_b),
+        )
+        j.position = _point(joint.position)
+        _set_vector(j.v1, joint.v1)
+        _set_vector(j.v2, joint.v2)
+        j.n_contacts = int(joint.n_contacts)
+        msg.joints.append(j)
+    return msg
+
+
+def joints_from_msg(msg: JointArray) -> tuple[int, tuple[Joint, ...]]:
+    """The stamp (ns) and joints of a message."""
+    joints = tuple(
+        Joint(
+            id=int(j.id),
+            ellipsoid_a=int(j.ellipsoid_a),
+            ellipsoid_b=int(j.ellipsoid_b),
+            position=np.array([j.position.x, j.position.y, j.position.z]),
+            v1=_vec(j.v1),
+            v2=_vec(j.v2),
+            n_contacts=int(j.n_contacts),
+        )
+        for j in msg.joints
+    )
+    return time_to_ns(msg.header.stamp), joints
+
+
+def ellipsoid_marker(
+    marker_id: int, center: np.ndarray, rotation: np.ndarray, semi_axes: np.ndarray,
+    *, namespace: str, color: ColorRGBA,
+) -> Marker:  # fmt: skip
+    """A SPHERE marker: scale = full diameters, pose = centre and body orientation."""
+    m = Marker()
+    m.ns, m.id, m.type, m.action = namespace, int(marker_id), Marker.SPHERE, Marker.ADD
+    m.pose.position = _point(center)
+    qx, qy, qz, qw = matrix_to_quaternion(rotation)
+    m.pose.orientation.x, m.pose.orientation.y = float(qx), float(qy)
+    m.pose.orientation.z, m.pose.orientation.w = float(qz), float(qw)
+    # A degenerate axis would make the marker invisible; keep a hair of thickness.
+    d = np.maximum(2.0 * np.asarray(semi_axes, dtype=float), 1e-4)
+    m.scale.x, m.scale.y, m.scale.z = float(d[0]), float(d[1]), float(d[2])
+    m.color = color
+    m.lifetime = Duration(sec=0, nanosec=0)
+    return m
+
+
+def joint_lines_marker(
+    segments: Sequence[tuple[np.ndarray, np.ndarray]], *, namespace: str, width: float
+) -> Marker:
+    """One LINE_LIST marker with a segment per (start, end) pair."""
+    m = Marker()
+    m.ns, m.id, m.type, m.action = namespace, 0, Marker.LINE_LIST, Marker.ADD
+    m.pose.orientation.w = 1.0
+    m.scale.x = float(width)
+    m.color = ColorRGBA(r=1.0, g=1.0, b=1.0, a=1.0)
+    m.points = [_point(p) for segment in segments for p in segment]
+    return m
+
+
+def decomposition_markers(
+    result: DecompositionResult, *, frame_id: str, previous_count: int
+) -> MarkerArray:
+    """Markers of one decomposition: ellipsoids and joints (joint → both centres).
+
+    Marker ids are the ellipsoid ids, so a part keeps its id and colour while the decomposition
+    keeps its order. When fewer ellipsoids remain than ``previous_count`` (the number published
+    last time), the array starts with a DELETEALL so vanished parts disappear.
+    """
+    markers = MarkerArray()
+    if len(result.ellipsoids) < previous_count:
+        clear = Marker()
+        clear.action = Marker.DELETEALL
+        markers.markers.append(clear)
+    for e in result.ellipsoids:
+        markers.markers.append(
+            ellipsoid_marker(
+                e.id,
+                e.center,
+                e.rotation,
+                e.semi_axes,
+                namespace="ellipsoids",
+                color=part_color(e.id),
+            )
+        )
+    centers = {e.id: e.center for e in result.ellipsoids}
+    segments = [
+        seg
+        for j in result.joints
+        for seg in ((j.position, centers[j.ellipsoid_a]), (j.position, centers[j.ellipsoid_b]))
+    ]
+    markers.markers.append(
+        joint_lines_marker(segments, namespace="joints", width=result.geometry.resolution / 2)
+    )
+    stamp = ns_to_time(result.stamp_ns)
+    for m in markers.markers:
+        m.header.stamp = stamp
+        m.header.frame_id = frame_id
+    return markers
