@@ -2,7 +2,14 @@
 
 from __future__ import annotations
 
-__all__ = ["BagError", "CalibrationError", "ConfigError", "DatasetError", "MessageError", "VgdError"]
+__all__ = [
+    "BagError",
+    "CalibrationError",
+    "ConfigError",
+    "DatasetError",
+    "MessageError",
+    "VgdError",
+]
 
 
 class VgdError(Exception):
