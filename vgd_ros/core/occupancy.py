@@ -1,0 +1,329 @@
+"""Bayesian fusion of multi-view foreground probabilities into a voxel occupancy grid.
+
+For voxel X projecting to pixel p_i in camera i, with foreground probability f_i = f_i(p_i),
+detection rate P_D = P(S=1 | X occupied) and false-alarm rate P_FA = P(S=1 | X empty), a uniform
+prior 1/2 and independent views (DESIGN §4.1)::
+
+    P(X occupied) = sigmoid(sum_i log[P_D f_i + (1-P_D)(1-f_i)] - log[P_FA f_i + (1-P_FA)(1-f_i)])
+
+The rig is static, so the voxel → pixel projection is computed once per calibration (lens
+distortion honoured) and stored per camera as flat int32 pixel indices. A frame is then, per
+camera, one log-ratio image (``H*W`` logs) and one gather of it through the camera's index table,
+summed in float32. Voxels are processed in cache-sized chunks, so the per-camera gathers and the
+sum stay in cache and the memory traffic is the index tables and the output only.
+
+Two extra entries at the end of each camera's log-ratio image make the tables branch-free: one
+holds what a camera that does not see the voxel contributes (0 with ``outside_view="ignore"``,
+the log ratio of a background pixel with ``"empty"``), the other a large negative value written
+for the voxels seen by fewer than ``min_views`` cameras, so they come out empty.
+
+References:
+    J.-S. Franco and E. Boyer, "Fusion of multi-view silhouette cues using a space occupancy
+    grid", ICCV 2005.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from vgd_ros.core.types import CameraModel, GridGeometry, OccupancyGrid, Rig, Silhouettes
+
+__all__ = ["FusionParams", "OccupancyFusion", "grid_from_bounds"]
+
+_OUTSIDE_VIEW = ("ignore", "empty")
+# Log-odds written for voxels with too few views: tanh saturates to exactly -1, so P == 0.
+_FORCED_EMPTY = np.float32(-1e4)
+# Points are projected in batches of this many voxels while the tables are built.
+_BUILD_BATCH = 1 << 18
+
+
+@dataclass(frozen=True)
+class FusionParams:
+    """Parameters of :class:`OccupancyFusion`.
+
+    Attributes:
+        p_detection: P_D, probability that an occupied voxel's pixel is foreground, in (0, 1).
+        p_false_alarm: P_FA, probability that an empty voxel's pixel is foreground, in (0, 1),
+            below ``p_detection``. With P_D = 1 - P_FA each view adds ±log(P_D / P_FA) to the
+            log-odds of a binary silhouette: a soft vote, robust to a camera's missed detection.
+        threshold: probability at or above which a voxel counts as occupied (recorded in the
+            grid). With binary silhouettes and the default rates, the log-odds is
+            (k - m) log 9 for k foreground and m background views, so a threshold is a vote:
+            0.99 keeps k - m >= 3 (6 of 8 views; 2 missed detections tolerated). On a sphere
+            seen by a ring of 8 cameras it gives a volume IoU of 0.77 with the sphere, against
+            0.66 for 0.8 (k > m) (``bench/bench_occupancy.py`` prints the table).
+        outside_view: what a camera contributes to a voxel outside its image or behind it:
+            ``"ignore"`` (nothing, DESIGN §4.1) or ``"empty"`` (a background observation, which
+            carves everything outside the camera's field of view).
+        min_views: voxels seen by fewer cameras of the rig get probability 0: a single view does
+            not localise anything in depth. Counted on the rig, not per frame.
+        chunk_voxels: voxels fused per chunk; sized so the chunk's buffers stay in L2 cache.
+    """
+
+    p_detection: float = 0.9
+    p_false_alarm: float = 0.1
+    threshold: float = 0.99
+    outside_view: str = "ignore"
+    min_views: int = 2
+    chunk_voxels: int = 32768
+
+    def __post_init__(self) -> None:
+        for name in ("p_detection", "p_false_alarm", "threshold"):
+            value = getattr(self, name)
+            if not 0.0 < value < 1.0:
+                raise ValueError(f"{name} must be in (0, 1), got {value!r}")
+        if not self.p_false_alarm < self.p_detection:
+            raise ValueError(
+                f"p_false_alarm must be below p_detection ({self.p_detection!r}), "
+                f"got {self.p_false_alarm!r}"
+            )
+        if self.outside_view not in _OUTSIDE_VIEW:
+            raise ValueError(
+                f"outside_view must be one of {_OUTSIDE_VIEW}, got {self.outside_view!r}"
+            )
+        if self.min_views < 0:
+            raise ValueError(f"min_views must be >= 0, got {self.min_views!r}")
+        if self.chunk_voxels < 1:
+            raise ValueError(f"chunk_voxels must be >= 1, got {self.chunk_voxels!r}")
+
+
+def grid_from_bounds(
+    lo: Sequence[float] | np.ndarray, hi: Sequence[float] | np.ndarray, resolution: float
+) -> GridGeometry:
+    """The grid of cubic voxels of edge ``resolution`` whose cells tile the box [lo, hi].
+
+    Args:
+        lo, hi: (3,) opposite corners of the box in the world frame, metres, ``lo < hi``.
+        resolution: voxel edge length, metres.
+
+    Returns:
+        A grid whose first cell starts at ``lo``; it has ``ceil((hi - lo) / resolution)`` cells
+        per axis, so its cells cover the box (the last cell may stick out by less than a voxel).
+    """
+    lo_a = np.asarray(lo, dtype=float)
+    hi_a = np.asarray(hi, dtype=float)
+    if lo_a.shape != (3,) or hi_a.shape != (3,):
+        raise ValueError(f"lo and hi must have shape (3,), got {lo!r} and {hi!r}")
+    if not resolution > 0:
+        raise ValueError(f"resolution must be > 0, got {resolution!r}")
+    if not np.all(hi_a > lo_a):
+        raise ValueError(f"hi must exceed lo on every axis, got lo={lo!r} hi={hi!r}")
+    # The tolerance keeps an exact multiple of the resolution from gaining a cell to rounding.
+    n = np.ceil((hi_a - lo_a) / resolution - 1e-9).astype(int)
+    shape = (int(n[0]), int(n[1]), int(n[2]))
+    return GridGeometry(origin=lo_a + 0.5 * resolution, resolution=float(resolution), shape=shape)
+
+
+def _monotone_radius(camera: CameraModel) -> float:
+    """Largest undistorted normalised radius up to which the radial distortion is monotone.
+
+    Beyond it the polynomial folds back and maps points far outside the field of view into the
+    image; such points are treated as not seen.
+    """
+    d = np.zeros(8)
+    d[: min(8, len(camera.D))] = np.asarray(camera.D, dtype=float)[:8]
+    k1, k2, _, _, k3, k4, k5, k6 = d
+    if not np.any(d[[0, 1, 4, 5, 6, 7]]):
+        return np.inf
+    r = np.linspace(0.0, 10.0, 100_001)
+    r2 = r * r
+    den = 1 + r2 * (k4 + r2 * (k5 + r2 * k6))
+    rd = r * (1 + r2 * (k1 + r2 * (k2 + r2 * k3))) / den
+    bad = (np.diff(rd) <= 0) | (den[1:] <= 0)
+    return float(r[np.argmax(bad)]) if np.any(bad) else np.inf
+
+
+def _pixel_table(camera: CameraModel, geometry: GridGeometry) -> tuple[np.ndarray, np.ndarray]:
+    """Flat pixel index (int32) of every voxel centre in ``camera``, and whether it is seen.
+
+    Voxels are in grid order, x fastest. The index of the nearest pixel is ``v * width + u``;
+    unseen voxels (behind the camera, outside the image, or beyond the distortion's monotone
+    range) get ``width * height``.
+    """
+    nx, ny, nz = geometry.shape
+    n = nx * ny * nz
+    w, h = camera.width, camera.height
+    r_max = _monotone_radius(camera)
+    table = np.empty(n, dtype=np.int32)
+    seen = np.empty(n, dtype=bool)
+    for s in range(0, n, _BUILD_BATCH):
+        flat = np.arange(s, min(n, s + _BUILD_BATCH))
+        idx = np.stack([flat % nx, (flat // nx) % ny, flat // (nx * ny)], axis=1)
+        pts = geometry.centers(idx)
+        uv, depth = camera.project(pts)
+        with np.errstate(invalid="ignore"):
+            # Pixel centres sit at integer coordinates, so the nearest pixel is floor(x + 1/2).
+            u = np.floor(uv[:, 0] + 0.5)
+            v = np.floor(uv[:, 1] + 0.5)
+            ok = (depth > 0) & (u >= 0) & (u <= w - 1) & (v >= 0) & (v <= h - 1)
+            if np.isfinite(r_max):
+                cam = pts @ camera.R.T + camera.t
+                r2 = (cam[:, 0] ** 2 + cam[:, 1] ** 2) / cam[:, 2] ** 2
+                ok &= r2 < r_max**2
+        pix = np.where(ok, v * w + u, w * h)
+        table[s : s + len(flat)] = pix.astype(np.int32)
+        seen[s : s + len(flat)] = ok
+    return table, seen
+
+
+class OccupancyFusion:
+    """Franco-Boyer occupancy fusion over a static rig and grid.
+
+    The voxel → pixel tables are built in the constructor (about 0.1 s per camera per million
+    voxels); build a new instance when the calibration or the grid changes. ``update`` reuses
+    per-camera buffers: an instance is not thread-safe.
+
+    Args:
+        rig: the calibrated cameras; silhouettes are matched to them by name.
+        geometry: the voxel grid.
+        params: fusion parameters.
+
+    References:
+        Franco and Boyer, ICCV 2005 (see the module docstring).
+    """
+
+    def __init__(
+        self, rig: Rig, geometry: GridGeometry, params: FusionParams | None = None
+    ) -> None:
+        self._params = params if params is not None else FusionParams()
+        if not rig.cameras:
+            raise ValueError(f"rig.cameras must not be empty, got {rig.cameras!r}")
+        if len(set(rig.names)) != len(rig.names):
+            raise ValueError(f"rig camera names must be distinct, got {rig.names!r}")
+        if any(n < 1 for n in geometry.shape) or len(geometry.shape) != 3:
+            raise ValueError(f"geometry.shape must be 3 positive sizes, got {geometry.shape!r}")
+        self._rig = rig
+        self._geometry = geometry
+        p = self._params
+        tables, seen = zip(*(_pixel_table(c, geometry) for c in rig.cameras), strict=True)
+        views = np.sum(seen, axis=0, dtype=np.int32)
+        self._view_count = views
+        weak = views < p.min_views
+        self._tables: dict[str, np.ndarray] = {}
+        self._buffers: dict[str, np.ndarray] = {}
+        outside = self._log_ratio(np.zeros(1))[0] if p.outside_view == "empty" else 0.0
+        for cam, table, ok in zip(rig.cameras, tables, seen, strict=True):
+            hw = cam.width * cam.height
+            if p.outside_view == "empty":
+                table[~ok] = hw  # every camera observes every voxel, in or out of its image
+            table[weak] = hw + 1
+            self._tables[cam.name] = table
+            buf = np.empty(hw + 2, dtype=np.float32)
+            buf[hw] = outside
+            buf[hw + 1] = _FORCED_EMPTY
+            self._buffers[cam.name] = buf
+        self._chunk = np.empty(p.chunk_voxels, dtype=np.float32)
+
+    @property
+    def rig(self) -> Rig:
+        return self._rig
+
+    @property
+    def geometry(self) -> GridGeometry:
+        return self._geometry
+
+    @property
+    def params(self) -> FusionParams:
+        return self._params
+
+    @property
+    def view_count(self) -> np.ndarray:
+        """Number of cameras whose image contains each voxel centre, int32, ``geometry.shape``."""
+        return self._view_count.reshape(self._geometry.shape, order="F")
+
+    def _log_ratio(self, f: np.ndarray) -> np.ndarray:
+        """log[P_D f + (1-P_D)(1-f)] - log[P_FA f + (1-P_FA)(1-f)] of probabilities f."""
+        p = self._params
+        pd, pfa = p.p_detection, p.p_false_alarm
+        return np.log(((1 - pd) + (2 * pd - 1) * f) / ((1 - pfa) + (2 * pfa - 1) * f))
+
+    def _fill(self, cam: CameraModel, image: np.ndarray) -> np.ndarray:
+        """Write the camera's log-ratio image into its buffer (sentinels untouched)."""
+        if image.shape != (cam.height, cam.width):
+            raise ValueError(
+                f"silhouette of camera {cam.name!r} must have shape "
+                f"{(cam.height, cam.width)}, got {image.shape!r}"
+            )
+        buf = self._buffers[cam.name]
+        f = buf[: cam.width * cam.height].reshape(image.shape)
+        if image.dtype == np.uint8:
+            np.multiply(image, np.float32(1 / 255), out=f)
+        elif np.issubdtype(image.dtype, np.floating):
+            np.clip(image, 0.0, 1.0, out=f)
+        else:
+            raise ValueError(
+                f"silhouette of camera {cam.name!r} must be float or uint8, got {image.dtype}"
+            )
+        # In place: numerator (1-P_D) + (2P_D-1) f over denominator, then the log.
+        p = self._params
+        den = (2 * p.p_false_alarm - 1) * f + np.float32(1 - p.p_false_alarm)
+        f *= np.float32(2 * p.p_detection - 1)
+        f += np.float32(1 - p.p_detection)
+        f /= den
+        np.log(f, out=f)
+        return buf
+
+    def _fuse(self, silhouettes: Silhouettes, *, probability: bool) -> np.ndarray:
+        by_name = dict(zip(silhouettes.names, silhouettes.probabilities, strict=True))
+        views = [
+            (self._fill(cam, np.asarray(by_name[cam.name])), self._tables[cam.name])
+            for cam in self._rig.cameras
+            if cam.name in by_name
+        ]
+        if not views:
+            raise ValueError(
+                f"silhouettes.names must include a camera of the rig {self._rig.names!r}, "
+                f"got {silhouettes.names!r}"
+            )
+        n = self._view_count.size
+        out = np.empty(n, dtype=np.float32)
+        step = self._params.chunk_voxels
+        (buf0, table0), rest = views[0], views[1:]
+        for s in range(0, n, step):
+            acc = out[s : s + step]
+            tmp = self._chunk[: len(acc)]
+            # mode="clip" skips numpy's per-index error path; the tables are in range anyway.
+            np.take(buf0, table0[s : s + step], out=acc, mode="clip")
+            for buf, table in rest:
+                np.take(buf, table[s : s + step], out=tmp, mode="clip")
+                acc += tmp
+            if probability:
+                # sigmoid(x) = (1 + tanh(x / 2)) / 2, computed while the chunk is in cache;
+                # tanh saturates without the overflow warnings of exp.
+                acc *= np.float32(0.5)
+                np.tanh(acc, out=acc)
+                acc *= np.float32(0.5)
+                acc += np.float32(0.5)
+        return out.reshape(self._geometry.shape, order="F")
+
+    def log_odds(self, silhouettes: Silhouettes) -> np.ndarray:
+        """Posterior log-odds log(P / (1 - P)) of every voxel, float32, ``geometry.shape``.
+
+        Same inputs and conventions as :meth:`update`; voxels with fewer than ``min_views``
+        views get a large negative value.
+        """
+        return self._fuse(silhouettes, probability=False)
+
+    def update(self, silhouettes: Silhouettes) -> OccupancyGrid:
+        """Fuse one synchronized set of foreground probabilities.
+
+        Args:
+            silhouettes: one (height, width) image per camera, matched to the rig by name;
+                float values are clipped to [0, 1], uint8 values are read as P × 255. A rig
+                camera absent from the set contributes nothing; names not in the rig are
+                ignored.
+
+        Returns:
+            The grid at ``silhouettes.stamp_ns``; ``probability`` is float32 of shape
+            ``geometry.shape``, Fortran-ordered (x fastest, as in the message).
+        """
+        grid = self._fuse(silhouettes, probability=True)
+        return OccupancyGrid(
+            stamp_ns=silhouettes.stamp_ns,
+            geometry=self._geometry,
+            probability=grid,
+            threshold=self._params.threshold,
+        )
