@@ -1,0 +1,138 @@
+"""Tests of the background models on synthetic frames with a known foreground."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from vgd_ros.core.background import (
+    BackgroundModel,
+    BackgroundParams,
+    as_image,
+    silhouette_to_probability,
+)
+
+H, W = 120, 160
+NOISE = 3.0  # sensor noise, grey levels
+
+
+def texture(rng: np.random.Generator, channels: int) -> np.ndarray:
+    """Smooth random texture uniformly spread over [40, 210] grey levels, float (H, W, C)."""
+    t = cv2.GaussianBlur(rng.random((H, W, channels)).astype(np.float32), (0, 0), 3)
+    t = t.reshape(H, W, channels)
+    # Ranks make the blurred values uniform again (blurring concentrates them at the mean).
+    ranks = np.argsort(np.argsort(t, axis=None)).reshape(t.shape) / t.size
+    return 40 + 170 * ranks
+
+
+def frame(base: np.ndarray, rng: np.random.Generator, gain: float = 1.0) -> np.ndarray:
+    img = gain * base + rng.normal(0, NOISE, base.shape)
+    return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+
+
+def scene(channels: int, seed: int = 0) -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
+    """Background frames, a test frame (foreground ellipse, gain 1.1), the true mask."""
+    rng = np.random.default_rng(seed)
+    bg = texture(rng, channels)
+    learn = [frame(bg, rng) for _ in range(20)]
+    mask = np.zeros((H, W), np.uint8)
+    cv2.ellipse(mask, (80, 60), (30, 45), 20, 0, 360, 1, -1)
+    fg = texture(rng, channels)
+    test = np.where(mask[:, :, None] > 0, fg, bg)
+    img = frame(test, rng, gain=1.1)
+    return learn, img.reshape((H, W) if channels == 1 else (H, W, channels)), mask > 0
+
+
+def precision_recall(prob: np.ndarray, truth: np.ndarray) -> tuple[float, float]:
+    found = prob >= 0.5
+    tp = np.sum(found & truth)
+    return tp / max(found.sum(), 1), tp / truth.sum()
+
+
+def trained(params: BackgroundParams, learn: list[np.ndarray]) -> BackgroundModel:
+    model = BackgroundModel(params)
+    for img in learn:
+        model.learn(img)
+    return model
+
+
+# Thresholds: independent textures spanning 170 grey levels coincide within the ~3.5 sigma
+# tolerance in all three channels for well under 1 % of the pixels, and a background pixel
+# exceeds 3.5 sigma with probability 0.7 % (chi-square, 3 dof): 0.95 leaves margin for both.
+@pytest.mark.parametrize(
+    ("method", "channels", "min_precision", "min_recall"),
+    [
+        ("gaussian", 3, 0.95, 0.95),
+        # One channel: a foreground grey level falls within the tolerance (about +-15) of the
+        # background's for about 2 * 15 / 170 = 18 % of the pixels.
+        ("gaussian", 1, 0.95, 0.75),
+        ("mog2", 3, 0.95, 0.95),
+        ("knn", 3, 0.95, 0.95),
+    ],
+)
+def test_foreground_is_found_under_a_gain_change(
+    method: str, channels: int, min_precision: float, min_recall: float
+) -> None:
+    learn, img, truth = scene(channels)
+    model = trained(BackgroundParams(method=method), learn)
+    prob = model.foreground_probability(img)
+    assert prob.dtype == np.float32
+    assert prob.shape == (H, W)
+    assert prob.min() >= 0.0
+    assert prob.max() <= 1.0
+    precision, recall = precision_recall(prob, truth)
+    assert precision >= min_precision
+    assert recall >= min_recall
+
+
+def test_gain_compensation_is_what_absorbs_the_lighting_change() -> None:
+    learn, img, truth = scene(3)
+    model = trained(BackgroundParams(), learn)
+    np.testing.assert_allclose(model.gain(img), 1.1, atol=0.01)
+    off = trained(BackgroundParams(gain_compensation=False), learn)
+    assert precision_recall(off.foreground_probability(img), truth)[0] < 0.8
+
+
+def test_update_learns_then_segments_deterministically() -> None:
+    learn, img, _ = scene(3, seed=4)
+    model = BackgroundModel(BackgroundParams(learn_frames=len(learn)))
+    assert all(model.update(x) is None for x in learn)
+    assert model.n_learned == len(learn)
+    a = model.update(img)
+    b = trained(BackgroundParams(), learn).foreground_probability(img)
+    assert a is not None
+    np.testing.assert_array_equal(a, b)
+
+
+def test_background_frame_is_mostly_background() -> None:
+    learn, _, _ = scene(3, seed=5)
+    model = trained(BackgroundParams(), learn[:-1])
+    assert np.mean(model.foreground_probability(learn[-1]) >= 0.5) < 0.01
+
+
+def test_silhouette_passes_through() -> None:
+    mask = np.array([[0, 255], [51, 128]], np.uint8)
+    np.testing.assert_allclose(silhouette_to_probability(mask), mask / 255.0, atol=1e-7)
+    assert silhouette_to_probability(mask[:, :, None]).shape == (2, 2)
+    grey = np.array([[-0.5, 0.25], [1.5, 1.0]])
+    np.testing.assert_array_equal(silhouette_to_probability(grey), [[0, 0.25], [1, 1]])
+    with pytest.raises(ValueError, match="mask"):
+        silhouette_to_probability(np.zeros((2, 2, 3), np.uint8))
+
+
+def test_bad_input_raises() -> None:
+    with pytest.raises(ValueError, match="uint8"):
+        as_image(np.zeros((4, 4), np.float32))
+    with pytest.raises(ValueError, match="shape"):
+        as_image(np.zeros((4, 4, 2), np.uint8))
+    with pytest.raises(ValueError, match="method"):
+        BackgroundParams(method="median")
+    with pytest.raises(ValueError, match="min_sigma"):
+        BackgroundParams(min_sigma=0.0)
+    model = BackgroundModel()
+    with pytest.raises(ValueError, match="n_learned"):
+        model.foreground_probability(np.zeros((4, 4), np.uint8))
+    model.learn(np.zeros((4, 4, 3), np.uint8))
+    with pytest.raises(ValueError, match="shape"):
+        model.learn(np.zeros((4, 5, 3), np.uint8))

@@ -1,0 +1,265 @@
+"""Per-camera background models that turn images into foreground probabilities.
+
+``method="gaussian"``: a per-pixel, per-channel Gaussian (mean and variance learned from
+background frames, as in Kakadiaris & Metaxas). Mild lighting changes are absorbed by a per-frame
+global gain per channel: the median over pixels of image / background mean, which foreground
+covering less than half of the image does not move. The foreground probability of a pixel is a
+logistic of its Mahalanobis distance d to the gain-compensated background::
+
+    d^2 = sum_c (x_c - g_c mu_c)^2 / (g_c^2 var_c + min_sigma^2)
+    f   = 1 / (1 + exp(-slope * (d - d_half)))
+
+With the defaults (``d_half`` = 3.5, ``slope`` = 2) a background pixel of a 3-channel image has
+d > 3.5 with probability 0.7 % (chi-square, 3 degrees of freedom), and f reaches 0.95 at d = 5.
+
+``method="mog2"`` / ``"knn"``: OpenCV's ``createBackgroundSubtractorMOG2`` / ``KNN``, fed the
+gain-compensated image too. Their labels map to probabilities: foreground (255) → 1, shadow (127)
+→ ``shadow_probability``, background (0) → 0. The fusion's P_D / P_FA already express how much a
+binary detector is trusted.
+
+``silhouette_to_probability`` passes an input that is already a silhouette (mono8 mask or grey
+probability) through as value / 255.
+
+References:
+    I. A. Kakadiaris and D. Metaxas, "Model-based estimation of 3D human motion", IEEE TPAMI
+    22(12), 2000 (background model). Z. Zivkovic, "Improved adaptive Gaussian mixture model for
+    background subtraction", ICPR 2004 (MOG2); Z. Zivkovic and F. van der Heijden, "Efficient
+    adaptive density estimation per image pixel for the task of background subtraction", Pattern
+    Recognition Letters 27(7), 2006 (KNN). J.-S. Franco and E. Boyer, ICCV 2005 (the fusion
+    that consumes these probabilities).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+__all__ = ["BackgroundModel", "BackgroundParams", "as_image", "silhouette_to_probability"]
+
+_METHODS = ("gaussian", "mog2", "knn")
+# The gain is estimated on every 4th pixel of every 4th row: 1/16 of the pixels is plenty for a
+# median and keeps it well under a millisecond at 640x480.
+_GAIN_STRIDE = 4
+# Background means darker than this (grey levels) carry too little signal to estimate a gain.
+_GAIN_MIN_MEAN = 10.0
+
+
+@dataclass(frozen=True)
+class BackgroundParams:
+    """Parameters of :class:`BackgroundModel`.
+
+    Attributes:
+        method: ``"gaussian"``, ``"mog2"`` or ``"knn"``.
+        learn_frames: frames that :meth:`BackgroundModel.update` learns before it segments.
+        gain_compensation: estimate and undo a global per-channel gain on every frame.
+        max_gain_change: the estimated gain is clipped to [1 / this, this].
+        d_half: Mahalanobis distance at which f = 0.5 (gaussian).
+        slope: logistic slope per unit of distance (gaussian).
+        min_sigma: noise floor added in quadrature to the learned standard deviation, grey
+            levels (gaussian); covers quantisation and the noise that a few frames underestimate.
+        var_threshold: MOG2's ``varThreshold`` (squared Mahalanobis distance).
+        dist2_threshold: KNN's ``dist2Threshold`` (squared distance, grey levels²).
+        detect_shadows: let MOG2 / KNN label shadows.
+        shadow_probability: probability given to shadow pixels (mog2, knn).
+        learning_rate: OpenCV learning rate while segmenting (mog2, knn); 0 freezes the model
+            as the gaussian one is, -1 lets OpenCV adapt.
+    """
+
+    method: str = "gaussian"
+    learn_frames: int = 20
+    gain_compensation: bool = True
+    max_gain_change: float = 2.0
+    d_half: float = 3.5
+    slope: float = 2.0
+    min_sigma: float = 3.0
+    var_threshold: float = 16.0
+    dist2_threshold: float = 400.0
+    detect_shadows: bool = True
+    shadow_probability: float = 0.0
+    learning_rate: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.method not in _METHODS:
+            raise ValueError(f"method must be one of {_METHODS}, got {self.method!r}")
+        positive = ("learn_frames", "d_half", "slope", "var_threshold", "dist2_threshold")
+        for name in positive:
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
+        if not self.max_gain_change >= 1.0:
+            raise ValueError(f"max_gain_change must be >= 1, got {self.max_gain_change!r}")
+        if not self.min_sigma > 0:
+            raise ValueError(f"min_sigma must be > 0, got {self.min_sigma!r}")
+        if not 0.0 <= self.shadow_probability <= 1.0:
+            raise ValueError(
+                f"shadow_probability must be in [0, 1], got {self.shadow_probability!r}"
+            )
+        if not (self.learning_rate == -1 or 0.0 <= self.learning_rate <= 1.0):
+            raise ValueError(f"learning_rate must be -1 or in [0, 1], got {self.learning_rate!r}")
+
+
+def as_image(image: np.ndarray) -> np.ndarray:
+    """Check a bgr8 / rgb8 / mono8 image: (H, W, 3), (H, W, 1) or (H, W) uint8 → (H, W, C).
+
+    The channel order does not matter to the models (it only has to stay the same).
+    """
+    a = np.asarray(image)
+    if a.dtype != np.uint8:
+        raise ValueError(f"image must be uint8 (bgr8, rgb8 or mono8), got dtype {a.dtype}")
+    if a.ndim == 2:
+        return a[:, :, None]
+    if a.ndim == 3 and a.shape[2] in (1, 3):
+        return a
+    raise ValueError(f"image must have shape (H, W), (H, W, 1) or (H, W, 3), got {a.shape!r}")
+
+
+def silhouette_to_probability(mask: np.ndarray) -> np.ndarray:
+    """A silhouette (mono8 mask or grey probability × 255) as P(foreground), float32 (H, W).
+
+    uint8 values are divided by 255; float input is taken as a probability and clipped to [0, 1].
+    """
+    a = np.asarray(mask)
+    if a.ndim == 3 and a.shape[2] == 1:
+        a = a[:, :, 0]
+    if a.ndim != 2:
+        raise ValueError(f"mask must have shape (H, W) or (H, W, 1), got {a.shape!r}")
+    if a.dtype == np.uint8:
+        return a.astype(np.float32) * np.float32(1 / 255)
+    if np.issubdtype(a.dtype, np.floating):
+        return np.clip(a, 0.0, 1.0).astype(np.float32)
+    raise ValueError(f"mask must be uint8 or float, got dtype {a.dtype}")
+
+
+class BackgroundModel:
+    """Background model of one camera: learn background frames, then segment.
+
+    Args:
+        params: model parameters.
+
+    Every pixel's mean is learned whatever the method (the gain compensation needs it); the
+    variance only for ``"gaussian"``. Not thread-safe.
+    """
+
+    def __init__(self, params: BackgroundParams | None = None) -> None:
+        self._params = params if params is not None else BackgroundParams()
+        self._n = 0
+        self._sum: np.ndarray | None = None
+        self._sumsq: np.ndarray | None = None
+        self._subtractor: cv2.BackgroundSubtractor | None = None
+        self._cache: tuple[np.ndarray, np.ndarray] | None = None  # mean, variance
+        p = self._params
+        if p.method == "mog2":
+            self._subtractor = cv2.createBackgroundSubtractorMOG2(
+                history=max(p.learn_frames, 2),
+                varThreshold=p.var_threshold,
+                detectShadows=p.detect_shadows,
+            )
+        elif p.method == "knn":
+            self._subtractor = cv2.createBackgroundSubtractorKNN(
+                history=max(p.learn_frames, 2),
+                dist2Threshold=p.dist2_threshold,
+                detectShadows=p.detect_shadows,
+            )
+
+    @property
+    def params(self) -> BackgroundParams:
+        return self._params
+
+    @property
+    def n_learned(self) -> int:
+        """Number of background frames learned so far."""
+        return self._n
+
+    @property
+    def mean(self) -> np.ndarray:
+        """Per-pixel background mean, float32 (H, W, C), grey levels."""
+        if self._sum is None:
+            raise ValueError("mean is undefined before learn() has seen a frame (n_learned=0)")
+        return (self._sum / self._n).astype(np.float32)
+
+    def learn(self, image: np.ndarray) -> None:
+        """Add one background frame (no foreground in it) to the model."""
+        img = as_image(image)
+        if self._sum is None:
+            self._sum = np.zeros(img.shape, dtype=np.float64)
+            self._sumsq = np.zeros(img.shape, dtype=np.float64)
+        elif img.shape != self._sum.shape:
+            raise ValueError(f"image shape must be {self._sum.shape!r}, got {img.shape!r}")
+        x = img.astype(np.float64)
+        self._sum += x
+        assert self._sumsq is not None
+        self._sumsq += x * x
+        self._n += 1
+        if self._subtractor is not None:
+            # Learn at the rate of a cumulative mean, so every learning frame weighs the same.
+            self._subtractor.apply(img, learningRate=1.0 / self._n)
+        self._cache = None
+
+    def update(self, image: np.ndarray) -> np.ndarray | None:
+        """Learn the first ``learn_frames`` frames (returns None), then segment (see below)."""
+        if self._n < self._params.learn_frames:
+            self.learn(image)
+            return None
+        return self.foreground_probability(image)
+
+    def gain(self, image: np.ndarray) -> np.ndarray:
+        """Per-channel global gain of ``image`` relative to the background mean, shape (C,)."""
+        img = as_image(image)
+        mean = self.mean
+        if img.shape != mean.shape:
+            raise ValueError(f"image shape must be {mean.shape!r}, got {img.shape!r}")
+        s = _GAIN_STRIDE
+        sub = img[::s, ::s].reshape(-1, img.shape[2]).astype(np.float32)
+        ref = mean[::s, ::s].reshape(-1, img.shape[2])
+        g = np.ones(img.shape[2], dtype=np.float32)
+        for c in range(img.shape[2]):
+            ok = ref[:, c] > _GAIN_MIN_MEAN
+            if np.any(ok):
+                g[c] = np.median(sub[ok, c] / ref[ok, c])
+        m = self._params.max_gain_change
+        return np.clip(g, 1.0 / m, m)
+
+    def _stats(self) -> tuple[np.ndarray, np.ndarray]:
+        """Background mean and variance (float32), computed once after learning changes."""
+        if self._cache is None:
+            assert self._sum is not None
+            assert self._sumsq is not None
+            mean = self._sum / self._n
+            var = np.maximum(self._sumsq / self._n - mean * mean, 0.0)
+            self._cache = (mean.astype(np.float32), var.astype(np.float32))
+        return self._cache
+
+    def foreground_probability(self, image: np.ndarray) -> np.ndarray:
+        """P(foreground) of every pixel of ``image``, float32 (H, W) in [0, 1].
+
+        Args:
+            image: bgr8 / rgb8 / mono8 frame of the learned size and channel count.
+        """
+        if self._n == 0:
+            raise ValueError("foreground_probability needs a learned model, got n_learned=0")
+        img = as_image(image)
+        p = self._params
+        g = self.gain(img) if p.gain_compensation else np.ones(img.shape[2], np.float32)
+        if self._subtractor is not None:
+            # OpenCV models have no gain input: bring the frame back to the background's level.
+            level = np.clip(img.astype(np.float32) / g, 0, 255).astype(np.uint8)
+            labels = self._subtractor.apply(level, learningRate=p.learning_rate)
+            out = (labels == 255).astype(np.float32)
+            if p.shadow_probability > 0:
+                out[labels == 127] = p.shadow_probability
+            return out
+        mean, var = self._stats()
+        d2 = np.zeros(img.shape[:2], dtype=np.float32)
+        floor = np.float32(p.min_sigma**2)
+        for c in range(img.shape[2]):
+            diff = img[:, :, c].astype(np.float32) - g[c] * mean[:, :, c]
+            d2 += diff * diff / (np.float32(g[c] ** 2) * var[:, :, c] + floor)
+        # Logistic of the distance, via tanh so that no exp overflows.
+        z = np.sqrt(d2)
+        z -= np.float32(p.d_half)
+        z *= np.float32(0.5 * p.slope)
+        np.tanh(z, out=z)
+        z *= np.float32(0.5)
+        z += np.float32(0.5)
+        return z
