@@ -1,0 +1,263 @@
+"""Tests of the Loose-Limbed model on synthetic sequences of moving rigid bodies.
+
+Every sequence is built here from known rigid bodies (centre, rotation, semi-axes per frame);
+the decomposition's outputs (ellipsoids with ambiguous axes, joints at contacts) are derived from
+them with seeded noise, so each test has a known answer.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from vgd_ros.core.loose_limbed import LooseLimbedModel, LooseLimbedParams, ModelState
+from vgd_ros.core.types import Ellipsoid, Joint
+
+FRAME_NS = 33_333_333  # 30 Hz
+
+
+def rot(rotvec: np.ndarray) -> np.ndarray:
+    return Rotation.from_rotvec(np.asarray(rotvec, dtype=float)).as_matrix()
+
+
+def angle(r: np.ndarray) -> float:
+    return float(np.linalg.norm(Rotation.from_matrix(r).as_rotvec()))
+
+
+def ellipsoid(
+    eid: int,
+    center: np.ndarray,
+    rotation: np.ndarray,
+    semi_axes: np.ndarray,
+    rng: np.random.Generator | None = None,
+    *,
+    center_noise: float = 0.001,
+    rotation_noise: float = 0.005,
+    length_noise: float = 0.0,
+) -> Ellipsoid:
+    """An observed ellipsoid: noisy, axes sorted longest first, random signs, right-handed."""
+    lengths = np.asarray(semi_axes, dtype=float).copy()
+    c = np.asarray(center, dtype=float).copy()
+    r = np.asarray(rotation, dtype=float).copy()
+    signs = np.ones(3)
+    if rng is not None:
+        c += rng.normal(0, center_noise, 3)
+        r = rot(rng.normal(0, rotation_noise, 3)) @ r
+        lengths += rng.normal(0, length_noise, 3) if length_noise else 0.0
+        signs = rng.choice([-1.0, 1.0], 3)
+    order = np.argsort(-lengths, kind="stable")
+    axes = (r[:, order] * signs).T * lengths[order][:, None]
+    if np.linalg.det(axes) < 0:
+        axes[2] = -axes[2]
+    n_voxels = int(4 / 3 * np.pi * np.prod(lengths) / 0.02**3)
+    return Ellipsoid(eid, c, axes, n_voxels, 0.1, 0)
+
+
+def joint(jid: int, a: int, b: int, position: np.ndarray, ca: np.ndarray, cb: np.ndarray) -> Joint:
+    position = np.asarray(position, dtype=float)
+    return Joint(jid, min(a, b), max(a, b), position, ca - position, cb - position, 10)
+
+
+def run(frames: list[tuple[list[Ellipsoid], list[Joint]]], **params: object) -> list[ModelState]:
+    model = LooseLimbedModel(LooseLimbedParams(**params))  # type: ignore[arg-type]
+    return [model.update((t + 1) * FRAME_NS, e, j) for t, (e, j) in enumerate(frames)]
+
+
+def hinge_sequence(n_frames: int = 60, seed: int = 0):
+    """Two bodies on a spherical joint, rotating relative to each other about varying axes.
+
+    Returns the frames and the true joint position of each frame. The observed joint carries a
+    constant bias of about 2 cm, as a contact midpoint off the rotation centre would.
+    """
+    rng = np.random.default_rng(seed)
+    bias = np.array([0.015, 0.0, -0.012])
+    frames, truth = [], []
+    for t in range(n_frames):
+        s = t / 30.0
+        j = np.array([0.1 * s, 0.05 * s, 1.0])
+        ra = rot([0.0, 0.0, 0.3 * np.sin(1.5 * s)])
+        rel = rot([0.5 * np.sin(3.0 * s), 0.6 * np.sin(2.1 * s + 0.5), 0.7 * np.sin(4.0 * s)])
+        rb = ra @ rel
+        ca = j - ra @ np.array([0.22, 0.0, 0.0])
+        cb = j + rb @ np.array([0.19, 0.0, 0.0])
+        ea = ellipsoid(0, ca, ra, np.array([0.2, 0.05, 0.035]), rng)
+        eb = ellipsoid(1, cb, rb, np.array([0.17, 0.045, 0.03]), rng)
+        jo = joint(0, 0, 1, j + bias + rng.normal(0, 0.003, 3), ca, cb)
+        frames.append(([ea, eb], [jo]))
+        truth.append(j)
+    return frames, truth
+
+
+def test_hinge_gives_one_connection_at_the_rotation_centre() -> None:
+    frames, truth = hinge_sequence()
+    states = run(frames)
+    last = states[-1]
+    assert len(last.parts) == 2
+    assert len(last.connections) == 1
+    conn = last.connections[0]
+    error = np.linalg.norm(conn.joint_world - truth[-1])
+    assert error < 0.01  # well inside a 2 cm voxel, and better than the 2 cm observation bias
+    assert conn.probability > 0.9
+    assert set(last.association) == {conn.part_a, conn.part_b}
+
+
+def test_rigidly_attached_parts_are_merged() -> None:
+    rng = np.random.default_rng(1)
+    frames = []
+    for t in range(30):
+        s = t / 30.0
+        r = rot([0.2 * s, 0.4 * np.sin(s), 0.8 * s])
+        c = np.array([0.3 * s, -0.1 * s, 0.8])
+        ca, cb = c + r @ np.array([-0.15, 0, 0]), c + r @ np.array([0.1, 0, 0])
+        ea = ellipsoid(0, ca, r, np.array([0.15, 0.06, 0.05]), rng)
+        eb = ellipsoid(1, cb, r, np.array([0.1, 0.05, 0.04]), rng)
+        frames.append(([ea, eb], [joint(0, 0, 1, c, ca, cb)]))
+    states = run(frames)
+    assert len(states[5].parts) == 2
+    last = states[-1]
+    assert len(last.parts) == 1
+    assert last.association[0] == last.association[1] == last.parts[0].id
+    assert last.connections == ()
+    # Combined shape = the solid ellipsoid with the union's second moments. Along the long axis,
+    # volume weights 0.692 / 0.308, centroid -0.073 m, variance
+    # 0.692 (0.15²/5 + 0.077²) + 0.308 (0.1²/5 + 0.173²) = 0.0171 m² → sqrt(5 · 0.0171) = 0.292 m.
+    np.testing.assert_allclose(last.parts[0].semi_axes[0], 0.292, atol=0.005)
+
+
+def test_a_part_whose_sub_volumes_bend_is_split() -> None:
+    rng = np.random.default_rng(2)
+    whole = np.array([0.3, 0.06, 0.05])
+    half = np.array([0.15, 0.06, 0.05])
+    hinge = np.array([0.0, 0.0, 1.0])
+    frames = []
+    for t in range(25):
+        if t < 8:
+            frames.append(([ellipsoid(0, hinge, np.eye(3), whole, rng)], []))
+            continue
+        bend = rot([0.0, 0.0, 0.08 * (t - 7)])
+        ca = hinge - np.array([0.15, 0.0, 0.0])
+        cb = hinge + bend @ np.array([0.15, 0.0, 0.0])
+        ea = ellipsoid(0, ca, np.eye(3), half, rng)
+        eb = ellipsoid(1, cb, bend, half, rng)
+        frames.append(([ea, eb], [joint(0, 0, 1, hinge, ca, cb)]))
+    states = run(frames)
+    original = states[0].parts[0].id
+    assert [len(s.parts) for s in states[:9]] == [1] * 9  # composed first, not yet split
+    last = states[-1]
+    assert len(last.parts) == 2
+    assert original in {p.id for p in last.parts}
+    assert len(last.connections) == 1
+    assert np.linalg.norm(last.connections[0].joint_world - hinge) < 0.03
+
+
+def test_connection_between_separating_balls_is_dropped() -> None:
+    rng = np.random.default_rng(3)
+    frames = []
+    for t in range(30):
+        move = max(t - 4, 0) / 30.0
+        ca = np.array([-0.1 - 0.6 * move, 0.3 * move, 0.5])
+        cb = np.array([0.08 + 0.6 * move, -0.2 * move, 0.5])
+        ea = ellipsoid(0, ca, np.eye(3), np.full(3, 0.1), rng)
+        eb = ellipsoid(1, cb, np.eye(3), np.full(3, 0.08), rng)
+        joints = [joint(0, 0, 1, (ca + cb) / 2, ca, cb)] if t < 5 else []
+        frames.append(([ea, eb], joints))
+    states = run(frames)
+    assert len(states[4].connections) == 1
+    last = states[-1]
+    assert len(last.parts) == 2
+    assert last.connections == ()
+
+
+def test_ids_are_stable_under_translation_with_shuffled_input() -> None:
+    rng = np.random.default_rng(4)
+    shapes = [np.array(s) for s in ([0.2, 0.05, 0.04], [0.1, 0.1, 0.08], [0.15, 0.07, 0.03],
+                                    [0.12, 0.06, 0.06], [0.25, 0.1, 0.05], [0.09, 0.05, 0.04])]
+    starts = [np.array([x, y, 0.5]) for x in (0.0, 0.6, 1.2) for y in (0.0, 0.6)]
+    rotations = [rot(rng.normal(0, 1, 3)) for _ in shapes]
+    velocity = np.array([1.5, 0.5, 0.0]) / 30.0
+    frames, orders = [], []
+    for t in range(30):
+        order = rng.permutation(len(shapes))
+        es = [ellipsoid(i, starts[k] + t * velocity, rotations[k], shapes[k], rng)
+              for i, k in enumerate(order)]
+        frames.append((es, []))
+        orders.append(order)
+    states = run(frames)
+    ids = np.empty((30, len(shapes)), dtype=int)
+    for t, (state, order) in enumerate(zip(states, orders)):
+        ids[t, order] = state.association
+    assert all(len(set(ids[:, k])) == 1 for k in range(len(shapes)))
+    assert len(set(ids[0])) == len(shapes)
+    assert len(states[-1].parts) == len(shapes)
+
+
+def test_axis_sign_flips_and_swaps_keep_identity_and_orientation() -> None:
+    rng = np.random.default_rng(5)
+    axis = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
+    shape = np.array([0.2, 0.1, 0.097])
+    truths, frames = [], []
+    for t in range(40):
+        r = rot(axis * t / 30.0) @ rot([0.1, 0.2, 0.3])
+        truths.append(r)
+        frames.append(([ellipsoid(0, np.array([0, 0, 1.0]), r, shape, rng,
+                                  length_noise=0.002)], []))
+    states = run(frames)
+    assert {s.parts[0].id for s in states} == {0}
+    assert all(len(s.parts) == 1 for s in states)
+    r0 = states[0].parts[0].rotation
+    for state, truth in zip(states, truths):
+        estimated = state.parts[0].rotation @ r0.T
+        assert angle(estimated.T @ (truth @ truths[0].T)) < 0.03
+    np.testing.assert_allclose(states[-1].parts[0].semi_axes[0], 0.2, atol=0.003)
+    np.testing.assert_allclose(np.sort(states[-1].parts[0].semi_axes[1:]), [0.097, 0.1],
+                               atol=0.003)
+
+
+def test_two_runs_give_identical_states() -> None:
+    frames, _ = hinge_sequence(n_frames=30)
+    first, second = run(frames), run(frames)
+    for a, b in zip(first, second):
+        assert a.association == b.association
+        for pa, pb in zip(a.parts + a.connections, b.parts + b.connections, strict=True):
+            for f in dataclasses.fields(pa):
+                va, vb = getattr(pa, f.name), getattr(pb, f.name)
+                assert np.array_equal(va, vb), f.name
+
+
+def test_bp_keeps_the_hinge_parts_consistent() -> None:
+    frames, truth = hinge_sequence(n_frames=40, seed=6)
+    with_bp = run(frames)[-1]
+    without = run(frames, enable_bp=False)[-1]
+    for state in (with_bp, without):
+        assert len(state.connections) == 1
+    # BP pulls the two parts towards a common joint point.
+    assert with_bp.connections[0].joint_residual <= without.connections[0].joint_residual + 1e-3
+    assert np.linalg.norm(with_bp.connections[0].joint_world - truth[-1]) < 0.01
+
+
+def test_unseen_parts_are_removed_after_max_missing_frames() -> None:
+    e = ellipsoid(0, np.zeros(3), np.eye(3), np.array([0.1, 0.05, 0.04]))
+    model = LooseLimbedModel(LooseLimbedParams(max_missing=2))
+    assert len(model.update(1, [e], []).parts) == 1
+    counts = [len(model.update(t, [], []).parts) for t in (2, 3, 4)]
+    assert counts == [1, 1, 0]
+
+
+@pytest.mark.parametrize(
+    ("name", "value"),
+    [("gate_cost", 0.0), ("max_missing", -1), ("hit_rate", 1.0), ("joint_forgetting", 1.5),
+     ("merge_window", 1), ("position_std", float("nan"))],
+)
+def test_invalid_params_name_the_field(name: str, value: object) -> None:
+    with pytest.raises(ValueError, match=name):
+        LooseLimbedParams(**{name: value})  # type: ignore[arg-type]
+
+
+def test_stamps_must_increase() -> None:
+    model = LooseLimbedModel()
+    model.update(10, [], [])
+    with pytest.raises(ValueError, match="stamp_ns"):
+        model.update(10, [], [])
