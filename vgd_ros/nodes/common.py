@@ -1,17 +1,15 @@
-"""What every vgd_ros node shares: QoS profiles, typed parameters, once-per-cause logging, main()."""
+"""What every vgd_ros node shares: QoS, typed parameters, once-per-cause logging, main()."""
 
 from __future__ import annotations
 
-import dataclasses
-import math
 import sys
-from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Sequence
 from typing import Any, TypeVar
 
 import rclpy
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import (
     DurabilityPolicy,
     HistoryPolicy,
@@ -20,13 +18,14 @@ from rclpy.qos import (
     qos_profile_sensor_data,
 )
 
+from vgd_ros.config import build_settings, flatten_fields
+
 __all__ = [
     "LATCHED_QOS",
     "RELIABLE_QOS",
     "SENSOR_QOS",
-    "ParamSpec",
     "ProblemLog",
-    "declare_dataclass",
+    "declare_settings",
     "run_node",
 ]
 
@@ -50,66 +49,25 @@ RELIABLE_QOS = QoSProfile(
 T = TypeVar("T")
 
 
-@dataclass(frozen=True)
-class ParamSpec:
-    """Documentation and range of one ROS parameter (the default comes from the dataclass)."""
+def declare_settings(node: Node, cls: type[T]) -> T:
+    """Declare one read-only ROS parameter per leaf field of the settings dataclass ``cls``.
 
-    description: str
-    low: float | None = None
-    high: float | None = None
-
-
-def _descriptor(name: str, spec: ParamSpec, default: Any) -> ParameterDescriptor:
-    descriptor = ParameterDescriptor(name=name, description=spec.description)
-    if spec.low is not None and spec.high is not None:
-        if isinstance(default, bool):
-            pass
-        elif isinstance(default, int):
-            descriptor.integer_range = [
-                IntegerRange(from_value=int(spec.low), to_value=int(spec.high), step=1)
-            ]
-        elif isinstance(default, float):
-            descriptor.floating_point_range = [
-                FloatingPointRange(from_value=float(spec.low), to_value=float(spec.high), step=0.0)
-            ]
-    return descriptor
-
-
-def declare_dataclass(
-    node: Node,
-    cls: type[T],
-    specs: Mapping[str, ParamSpec],
-    *,
-    prefix: str = "",
-    defaults: Mapping[str, Any] | None = None,
-) -> T:
-    """Declare one ROS parameter per field of the frozen dataclass ``cls`` and build it.
-
-    Only the fields named in ``specs`` become parameters (with their description and range);
-    the others keep the dataclass default. ``None`` defaults are declared as NaN (floats), so a
-    YAML file can leave them unset. Tuples are declared as arrays.
+    Names, defaults and descriptions come from :func:`vgd_ros.config.flatten_fields`, so a node
+    and ``vgd run`` read a params file the same way. Values a params file sets are validated by
+    the dataclass; a bad one raises :class:`~vgd_ros.errors.ConfigError` naming it.
     """
     values: dict[str, Any] = {}
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    for name, spec in specs.items():
-        if name not in fields:
-            raise KeyError(f"{cls.__name__} has no field {name!r}")
-        field = fields[name]
-        default = (defaults or {}).get(name, field.default)
-        if default is dataclasses.MISSING:
-            default = field.default_factory()  # type: ignore[misc]
-        ros_default = float("nan") if default is None else default
-        if isinstance(ros_default, tuple):
-            ros_default = list(ros_default)
-        value = node.declare_parameter(
-            prefix + name, ros_default, _descriptor(prefix + name, spec, ros_default)
-        ).value
-        if default is None and isinstance(value, float) and math.isnan(value):
-            value = None
-        elif isinstance(default, tuple):
-            value = tuple(value)
-        values[name] = value
-    return cls(**values)
+    for name, default, doc in flatten_fields(cls):
+        descriptor = ParameterDescriptor(name=name, description=doc, read_only=True)
+        if isinstance(default, tuple) and not default:
+            # An empty list has no ROS type: declare the type, unset means "the default".
+            value = node.declare_parameter(name, Parameter.Type.STRING_ARRAY, descriptor).value
+        else:
+            ros_default = list(default) if isinstance(default, tuple) else default
+            value = node.declare_parameter(name, ros_default, descriptor).value
+        if value is not None:
+            values[name] = value
+    return build_settings(cls, values, node=node.get_name())
 
 
 class ProblemLog:

@@ -1,0 +1,183 @@
+# Default parameters of the vgd_ros nodes, in the standard ROS 2 params-file form.
+# The same file drives the offline runner: `vgd run BAG --config config/vgd.yaml`.
+# Nodes: `ros2 run vgd_ros <node> --ros-args --params-file config/vgd.yaml`.
+# Every parameter is documented where it is defined (the settings dataclasses); the comments
+# below repeat that documentation, shortened.
+
+camera_ingest:
+  ros__parameters:
+    # world frame expected in the rig calibration
+    frame_id: world
+    # names of the cameras this stage serves; empty = every camera of the rig
+    # ingest.cameras: [cam00, cam01]
+    # messages kept per camera while waiting for a set (synchronizer queue)
+    ingest.queue_size: 10
+    # largest stamp spread accepted within a set, seconds; 0 = no limit
+    ingest.max_interval_s: 0.0
+    # a camera whose stamps lag the newest stamp by more than this many seconds is left out of the
+    # sets until it speaks again; 0 = always wait for all
+    ingest.silent_timeout_s: 1.0
+    # fewest cameras a set may have in that mode
+    ingest.min_cameras: 2
+    # `"gaussian"`, `"mog2"` or `"knn"`
+    ingest.background.method: gaussian
+    # frames that `BackgroundModel.update` learns before it segments
+    ingest.background.learn_frames: 20
+    # estimate and undo a global per-channel gain on every frame
+    ingest.background.gain_compensation: true
+    # the estimated gain is clipped to [1 / this, this]
+    ingest.background.max_gain_change: 2.0
+    # Mahalanobis distance at which f = 0.5 (gaussian)
+    ingest.background.d_half: 3.5
+    # logistic slope per unit of distance (gaussian)
+    ingest.background.slope: 2.0
+    # noise floor added in quadrature to the learned standard deviation, grey levels (gaussian);
+    # covers quantisation and the noise that a few frames underestimate
+    ingest.background.min_sigma: 3.0
+    # MOG2's `varThreshold` (squared Mahalanobis distance)
+    ingest.background.var_threshold: 16.0
+    # KNN's `dist2Threshold` (squared distance, grey levels²)
+    ingest.background.dist2_threshold: 400.0
+    # let MOG2 / KNN label shadows
+    ingest.background.detect_shadows: true
+    # probability given to shadow pixels (mog2, knn)
+    ingest.background.shadow_probability: 0.0
+    # OpenCV learning rate while segmenting (mog2, knn); 0 freezes the model as the gaussian one
+    # is, -1 lets OpenCV adapt
+    ingest.background.learning_rate: 0.0
+
+occupancy_fusion:
+  ros__parameters:
+    # silhouette topics to fuse; with several (one camera_ingest per camera host) their sets are
+    # synchronized by stamp first
+    inputs: [silhouettes]
+    # lower corner of the capture volume in the world frame, metres (x, y, z)
+    grid_min: [-1.0, -1.0, 0.0]
+    # upper corner of the capture volume in the world frame, metres (x, y, z)
+    grid_max: [1.0, 1.0, 2.0]
+    # voxel edge length, metres
+    resolution: 0.03125
+    # largest stamp spread between the input streams' sets, seconds
+    max_interval_s: 0.01
+    # P_D, probability that an occupied voxel's pixel is foreground, in (0, 1)
+    fusion.p_detection: 0.9
+    # P_FA, probability that an empty voxel's pixel is foreground, in (0, 1), below `p_detection`
+    fusion.p_false_alarm: 0.1
+    # probability at or above which a voxel counts as occupied (recorded in the grid)
+    fusion.threshold: 0.99
+    # what a camera contributes to a voxel outside its image or behind it: `"ignore"` (nothing,
+    # DESIGN §4.1) or `"empty"` (a background observation, which carves everything outside the
+    # camera's field of view)
+    fusion.outside_view: ignore
+    # voxels seen by fewer cameras of the rig get probability 0: a single view does not localise
+    # anything in depth
+    fusion.min_views: 2
+    # voxels fused per chunk; sized so the chunk's buffers stay in L2 cache
+    fusion.chunk_voxels: 32768
+
+decomposition:
+  ros__parameters:
+    # neighbourhood of the BFS searches (connected components, ellipsoid expansion) and of the
+    # joint contacts: 6, 18 or 26
+    decomposition.connectivity: 26
+    # minimum number of occupied voxels an ellipsoid must enclose to be accepted as a part (step
+    # d)
+    decomposition.min_voxels: 15
+    # largest accepted fraction of the grid cells inside an ellipsoid that are not occupied by any
+    # object; an expansion step that exceeds it ends the expansion and the last valid ellipsoid is
+    # kept (step c)
+    decomposition.max_empty_ratio: 0.3
+    # expansion steps without growth after which the expansion stops (step c)
+    decomposition.patience: 3
+    # semi-axis length of the covariance fit (step c.1) is `sigma_scale * sqrt(eigenvalue)`, in
+    # voxels
+    decomposition.sigma_scale: 2.23606797749979
+    # minimal semi-axis length, voxels (step c.2 threshold and lower bound of every final semi-
+    # axis)
+    decomposition.min_semi_axis: 0.5
+    # added to each half extent of eq
+    decomposition.extent_padding: 0.5
+    # which of several equally frequent coordinates is the per-axis mode of a component (step b):
+    # `"lowest"`, `"middle"` (the median of the tied values, rounding down) or `"highest"`
+    decomposition.mode_tie_break: middle
+    # centre of the adjusted ellipsoid of eq
+    decomposition.center: extent
+
+loose_limbed_model:
+  ros__parameters:
+    # an ellipsoid array waits this long (stamp time) for its joint array
+    pair_timeout_s: 1.0
+    # std of an observed ellipsoid centre, metres (0.005)
+    model.position_std: 0.005
+    # std of an observed ellipsoid orientation, radians (0.03)
+    model.rotation_std: 0.03
+    # white-noise acceleration density of the constant-velocity model, m/s^1.5 (2.0)
+    model.acceleration_noise: 2.0
+    # random-walk density of the orientation, rad/s^0.5 (1.0)
+    model.rotation_noise: 1.0
+    # std of a new part's velocity, m/s (0.5)
+    model.initial_velocity_std: 0.5
+    # position difference costing 1 in the association, metres, added in quadrature to the
+    # predicted position std (0.05)
+    model.association_position_scale: 0.05
+    # difference of log semi-axes (sorted) costing 1 (0.3)
+    model.association_shape_scale: 0.3
+    # largest association cost of an accepted match (25.0)
+    model.gate_cost: 25.0
+    # relative length difference under which two axes may come in either order (0.1)
+    model.axis_swap_tolerance: 0.1
+    # frames a part may go unobserved before it is removed (5)
+    model.max_missing: 5
+    # smallest weight of a new observation in the running mean of the semi-axes (0.1; the first
+    # 1/0.1 observations are averaged equally)
+    model.shape_smoothing: 0.1
+    # std of the joint-coincidence potential, metres (0.01)
+    model.joint_std: 0.01
+    # std added in quadrature to the learned relative-rotation covariance, radians (0.05)
+    model.relative_rotation_floor: 0.05
+    # smallest weight of a new frame in the relative-pose statistics (0.05)
+    model.relative_smoothing: 0.05
+    # per-frame decay of the joint-centre least-squares sums (0.98)
+    model.joint_forgetting: 0.98
+    # weight of the observed joint positions against the fixed-point residuals in the joint-centre
+    # least squares (0.01); it only decides the directions the motion leaves undetermined
+    model.joint_prior_weight: 0.01
+    # joint residual (distance between the joint point seen from the two parts) under which a
+    # frame supports a connection, metres (0.03)
+    model.residual_threshold: 0.03
+    # P(residual below threshold | connection real) (0.8)
+    model.hit_rate: 0.8
+    # P(residual below threshold | connection not real) (0.5)
+    model.false_hit_rate: 0.5
+    # probability of a new connection (0.5)
+    model.initial_probability: 0.5
+    # probabilities are kept in [clip, 1 - clip] so evidence can always change them (0.02)
+    model.probability_clip: 0.02
+    # a connection whose probability falls below this is dropped (0.05)
+    model.drop_probability: 0.05
+    # frames of constant relative pose (and contact) before two parts merge (15)
+    model.merge_window: 15
+    # largest deviation of the relative translation from its window mean for a merge, metres
+    # (0.01)
+    model.merge_translation_tolerance: 0.01
+    # largest deviation of the relative rotation from its window mean for a merge, radians (0.05)
+    model.merge_rotation_tolerance: 0.05
+    # an unmatched ellipsoid belongs to a part's region when its centre lies within this multiple
+    # of the part's ellipsoid (1.0)
+    model.compose_region_scale: 1.0
+    # relative translation change of two sub-volumes that counts as relative motion (criterion D),
+    # metres (0.02)
+    model.split_translation_tolerance: 0.02
+    # relative rotation change of two sub-volumes that counts as relative motion (criteria C/D),
+    # radians (0.15)
+    model.split_rotation_tolerance: 0.15
+    # consecutive frames of relative motion before a split (3)
+    model.split_frames: 3
+    # refine the poses by belief propagation (True)
+    model.enable_bp: true
+    # message-passing sweeps per frame (3)
+    model.bp_iterations: 3
+    # connections below this probability are left out of BP (0.5)
+    model.bp_min_probability: 0.5
+    # connections observed fewer frames are left out of BP (5)
+    model.bp_min_observations: 5

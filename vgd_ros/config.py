@@ -1,0 +1,259 @@
+"""Configuration shared by the nodes and the offline runner.
+
+One YAML file in the standard ROS 2 form (``node_name: ros__parameters: {...}``) configures
+everything: ``--ros-args --params-file config/vgd.yaml`` for the nodes, ``vgd run --config`` for
+the offline runner. Each node's parameters are the fields of its settings dataclass, nested
+dataclasses flattened with dots (``background.method``); their descriptions are the
+``Attributes:`` sections of the dataclass docstrings, so code, parameters and documentation
+cannot drift apart.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import inspect
+import re
+import typing
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TypeVar
+
+import yaml
+
+from vgd_ros.core.decomposition import DecompositionParams
+from vgd_ros.core.ingest import IngestParams
+from vgd_ros.core.loose_limbed import LooseLimbedParams
+from vgd_ros.core.occupancy import FusionParams, grid_from_bounds
+from vgd_ros.core.types import GridGeometry
+from vgd_ros.errors import ConfigError
+
+__all__ = [
+    "DEFAULT_CONFIG",
+    "NODE_SETTINGS",
+    "DecompositionSettings",
+    "FusionSettings",
+    "IngestSettings",
+    "ModelSettings",
+    "PipelineConfig",
+    "build_settings",
+    "flatten_fields",
+    "load_config",
+]
+
+DEFAULT_CONFIG = Path(__file__).resolve().parents[1] / "config" / "vgd.yaml"
+
+T = TypeVar("T")
+
+
+@dataclass(frozen=True)
+class IngestSettings:
+    """Settings of the ``camera_ingest`` node.
+
+    Attributes:
+        frame_id: world frame expected in the rig calibration.
+        ingest: cameras served, synchronization and background model.
+    """
+
+    frame_id: str = "world"
+    ingest: IngestParams = field(default_factory=IngestParams)
+
+
+@dataclass(frozen=True)
+class FusionSettings:
+    """Settings of the ``occupancy_fusion`` node.
+
+    Attributes:
+        inputs: silhouette topics to fuse; with several (one camera_ingest per camera host) their
+            sets are synchronized by stamp first.
+        grid_min: lower corner of the capture volume in the world frame, metres (x, y, z).
+        grid_max: upper corner of the capture volume in the world frame, metres (x, y, z).
+        resolution: voxel edge length, metres.
+        max_interval_s: largest stamp spread between the input streams' sets, seconds.
+        fusion: the Franco-Boyer fusion.
+    """
+
+    inputs: tuple[str, ...] = ("silhouettes",)
+    grid_min: tuple[float, float, float] = (-1.0, -1.0, 0.0)
+    grid_max: tuple[float, float, float] = (1.0, 1.0, 2.0)
+    resolution: float = 0.03125
+    max_interval_s: float = 0.01
+    fusion: FusionParams = field(default_factory=FusionParams)
+
+    def geometry(self) -> GridGeometry:
+        return grid_from_bounds(self.grid_min, self.grid_max, self.resolution)
+
+
+@dataclass(frozen=True)
+class DecompositionSettings:
+    """Settings of the ``decomposition`` node.
+
+    Attributes:
+        decomposition: the Volume Geometric Decomposition.
+    """
+
+    decomposition: DecompositionParams = field(default_factory=DecompositionParams)
+
+
+@dataclass(frozen=True)
+class ModelSettings:
+    """Settings of the ``loose_limbed_model`` node.
+
+    Attributes:
+        pair_timeout_s: an ellipsoid array waits this long (stamp time) for its joint array.
+        model: the Loose-Limbed model over time.
+    """
+
+    pair_timeout_s: float = 1.0
+    model: LooseLimbedParams = field(default_factory=LooseLimbedParams)
+
+
+#: Node name → its settings class.
+NODE_SETTINGS: dict[str, type] = {
+    "camera_ingest": IngestSettings,
+    "occupancy_fusion": FusionSettings,
+    "decomposition": DecompositionSettings,
+    "loose_limbed_model": ModelSettings,
+}
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    """The settings of every node, as one config file gives them."""
+
+    ingest: IngestSettings
+    fusion: FusionSettings
+    decomposition: DecompositionSettings
+    model: ModelSettings
+    source: str
+
+
+def _attribute_docs(cls: type) -> dict[str, str]:
+    """``name: text`` entries of the ``Attributes:`` section of a Google-style docstring."""
+    doc = inspect.getdoc(cls) or ""
+    match = re.search(r"^Attributes:\n((?:[ \t]+.*\n?|\n)*)", doc, re.MULTILINE)
+    if not match:
+        return {}
+    docs: dict[str, str] = {}
+    names: list[str] = []
+    for line in match.group(1).splitlines():
+        entry = re.match(r"^ {4}([\w, ]+?):\s*(.*)$", line)
+        if entry:
+            names = [n.strip() for n in entry.group(1).split(",")]
+            for n in names:
+                docs[n] = entry.group(2)
+        elif line.strip() and names:
+            for n in names:
+                docs[n] += " " + line.strip()
+    return docs
+
+
+def flatten_fields(cls: type, prefix: str = "") -> list[tuple[str, Any, str]]:
+    """``(parameter name, default, description)`` of every leaf field of a settings dataclass.
+
+    Fields whose default is ``None`` have no ROS parameter type and are left out.
+    """
+    docs = _attribute_docs(cls)
+    hints = typing.get_type_hints(cls)
+    out: list[tuple[str, Any, str]] = []
+    for f in dataclasses.fields(cls):
+        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+        if dataclasses.is_dataclass(hints.get(f.name)):
+            out += flatten_fields(hints[f.name], f"{prefix}{f.name}.")
+        elif default is not None:
+            out.append((f"{prefix}{f.name}", default, docs.get(f.name, "")))
+    return out
+
+
+def build_settings(cls: type[T], values: Mapping[str, Any], *, node: str = "") -> T:
+    """An instance of ``cls`` from flat parameter values (missing ones keep their default).
+
+    Raises:
+        ConfigError: an unknown parameter, or a value the dataclass rejects — naming the node,
+            the parameter and the value.
+    """
+    known = {name for name, _, _ in flatten_fields(cls)}
+    unknown = sorted(set(values) - known)
+    if unknown:
+        raise ConfigError(f"{node}: unknown parameter {unknown[0]!r} (known: {sorted(known)})")
+    try:
+        return _build(cls, values, "")
+    except (TypeError, ValueError) as err:
+        raise ConfigError(f"{node}: {err}") from None
+
+
+def _build(cls: type[T], values: Mapping[str, Any], prefix: str) -> T:
+    hints = typing.get_type_hints(cls)
+    kwargs: dict[str, Any] = {}
+    for f in dataclasses.fields(cls):
+        name = prefix + f.name
+        if dataclasses.is_dataclass(hints.get(f.name)):
+            kwargs[f.name] = _build(hints[f.name], values, name + ".")
+        elif name in values:
+            default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+            kwargs[f.name] = _coerce(name, values[name], default)
+    return cls(**kwargs)
+
+
+def _coerce(name: str, value: Any, default: Any) -> Any:
+    """The YAML / ROS value in the type of the default (lists → tuples, ints → floats)."""
+    if isinstance(default, tuple):
+        if not isinstance(value, (list, tuple)):
+            raise ValueError(f"{name} must be a list, got {value!r}")
+        return tuple(value)
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise ValueError(f"{name} must be true or false, got {value!r}")
+        return value
+    if isinstance(default, float) and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    if default is not None and not isinstance(value, type(default)):
+        raise ValueError(f"{name} must be a {type(default).__name__}, got {value!r}")
+    return value
+
+
+def load_config(path: str | Path | None = None) -> PipelineConfig:
+    """Every node's settings from a ``node: ros__parameters:`` YAML file (default: bundled).
+
+    Raises:
+        ConfigError: an unreadable file, a section not in that form, or a bad parameter.
+    """
+    path = Path(path) if path is not None else DEFAULT_CONFIG
+    try:
+        document = yaml.safe_load(path.read_text()) or {}
+    except (OSError, yaml.YAMLError) as err:
+        raise ConfigError(f"config {str(path)!r} cannot be read: {err}") from None
+    if not isinstance(document, dict):
+        raise ConfigError(f"config {str(path)!r}: expected a mapping of node names")
+    sections: dict[str, Mapping[str, Any]] = {}
+    for node, body in document.items():
+        node_name = str(node).lstrip("/")
+        if node_name not in NODE_SETTINGS:
+            raise ConfigError(
+                f"config {str(path)!r}: unknown node {node!r} (known: {sorted(NODE_SETTINGS)})"
+            )
+        if not isinstance(body, dict) or not isinstance(body.get("ros__parameters"), dict):
+            raise ConfigError(f"config {str(path)!r}: {node!r} needs a 'ros__parameters' mapping")
+        sections[node_name] = _flatten_yaml(body["ros__parameters"])
+    settings = {
+        node: build_settings(cls, sections.get(node, {}), node=node)
+        for node, cls in NODE_SETTINGS.items()
+    }
+    return PipelineConfig(
+        ingest=settings["camera_ingest"],
+        fusion=settings["occupancy_fusion"],
+        decomposition=settings["decomposition"],
+        model=settings["loose_limbed_model"],
+        source=str(path),
+    )
+
+
+def _flatten_yaml(mapping: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Nested YAML mappings → dotted names, as ROS 2 reads a params file."""
+    flat: dict[str, Any] = {}
+    for key, value in mapping.items():
+        if isinstance(value, dict):
+            flat.update(_flatten_yaml(value, f"{prefix}{key}."))
+        else:
+            flat[f"{prefix}{key}"] = value
+    return flat

@@ -1,0 +1,147 @@
+"""Camera ingest: per-camera foreground probabilities, synchronized into multi-view sets.
+
+This is the stage behind the ``camera_ingest`` node and the first step of ``vgd run``: raw images
+of each camera go in one at a time, :class:`~vgd_ros.core.types.Silhouettes` come out whenever the
+synchronizer completes a set.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from vgd_ros.core.background import BackgroundModel, BackgroundParams, silhouette_to_probability
+from vgd_ros.core.sync import MultiViewSynchronizer, SyncStats
+from vgd_ros.core.types import Rig, Silhouettes
+
+__all__ = ["IMAGE_KIND_FRAMES", "IMAGE_KIND_SILHOUETTES", "IngestParams", "IngestStage"]
+
+#: Values of ``RigCalibration.image_kind``.
+IMAGE_KIND_FRAMES = 0
+IMAGE_KIND_SILHOUETTES = 1
+
+
+@dataclass(frozen=True)
+class IngestParams:
+    """Parameters of :class:`IngestStage`.
+
+    Attributes:
+        cameras: names of the cameras this stage serves; empty = every camera of the rig. Several
+            stages (nodes) may each serve a subset; the fusion synchronizes their outputs.
+        queue_size: messages kept per camera while waiting for a set (synchronizer queue).
+        max_interval_s: largest stamp spread accepted within a set, seconds; 0 = no limit.
+        silent_timeout_s: a camera whose stamps lag the newest stamp by more than this many
+            seconds is left out of the sets until it speaks again; 0 = always wait for all.
+        min_cameras: fewest cameras a set may have in that mode.
+        background: the per-camera background model.
+    """
+
+    cameras: tuple[str, ...] = ()
+    queue_size: int = 10
+    max_interval_s: float = 0.0
+    silent_timeout_s: float = 1.0
+    min_cameras: int = 2
+    background: BackgroundParams = field(default_factory=BackgroundParams)
+
+    def __post_init__(self) -> None:
+        if self.queue_size < 1:
+            raise ValueError(f"queue_size must be >= 1, got {self.queue_size!r}")
+        for name in ("max_interval_s", "silent_timeout_s"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
+        if self.min_cameras < 1:
+            raise ValueError(f"min_cameras must be >= 1, got {self.min_cameras!r}")
+
+
+class IngestStage:
+    """Background models of a rig's cameras and the synchronizer of their foreground images.
+
+    Args:
+        rig: the calibrated rig.
+        params: stage parameters.
+        image_kind: ``IMAGE_KIND_FRAMES`` (segment against a learned background) or
+            ``IMAGE_KIND_SILHOUETTES`` (images already are masks / probabilities × 255).
+        background_until_ns: frames stamped before this instant show only the background and
+            are learned; 0 = learn the first ``background.learn_frames`` frames of each camera.
+
+    Raises:
+        ValueError: a camera of ``params.cameras`` that the rig lacks.
+    """
+
+    def __init__(
+        self,
+        rig: Rig,
+        params: IngestParams,
+        *,
+        image_kind: int = IMAGE_KIND_FRAMES,
+        background_until_ns: int = 0,
+    ) -> None:
+        names = params.cameras or rig.names
+        missing = [n for n in names if n not in rig.names]
+        if missing:
+            raise ValueError(f"cameras {missing!r} are not in the rig calibration {rig.names!r}")
+        self.rig = rig
+        self.params = params
+        self.names: tuple[str, ...] = tuple(names)
+        self.image_kind = image_kind
+        self.background_until_ns = background_until_ns
+        self._sizes = {c.name: (c.height, c.width) for c in rig.cameras}
+        self._models = {name: BackgroundModel(params.background) for name in self.names}
+        self._sync = MultiViewSynchronizer(
+            self.names,
+            queue_size=params.queue_size,
+            max_interval_ns=round(params.max_interval_s * 1e9) or None,
+            silent_timeout_ns=round(params.silent_timeout_s * 1e9) or None,
+            min_streams=min(params.min_cameras, len(self.names)),
+        )
+
+    @property
+    def sync_stats(self) -> SyncStats:
+        return self._sync.stats
+
+    def add_image(self, camera: str, stamp_ns: int, pixels: np.ndarray) -> list[Silhouettes]:
+        """Offer one camera image; return the silhouette sets it completes (oldest first).
+
+        Args:
+            camera: camera name (must be served by this stage).
+            stamp_ns: capture stamp, nanoseconds.
+            pixels: (H, W, 3) uint8 colour or (H, W) uint8 grey / mask image of the calibrated
+                size.
+
+        Raises:
+            ValueError: an unknown camera or an image of the wrong size.
+        """
+        if camera not in self._models:
+            raise ValueError(f"camera {camera!r} is not served here (serving {self.names!r})")
+        if pixels.shape[:2] != self._sizes[camera]:
+            h, w = self._sizes[camera]
+            raise ValueError(
+                f"camera {camera!r}: image is {pixels.shape[1]}x{pixels.shape[0]}, "
+                f"its calibration says {w}x{h}"
+            )
+        if self.image_kind == IMAGE_KIND_SILHOUETTES:
+            probability = silhouette_to_probability(pixels)
+        else:
+            model = self._models[camera]
+            if stamp_ns < self.background_until_ns:
+                model.learn(pixels)
+                return []
+            if self.background_until_ns > 0 and model.n_learned > 0:
+                probability = model.foreground_probability(pixels)
+            else:
+                probability = model.update(pixels)
+                if probability is None:
+                    return []
+        return [
+            Silhouettes(
+                stamp_ns=s.stamp_ns,
+                names=s.streams,
+                probabilities=tuple(m.payload for m in s.messages),
+            )
+            for s in self._sync.add(camera, stamp_ns, probability)
+        ]
+
+    def reset(self) -> None:
+        """Forget queued images (after time jumped backwards); the background stays learned."""
+        self._sync.reset()
