@@ -216,6 +216,8 @@ class OccupancyFusion:
             buf[hw + 1] = _FORCED_EMPTY
             self._buffers[cam.name] = buf
         self._chunk = np.empty(p.chunk_voxels, dtype=np.float32)
+        # Scratch for the log-ratio denominator, reused so no frame pays for fresh pages.
+        self._scratch = np.empty(max(c.width * c.height for c in rig.cameras), dtype=np.float32)
 
     @property
     def rig(self) -> Rig:
@@ -259,7 +261,9 @@ class OccupancyFusion:
             )
         # In place: numerator (1-P_D) + (2P_D-1) f over denominator, then the log.
         p = self._params
-        den = (2 * p.p_false_alarm - 1) * f + np.float32(1 - p.p_false_alarm)
+        den = self._scratch[: f.size].reshape(f.shape)
+        np.multiply(f, np.float32(2 * p.p_false_alarm - 1), out=den)
+        den += np.float32(1 - p.p_false_alarm)
         f *= np.float32(2 * p.p_detection - 1)
         f += np.float32(1 - p.p_detection)
         f /= den

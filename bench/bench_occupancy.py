@@ -1,0 +1,145 @@
+"""Benchmark of occupancy fusion and foreground extraction, single-threaded.
+
+Run: ``python bench/bench_occupancy.py``. Prints, per grid size and camera count, the fusion time
+per frame next to the memory-bandwidth bound measured in the same run, then the foreground
+extraction time per 640x480 image for each background method, then the threshold table behind
+``FusionParams.threshold`` (volume IoU of the occupied voxels with a sphere seen by 8 cameras).
+
+The bound is the bytes a frame must touch — the int32 look-up tables (4 B per voxel and camera),
+the float32 output (4 B per voxel), the float32 probability images read and their log-ratio
+images written and read back (3 x 4 B per pixel and camera) — divided by the copy bandwidth of
+``np.copyto`` on a 256 MiB array, counted as bytes read + bytes written.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[_var] = "1"
+
+import time  # noqa: E402
+from collections.abc import Callable  # noqa: E402
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+
+from vgd_ros.core.background import BackgroundModel, BackgroundParams  # noqa: E402
+from vgd_ros.core.occupancy import FusionParams, OccupancyFusion, grid_from_bounds  # noqa: E402
+from vgd_ros.core.types import CameraModel, Rig, Silhouettes  # noqa: E402
+
+W, H = 640, 480
+
+
+def best_of(fn: Callable[[], object], repeat: int = 5) -> float:
+    """Fastest of ``repeat`` runs after one warm-up, seconds."""
+    fn()
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+def copy_bandwidth(nbytes: int) -> float:
+    """np.copyto speed on float32 arrays of ``nbytes``, bytes read + written per second."""
+    src = np.ones(nbytes // 4, dtype=np.float32)
+    dst = np.empty_like(src)
+    return 2 * src.nbytes / best_of(lambda: np.copyto(dst, src))
+
+
+def ring(n: int, radius: float = 3.0) -> Rig:
+    """n cameras on a circle around the origin, 1 m up, aiming at it (world z up)."""
+    K = np.array([[500.0, 0.0, W / 2 - 0.5], [0.0, 500.0, H / 2 - 0.5], [0.0, 0.0, 1.0]])
+    cams = []
+    for i in range(n):
+        a = 2 * np.pi * i / n
+        c = np.array([radius * np.cos(a), radius * np.sin(a), 1.0])
+        z = -c / np.linalg.norm(c)
+        x = np.cross(z, [0.0, 0.0, 1.0])
+        x /= np.linalg.norm(x)
+        R = np.stack([x, np.cross(z, x), z])
+        cams.append(CameraModel(f"cam{i}", W, H, K, np.zeros(0), "", R, -R @ c))
+    return Rig("world", tuple(cams))
+
+
+def sphere_silhouette(cam: CameraModel, r: float) -> np.ndarray:
+    """1 where the pixel's ray hits the sphere of radius r at the origin (no distortion)."""
+    u, v = np.meshgrid(np.arange(cam.width, dtype=float), np.arange(cam.height, dtype=float))
+    pix = np.stack([u.ravel(), v.ravel(), np.ones(u.size)], axis=1)
+    rays = pix @ np.linalg.inv(cam.K).T @ cam.R
+    rays /= np.linalg.norm(rays, axis=1, keepdims=True)
+    along = rays @ -cam.center
+    hit = (cam.center @ cam.center - along**2 < r * r) & (along > 0)
+    return hit.reshape(cam.height, cam.width).astype(np.float32)
+
+
+def bench_fusion(bandwidth: float) -> None:
+    print(f"copy bandwidth (np.copyto, 256 MiB, read + write): {bandwidth / 1e9:.1f} GB/s")
+    print(f"{'grid':>6} {'cams':>5} {'ms/frame':>9} {'bound ms':>9} {'ratio':>6} {'MB':>7}")
+    rng = np.random.default_rng(0)
+    for n in (64, 128):
+        geometry = grid_from_bounds([-1.0] * 3, [1.0] * 3, 2.0 / n)
+        for n_cams in (8, 16):
+            rig = ring(n_cams)
+            fusion = OccupancyFusion(rig, geometry)
+            # Smooth images, so the gathers see the locality of real silhouettes.
+            images = tuple(
+                cv2.GaussianBlur(rng.random((H, W), dtype=np.float32), (0, 0), 8)
+                for _ in range(n_cams)
+            )
+            sil = Silhouettes(0, rig.names, images)
+            seconds = best_of(lambda f=fusion, s=sil: f.update(s))
+            voxels = n**3
+            nbytes = 4 * voxels * n_cams + 4 * voxels + 3 * 4 * H * W * n_cams
+            bound = nbytes / bandwidth
+            print(
+                f"{n:>5}^3 {n_cams:>5} {seconds * 1e3:>9.2f} {bound * 1e3:>9.2f} "
+                f"{seconds / bound:>6.1f} {nbytes / 1e6:>7.1f}"
+            )
+
+
+def bench_background() -> None:
+    rng = np.random.default_rng(1)
+    base = cv2.GaussianBlur(rng.random((H, W, 3), dtype=np.float32), (0, 0), 4) * 255
+    frames = [
+        np.clip(base + rng.normal(0, 3, base.shape), 0, 255).astype(np.uint8) for _ in range(21)
+    ]
+    print(f"{'method':>9} {'ms/image (640x480 bgr8)':>24}")
+    for method in ("gaussian", "mog2", "knn"):
+        model = BackgroundModel(BackgroundParams(method=method))
+        for f in frames[:20]:
+            model.learn(f)
+        seconds = best_of(lambda m=model: m.foreground_probability(frames[20]), repeat=10)
+        print(f"{method:>9} {seconds * 1e3:>24.2f}")
+
+
+def threshold_table() -> None:
+    rig = ring(8)
+    geometry = grid_from_bounds([-0.5] * 3, [0.5] * 3, 0.02)
+    radius = 0.3
+    sil = Silhouettes(0, rig.names, tuple(sphere_silhouette(c, radius) for c in rig.cameras))
+    ball = (np.linalg.norm(geometry.all_centers(), axis=1) <= radius).reshape(
+        geometry.shape, order="F"
+    )
+    p = OccupancyFusion(rig, geometry).update(sil).probability
+    print("threshold  IoU with the sphere (8 cameras, 50^3, P_D 0.9, P_FA 0.1)")
+    for t in (0.5, 0.8, 0.9, 0.99, 0.9999):
+        occ = p >= t
+        print(f"{t:>9} {np.sum(occ & ball) / np.sum(occ | ball):>6.3f}")
+    p_hull = OccupancyFusion(rig, geometry, FusionParams(p_detection=0.99, p_false_alarm=0.5))
+    hull = p_hull.update(sil).probability >= 0.99
+    iou = np.sum(hull & ball) / np.sum(hull | ball)
+    print(f"visual hull (all 8 views foreground): IoU {iou:.3f}")
+
+
+def main() -> None:
+    cv2.setNumThreads(1)
+    bench_fusion(copy_bandwidth(256 << 20))
+    bench_background()
+    threshold_table()
+
+
+if __name__ == "__main__":
+    main()
