@@ -1,0 +1,115 @@
+"""Sequence metrics on small hand-computed cases."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from vgd_ros.core.sequence_metrics import (
+    adjusted_rand_index,
+    edge_precision_recall,
+    identity_switches,
+    joint_centre_errors,
+    majority_mapping,
+    part_labels,
+    tree_edit_distance,
+)
+
+
+def test_identity_switches_count_changes_of_the_matched_part() -> None:
+    # True part 0: model 5, 5, (absent), 7, 7 → one switch; true part 1: 6, 6, 6, 5, 6 → two.
+    true_ids = [[0, 1], [1, 0], [1], [0, 1], [1, 0, -1]]
+    model_ids = [[5, 6], [6, 5], [6], [7, 5], [6, 7, 9]]
+    assert identity_switches(true_ids, model_ids) == {0: 1, 1: 2}
+
+
+def test_identity_switches_use_the_weighted_majority() -> None:
+    # Frame 0: true 0 is split over model 1 (weight 3) and 2 (weight 1) → 1;
+    # frame 1: weights reversed → 2: one switch.
+    true_ids = [[0, 0], [0, 0]]
+    model_ids = [[1, 2], [1, 2]]
+    weights = [[3, 1], [1, 3]]
+    assert identity_switches(true_ids, model_ids, weights=weights) == {0: 1}
+    assert identity_switches(true_ids, model_ids) == {0: 0}  # tie → smallest id both frames
+
+
+def test_identity_switches_reject_mismatched_lengths() -> None:
+    with pytest.raises(ValueError, match="model_ids"):
+        identity_switches([[0]], [])
+
+
+def test_part_labels_map_ellipsoids_to_parts_and_share_merged_labels() -> None:
+    labels = np.array([[-1, 0, 1], [2, 2, -1]])
+    out = part_labels(labels, (4, 4, 9))
+    np.testing.assert_array_equal(out, [[-1, 4, 4], [9, 9, -1]])
+    with pytest.raises(ValueError, match="ellipsoid_labels"):
+        part_labels(np.array([3]), (4, 4, 9))
+
+
+def test_adjusted_rand_index_known_values() -> None:
+    truth = np.array([0, 0, 1, 1])
+    assert adjusted_rand_index(truth, np.array([5, 5, 7, 7])) == pytest.approx(1.0)
+    # Contingency [[1, 1], [1, 1]]: index 0, expected (2·2)/6 = 2/3, max 2 → ARI = -0.5.
+    assert adjusted_rand_index(truth, np.array([0, 1, 0, 1])) == pytest.approx(-0.5)
+    # Truth [0,0,0,1,1,1], pred [0,0,1,1,2,2]: index 2, rows 6, cols 3, expected 18/15,
+    # max 4.5 → (2 - 1.2) / (4.5 - 1.2) = 0.2424...
+    assert adjusted_rand_index([0, 0, 0, 1, 1, 1], [0, 0, 1, 1, 2, 2]) == pytest.approx(0.8 / 3.3)
+    # Ignored true voxels are left out.
+    assert adjusted_rand_index([0, 0, -1, 1, 1], [3, 3, 3, 4, 4]) == pytest.approx(1.0)
+
+
+def test_merged_parts_change_the_ari_through_the_association() -> None:
+    truth = np.array([0, 0, 1, 1, 1, 1])
+    per_frame = np.array([0, 0, 1, 1, 2, 2])  # the decomposition over-segments true part 1
+    refined = part_labels(per_frame, (10, 11, 11))  # the model merged ellipsoids 1 and 2
+    assert adjusted_rand_index(truth, refined) == pytest.approx(1.0)
+    assert adjusted_rand_index(truth, per_frame) < 1.0
+
+
+def test_joint_centre_errors_match_hungarian() -> None:
+    model = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [5.0, 5.0, 5.0]])
+    truth = np.array([[1.03, 0.0, 0.0], [0.0, 0.04, 0.0]])
+    result = joint_centre_errors(model, truth, voxel_size=0.02, max_distance=0.5)
+    assert result.pairs == ((0, 1), (1, 0))
+    np.testing.assert_allclose(result.errors_m, [0.04, 0.03])
+    np.testing.assert_allclose(result.errors_voxels, [2.0, 1.5])
+    assert result.mean_m == pytest.approx(0.035)
+    assert (result.unmatched_model, result.unmatched_true) == (1, 0)
+    with pytest.raises(ValueError, match="voxel_size"):
+        joint_centre_errors(model, truth, voxel_size=0.0)
+
+
+def test_majority_mapping() -> None:
+    pred = np.array([7, 7, 7, 8, 8, -1, 9])
+    truth = np.array([0, 0, 1, 1, 2, 1, -1])
+    # 7: {0: 2, 1: 1} → 0; 8: {1: 1, 2: 1} tie → 1; 9 only on ignored truth → absent.
+    assert majority_mapping(pred, truth) == {7: 0, 8: 1}
+
+
+def test_edge_precision_recall() -> None:
+    mapping = {10: 0, 11: 1, 12: 2, 13: 2}
+    true_edges = [(0, 1), (1, 2), (2, 3)]
+    # (10,11)→(0,1) TP; (12,11)→(1,2) TP; (13,11)→(1,2) duplicate; (12,13) self → FP;
+    # (10,99) unmapped → FP. Keys: {(0,1),(1,2)} + 2 invalid = 4 → precision 2/4, recall 2/3.
+    scores = edge_precision_recall([(10, 11), (12, 11), (13, 11), (12, 13), (10, 99)],
+                                   true_edges, mapping)
+    assert (scores.true_positives, scores.false_positives, scores.false_negatives) == (2, 2, 1)
+    assert scores.precision == pytest.approx(0.5)
+    assert scores.recall == pytest.approx(2 / 3)
+    empty = edge_precision_recall([], [], {})
+    assert (empty.precision, empty.recall) == (1.0, 1.0)
+
+
+def test_tree_edit_distance_proxy() -> None:
+    true_nodes, true_edges = [0, 1, 2, 3], [(0, 1), (1, 2), (2, 3)]
+    # Perfect model: a bijection carrying the edges → 0.
+    ident = {10: 0, 11: 1, 12: 2, 13: 3}
+    edges = [(10, 11), (11, 12), (12, 13)]
+    assert tree_edit_distance(ident, edges, true_nodes, true_edges, ident) == 0
+    # Over-segmented true part 2 (12 and 14 → 2): 1 deletion; unmapped 15: 1 deletion; true
+    # part 3 missed: 1 insertion; mapped edges {(0,1),(1,2)} vs true → missing (2,3): 1;
+    # extra edge (0,2) from (10,14): 1. Total 5.
+    mapping = {10: 0, 11: 1, 12: 2, 14: 2}
+    model_nodes = [10, 11, 12, 14, 15]
+    model_edges = [(10, 11), (11, 12), (12, 14), (10, 14), (14, 15)]
+    assert tree_edit_distance(model_nodes, model_edges, true_nodes, true_edges, mapping) == 5

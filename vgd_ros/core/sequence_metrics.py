@@ -1,0 +1,393 @@
+"""Quality of a part model over a sequence, against ground truth (DESIGN §6, "over time").
+
+The functions take plain arrays and ids, so they work with any tracker, not only
+:class:`vgd_ros.core.loose_limbed.LooseLimbedModel`:
+
+* :func:`identity_switches` — how often the model part matched to each true part changes;
+* :func:`part_labels` — voxel labels of a frame's decomposition mapped through the association
+  to part ids (parts merged together share a label), so :func:`adjusted_rand_index` can score
+  the refined model and the per-frame decomposition on the same voxels;
+* :func:`joint_centre_errors` — model joint centres vs true joints, matched one-to-one;
+* :func:`majority_mapping`, :func:`edge_precision_recall`, :func:`tree_edit_distance` — the model
+  graph against the true kinematic tree.
+
+References:
+    Hubert, L., Arabie, P. (1985). Comparing partitions. Journal of Classification 2, 193–218
+    (adjusted Rand index).
+    Simas, G. M., de Bem, R. A., Botelho, S. S. C. (2013). 3D Representation Models Construction
+    through a Volume Geometric Decomposition Method. VISAPP 2013, §7 (a quantitative metric of
+    the representation model is left as future work).
+    Kakadiaris, I. A., Metaxas, D. (1998). Three-dimensional human body model acquisition from
+    multiple views. IJCV 30(3) (parts and joints recovered from relative motion).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike
+from scipy.optimize import linear_sum_assignment
+
+__all__ = [
+    "EdgeScores",
+    "JointErrors",
+    "adjusted_rand_index",
+    "edge_precision_recall",
+    "identity_switches",
+    "joint_centre_errors",
+    "majority_mapping",
+    "part_labels",
+    "tree_edit_distance",
+]
+
+
+def _majority(keys: np.ndarray, values: np.ndarray, weights: np.ndarray) -> dict[int, int]:
+    """For each key, the value of largest total weight (ties → smallest value)."""
+    out: dict[int, int] = {}
+    if keys.size == 0:
+        return out
+    pairs, inverse = np.unique(np.stack([keys, values], axis=1), axis=0, return_inverse=True)
+    totals = np.bincount(inverse.ravel(), weights=weights, minlength=len(pairs))
+    # Pairs come sorted by (key, value); a strict > keeps the smallest value on ties.
+    best: dict[int, float] = {}
+    for (key, value), total in zip(pairs.tolist(), totals.tolist()):
+        if key not in best or total > best[key]:
+            best[key] = total
+            out[key] = value
+    return out
+
+
+def identity_switches(
+    true_ids: Sequence[ArrayLike],
+    model_ids: Sequence[ArrayLike],
+    *,
+    weights: Sequence[ArrayLike] | None = None,
+    ignore_label: int = -1,
+) -> dict[int, int]:
+    """Identity switches of each true part over a sequence.
+
+    In each frame a true part is matched to the model part holding most of its ellipsoids
+    (weighted, e.g. by voxel count; ties → the smallest model id). A switch is a change of that
+    model id between two consecutive frames in which the true part is observed; frames where it
+    is not observed are skipped.
+
+    Args:
+        true_ids: per frame, (N_t,) int true part id of each ellipsoid (e.g. the majority true
+            label of its voxels); ``ignore_label`` for none.
+        model_ids: per frame, (N_t,) int model part id of each ellipsoid (the association).
+        weights: per frame, (N_t,) non-negative weights; all ones if omitted.
+        ignore_label: true id that is not a part.
+
+    Returns:
+        ``{true part id: number of switches}`` for every true part seen at least once.
+    """
+    if len(true_ids) != len(model_ids):
+        raise ValueError(
+            f"model_ids must have one entry per frame of true_ids ({len(true_ids)}), "
+            f"got {len(model_ids)!r}"
+        )
+    if weights is not None and len(weights) != len(true_ids):
+        raise ValueError(
+            f"weights must have one entry per frame ({len(true_ids)}), got {len(weights)!r}"
+        )
+    last: dict[int, int] = {}
+    switches: dict[int, int] = {}
+    for t, (truth, model) in enumerate(zip(true_ids, model_ids)):
+        truth = np.asarray(truth, dtype=np.int64).ravel()
+        model = np.asarray(model, dtype=np.int64).ravel()
+        w = (np.ones(truth.shape) if weights is None
+             else np.asarray(weights[t], dtype=float).ravel())
+        if not truth.shape == model.shape == w.shape:
+            raise ValueError(
+                f"frame {t}: true_ids, model_ids and weights must have the same length, got "
+                f"{truth.shape!r}, {model.shape!r}, {w.shape!r}"
+            )
+        keep = truth != ignore_label
+        for part, matched in _majority(truth[keep], model[keep], w[keep]).items():
+            switches.setdefault(part, 0)
+            if part in last and last[part] != matched:
+                switches[part] += 1
+            last[part] = matched
+    return dict(sorted(switches.items()))
+
+
+def part_labels(
+    ellipsoid_labels: ArrayLike, association: Sequence[int], *, background: int = -1
+) -> np.ndarray:
+    """Map a frame's voxel labels from ellipsoid indices to model part ids.
+
+    Args:
+        ellipsoid_labels: int array of any shape: the ellipsoid index of each voxel
+            (:attr:`DecompositionResult.labels`), ``background`` for none.
+        association: part id of each ellipsoid index (:attr:`ModelState.association`).
+        background: label of voxels in no ellipsoid; kept as is.
+
+    Returns:
+        int64 array of the same shape: the part id of each voxel, ``background`` elsewhere.
+    """
+    labels = np.asarray(ellipsoid_labels, dtype=np.int64)
+    table = np.asarray(association, dtype=np.int64)
+    inside = labels != background
+    if np.any(inside) and (labels[inside].min() < 0 or labels[inside].max() >= len(table)):
+        raise ValueError(
+            f"ellipsoid_labels must be in [0, {len(table)}) or {background!r}, got range "
+            f"{(int(labels[inside].min()), int(labels[inside].max()))!r}"
+        )
+    out = np.full(labels.shape, background, dtype=np.int64)
+    out[inside] = table[labels[inside]]
+    return out
+
+
+def adjusted_rand_index(
+    labels_true: ArrayLike, labels_pred: ArrayLike, *, ignore_label: int = -1
+) -> float:
+    """Adjusted Rand index (Hubert & Arabie 1985) of two voxel labellings.
+
+    Only voxels whose true label is not ``ignore_label`` are compared; there, a predicted
+    ``ignore_label`` (voxel in no part) is one more cluster.
+
+    Args:
+        labels_true: int array, true part label per voxel.
+        labels_pred: int array of the same shape, predicted label per voxel.
+        ignore_label: true label of voxels left out.
+
+    Returns:
+        ARI in [-1, 1]; 1.0 when both labellings are identical up to renaming (also when there
+        are fewer than two voxels or a single cluster on both sides).
+    """
+    truth = np.asarray(labels_true).ravel()
+    pred = np.asarray(labels_pred).ravel()
+    if truth.shape != pred.shape:
+        raise ValueError(
+            f"labels_pred must have the shape of labels_true {np.shape(labels_true)!r}, "
+            f"got {np.shape(labels_pred)!r}"
+        )
+    keep = truth != ignore_label
+    truth, pred = truth[keep], pred[keep]
+    n = truth.size
+    if n < 2:
+        return 1.0
+    _, ti = np.unique(truth, return_inverse=True)
+    _, pi = np.unique(pred, return_inverse=True)
+    table = np.zeros((ti.max() + 1, pi.max() + 1))
+    np.add.at(table, (ti, pi), 1.0)
+
+    def pairs(x: np.ndarray) -> float:
+        return float(np.sum(x * (x - 1) / 2))
+
+    index = pairs(table)
+    rows, cols = pairs(table.sum(axis=1)), pairs(table.sum(axis=0))
+    expected = rows * cols / (n * (n - 1) / 2)
+    maximum = (rows + cols) / 2
+    if maximum == expected:
+        return 1.0
+    return (index - expected) / (maximum - expected)
+
+
+@dataclass(frozen=True)
+class JointErrors:
+    """Model joint centres matched to true joints.
+
+    Attributes:
+        pairs: ``(model index, true index)`` of each match, sorted by model index.
+        errors_m: (K,) distance of each match, metres.
+        errors_voxels: (K,) the same in voxels.
+        mean_m: mean of ``errors_m`` (NaN when nothing matched), metres.
+        unmatched_model: model joints with no true joint (extra joints).
+        unmatched_true: true joints with no model joint (missed joints).
+    """
+
+    pairs: tuple[tuple[int, int], ...]
+    errors_m: np.ndarray
+    errors_voxels: np.ndarray
+    mean_m: float
+    unmatched_model: int
+    unmatched_true: int
+
+
+def joint_centre_errors(
+    model_joints: ArrayLike,
+    true_joints: ArrayLike,
+    *,
+    voxel_size: float,
+    max_distance: float = np.inf,
+) -> JointErrors:
+    """Match model joint centres to true joints (Hungarian, Euclidean) and measure the errors.
+
+    Args:
+        model_joints: (M, 3) model joint centres (e.g. ``ConnectionState.joint_world``), metres.
+        true_joints: (T, 3) true joint centres, metres.
+        voxel_size: grid resolution, metres per voxel.
+        max_distance: matches farther than this are discarded (counted as unmatched), metres.
+
+    Returns:
+        The matches, their errors and the unmatched counts.
+    """
+    if not (np.isfinite(voxel_size) and voxel_size > 0):
+        raise ValueError(f"voxel_size must be a positive number, got {voxel_size!r}")
+    if not max_distance > 0:
+        raise ValueError(f"max_distance must be positive, got {max_distance!r}")
+    model = np.asarray(model_joints, dtype=float).reshape(-1, 3)
+    truth = np.asarray(true_joints, dtype=float).reshape(-1, 3)
+    pairs: list[tuple[int, int]] = []
+    errors: list[float] = []
+    if len(model) and len(truth):
+        distance = np.linalg.norm(model[:, None, :] - truth[None, :, :], axis=2)
+        rows, cols = linear_sum_assignment(distance)
+        for m, t in zip(rows.tolist(), cols.tolist()):
+            if distance[m, t] <= max_distance:
+                pairs.append((m, t))
+                errors.append(float(distance[m, t]))
+    errors_m = np.array(errors)
+    return JointErrors(
+        pairs=tuple(pairs),
+        errors_m=errors_m,
+        errors_voxels=errors_m / voxel_size,
+        mean_m=float(errors_m.mean()) if errors else float("nan"),
+        unmatched_model=len(model) - len(pairs),
+        unmatched_true=len(truth) - len(pairs),
+    )
+
+
+def majority_mapping(
+    pred_labels: ArrayLike, true_labels: ArrayLike, *, ignore_label: int = -1
+) -> dict[int, int]:
+    """Map each predicted part to the true part holding most of its voxels.
+
+    Args:
+        pred_labels: int array, model part id per voxel (e.g. from :func:`part_labels`).
+        true_labels: int array of the same shape, true part per voxel.
+        ignore_label: label of "no part" on either side; such voxels are not counted.
+
+    Returns:
+        ``{model part id: true part id}`` (ties → the smallest true id); a model part whose
+        voxels all have ``ignore_label`` as truth is absent.
+    """
+    pred = np.asarray(pred_labels, dtype=np.int64).ravel()
+    truth = np.asarray(true_labels, dtype=np.int64).ravel()
+    if pred.shape != truth.shape:
+        raise ValueError(
+            f"true_labels must have the shape of pred_labels {np.shape(pred_labels)!r}, "
+            f"got {np.shape(true_labels)!r}"
+        )
+    keep = (pred != ignore_label) & (truth != ignore_label)
+    return _majority(pred[keep], truth[keep], np.ones(int(keep.sum())))
+
+
+@dataclass(frozen=True)
+class EdgeScores:
+    """Model edges against true kinematic edges.
+
+    Attributes:
+        precision: true positives / model edge keys (1.0 when the model has no edges).
+        recall: true positives / true edges (1.0 when there are no true edges).
+        true_positives, false_positives, false_negatives: the counts.
+    """
+
+    precision: float
+    recall: float
+    true_positives: int
+    false_positives: int
+    false_negatives: int
+
+
+def _edge(a: int, b: int) -> tuple[int, int]:
+    return (a, b) if a <= b else (b, a)
+
+
+def edge_precision_recall(
+    model_edges: Iterable[tuple[int, int]],
+    true_edges: Iterable[tuple[int, int]],
+    mapping: Mapping[int, int],
+) -> EdgeScores:
+    """Precision and recall of the model's connections as kinematic edges.
+
+    Each model edge ``(a, b)`` becomes the true edge ``(mapping[a], mapping[b])`` (undirected).
+    Several model edges landing on the same true edge count once; a model edge with an unmapped
+    end, or whose ends map to the same true part, is a false positive of its own.
+
+    Args:
+        model_edges: ``(part_a, part_b)`` of each model connection.
+        true_edges: ``(part, part)`` of each true kinematic edge.
+        mapping: model part id → true part id (e.g. :func:`majority_mapping`).
+
+    Returns:
+        The scores.
+    """
+    truth = {_edge(a, b) for a, b in true_edges}
+    mapped: set[tuple[int, int]] = set()
+    invalid = 0
+    for a, b in model_edges:
+        if a in mapping and b in mapping and mapping[a] != mapping[b]:
+            mapped.add(_edge(mapping[a], mapping[b]))
+        else:
+            invalid += 1
+    tp = len(mapped & truth)
+    fp = len(mapped) - tp + invalid
+    fn = len(truth) - tp
+    predicted = len(mapped) + invalid
+    return EdgeScores(
+        precision=tp / predicted if predicted else 1.0,
+        recall=tp / len(truth) if truth else 1.0,
+        true_positives=tp,
+        false_positives=fp,
+        false_negatives=fn,
+    )
+
+
+def tree_edit_distance(
+    model_nodes: Iterable[int],
+    model_edges: Iterable[tuple[int, int]],
+    true_nodes: Iterable[int],
+    true_edges: Iterable[tuple[int, int]],
+    mapping: Mapping[int, int],
+) -> int:
+    """A well-defined proxy of the edit distance from the model graph to the true tree.
+
+    The exact tree edit distance of unordered trees is NP-hard, and the model graph need not be
+    a tree. With the model parts mapped to true parts, this counts the edits of a simple,
+    fixed recipe:
+
+    * node deletions: model parts with no true part, plus, for each true part hit by ``k > 1``
+      model parts, ``k - 1`` (the extra parts; merging them is one edit each);
+    * node insertions: true parts hit by no model part;
+    * edge edits: the size of the symmetric difference between the true edges and the mapped
+      model edges (edges between two distinct mapped true parts; the others vanish with the
+      node deletions above).
+
+    It is 0 exactly when the mapping is a bijection that carries the model edges onto the true
+    edges. It is not a bound on the exact distance in general (the edges of a deleted node are
+    not charged): it is a structure-error count for comparing models on the same sequence.
+
+    Args:
+        model_nodes: model part ids.
+        model_edges: ``(part_a, part_b)`` of each model connection.
+        true_nodes: true part ids.
+        true_edges: true kinematic edges.
+        mapping: model part id → true part id.
+
+    Returns:
+        The number of edits.
+    """
+    nodes = sorted(set(model_nodes))
+    truth_nodes = set(true_nodes)
+    hits: dict[int, int] = {}
+    deletions = 0
+    for node in nodes:
+        target = mapping.get(node)
+        if target is None or target not in truth_nodes:
+            deletions += 1
+        else:
+            hits[target] = hits.get(target, 0) + 1
+    deletions += sum(k - 1 for k in hits.values())
+    insertions = len(truth_nodes - set(hits))
+    mapped = {
+        _edge(mapping[a], mapping[b])
+        for a, b in model_edges
+        if a in mapping and b in mapping and mapping[a] != mapping[b]
+        and mapping[a] in truth_nodes and mapping[b] in truth_nodes
+    }
+    truth = {_edge(a, b) for a, b in true_edges}
+    return deletions + insertions + len(mapped ^ truth)
