@@ -17,6 +17,7 @@ from vgd_ros.errors import VgdError
 
 #: Subcommand name → module under vgd_ros.cli, in the order ``--help`` lists them.
 COMMANDS: dict[str, str] = {
+    "synth": "synth",
     "info": "info",
 }
 
