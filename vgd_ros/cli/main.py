@@ -19,6 +19,7 @@ from vgd_ros.errors import VgdError
 COMMANDS: dict[str, str] = {
     "synth": "synth",
     "info": "info",
+    "run": "run",
 }
 
 

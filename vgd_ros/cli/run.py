@@ -1,0 +1,54 @@
+"""``vgd run BAG --out OUT``: the offline runner (same stages and config as the nodes, no DDS)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from vgd_ros.config import DEFAULT_CONFIG, load_config
+from vgd_ros.runner import run_bag
+
+HELP = "run the whole pipeline over a bag, as fast as possible, into an output bag"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("bag", type=Path, help="input bag (images, camera infos, rig calibration)")
+    parser.add_argument("--out", type=Path, required=True, help="output bag folder to create")
+    parser.add_argument(
+        "--config", type=Path, default=DEFAULT_CONFIG,
+        help="params file in the nodes' `node: ros__parameters:` form (default: config/vgd.yaml)",
+    )  # fmt: skip
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing output")
+    parser.add_argument(
+        "--silhouettes", action="store_true", help="also write the silhouettes (large)"
+    )
+    parser.add_argument("--max-frames", type=int, default=None, help="stop after N frames")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def run(args: argparse.Namespace) -> int:
+    config = load_config(args.config)
+    summary = run_bag(
+        args.bag,
+        args.out,
+        config,
+        overwrite=args.overwrite,
+        write_silhouettes=args.silhouettes,
+        progress=not args.quiet,
+        max_frames=args.max_frames,
+    )
+    per_frame = {
+        stage: round(1000 * s / max(summary.frames, 1), 2) for stage, s in summary.stage_s.items()
+    }
+    report = {
+        "output": str(args.out),
+        "frames": summary.frames,
+        "images": summary.images,
+        "wall_s": round(summary.wall_s, 3),
+        "frames_per_second": round(summary.frames_per_second, 2),
+        "ms_per_frame": per_frame,
+        "interrupted": summary.interrupted,
+    }
+    print(json.dumps(report, indent=2))
+    return 130 if summary.interrupted else 0

@@ -1,0 +1,95 @@
+"""The Loose-Limbed model: core state → ``vgd_msgs/LooseLimbedModel`` and markers."""
+
+from __future__ import annotations
+
+import numpy as np
+from geometry_msgs.msg import Point, PoseWithCovariance
+from vgd_msgs.msg import LimbConnection, LimbPart, LooseLimbedModel
+from visualization_msgs.msg import Marker, MarkerArray
+
+from vgd_ros.conversions.camera import ns_to_time
+from vgd_ros.conversions.parts import ellipsoid_marker, joint_lines_marker, part_color
+from vgd_ros.core.loose_limbed import ModelState
+from vgd_ros.core.rotations import matrix_to_quaternion
+
+__all__ = ["model_markers", "model_to_msg"]
+
+
+def _point(v: np.ndarray) -> Point:
+    return Point(x=float(v[0]), y=float(v[1]), z=float(v[2]))
+
+
+def _pose(
+    position: np.ndarray, rotation: np.ndarray, covariance: np.ndarray
+) -> PoseWithCovariance:
+    pose = PoseWithCovariance()
+    pose.pose.position = _point(position)
+    qx, qy, qz, qw = matrix_to_quaternion(rotation)
+    pose.pose.orientation.x, pose.pose.orientation.y = float(qx), float(qy)
+    pose.pose.orientation.z, pose.pose.orientation.w = float(qz), float(qw)
+    pose.covariance = np.asarray(covariance, dtype=float).reshape(36)
+    return pose
+
+
+def model_to_msg(state: ModelState, *, frame_id: str) -> LooseLimbedModel:
+    msg = LooseLimbedModel()
+    msg.header.stamp = ns_to_time(state.stamp_ns)
+    msg.header.frame_id = frame_id
+    msg.frame_count = int(state.frame_count)
+    for p in state.parts:
+        part = LimbPart()
+        part.id, part.group = int(p.id), int(p.group)
+        part.semi_axes.x, part.semi_axes.y, part.semi_axes.z = (float(v) for v in p.semi_axes)
+        part.pose = _pose(p.position, p.rotation, p.covariance)
+        part.velocity.x, part.velocity.y, part.velocity.z = (float(v) for v in p.velocity)
+        part.observation_count = int(p.observation_count)
+        part.frames_missing = int(p.frames_missing)
+        msg.parts.append(part)
+    for c in state.connections:
+        conn = LimbConnection()
+        conn.part_a, conn.part_b = int(c.part_a), int(c.part_b)
+        conn.joint_in_a, conn.joint_in_b = _point(c.joint_in_a), _point(c.joint_in_b)
+        conn.joint_world = _point(c.joint_world)
+        conn.joint_residual = float(c.joint_residual)
+        conn.relative_pose = _pose(
+            c.relative_translation, c.relative_rotation, c.relative_covariance
+        )
+        conn.probability = float(c.probability)
+        conn.observation_count = int(c.observation_count)
+        msg.connections.append(conn)
+    return msg
+
+
+def model_markers(state: ModelState, *, frame_id: str, voxel_size: float) -> MarkerArray:
+    """Parts as SPHERE markers (id and colour = part id, stable over frames) and connections
+    as lines joint → both part centres. Starts with DELETEALL, since parts come and go."""
+    markers = MarkerArray()
+    clear = Marker()
+    clear.action = Marker.DELETEALL
+    markers.markers.append(clear)
+    for p in state.parts:
+        markers.markers.append(
+            ellipsoid_marker(
+                p.id,
+                p.position,
+                p.rotation,
+                p.semi_axes,
+                namespace="parts",
+                color=part_color(p.id),
+            )
+        )
+    centres = {p.id: p.position for p in state.parts}
+    segments = [
+        seg
+        for c in state.connections
+        if c.part_a in centres and c.part_b in centres
+        for seg in ((c.joint_world, centres[c.part_a]), (c.joint_world, centres[c.part_b]))
+    ]
+    markers.markers.append(
+        joint_lines_marker(segments, namespace="connections", width=voxel_size / 2)
+    )
+    stamp = ns_to_time(state.stamp_ns)
+    for m in markers.markers:
+        m.header.stamp = stamp
+        m.header.frame_id = frame_id
+    return markers

@@ -1,0 +1,52 @@
+"""``decomposition``: occupancy grid → ellipsoids, joints and markers (Simas et al. 2013, §5).
+
+Subscribes to ``occupancy``; publishes ``ellipsoids`` (EllipsoidArray) and ``joints``
+(JointArray) with the source stamp for every grid — empty arrays for an empty grid — and
+``markers`` (MarkerArray). A malformed grid is logged once per cause and skipped.
+Runs :func:`vgd_ros.core.decomposition.decompose`.
+"""
+
+from __future__ import annotations
+
+from rclpy.node import Node
+from vgd_msgs.msg import EllipsoidArray, JointArray, OccupancyGrid3D
+from visualization_msgs.msg import MarkerArray
+
+from vgd_ros.config import DecompositionSettings
+from vgd_ros.conversions.grid import occupancy_from_msg
+from vgd_ros.conversions.parts import decomposition_markers, ellipsoids_to_msg, joints_to_msg
+from vgd_ros.core.decomposition import decompose
+from vgd_ros.errors import MessageError
+from vgd_ros.nodes.common import RELIABLE_QOS, ProblemLog, declare_settings, run_node
+
+
+class DecompositionNode(Node):
+    def __init__(self, **kwargs) -> None:
+        super().__init__("decomposition", **kwargs)
+        self.settings = declare_settings(self, DecompositionSettings)
+        self.problems = ProblemLog(self)
+        self._previous_count = 0
+        self.ellipsoid_pub = self.create_publisher(EllipsoidArray, "ellipsoids", RELIABLE_QOS)
+        self.joint_pub = self.create_publisher(JointArray, "joints", RELIABLE_QOS)
+        self.marker_pub = self.create_publisher(MarkerArray, "markers", RELIABLE_QOS)
+        self.create_subscription(OccupancyGrid3D, "occupancy", self._on_grid, RELIABLE_QOS)
+
+    def _on_grid(self, msg: OccupancyGrid3D) -> None:
+        try:
+            grid = occupancy_from_msg(msg)
+        except MessageError as err:
+            # Messages read "occupancy: <field> ...": one cause per bad field.
+            self.problems.report(f"grid:{str(err).split()[1]}", f"grid skipped: {err}")
+            return
+        result = decompose(grid, self.settings.decomposition)
+        frame_id = msg.header.frame_id
+        self.ellipsoid_pub.publish(ellipsoids_to_msg(result, frame_id=frame_id))
+        self.joint_pub.publish(joints_to_msg(result, frame_id=frame_id))
+        self.marker_pub.publish(
+            decomposition_markers(result, frame_id=frame_id, previous_count=self._previous_count)
+        )
+        self._previous_count = len(result.ellipsoids)
+
+
+def main(args=None) -> int:
+    return run_node(DecompositionNode, args)

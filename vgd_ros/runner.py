@@ -1,0 +1,222 @@
+"""The offline runner behind ``vgd run``: a bag in, every stage's output in a bag out, no DDS.
+
+It chains exactly the stages the nodes run (same core code, same settings from the same config
+file) and writes each output with the capture stamp of its source images as both the header stamp
+and the bag's log time, so a Foxglove or ``ros2 bag play`` of the output lines up with the input.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from vgd_ros.config import PipelineConfig
+from vgd_ros.conversions.camera import image_to_array, rig_from_msg, silhouettes_to_msg
+from vgd_ros.conversions.grid import occupancy_to_cloud, occupancy_to_msg
+from vgd_ros.conversions.model import model_markers, model_to_msg
+from vgd_ros.conversions.parts import decomposition_markers, ellipsoids_to_msg, joints_to_msg
+from vgd_ros.core.decomposition import decompose
+from vgd_ros.core.ingest import IngestStage
+from vgd_ros.core.loose_limbed import LooseLimbedModel, ModelState
+from vgd_ros.core.occupancy import OccupancyFusion
+from vgd_ros.core.types import DecompositionResult, OccupancyGrid, Rig, Silhouettes
+from vgd_ros.errors import BagError, VgdError
+from vgd_ros.io.bag import QOS_LATCHED, QOS_RELIABLE, BagReader, BagWriter
+
+__all__ = ["OUTPUT_TOPICS", "FrameResult", "Pipeline", "RunSummary", "run_bag"]
+
+#: Output topic → message type, as the nodes publish them.
+OUTPUT_TOPICS: dict[str, str] = {
+    "rig_calibration": "vgd_msgs/msg/RigCalibration",
+    "occupancy": "vgd_msgs/msg/OccupancyGrid3D",
+    "occupied_voxels": "sensor_msgs/msg/PointCloud2",
+    "ellipsoids": "vgd_msgs/msg/EllipsoidArray",
+    "joints": "vgd_msgs/msg/JointArray",
+    "markers": "visualization_msgs/msg/MarkerArray",
+    "loose_limbed_model": "vgd_msgs/msg/LooseLimbedModel",
+    "model_markers": "visualization_msgs/msg/MarkerArray",
+}
+_LATCHED = {"rig_calibration", "loose_limbed_model"}
+STAGES = ("ingest", "fusion", "decomposition", "model")
+
+
+@dataclass(frozen=True)
+class FrameResult:
+    """Every stage's output for one synchronized capture instant."""
+
+    silhouettes: Silhouettes
+    grid: OccupancyGrid
+    decomposition: DecompositionResult
+    model: ModelState
+
+
+class Pipeline:
+    """The four stages chained in memory: images in, one :class:`FrameResult` per set out."""
+
+    def __init__(
+        self, rig: Rig, config: PipelineConfig, *, image_kind: int, background_until_ns: int
+    ) -> None:
+        self.rig = rig
+        self.config = config
+        self.ingest = IngestStage(
+            rig,
+            config.ingest.ingest,
+            image_kind=image_kind,
+            background_until_ns=background_until_ns,
+        )
+        self.fusion = OccupancyFusion(rig, config.fusion.geometry(), config.fusion.fusion)
+        self.model = LooseLimbedModel(config.model.model)
+        self.seconds = dict.fromkeys(STAGES, 0.0)
+
+    def add_image(self, camera: str, stamp_ns: int, pixels) -> list[FrameResult]:
+        t0 = time.perf_counter()
+        sets = self.ingest.add_image(camera, stamp_ns, pixels)
+        self.seconds["ingest"] += time.perf_counter() - t0
+        return [self.process(s) for s in sets]
+
+    def process(self, silhouettes: Silhouettes) -> FrameResult:
+        t0 = time.perf_counter()
+        grid = self.fusion.update(silhouettes)
+        t1 = time.perf_counter()
+        result = decompose(grid, self.config.decomposition.decomposition)
+        t2 = time.perf_counter()
+        state = self.model.update(result.stamp_ns, result.ellipsoids, result.joints)
+        t3 = time.perf_counter()
+        self.seconds["fusion"] += t1 - t0
+        self.seconds["decomposition"] += t2 - t1
+        self.seconds["model"] += t3 - t2
+        return FrameResult(silhouettes, grid, result, state)
+
+
+@dataclass
+class RunSummary:
+    """What a run did: frames written, wall time, per-stage seconds, sync statistics."""
+
+    frames: int = 0
+    images: int = 0
+    wall_s: float = 0.0
+    stage_s: dict[str, float] = field(default_factory=dict)
+    interrupted: bool = False
+
+    @property
+    def frames_per_second(self) -> float:
+        return self.frames / self.wall_s if self.wall_s > 0 else 0.0
+
+
+def _progress_printer(total: int) -> Callable[[int, int], None]:
+    start = time.monotonic()
+
+    def show(done: int, frames: int) -> None:
+        if not sys.stderr.isatty() and done not in (total,) and done % max(1, total // 10):
+            return
+        width = 30
+        filled = int(width * done / max(total, 1))
+        elapsed = time.monotonic() - start
+        bar = "#" * filled + "-" * (width - filled)
+        end = "\n" if done >= total else "\r"
+        print(
+            f"\rvgd run [{bar}] {done}/{total} images, {frames} frames, {elapsed:5.1f} s",
+            end=end,
+            file=sys.stderr,
+            flush=True,
+        )
+
+    return show
+
+
+def run_bag(
+    bag_path: str | Path,
+    out_path: str | Path,
+    config: PipelineConfig,
+    *,
+    overwrite: bool = False,
+    write_silhouettes: bool = False,
+    progress: bool = True,
+    max_frames: int | None = None,
+) -> RunSummary:
+    """Run the whole pipeline over a bag and write every output into a new bag.
+
+    Raises:
+        BagError: a missing or damaged bag, no rig calibration, a camera without images, or an
+            existing output without ``overwrite``.
+    """
+    summary = RunSummary()
+    start = time.perf_counter()
+    with BagReader(bag_path) as bag:
+        topics = bag.topics()
+        bag.require_topics(["rig_calibration"])
+        calibration = next(msg for _, msg in bag.read(["rig_calibration"]))
+        rig, image_kind, background_until = rig_from_msg(calibration)
+        pipeline = Pipeline(
+            rig, config, image_kind=image_kind, background_until_ns=background_until
+        )
+        cameras = pipeline.ingest.names
+        image_topics = {f"{name}/image_raw": name for name in cameras}
+        for name in cameras:
+            if topics.get(f"{name}/image_raw") is None and topics.get(f"/{name}/image_raw"):
+                image_topics.pop(f"{name}/image_raw")
+                image_topics[f"/{name}/image_raw"] = name
+        bag.require_topics(image_topics)
+        total = sum(topics[t].count for t in image_topics)
+        show = _progress_printer(total) if progress else None
+        frame_id = rig.frame_id
+        with BagWriter(out_path, overwrite=overwrite) as out:
+            for topic, msgtype in OUTPUT_TOPICS.items():
+                out.add_topic(topic, msgtype, QOS_LATCHED if topic in _LATCHED else QOS_RELIABLE)
+            if write_silhouettes:
+                out.add_topic("silhouettes", "vgd_msgs/msg/MultiViewSilhouettes", QOS_RELIABLE)
+            if "ground_truth" in topics:
+                out.add_topic("ground_truth", topics["ground_truth"].msgtype, QOS_RELIABLE)
+                for message in bag.messages(["ground_truth"]):
+                    out.write_raw("ground_truth", message.log_time_ns, message.raw)
+            out.write("rig_calibration", bag.start_ns, calibration)
+            previous_markers = 0
+            try:
+                for message, image in bag.read(image_topics):
+                    camera = image_topics[message.topic]
+                    summary.images += 1
+                    try:
+                        pixels = image_to_array(image, field=f"{message.topic}")
+                        stamp = image.header.stamp.sec * 1_000_000_000 + image.header.stamp.nanosec
+                        results = pipeline.add_image(camera, stamp, pixels)
+                    except (ValueError, VgdError) as err:
+                        raise BagError(f"{message.topic}: {err}") from None
+                    for r in results:
+                        _write_frame(out, r, frame_id, previous_markers, write_silhouettes)
+                        previous_markers = len(r.decomposition.ellipsoids)
+                        summary.frames += 1
+                    if show:
+                        show(summary.images, summary.frames)
+                    if max_frames is not None and summary.frames >= max_frames:
+                        break
+            except KeyboardInterrupt:
+                summary.interrupted = True
+    summary.wall_s = time.perf_counter() - start
+    summary.stage_s = dict(pipeline.seconds)
+    return summary
+
+
+def _write_frame(
+    out: BagWriter, r: FrameResult, frame_id: str, previous_markers: int, silhouettes: bool
+) -> None:
+    stamp = r.grid.stamp_ns
+    if silhouettes:
+        out.write("silhouettes", stamp, silhouettes_to_msg(r.silhouettes, frame_id=frame_id))
+    out.write("occupancy", stamp, occupancy_to_msg(r.grid, frame_id=frame_id))
+    out.write("occupied_voxels", stamp, occupancy_to_cloud(r.grid, frame_id=frame_id))
+    out.write("ellipsoids", stamp, ellipsoids_to_msg(r.decomposition, frame_id=frame_id))
+    out.write("joints", stamp, joints_to_msg(r.decomposition, frame_id=frame_id))
+    out.write(
+        "markers",
+        stamp,
+        decomposition_markers(r.decomposition, frame_id=frame_id, previous_count=previous_markers),
+    )
+    out.write("loose_limbed_model", stamp, model_to_msg(r.model, frame_id=frame_id))
+    out.write(
+        "model_markers",
+        stamp,
+        model_markers(r.model, frame_id=frame_id, voxel_size=r.grid.geometry.resolution),
+    )
