@@ -173,16 +173,27 @@ def test_connection_between_separating_balls_is_dropped() -> None:
 
 def test_ids_are_stable_under_translation_with_shuffled_input() -> None:
     rng = np.random.default_rng(4)
-    shapes = [np.array(s) for s in ([0.2, 0.05, 0.04], [0.1, 0.1, 0.08], [0.15, 0.07, 0.03],
-                                    [0.12, 0.06, 0.06], [0.25, 0.1, 0.05], [0.09, 0.05, 0.04])]
+    shapes = [
+        np.array(s)
+        for s in (
+            [0.2, 0.05, 0.04],
+            [0.1, 0.1, 0.08],
+            [0.15, 0.07, 0.03],
+            [0.12, 0.06, 0.06],
+            [0.25, 0.1, 0.05],
+            [0.09, 0.05, 0.04],
+        )
+    ]
     starts = [np.array([x, y, 0.5]) for x in (0.0, 0.6, 1.2) for y in (0.0, 0.6)]
     rotations = [rot(rng.normal(0, 1, 3)) for _ in shapes]
     velocity = np.array([1.5, 0.5, 0.0]) / 30.0
     frames, orders = [], []
     for t in range(30):
         order = rng.permutation(len(shapes))
-        es = [ellipsoid(i, starts[k] + t * velocity, rotations[k], shapes[k], rng)
-              for i, k in enumerate(order)]
+        es = [
+            ellipsoid(i, starts[k] + t * velocity, rotations[k], shapes[k], rng)
+            for i, k in enumerate(order)
+        ]
         frames.append((es, []))
         orders.append(order)
     states = run(frames)
@@ -202,8 +213,9 @@ def test_axis_sign_flips_and_swaps_keep_identity_and_orientation() -> None:
     for t in range(40):
         r = rot(axis * t / 30.0) @ rot([0.1, 0.2, 0.3])
         truths.append(r)
-        frames.append(([ellipsoid(0, np.array([0, 0, 1.0]), r, shape, rng,
-                                  length_noise=0.002)], []))
+        frames.append(
+            ([ellipsoid(0, np.array([0, 0, 1.0]), r, shape, rng, length_noise=0.002)], [])
+        )
     states = run(frames)
     assert {s.parts[0].id for s in states} == {0}
     assert all(len(s.parts) == 1 for s in states)
@@ -212,8 +224,9 @@ def test_axis_sign_flips_and_swaps_keep_identity_and_orientation() -> None:
         estimated = state.parts[0].rotation @ r0.T
         assert angle(estimated.T @ (truth @ truths[0].T)) < 0.03
     np.testing.assert_allclose(states[-1].parts[0].semi_axes[0], 0.2, atol=0.003)
-    np.testing.assert_allclose(np.sort(states[-1].parts[0].semi_axes[1:]), [0.097, 0.1],
-                               atol=0.003)
+    np.testing.assert_allclose(
+        np.sort(states[-1].parts[0].semi_axes[1:]), [0.097, 0.1], atol=0.003
+    )
 
 
 def test_two_runs_give_identical_states() -> None:
@@ -248,8 +261,14 @@ def test_unseen_parts_are_removed_after_max_missing_frames() -> None:
 
 @pytest.mark.parametrize(
     ("name", "value"),
-    [("gate_cost", 0.0), ("max_missing", -1), ("hit_rate", 1.0), ("joint_forgetting", 1.5),
-     ("merge_window", 1), ("position_std", float("nan"))],
+    [
+        ("gate_cost", 0.0),
+        ("max_missing", -1),
+        ("hit_rate", 1.0),
+        ("joint_forgetting", 1.5),
+        ("merge_window", 1),
+        ("position_std", float("nan")),
+    ],
 )
 def test_invalid_params_name_the_field(name: str, value: object) -> None:
     with pytest.raises(ValueError, match=name):

@@ -91,8 +91,9 @@ def test_edge_precision_recall() -> None:
     true_edges = [(0, 1), (1, 2), (2, 3)]
     # (10,11)→(0,1) TP; (12,11)→(1,2) TP; (13,11)→(1,2) duplicate; (12,13) self → FP;
     # (10,99) unmapped → FP. Keys: {(0,1),(1,2)} + 2 invalid = 4 → precision 2/4, recall 2/3.
-    scores = edge_precision_recall([(10, 11), (12, 11), (13, 11), (12, 13), (10, 99)],
-                                   true_edges, mapping)
+    scores = edge_precision_recall(
+        [(10, 11), (12, 11), (13, 11), (12, 13), (10, 99)], true_edges, mapping
+    )
     assert (scores.true_positives, scores.false_positives, scores.false_negatives) == (2, 2, 1)
     assert scores.precision == pytest.approx(0.5)
     assert scores.recall == pytest.approx(2 / 3)

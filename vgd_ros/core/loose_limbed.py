@@ -74,6 +74,7 @@ from vgd_ros.core.loose_limbed_geometry import (
     exp_so3,
     gaussian_bp,
     log_so3,
+    log_so3_batch,
     resolve_axes,
     skew,
 )
@@ -847,7 +848,6 @@ class LooseLimbedModel:
             comp.translation = rotation.T @ (old_r @ comp.translation + old_c - center)
             comp.rotation = to_new @ comp.rotation
         part.position, part.rotation = center.copy(), rotation.copy()
-        lam = self.params.joint_prior_weight
         for key in sorted(self._connections):
             if pid not in key:
                 continue
@@ -856,11 +856,7 @@ class LooseLimbedModel:
                 conn.joint_in_a = rotation.T @ (old_r @ conn.joint_in_a + old_c - center)
             else:
                 conn.joint_in_b = rotation.T @ (old_r @ conn.joint_in_b + old_c - center)
-            conn.normal = lam * np.eye(6)
-            conn.rhs = lam * np.concatenate([conn.joint_in_a, conn.joint_in_b])
-            conn.relative_covariance = np.zeros((6, 6))
-            conn.observation_count = 0
-            conn.window.clear()
+            self._restart(conn)
 
     def _split(
         self,
@@ -905,6 +901,7 @@ class LooseLimbedModel:
                     assigned[e] = (new_id, 0)
                 elif qpid == pid and qk > k:
                     assigned[e] = (pid, qk - 1)
+            self._hand_over_connections(pid, new_id, ck)
             if len(part.components) == 1:
                 rest = part.components[0]
                 self._reframe(
@@ -921,6 +918,42 @@ class LooseLimbedModel:
             self._new_connection(key, joint)
             self._connections[key].last_contact = self._frame
 
+    def _hand_over_connections(self, pid: int, new_id: int, split_center: np.ndarray) -> None:
+        """Give the split-off part the connections whose joint lies nearer its sub-volume."""
+        part = self._parts[pid]
+        centers = [part.position + part.rotation @ c.translation for c in part.components]
+        new = self._parts[new_id]
+        for key in sorted(self._connections):
+            if pid not in key:
+                continue
+            conn = self._connections[key]
+            local = conn.joint_in_a if key[0] == pid else conn.joint_in_b
+            world = part.position + part.rotation @ local
+            rest = min(float(np.linalg.norm(world - c)) for c in centers)
+            if np.linalg.norm(world - split_center) >= rest:
+                continue
+            other = key[1] if key[0] == pid else key[0]
+            new_key = (min(other, new_id), max(other, new_id))
+            del self._connections[key]
+            o = self._parts[other]
+            in_new = new.rotation.T @ (world - new.position)
+            in_other = o.rotation.T @ (world - o.position)
+            conn.part_a, conn.part_b = new_key
+            conn.joint_in_a, conn.joint_in_b = (
+                (in_new, in_other) if new_key[0] == new_id else (in_other, in_new)
+            )
+            self._restart(conn)
+            self._connections[new_key] = conn
+
+    def _restart(self, conn: _Connection) -> None:
+        """Restart a connection's statistics after one of its body frames changed."""
+        lam = self.params.joint_prior_weight
+        conn.normal = lam * np.eye(6)
+        conn.rhs = lam * np.concatenate([conn.joint_in_a, conn.joint_in_b])
+        conn.relative_covariance = np.zeros((6, 6))
+        conn.observation_count = 0
+        conn.window.clear()
+
     def _merge(self, assigned: dict[int, tuple[int, int]]) -> None:
         """Merge touching parts whose relative pose stayed constant over ``merge_window``."""
         p = self.params
@@ -931,11 +964,13 @@ class LooseLimbedModel:
             if len(conn.window) < p.merge_window:
                 continue
             trans = np.array([t for t, _ in conn.window])
+            dev_t = np.max(np.linalg.norm(trans - trans.mean(axis=0), axis=1))
+            if dev_t > p.merge_translation_tolerance:
+                continue
             rots = np.array([r for _, r in conn.window])
             mean_r = chordal_mean(rots, np.full(len(rots), 1.0 / len(rots)))
-            dev_t = np.max(np.linalg.norm(trans - trans.mean(axis=0), axis=1))
-            dev_r = max(float(np.linalg.norm(log_so3(mean_r.T @ r))) for r in rots)
-            if dev_t <= p.merge_translation_tolerance and dev_r <= p.merge_rotation_tolerance:
+            dev_r = float(np.max(np.linalg.norm(log_so3_batch(mean_r.T @ rots), axis=1)))
+            if dev_r <= p.merge_rotation_tolerance:
                 self._merge_pair(key[0], key[1], assigned)
 
     def _merge_pair(self, keep: int, gone: int, assigned: dict[int, tuple[int, int]]) -> None:
@@ -982,11 +1017,7 @@ class LooseLimbedModel:
             conn.joint_in_a, conn.joint_in_b = (
                 (in_keep, in_other) if key[0] == keep else (in_other, in_keep)
             )
-            lam = self.params.joint_prior_weight
-            conn.normal = lam * np.eye(6)
-            conn.rhs = lam * np.concatenate([conn.joint_in_a, conn.joint_in_b])
-            conn.observation_count = 0
-            conn.window.clear()
+            self._restart(conn)
             self._connections[key] = conn
         for e, (qpid, qk) in list(assigned.items()):
             if qpid == gone:

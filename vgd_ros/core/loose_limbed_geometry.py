@@ -25,6 +25,7 @@ __all__ = [
     "exp_so3",
     "gaussian_bp",
     "log_so3",
+    "log_so3_batch",
     "resolve_axes",
     "skew",
 ]
@@ -64,7 +65,36 @@ def exp_so3(w: np.ndarray) -> np.ndarray:
 
 def log_so3(rotation: np.ndarray) -> np.ndarray:
     """(3,) rotation vector (radians, norm <= π) of a (3, 3) rotation matrix."""
-    return Rotation.from_matrix(rotation).as_rotvec()
+    return log_so3_batch(rotation[None])[0]
+
+
+# Above this angle the antisymmetric part loses precision (sin θ → 0): scipy's quaternion path.
+_NEAR_PI = np.pi - 1e-3
+
+
+def log_so3_batch(rotations: np.ndarray) -> np.ndarray:
+    """(K, 3) rotation vectors of (K, 3, 3) rotation matrices.
+
+    Closed form θ / (2 sin θ) · vee(R - R^T); it is an order of magnitude cheaper than a
+    scipy ``Rotation`` round trip, which only the rare angles near π still take.
+    """
+    vee = np.stack(
+        [
+            rotations[:, 2, 1] - rotations[:, 1, 2],
+            rotations[:, 0, 2] - rotations[:, 2, 0],
+            rotations[:, 1, 0] - rotations[:, 0, 1],
+        ],
+        axis=1,
+    )
+    cos = np.clip((np.trace(rotations, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
+    theta = np.arccos(cos)
+    small = theta < 1e-6
+    scale = np.where(small, 0.5, theta / (2.0 * np.sin(np.where(small, 1.0, theta))))
+    out = vee * scale[:, None]
+    near_pi = theta > _NEAR_PI
+    if np.any(near_pi):
+        out[near_pi] = Rotation.from_matrix(rotations[near_pi]).as_rotvec()
+    return out
 
 
 def chordal_mean(rotations: np.ndarray, weights: np.ndarray) -> np.ndarray:

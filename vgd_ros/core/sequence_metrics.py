@@ -97,8 +97,11 @@ def identity_switches(
     for t, (truth, model) in enumerate(zip(true_ids, model_ids)):
         truth = np.asarray(truth, dtype=np.int64).ravel()
         model = np.asarray(model, dtype=np.int64).ravel()
-        w = (np.ones(truth.shape) if weights is None
-             else np.asarray(weights[t], dtype=float).ravel())
+        w = (
+            np.ones(truth.shape)
+            if weights is None
+            else np.asarray(weights[t], dtype=float).ravel()
+        )
         if not truth.shape == model.shape == w.shape:
             raise ValueError(
                 f"frame {t}: true_ids, model_ids and weights must have the same length, got "
@@ -386,8 +389,11 @@ def tree_edit_distance(
     mapped = {
         _edge(mapping[a], mapping[b])
         for a, b in model_edges
-        if a in mapping and b in mapping and mapping[a] != mapping[b]
-        and mapping[a] in truth_nodes and mapping[b] in truth_nodes
+        if a in mapping
+        and b in mapping
+        and mapping[a] != mapping[b]
+        and mapping[a] in truth_nodes
+        and mapping[b] in truth_nodes
     }
     truth = {_edge(a, b) for a, b in true_edges}
     return deletions + insertions + len(mapped ^ truth)

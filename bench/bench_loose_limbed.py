@@ -1,0 +1,102 @@
+"""Benchmark of the Loose-Limbed model update, single-threaded.
+
+Run: ``python bench/bench_loose_limbed.py``. A chain of 30 ellipsoids joined end to end (a
+"snake" whose joints bend about varying axes) is fed to :class:`LooseLimbedModel`; after a
+warm-up that creates the parts and connections (and lets them reach the BP thresholds), the
+median per-frame update time is printed for:
+
+* the full update (association, Kalman, joint least squares, Gaussian BP, structure checks);
+* the same sequence with ``enable_bp=False`` — the baseline the full update is compared with;
+* the same ellipsoids without joints (tracking only: no connections at all).
+
+Target: full update <= 20 ms per frame for 30 parts on one core.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[_var] = "1"
+
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+from scipy.spatial.transform import Rotation  # noqa: E402
+
+from vgd_ros.core.loose_limbed import LooseLimbedModel, LooseLimbedParams  # noqa: E402
+from vgd_ros.core.types import Ellipsoid, Joint  # noqa: E402
+
+N_PARTS = 30
+N_FRAMES = 80
+WARM_UP = 20
+FRAME_NS = 33_333_333
+
+
+def chain_frames(seed: int = 0) -> list[tuple[list[Ellipsoid], list[Joint]]]:
+    """Frames of a 30-part chain; ellipsoid order shuffled per frame."""
+    rng = np.random.default_rng(seed)
+    lengths = 0.1 + 0.02 * rng.random(N_PARTS)
+    phases = rng.uniform(0, 2 * np.pi, (N_PARTS, 3))
+    frames = []
+    for t in range(N_FRAMES):
+        s = t / 30.0
+        r = Rotation.from_rotvec([0.0, 0.0, 0.2 * s]).as_matrix()
+        tip = np.array([0.5 * s, 0.0, 1.0])
+        poses, joints = [], []
+        for k in range(N_PARTS):
+            bend = 0.3 * np.sin(2.0 * s + phases[k])
+            r = r @ Rotation.from_rotvec(bend * np.array([0.3, 0.6, 1.0]) / 1.2).as_matrix()
+            center = tip + r @ np.array([lengths[k], 0.0, 0.0])
+            poses.append((center, r))
+            if k:
+                joints.append((k - 1, k, tip.copy()))
+            tip = center + r @ np.array([lengths[k], 0.0, 0.0])
+        order = rng.permutation(N_PARTS)
+        ids = np.empty(N_PARTS, dtype=int)
+        ids[order] = np.arange(N_PARTS)
+        ellipsoids = []
+        for k in order:
+            c, rk = poses[k]
+            c = c + rng.normal(0, 0.001, 3)
+            axes = (rk * np.array([lengths[k], 0.03, 0.025])).T
+            ellipsoids.append(Ellipsoid(int(ids[k]), c, axes, 200, 0.1, 0))
+        frame_joints = []
+        for n, (a, b, p) in enumerate(joints):
+            ia, ib = sorted((int(ids[a]), int(ids[b])))
+            frame_joints.append(Joint(n, ia, ib, p, np.zeros(3), np.zeros(3), 8))
+        frames.append((ellipsoids, frame_joints))
+    return frames
+
+
+def per_frame_ms(
+    frames, params: LooseLimbedParams, *, with_joints: bool = True
+) -> tuple[float, int, int]:
+    """Median update time after the warm-up, ms; and the final part / connection counts."""
+    model = LooseLimbedModel(params)
+    times = []
+    state = None
+    for t, (ellipsoids, joints) in enumerate(frames):
+        t0 = time.perf_counter()
+        state = model.update((t + 1) * FRAME_NS, ellipsoids, joints if with_joints else [])
+        if t >= WARM_UP:
+            times.append(time.perf_counter() - t0)
+    assert state is not None
+    return 1e3 * float(np.median(times)), len(state.parts), len(state.connections)
+
+
+def main() -> None:
+    frames = chain_frames()
+    full, n_parts, n_conn = per_frame_ms(frames, LooseLimbedParams())
+    no_bp, _, _ = per_frame_ms(frames, LooseLimbedParams(enable_bp=False))
+    tracking, _, _ = per_frame_ms(frames, LooseLimbedParams(), with_joints=False)
+    print(f"{N_PARTS}-part chain, {N_FRAMES - WARM_UP} timed frames, one core")
+    print(f"  final model: {n_parts} parts, {n_conn} connections")
+    print(f"  full update              {full:5.2f} ms/frame   (target <= 20 ms)")
+    print(f"  update, BP disabled      {no_bp:5.2f} ms/frame   full / this = {full / no_bp:5.2f}")
+    ratio = full / tracking
+    print(f"  tracking only, no joints {tracking:5.2f} ms/frame   full / this = {ratio:5.2f}")
+
+
+if __name__ == "__main__":
+    main()
