@@ -18,6 +18,7 @@ from vgd_ros.errors import VgdError
 #: Subcommand name → module under vgd_ros.cli, in the order ``--help`` lists them.
 COMMANDS: dict[str, str] = {
     "synth": "synth",
+    "import": "import_",
     "info": "info",
     "run": "run",
 }
