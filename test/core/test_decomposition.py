@@ -1,0 +1,350 @@
+"""Known-answer and property tests of the Volume Geometric Decomposition (Simas et al. 2013 §5)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation
+
+from vgd_ros.core.decomposition import (
+    DecompositionParams,
+    _Decomposer,
+    correct_axes,
+    decompose,
+    ellipsoid_empty_ratio,
+    ellipsoid_mask,
+    find_joints,
+    fit_ellipsoid,
+)
+from vgd_ros.core.metrics import coverage
+from vgd_ros.core.types import Ellipsoid, GridGeometry, OccupancyGrid
+
+RES = 0.01  # metres per voxel in every test grid
+
+
+def make_grid(mask: np.ndarray, origin: tuple[float, float, float] = (0.0, 0.0, 0.0)):
+    geometry = GridGeometry(origin=np.asarray(origin, float), resolution=RES, shape=mask.shape)
+    return OccupancyGrid(
+        stamp_ns=7, geometry=geometry, probability=mask.astype(np.float32), threshold=0.5
+    )
+
+
+def solid_ellipsoid(shape, center, semi, rotation) -> np.ndarray:
+    """Voxels whose centre lies in the ellipsoid; ``rotation`` columns are the axes (voxels)."""
+    idx = np.indices(shape).reshape(3, -1).T - np.asarray(center, float)
+    q = (((idx @ rotation) / np.asarray(semi, float)) ** 2).sum(axis=1)
+    return (q <= 1.0).reshape(shape)
+
+
+def capsule(shape, a, b, radius) -> np.ndarray:
+    """Voxels within ``radius`` of the segment a-b (voxel units)."""
+    p = np.indices(shape).reshape(3, -1).T.astype(float)
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    ab = b - a
+    t = np.clip(((p - a) @ ab) / (ab @ ab), 0.0, 1.0)
+    return (np.linalg.norm(p - (a + t[:, None] * ab), axis=1) <= radius).reshape(shape)
+
+
+def check_invariants(result, grid, params: DecompositionParams) -> None:
+    occ = grid.occupied
+    labels = result.labels
+    assert labels.shape == occ.shape
+    assert labels.dtype == np.int32
+    assert np.all(labels[~occ] == -1), "an empty voxel was assigned"
+    counts = np.bincount(labels[labels >= 0], minlength=len(result.ellipsoids))
+    for e in result.ellipsoids:
+        assert e.n_voxels == counts[e.id] >= params.min_voxels
+        assert e.empty_ratio <= params.max_empty_ratio + 1e-12
+        # The stored ratio is the one the world geometry gives.
+        assert ellipsoid_empty_ratio(e, occ, grid.geometry) == pytest.approx(e.empty_ratio)
+        # An ellipsoid's voxels are the ones it encloses.
+        assert np.all(ellipsoid_mask(e, grid.geometry)[labels == e.id])
+        assert np.linalg.det(e.rotation) == pytest.approx(1.0)
+        assert np.all(np.diff(e.semi_axes) <= 1e-12), "semi-axes not longest first"
+    for j in result.joints:
+        assert j.ellipsoid_a < j.ellipsoid_b
+        assert j.n_contacts >= 1
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_one_solid_ellipsoid_gives_its_axes_back(seed: int) -> None:
+    rotation = Rotation.random(random_state=seed).as_matrix()
+    semi = np.array([14.0, 8.0, 5.0])
+    center = np.array([23.3, 24.1, 24.6])
+    grid = make_grid(solid_ellipsoid((48, 48, 48), center, semi, rotation))
+    result = decompose(grid)
+    assert len(result.ellipsoids) == 1
+    e = result.ellipsoids[0]
+    for k in range(3):
+        cos = abs(e.rotation[:, k] @ rotation[:, k])
+        assert np.degrees(np.arccos(min(cos, 1.0))) < 3.0
+    np.testing.assert_allclose(e.semi_axes / RES, semi, atol=1.0)
+    np.testing.assert_allclose(e.center / RES, center, atol=0.5)
+    assert e.n_voxels == int(grid.occupied.sum())
+    assert result.joints == ()
+    check_invariants(result, grid, DecompositionParams())
+
+
+def test_two_touching_ellipsoids_give_two_parts_and_one_joint() -> None:
+    # A thick body (x in 4..24) and a thin limb (x in 23..47) overlapping around x = 23.5: one
+    # ellipsoid over both would be mostly empty. Up to 0.3 of an ellipsoid may be empty, so the
+    # body's ellipsoid may take the limb's first few voxels: the joint is within a limb
+    # diameter of the contact.
+    shape = (64, 32, 32)
+    eye = np.eye(3)
+    mask = solid_ellipsoid(shape, (14, 16, 16), (10, 7, 7), eye) | solid_ellipsoid(
+        shape, (35, 16, 16), (12, 3, 3), eye
+    )
+    grid = make_grid(mask)
+    result = decompose(grid)
+    check_invariants(result, grid, DecompositionParams())
+    assert len(result.ellipsoids) == 2
+    assert len(result.joints) == 1
+    joint = result.joints[0]
+    np.testing.assert_allclose(joint.position / RES, (23.5, 16.0, 16.0), atol=6.0)
+    np.testing.assert_allclose(joint.position[1:] / RES, (16.0, 16.0), atol=0.5)
+    a, b = result.ellipsoids
+    np.testing.assert_allclose(joint.position + joint.v1, a.center)
+    np.testing.assert_allclose(joint.position + joint.v2, b.center)
+    assert a.center[0] < joint.position[0] < b.center[0]
+    assert {e.group for e in result.ellipsoids} == {0}
+
+
+def test_two_separate_balls_are_two_groups_without_joint() -> None:
+    shape = (48, 24, 24)
+    eye = np.eye(3)
+    mask = solid_ellipsoid(shape, (10, 12, 12), (6, 6, 6), eye) | solid_ellipsoid(
+        shape, (34, 12, 12), (7, 7, 7), eye
+    )
+    grid = make_grid(mask)
+    result = decompose(grid)
+    check_invariants(result, grid, DecompositionParams())
+    assert len(result.ellipsoids) == 2
+    assert result.joints == ()
+    assert sorted(e.group for e in result.ellipsoids) == [0, 1]
+    centers = sorted(e.center[0] / RES for e in result.ellipsoids)
+    np.testing.assert_allclose(centers, [10.0, 34.0], atol=0.5)
+
+
+def test_specks_under_min_voxels_are_discarded() -> None:
+    mask = np.zeros((30, 30, 30), dtype=bool)
+    for x, y, z in [(2, 2, 2), (10, 20, 5), (20, 8, 22), (25, 25, 25)]:
+        mask[x : x + 2, y : y + 2, z : z + 3] = True  # 12 voxels < 15
+    result = decompose(make_grid(mask))
+    assert result.ellipsoids == ()
+    assert np.all(result.labels == -1)
+    # The same specks are accepted when the minimum allows them.
+    small = decompose(make_grid(mask), DecompositionParams(min_voxels=12))
+    assert len(small.ellipsoids) == 4
+
+
+def test_empty_grid_gives_empty_result() -> None:
+    grid = make_grid(np.zeros((8, 9, 10), dtype=bool))
+    result = decompose(grid)
+    assert result.ellipsoids == ()
+    assert result.joints == ()
+    assert result.labels.shape == (8, 9, 10)
+    assert np.all(result.labels == -1)
+    assert result.stamp_ns == 7
+    assert result.geometry is grid.geometry
+
+
+def test_full_grid_is_decomposed_from_its_centre() -> None:
+    grid = make_grid(np.ones((13, 13, 13), dtype=bool))
+    params = DecompositionParams()
+    result = decompose(grid, params)
+    check_invariants(result, grid, params)
+    # Flat histograms: the "middle" tie-break seeds the first ellipsoid at the centre, and cells
+    # outside the grid count as empty, so it stays inscribed in the grid.
+    first = result.ellipsoids[0]
+    np.testing.assert_allclose(first.center / RES, (6.0, 6.0, 6.0), atol=1.0)
+    assert first.semi_axes.max() / RES <= 7.0
+    assert (result.labels >= 0).mean() > 0.9
+
+
+def test_translation_by_whole_voxels_shifts_the_result_exactly() -> None:
+    shape = (40, 40, 40)
+    mask = capsule(shape, (8, 10, 10), (25, 14, 12), 4.0) | capsule(
+        shape, (25, 14, 12), (28, 28, 16), 3.0
+    )
+    shift = np.array([5, -3, 7])
+    moved = np.roll(mask, shift, axis=(0, 1, 2))
+    assert moved.sum() == mask.sum()  # nothing wrapped around
+    r0 = decompose(make_grid(mask, origin=(0.1, -0.2, 0.3)))
+    r1 = decompose(make_grid(moved, origin=(0.1, -0.2, 0.3)))
+    assert len(r0.ellipsoids) == len(r1.ellipsoids) >= 2
+    for a, b in zip(r0.ellipsoids, r1.ellipsoids, strict=True):
+        np.testing.assert_allclose(b.center - a.center, shift * RES, rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(a.axes, b.axes)
+        assert (a.n_voxels, a.empty_ratio) == (b.n_voxels, b.empty_ratio)
+    np.testing.assert_array_equal(np.roll(r0.labels, shift, axis=(0, 1, 2)), r1.labels)
+    assert len(r0.joints) == len(r1.joints)
+
+
+def test_decomposition_is_deterministic() -> None:
+    grid = make_grid(human_mask((48, 32, 64)))
+    r0, r1 = decompose(grid), decompose(grid)
+    np.testing.assert_array_equal(r0.labels, r1.labels)
+    for a, b in zip(r0.ellipsoids, r1.ellipsoids, strict=True):
+        np.testing.assert_array_equal(a.center, b.center)
+        np.testing.assert_array_equal(a.axes, b.axes)
+    assert [j.position.tolist() for j in r0.joints] == [j.position.tolist() for j in r1.joints]
+
+
+def test_correct_axes_three_short_gives_minimal_sphere() -> None:
+    dirs, lengths = correct_axes(np.eye(3)[[2, 0, 1]], np.array([0.3, 0.2, 0.1]), 0.5)
+    np.testing.assert_array_equal(dirs, np.eye(3))
+    np.testing.assert_array_equal(lengths, [0.5, 0.5, 0.5])
+
+
+def test_correct_axes_two_short_completes_an_orthonormal_frame() -> None:
+    a = np.array([1.0, 2.0, 2.0]) / 3.0
+    noisy = np.stack([a, [0.6, 0.0, 0.8], [0.0, 1.0, 0.0]])  # last two are not orthogonal to a
+    dirs, lengths = correct_axes(noisy, np.array([6.0, 0.2, 0.1]), 0.5)
+    np.testing.assert_allclose(dirs[0], a)
+    np.testing.assert_allclose(dirs @ dirs.T, np.eye(3), atol=1e-12)
+    # B = A x n with n the world axis least collinear with A (x here), C = A x B.
+    np.testing.assert_allclose(
+        dirs[1], np.cross(a, [1.0, 0, 0]) / np.linalg.norm(np.cross(a, [1.0, 0, 0]))
+    )
+    np.testing.assert_allclose(dirs[2], np.cross(dirs[0], dirs[1]))
+    np.testing.assert_array_equal(lengths, [6.0, 0.5, 0.5])
+
+
+def test_correct_axes_one_short_takes_the_cross_product() -> None:
+    rot = Rotation.from_euler("xyz", [20, -35, 50], degrees=True).as_matrix().T
+    wrong_c = np.array([rot[0], rot[1], [0.0, 0.0, 1.0]])
+    dirs, lengths = correct_axes(wrong_c, np.array([6.0, 3.0, 0.0]), 0.5)
+    np.testing.assert_allclose(np.abs(dirs[:2] @ rot[:2].T), np.eye(2), atol=1e-12)
+    np.testing.assert_allclose(dirs[2], np.cross(dirs[0], dirs[1]))
+    np.testing.assert_array_equal(lengths, [6.0, 3.0, 0.5])
+
+
+def test_fit_of_a_single_voxel_layer_has_half_voxel_thickness() -> None:
+    x, y = np.meshgrid(np.arange(9), np.arange(5), indexing="ij")
+    plate = np.stack([x.ravel(), y.ravel(), np.full(x.size, 3)], axis=1) + 100.0
+    center, dirs, semi = fit_ellipsoid(plate, DecompositionParams())
+    np.testing.assert_allclose(center, (104.0, 102.0, 103.0))
+    np.testing.assert_allclose(semi, (4.5, 2.5, 0.5))
+    np.testing.assert_allclose(np.abs(dirs), np.eye(3), atol=1e-12)
+
+
+def test_find_joints_counts_contacts_and_averages_midpoints() -> None:
+    labels = np.full((4, 2, 1), -1, dtype=np.int32)
+    labels[:2] = 0
+    labels[2:] = 1
+    geometry = GridGeometry(origin=np.zeros(3), resolution=RES, shape=labels.shape)
+    ells = tuple(
+        Ellipsoid(i, np.array([c, 0.005, 0.0]), np.eye(3) * RES, 4, 0.0)
+        for i, c in enumerate((0.005, 0.025))
+    )
+    (j26,) = find_joints(labels, ells, geometry, 26)
+    assert j26.n_contacts == 4  # two face pairs and two diagonal pairs
+    np.testing.assert_allclose(j26.position, (0.015, 0.005, 0.0))
+    np.testing.assert_allclose(j26.v1, (-0.01, 0.0, 0.0))
+    (j6,) = find_joints(labels, ells, geometry, 6)
+    assert j6.n_contacts == 2
+
+
+def human_mask(shape) -> np.ndarray:
+    """A capsule human lying in the grid (voxels): torso, head, two-segment arms and legs."""
+    nx, ny, _ = shape
+    cx, cy = nx / 2, ny / 2
+    parts = [
+        ((cx, cy, 30), (cx, cy, 44), 6.0),  # torso
+        ((cx, cy, 52), (cx, cy, 53), 4.0),  # head
+        ((cx + 7, cy, 44), (cx + 14, cy, 37), 2.0),  # upper arms
+        ((cx + 14, cy, 37), (cx + 18, cy + 3, 31), 1.8),  # forearms
+        ((cx - 7, cy, 44), (cx - 14, cy, 47), 2.0),
+        ((cx - 14, cy, 47), (cx - 20, cy, 52), 1.8),
+        ((cx + 3, cy, 28), (cx + 5, cy + 2, 16), 3.0),  # thighs
+        ((cx + 5, cy + 2, 16), (cx + 5, cy, 3), 2.4),  # shins
+        ((cx - 3, cy, 28), (cx - 6, cy - 2, 16), 3.0),
+        ((cx - 6, cy - 2, 16), (cx - 6, cy, 3), 2.4),
+    ]
+    mask = np.zeros(shape, dtype=bool)
+    for a, b, r in parts:
+        mask |= capsule(shape, a, b, r)
+    return mask
+
+
+def test_articulated_human_is_covered_by_several_jointed_ellipsoids() -> None:
+    grid = make_grid(human_mask((48, 32, 64)))
+    params = DecompositionParams()
+    result = decompose(grid, params)
+    check_invariants(result, grid, params)
+    assert coverage(result, grid) >= 0.95
+    assert len(result.ellipsoids) >= 6
+    assert len(result.joints) >= 5
+    assert {e.group for e in result.ellipsoids} == {0}
+
+
+@pytest.mark.parametrize("connectivity", [6, 18])
+def test_other_connectivities_keep_the_invariants(connectivity: int) -> None:
+    grid = make_grid(human_mask((48, 32, 64)))
+    params = DecompositionParams(connectivity=connectivity)
+    result = decompose(grid, params)
+    check_invariants(result, grid, params)
+    assert len(result.ellipsoids) >= 6
+
+
+@st.composite
+def blobs(draw):
+    seed = draw(st.integers(0, 2**31 - 1))
+    rng = np.random.default_rng(seed)
+    shape = (24, 24, 24)
+    mask = np.zeros(shape, dtype=bool)
+    for _ in range(int(rng.integers(1, 5))):
+        rot = Rotation.random(random_state=int(rng.integers(2**31))).as_matrix()
+        mask |= solid_ellipsoid(shape, rng.uniform(4, 20, 3), rng.uniform(1.0, 7.0, 3), rot)
+    mask |= rng.random(shape) < 0.01  # isolated noise voxels
+    return mask
+
+
+@settings(
+    max_examples=12, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow]
+)
+@given(mask=blobs())
+def test_random_blobs_keep_the_invariants(mask: np.ndarray) -> None:
+    grid = make_grid(mask)
+    params = DecompositionParams()
+    check_invariants(decompose(grid, params), grid, params)
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "message"),
+    [
+        ("connectivity", 8, "connectivity must be 6, 18 or 26, got 8"),
+        ("min_voxels", 0, "min_voxels must be an integer >= 1, got 0"),
+        ("max_empty_ratio", 1.5, "max_empty_ratio must be in [0, 1], got 1.5"),
+        ("patience", 0, "patience must be an integer >= 1, got 0"),
+        ("sigma_scale", 0.0, "sigma_scale must be > 0, got 0.0"),
+        ("min_semi_axis", -1.0, "min_semi_axis must be > 0, got -1.0"),
+        ("extent_padding", -0.1, "extent_padding must be >= 0, got -0.1"),
+        ("mode_tie_break", "first", "mode_tie_break must be"),
+        ("center", "median", "center must be 'extent' or 'mean', got 'median'"),
+    ],
+)
+def test_params_reject_bad_values(field: str, value: object, message: str) -> None:
+    with pytest.raises(ValueError, match=message.replace("[", r"\[").replace("]", r"\]")):
+        DecompositionParams(**{field: value})
+
+
+def test_decompose_rejects_a_probability_of_the_wrong_shape() -> None:
+    grid = make_grid(np.zeros((4, 4, 4), dtype=bool))
+    bad = OccupancyGrid(0, grid.geometry, np.zeros((4, 4, 5), np.float32), 0.5)
+    with pytest.raises(ValueError, match=r"grid.probability must have shape"):
+        decompose(bad)
+
+
+@pytest.mark.parametrize(("tie_break", "expected"), [("lowest", 0), ("middle", 4), ("highest", 9)])
+def test_mode_tie_break_picks_the_seed_of_a_flat_component(tie_break: str, expected: int) -> None:
+    # A 10 x 1 x 1 bar has a flat histogram along x; y and z are constant.
+    dec = _Decomposer(
+        np.ones((10, 1, 1), dtype=bool), DecompositionParams(mode_tie_break=tie_break)
+    )
+    (_, cid) = dec.heap[0]
+    seed = dec._seed(*dec._component(cid))
+    assert np.unravel_index(seed, dec.shape)[0] - dec.pad == expected

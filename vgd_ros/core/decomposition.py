@@ -1,0 +1,741 @@
+"""Volume Geometric Decomposition (VGD) of an occupancy grid into ellipsoids and joints.
+
+The occupied voxels of a grid are split into ellipsoids (candidate rigid parts) that keep the
+fraction of empty cells inside them small; ellipsoids whose voxels touch are linked by joints.
+The algorithm is the one of Simas et al. (2013), section 5 (steps a–d below, see DESIGN §4.2);
+every choice the paper leaves open is a field of :class:`DecompositionParams`.
+
+Implementation notes (why it is fast enough for a 128³ grid in pure numpy/scipy):
+
+* The working arrays are cropped to the occupied bounding box, padded with empty voxels on every
+  side and flattened in C order, so a voxel's neighbours are ``flat + offset`` with no bounds
+  checks; a BFS level is one vectorised gather over the frontier.
+* The ellipsoid of a lone seed voxel is the same for every seed, so its cells are precomputed as
+  flat offsets; the many tiny leftover components cost a gather instead of a fit.
+* Connected components (step a) are labelled once with :func:`scipy.ndimage.label`; after each
+  ellipsoid only the components it touched are relabelled, inside their bounding boxes. Taking the
+  component whose first voxel comes first in raster order is the same as scanning the grid for
+  the first unanalysed occupied voxel and running a BFS from it, as the paper does.
+* Inside-ellipsoid tests run over the ellipsoid's bounding box only, with the quadratic form
+  evaluated separably (one 2-D term plus a linear and a quadratic term in z).
+* All fits are computed in voxel units relative to the ellipsoid's seed voxel, so shifting the
+  occupancy by whole voxels shifts the result exactly (no float drift from large coordinates).
+
+References:
+    Simas, G. M., de Bem, R. A., Botelho, S. S. C. (2013). 3D Representation Models Construction
+    through a Volume Geometric Decomposition Method. VISAPP 2013, §5 (algorithm), §6 (parameters:
+    minimum ellipsoid size 15 voxels, accepted empty-voxel rate 0.3).
+"""
+
+from __future__ import annotations
+
+import heapq
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from scipy import ndimage
+
+from vgd_ros.core.types import DecompositionResult, Ellipsoid, GridGeometry, Joint, OccupancyGrid
+
+__all__ = [
+    "DecompositionParams",
+    "correct_axes",
+    "decompose",
+    "ellipsoid_empty_ratio",
+    "ellipsoid_mask",
+    "find_joints",
+    "fit_ellipsoid",
+]
+
+# Tolerance of the inside test q <= 1: a voxel centre lying exactly on the surface (common for
+# axis-aligned shapes with integer semi-axes) must not flip in or out with rounding.
+_INSIDE_EPS = 1e-9
+
+
+@dataclass(frozen=True)
+class DecompositionParams:
+    """Every parameter of the Volume Geometric Decomposition.
+
+    Lengths are in voxels (multiplied by the grid resolution where metres are needed), so the
+    same parameters work at any grid resolution, as the paper's voxel counts do.
+
+    Attributes:
+        connectivity: neighbourhood of the BFS searches (connected components, ellipsoid
+            expansion) and of the joint contacts: 6, 18 or 26. Default 26. Paper silent: our
+            choice because a 26-connected BFS keeps one-voxel-thin limbs joined to the body.
+        min_voxels: minimum number of occupied voxels an ellipsoid must enclose to be accepted as
+            a part (step d). Default 15 (paper §6).
+        max_empty_ratio: largest accepted fraction of the grid cells inside an ellipsoid that are
+            not occupied by any object; an expansion step that exceeds it ends the expansion and
+            the last valid ellipsoid is kept (step c). Default 0.3 (paper §6).
+        patience: expansion steps without growth after which the expansion stops (step c).
+            Default 3. Paper silent ("a certain number of iterations"): our choice because once
+            the BFS has exhausted the reachable voxels a step can still grow the ellipsoid only
+            by moving its centre, which settles within a couple of steps.
+        sigma_scale: semi-axis length of the covariance fit (step c.1) is
+            ``sigma_scale * sqrt(eigenvalue)``, in voxels. Default sqrt(5) ≈ 2.236. Paper: "the
+            eigenvalues correspond to the modules of these axes", which is dimensionally a
+            variance; sqrt(5 λ) is the semi-axis of a uniform solid ellipsoid of variance λ. Used
+            to decide which axes are too short (step c.2); the final lengths come from eq. (1).
+        min_semi_axis: minimal semi-axis length, voxels (step c.2 threshold and lower bound of
+            every final semi-axis). Default 0.5. Paper silent: our choice because 0.5 voxel is
+            the inscribed radius of one voxel, so a one-voxel-thick layer is "short" across its
+            thickness (its covariance there is 0) while a two-voxel layer (sqrt(5 · 0.25) ≈ 1.1)
+            is not, and a lone voxel's ellipsoid contains exactly that voxel.
+        extent_padding: added to each half extent of eq. (1), voxels. Default 0.5. Paper: the
+            semi-axis is half the extent of the voxel *centres*; a voxel is a cube, so the solid
+            reaches half a voxel further on each side, and without it a single voxel layer would
+            have a zero semi-axis.
+        mode_tie_break: which of several equally frequent coordinates is the per-axis mode of a
+            component (step b): ``"lowest"``, ``"middle"`` (the median of the tied values,
+            rounding down) or ``"highest"``. Default ``"middle"``. Paper silent: our choice
+            because box-like components have flat histograms and the paper chose the mode to
+            keep the seed away from the borders, which "lowest" would defeat.
+        center: centre of the adjusted ellipsoid of eq. (1)-(2): ``"extent"`` (midpoint of the
+            voxels' extent along each principal axis) or ``"mean"`` (the voxels' mean, step c.1).
+            Default ``"extent"``. Paper silent: eq. (1) only changes the axes' lengths; we centre
+            them on the extent because half-extent semi-axes around the mean leave the far side
+            of an asymmetric voxel set outside the ellipsoid.
+    """
+
+    connectivity: int = 26
+    min_voxels: int = 15
+    max_empty_ratio: float = 0.3
+    patience: int = 3
+    sigma_scale: float = float(np.sqrt(5.0))
+    min_semi_axis: float = 0.5
+    extent_padding: float = 0.5
+    mode_tie_break: Literal["lowest", "middle", "highest"] = "middle"
+    center: Literal["extent", "mean"] = "extent"
+
+    def __post_init__(self) -> None:
+        if self.connectivity not in (6, 18, 26):
+            raise ValueError(f"connectivity must be 6, 18 or 26, got {self.connectivity!r}")
+        if int(self.min_voxels) != self.min_voxels or self.min_voxels < 1:
+            raise ValueError(f"min_voxels must be an integer >= 1, got {self.min_voxels!r}")
+        if not 0.0 <= self.max_empty_ratio <= 1.0:
+            raise ValueError(f"max_empty_ratio must be in [0, 1], got {self.max_empty_ratio!r}")
+        if int(self.patience) != self.patience or self.patience < 1:
+            raise ValueError(f"patience must be an integer >= 1, got {self.patience!r}")
+        if not self.sigma_scale > 0:
+            raise ValueError(f"sigma_scale must be > 0, got {self.sigma_scale!r}")
+        if not self.min_semi_axis > 0:
+            raise ValueError(f"min_semi_axis must be > 0, got {self.min_semi_axis!r}")
+        if not self.extent_padding >= 0:
+            raise ValueError(f"extent_padding must be >= 0, got {self.extent_padding!r}")
+        if self.mode_tie_break not in ("lowest", "middle", "highest"):
+            raise ValueError(
+                "mode_tie_break must be 'lowest', 'middle' or 'highest', "
+                f"got {self.mode_tie_break!r}"
+            )
+        if self.center not in ("extent", "mean"):
+            raise ValueError(f"center must be 'extent' or 'mean', got {self.center!r}")
+
+
+def _offsets(connectivity: int) -> np.ndarray:
+    """(K, 3) integer neighbour offsets of the given connectivity (the origin excluded)."""
+    d = np.array(np.meshgrid([-1, 0, 1], [-1, 0, 1], [-1, 0, 1], indexing="ij")).reshape(3, -1).T
+    order = np.abs(d).sum(axis=1)
+    max_order = {6: 1, 18: 2, 26: 3}[connectivity]
+    return d[(order >= 1) & (order <= max_order)]
+
+
+def _structure(connectivity: int) -> np.ndarray:
+    return ndimage.generate_binary_structure(3, {6: 1, 18: 2, 26: 3}[connectivity])
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross product of two (3,) vectors (np.cross costs ~20x more on such small inputs)."""
+    return np.array(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )
+
+
+def _unique(values: np.ndarray) -> np.ndarray:
+    """Sorted unique values of a 1-D int array (sort-based: several times faster than the
+    hash-based ``np.unique`` of numpy 2.x on the small arrays of a BFS level)."""
+    v = np.sort(values)
+    keep = np.empty(len(v), dtype=bool)
+    keep[:1] = True
+    np.not_equal(v[1:], v[:-1], out=keep[1:])
+    return v[keep]
+
+
+def _canonical_sign(v: np.ndarray) -> np.ndarray:
+    """``v`` or ``-v``, whichever has its largest-magnitude component positive (first on ties)."""
+    return v if v[np.argmax(np.abs(v))] >= 0 else -v
+
+
+def correct_axes(
+    directions: np.ndarray, lengths: np.ndarray, min_length: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Replace the axes shorter than ``min_length`` (Simas et al. 2013, §5 step c.2).
+
+    Args:
+        directions: (3, 3) rows are unit axis directions, sorted by ``lengths`` (longest first).
+        lengths: (3,) axis lengths, descending, any unit (the same as ``min_length``).
+        min_length: minimal axis length.
+
+    Returns:
+        ``(directions, lengths)``: (3, 3) rows form a right-handed orthonormal frame with a
+        deterministic sign (largest component of the first two rows positive), and (3,) lengths
+        where every short axis got ``min_length``. Cases by the number of short axes: 3 → the
+        world axes (a sphere of radius ``min_length``); 2 → A kept, B = A × n with n the world
+        axis least collinear with A, C = A × B; 1 → A, B kept, C = A × B; 0 → C = A × B too,
+        which only fixes its sign.
+
+    References:
+        Simas et al. 2013, §5 c.2 ("Check Ellipsoid's Validity").
+    """
+    directions = np.asarray(directions, dtype=float)
+    lengths = np.asarray(lengths, dtype=float)
+    n_short = int(np.count_nonzero(lengths < min_length))
+    out_len = np.where(lengths < min_length, min_length, lengths)
+    if n_short == 3:
+        # Case 1 of the paper: no direction is known, a standard minimal ellipsoid (a sphere).
+        return np.eye(3), np.full(3, float(min_length))
+    a = _canonical_sign(directions[0] / np.sqrt(directions[0] @ directions[0]))
+    if n_short == 2:
+        # Case 2: only A is known; n is "an arbitrary vector not collinear with A" — the world
+        # axis least aligned with A, so the cross product is well conditioned.
+        n = np.eye(3)[np.argmin(np.abs(a))]
+        b = _cross(a, n)
+    else:
+        # Case 3 (one short axis) and the valid case: A and B are known.
+        b = directions[1] - a * (a @ directions[1])
+    b = _canonical_sign(b / np.sqrt(b @ b))
+    c = _cross(a, b)
+    return np.stack([a, b, c]), out_len
+
+
+def fit_ellipsoid(
+    points: np.ndarray, params: DecompositionParams
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Fit the ellipsoid of a voxel set (Simas et al. 2013, §5 c.1, c.2 and eq. (1)-(2)).
+
+    Args:
+        points: (N, 3) voxel centres in voxel units, N >= 1.
+        params: decomposition parameters (``sigma_scale``, ``min_semi_axis``,
+            ``extent_padding``, ``center``).
+
+    Returns:
+        ``(center, directions, semi_axes)``: (3,) centre in the units of ``points``; (3, 3) rows
+        are unit axis directions forming a right-handed frame; (3,) semi-axis lengths in voxels,
+        longest first.
+
+    References:
+        Simas et al. 2013, §5 c.1 ("Update Ellipsoid's Parameters"), c.2, eq. (1) and (2).
+    """
+    pts = np.asarray(points, dtype=float)
+    # Moments about the first point keep the raw-moment covariance below accurate.
+    ref = pts[0]
+    rel = (pts - ref).T
+    center, dirs, semi = _fit(rel, rel.sum(axis=1), rel @ rel.T, params)
+    return center + ref, dirs, semi
+
+
+def _fit(
+    pts: np.ndarray, s1: np.ndarray, s2: np.ndarray, params: DecompositionParams
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`fit_ellipsoid` on (3, N) points given their sum (3,) and moment matrix (3, 3)
+    (the expansion keeps these as running sums, exact for integer voxel coordinates)."""
+    n = pts.shape[1]
+    mean = s1 / n
+    # c.1: mean and covariance, SVD -> axis directions (rows of Vt, descending singular values).
+    cov = s2 / n - np.outer(mean, mean)
+    _, s, vt = np.linalg.svd(cov)
+    lengths = params.sigma_scale * np.sqrt(np.maximum(s, 0.0))
+    # c.2: replace the axes shorter than the minimum.
+    dirs, _ = correct_axes(vt, lengths, params.min_semi_axis)
+    # Eq. (1): rotate the voxels into the principal frame; semi-axis = half the extent (plus half
+    # a voxel, see extent_padding). Eq. (2): the directions are kept, only the lengths change.
+    proj = dirs @ pts
+    shift = dirs @ mean
+    lo = proj.min(axis=1) - shift
+    hi = proj.max(axis=1) - shift
+    semi = np.maximum((hi - lo) / 2.0 + params.extent_padding, params.min_semi_axis)
+    center = mean + ((hi + lo) / 2.0) @ dirs if params.center == "extent" else mean
+    # The new lengths may reorder the axes: keep "longest first" and a right-handed frame.
+    order = np.argsort(-semi, kind="stable")
+    dirs, semi = dirs[order], semi[order]
+    if _cross(dirs[0], dirs[1]) @ dirs[2] < 0:
+        dirs[2] = -dirs[2]
+    return center, dirs, semi
+
+
+def _box_quadratic(
+    center: np.ndarray, dirs: np.ndarray, semi: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Integer bounding box ``(lo, hi)`` (inclusive) of an ellipsoid, and its quadratic-form
+    matrix M such that a point p is inside when (p - c)ᵀ M (p - c) <= 1."""
+    m = (dirs.T / semi**2) @ dirs
+    half = np.sqrt(((dirs * semi[:, None]) ** 2).sum(axis=0))
+    lo = np.floor(center - half).astype(np.int64)
+    hi = np.ceil(center + half).astype(np.int64)
+    return np.stack([lo, hi]), m
+
+
+def _inside_box(lo: np.ndarray, hi: np.ndarray, center: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """Boolean mask over the integer box [lo, hi] of the voxel centres inside the ellipsoid."""
+    dx = (np.arange(lo[0], hi[0] + 1) - center[0])[:, None, None]
+    dy = (np.arange(lo[1], hi[1] + 1) - center[1])[None, :, None]
+    dz = (np.arange(lo[2], hi[2] + 1) - center[2])[None, None, :]
+    # Separable evaluation: only the last two terms are full-volume operations.
+    q_xy = m[0, 0] * dx * dx + m[1, 1] * dy * dy + 2.0 * m[0, 1] * dx * dy
+    lin = 2.0 * (m[0, 2] * dx + m[1, 2] * dy)
+    return q_xy + dz * (lin + m[2, 2] * dz) <= 1.0 + _INSIDE_EPS
+
+
+def ellipsoid_mask(ellipsoid: Ellipsoid, geometry: GridGeometry) -> np.ndarray:
+    """Rasterise an ellipsoid: voxels of the grid whose centre lies inside it.
+
+    Args:
+        ellipsoid: an ellipsoid in world coordinates (metres).
+        geometry: the grid.
+
+    Returns:
+        Boolean array of shape ``geometry.shape``.
+
+    References:
+        Simas et al. 2013, §5 c ("all the occupied voxels that are inside the obtained shape").
+    """
+    res = geometry.resolution
+    center = (np.asarray(ellipsoid.center, float) - np.asarray(geometry.origin, float)) / res
+    semi = ellipsoid.semi_axes / res
+    dirs = ellipsoid.rotation.T
+    (lo, hi), m = _box_quadratic(center, dirs, semi)
+    shape = np.asarray(geometry.shape)
+    clo = np.maximum(lo, 0)
+    chi = np.minimum(hi, shape - 1)
+    out = np.zeros(geometry.shape, dtype=bool)
+    if np.any(chi < clo):
+        return out
+    out[clo[0] : chi[0] + 1, clo[1] : chi[1] + 1, clo[2] : chi[2] + 1] = _inside_box(
+        clo, chi, center, m
+    )
+    return out
+
+
+def ellipsoid_empty_ratio(
+    ellipsoid: Ellipsoid, occupied: np.ndarray, geometry: GridGeometry
+) -> float:
+    """Fraction of the grid cells inside an ellipsoid that are not occupied.
+
+    Args:
+        ellipsoid: an ellipsoid in world coordinates (metres).
+        occupied: boolean array of shape ``geometry.shape``.
+        geometry: the grid.
+
+    Returns:
+        The empty ratio in [0, 1]; lattice cells of the ellipsoid outside the grid count as
+        empty, as in :func:`decompose`; 1.0 if no voxel centre lies inside.
+
+    References:
+        Simas et al. 2013, §5 c (validity: "rate of empty voxels within the shapes").
+    """
+    res = geometry.resolution
+    center = (np.asarray(ellipsoid.center, float) - np.asarray(geometry.origin, float)) / res
+    (lo, hi), m = _box_quadratic(center, ellipsoid.rotation.T, ellipsoid.semi_axes / res)
+    inside = _inside_box(lo, hi, center, m)
+    n_inside = int(np.count_nonzero(inside))
+    if n_inside == 0:
+        return 1.0
+    clo = np.maximum(lo, 0)
+    chi = np.minimum(hi, np.asarray(geometry.shape) - 1)
+    if np.any(chi < clo):
+        return 1.0
+    sub = tuple(slice(a - b, c - b + 1) for a, b, c in zip(clo, lo, chi, strict=True))
+    box = tuple(slice(a, c + 1) for a, c in zip(clo, chi, strict=True))
+    n_occ = int(np.count_nonzero(inside[sub] & np.asarray(occupied)[box]))
+    return (n_inside - n_occ) / n_inside
+
+
+def find_joints(
+    labels: np.ndarray,
+    ellipsoids: tuple[Ellipsoid, ...],
+    geometry: GridGeometry,
+    connectivity: int = 26,
+) -> tuple[Joint, ...]:
+    """Joints between ellipsoids whose voxels are neighbours (Simas et al. 2013, §4).
+
+    Args:
+        labels: int array of shape ``geometry.shape``, ellipsoid id per voxel, -1 for none.
+        ellipsoids: the ellipsoids the ids refer to (for the centres).
+        geometry: the grid.
+        connectivity: 6, 18 or 26 — which voxel pairs count as neighbours.
+
+    Returns:
+        One joint per pair of ellipsoids with at least one neighbouring voxel pair, sorted by
+        ``(ellipsoid_a, ellipsoid_b)``; position = mean of the contact pairs' midpoints (metres),
+        ``v1``/``v2`` = centres of a/b minus the position.
+
+    References:
+        Simas et al. 2013, §4 ("connection is established between ellipsoids that enclose
+        neighbor voxels") and Figure 1b.
+    """
+    if connectivity not in (6, 18, 26):
+        raise ValueError(f"connectivity must be 6, 18 or 26, got {connectivity!r}")
+    n = len(ellipsoids)
+    lab = np.pad(np.asarray(labels), 1, constant_values=-1)
+    strides = np.array([lab.shape[1] * lab.shape[2], lab.shape[2], 1], dtype=np.int64)
+    offs = _offsets(connectivity)
+    # Half of the neighbourhood (lexicographically positive offsets) visits each pair once.
+    offs = offs[[tuple(o) > (0, 0, 0) for o in offs]]
+    flat_lab = lab.reshape(-1)
+    idx = np.flatnonzero(flat_lab >= 0)
+    if idx.size == 0:
+        return ()
+    # One gather over the labelled voxels (the padding keeps neighbours in range).
+    la = flat_lab[idx][:, None]
+    lb = flat_lab[idx[:, None] + (offs @ strides)[None, :]]
+    hit_v, hit_o = np.nonzero((lb >= 0) & (lb != la))
+    if hit_v.size == 0:
+        return ()
+    la, lb = la[hit_v, 0].astype(np.int64), lb[hit_v, hit_o].astype(np.int64)
+    key = np.minimum(la, lb) * n + np.maximum(la, lb)
+    xyz = np.array(np.unravel_index(idx[hit_v], lab.shape)).T - 1  # undo the padding
+    mid = xyz + offs[hit_o] / 2.0
+    uniq, inv, counts = np.unique(key, return_inverse=True, return_counts=True)
+    sums = np.zeros((len(uniq), 3))
+    np.add.at(sums, inv, mid)
+    joints = []
+    for j, (k, cnt) in enumerate(zip(uniq, counts, strict=True)):
+        ea, eb = divmod(int(k), n)
+        pos = geometry.centers((sums[j] / cnt)[None])[0]
+        joints.append(
+            Joint(
+                id=j,
+                ellipsoid_a=ea,
+                ellipsoid_b=eb,
+                position=pos,
+                v1=np.asarray(ellipsoids[ea].center) - pos,
+                v2=np.asarray(ellipsoids[eb].center) - pos,
+                n_contacts=int(cnt),
+            )
+        )
+    return tuple(joints)
+
+
+class _Decomposer:
+    """State of one decomposition over the padded, C-order-flattened grid."""
+
+    def __init__(self, occupied: np.ndarray, params: DecompositionParams) -> None:
+        self.p = params
+        # The ellipsoid of a lone voxel (step c.2 case 1, then eq. (1)), centred on the voxel.
+        self.unit_fit = _fit(np.zeros((3, 1)), np.zeros(3), np.zeros((3, 3)), params)
+        (lo, hi), m = _box_quadratic(*self.unit_fit)
+        # Padding: one voxel for the neighbour offsets, and enough for the lone-voxel ellipsoid.
+        self.pad = int(max(1, -lo.min(), hi.max()))
+        occ = np.pad(occupied, self.pad)
+        self.shape = occ.shape
+        self.strides = np.array([occ.shape[1] * occ.shape[2], occ.shape[2], 1], dtype=np.int64)
+        self.empty3 = ~occ
+        self.empty = self.empty3.reshape(-1)
+        self.struct = _structure(params.connectivity)
+        self.offs = _offsets(params.connectivity) @ self.strides
+        self.unit_cells = (
+            np.argwhere(_inside_box(lo, hi, self.unit_fit[0], m)) + lo
+        ) @ self.strides
+        obj3, n_obj = ndimage.label(occ, structure=self.struct)
+        self.obj3 = obj3
+        self.obj = obj3.reshape(-1)
+        # Voxels a BFS may traverse and an ellipsoid may take: occupied and not yet assigned.
+        self.free = occ.ravel().copy()
+        # Free voxels left in each object: an object with fewer than min_voxels of them cannot
+        # yield an accepted ellipsoid any more, so its components are marked analyzed at once
+        # (the same outcome as rejecting their ellipsoids one by one, without the work).
+        self.obj_free = np.bincount(self.obj, minlength=n_obj + 1)
+        self.labels = np.full(occ.size, -1, dtype=np.int32)
+        # Step a's components: occupied voxels neither assigned nor analyzed, one id per
+        # component (0 elsewhere); a heap orders them by their first voxel in raster order.
+        # Before any ellipsoid they are the objects themselves.
+        self.comp3 = obj3.copy()
+        self.comp = self.comp3.reshape(-1)
+        self.slices: dict[int, tuple[slice, ...]] = {}
+        self.heap: list[tuple[int, int]] = []
+        self._register(self.comp3, n_obj, np.zeros(3, dtype=np.int64), 0)
+        self.next_comp = n_obj + 1
+        # Per-attempt marks (an int stamp avoids clearing arrays between attempts).
+        self.in_v = np.zeros(occ.size, dtype=np.int32)
+        # BFS visit stamps; voxels that are not free carry the maximum so that one comparison
+        # (mark < current BFS id) tests "free and not yet visited".
+        self.bfs_mark = np.where(self.free, 0, np.iinfo(np.int32).max).astype(np.int32)
+        self.attempt = 0
+        self.bfs_id = 0
+
+    # -- step a: connected components ------------------------------------------------------
+
+    def _register(self, lab: np.ndarray, n: int, start: np.ndarray, base: int) -> None:
+        """Record the bounding boxes of components ``1..n`` of ``lab`` (a sub-box of the
+        padded grid starting at ``start``; global id = ``base`` + local id) and push them."""
+        if n == 0:
+            return
+        flat_lab = lab.ravel()
+        nz = np.flatnonzero(flat_lab)
+        # First occurrence in the sub-box's C order is the first in the grid's raster order.
+        ids, first = np.unique(flat_lab[nz], return_index=True)
+        first_flat = (np.array(np.unravel_index(nz[first], lab.shape)).T + start) @ self.strides
+        for k, sl in enumerate(ndimage.find_objects(lab)):
+            if sl is not None:
+                self.slices[base + k + 1] = tuple(
+                    slice(s.start + o, s.stop + o) for s, o in zip(sl, start, strict=True)
+                )
+        for local_id, ff in zip(ids, first_flat, strict=True):
+            heapq.heappush(self.heap, (int(ff), base + int(local_id)))
+
+    def _retire(self, voxels: np.ndarray) -> None:
+        """Remove voxels from the seedable set and relabel the components they split."""
+        touched = _unique(self.comp[voxels])
+        self.comp[voxels] = 0
+        for cid in touched[touched > 0]:
+            box = self.slices.pop(int(cid))
+            sub = self.comp3[box]
+            mask = sub == cid
+            lab, n = ndimage.label(mask, structure=self.struct)
+            sub[mask] = lab[mask] + (self.next_comp - 1)
+            start = np.array([s.start for s in box], dtype=np.int64)
+            self._register(lab, n, start, self.next_comp - 1)
+            self.next_comp += n
+
+    # -- step b: seed voxel ----------------------------------------------------------------
+
+    def _mode(self, values: np.ndarray) -> int:
+        counts = np.bincount(values)
+        tied = np.flatnonzero(counts == counts.max())
+        pick = {"lowest": 0, "middle": (len(tied) - 1) // 2, "highest": len(tied) - 1}
+        return int(tied[pick[self.p.mode_tie_break]])
+
+    def _component(self, cid: int) -> tuple[np.ndarray, np.ndarray]:
+        """(N, 3) padded coordinates of a component's voxels in raster order, and their flat
+        indices."""
+        box = self.slices[cid]
+        start = np.array([s.start for s in box], dtype=np.int64)
+        xyz = np.argwhere(self.comp3[box] == cid) + start
+        return xyz, xyz @ self.strides
+
+    def _seed(self, xyz: np.ndarray, flat: np.ndarray) -> int:
+        # Step b: the mode of the voxel positions, computed separately per axis (footnote 1),
+        # then the component voxel nearest to it.
+        lo = xyz.min(axis=0)
+        mode = np.array([self._mode(xyz[:, k] - lo[k]) for k in range(3)]) + lo
+        d2 = ((xyz - mode) ** 2).sum(axis=1)
+        # Voxels are in raster order, so argmin's first minimum is the lowest index.
+        return int(flat[np.argmin(d2)])
+
+    # -- step c: expansion -----------------------------------------------------------------
+
+    def _bfs_ball(self, center: int, level: int, state: dict) -> np.ndarray:
+        """Free voxels within ``level`` BFS steps of ``center`` that the last call did not
+        return for the same centre (all of them when the centre changed)."""
+        new = []
+        if state.get("center") != center:
+            self.bfs_id += 1
+            self.bfs_mark[center] = self.bfs_id
+            state.update(center=center, level=0, frontier=np.array([center], dtype=np.int64))
+            new.append(state["frontier"])
+        frontier = state["frontier"]
+        while state["level"] < level and frontier.size:
+            nb = (frontier[:, None] + self.offs[None, :]).ravel()
+            nb = nb[self.bfs_mark[nb] < self.bfs_id]
+            frontier = _unique(nb)
+            self.bfs_mark[frontier] = self.bfs_id
+            new.append(frontier)
+            state["level"] += 1
+        state["frontier"] = frontier
+        return np.concatenate(new) if new else frontier
+
+    def _enclosed(
+        self, fit: tuple[np.ndarray, np.ndarray, np.ndarray], seed_xyz: np.ndarray, group: int
+    ) -> tuple[float, np.ndarray]:
+        """Empty ratio of a fitted ellipsoid (seed-relative coordinates) and the free voxels of
+        object ``group`` it encloses (flat indices, raster order). Cells outside the grid count
+        as empty: nothing observed there supports the ellipsoid."""
+        (lo, hi), m = _box_quadratic(*fit)
+        inside = _inside_box(lo, hi, fit[0], m)
+        n_inside = int(np.count_nonzero(inside))
+        if n_inside == 0:
+            return 1.0, np.zeros(0, dtype=np.int64)
+        lo_g, hi_g = lo + seed_xyz, hi + seed_xyz
+        clo = np.maximum(lo_g, 0)
+        chi = np.minimum(hi_g, np.array(self.shape) - 1)
+        sub = tuple(slice(a - b, c - b + 1) for a, b, c in zip(clo, lo_g, chi, strict=True))
+        box = tuple(slice(a, c + 1) for a, c in zip(clo, chi, strict=True))
+        inside = inside[sub]
+        n_empty = (
+            n_inside
+            - int(np.count_nonzero(inside))
+            + int(np.count_nonzero(inside & self.empty3[box]))
+        )
+        flat = (np.argwhere(inside & (self.obj3[box] == group)) + clo) @ self.strides
+        return n_empty / n_inside, flat[self.free[flat]]
+
+    def _grow(self, seed: int) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, ...], float]:
+        """Expand an ellipsoid from ``seed`` (step c). Returns the voxels it was fitted to and
+        the free voxels it encloses (flat indices), its ``(center, directions, semi_axes)`` in
+        padded voxel coordinates, and its empty ratio."""
+        p = self.p
+        self.attempt += 1
+        stamp = self.attempt
+        group = self.obj[seed]
+        seed_xyz = np.array(np.unravel_index(seed, self.shape), dtype=np.int64)
+        cap = int(self.obj_free[group])
+        v_flat = np.empty(cap, dtype=np.int64)
+        v_xyz = np.empty((3, cap))  # voxel units, relative to the seed
+        v_flat[0], v_xyz[:, 0] = seed, 0.0
+        self.in_v[seed] = stamp
+        n = 1
+        # Running sums of the coordinates and their products (exact: small integers).
+        s1, s2 = np.zeros(3), np.zeros((3, 3))
+
+        def add(flat: np.ndarray) -> None:
+            nonlocal n, s1, s2
+            flat = flat[self.in_v[flat] != stamp]
+            self.in_v[flat] = stamp
+            k = len(flat)
+            xyz = np.array(np.unravel_index(flat, self.shape), dtype=float) - seed_xyz[:, None]
+            v_flat[n : n + k] = flat
+            v_xyz[:, n : n + k] = xyz
+            s1 = s1 + xyz.sum(axis=1)
+            s2 = s2 + xyz @ xyz.T
+            n += k
+
+        # The seed alone is the fallback state should the very first expansion be invalid.
+        cells = seed + self.unit_cells
+        enclosed = cells[self.free[cells] & (self.obj[cells] == group)]
+        best = (n, self.unit_fit, np.count_nonzero(self.empty[cells]) / len(cells), enclosed)
+        bfs_state: dict = {}
+        center_voxel, level, stall = seed, 0, 0
+        fit_n = 1  # size of the voxel set the last fit was computed on
+        while True:
+            # c: add one more BFS level around the current search centre.
+            level += 1
+            add(self._bfs_ball(center_voxel, level, bfs_state))
+            # c.1, c.2, eq. (1)-(2): refit the ellipsoid to every voxel added so far (the same
+            # voxels give the same ellipsoid: reuse it).
+            if n == fit_n:
+                _, fit, ratio, enclosed = best
+            else:
+                fit_n = n
+                fit = _fit(v_xyz[:, :n], s1, s2, p)
+                ratio, enclosed = self._enclosed(fit, seed_xyz, group)
+            # c: an ellipsoid whose empty-voxel rate exceeds the threshold is invalid; the
+            # expansion ends and the last valid state is kept (voxels are appended in order,
+            # so truncating the list restores it).
+            if ratio > p.max_empty_ratio:
+                n = best[0]
+                break
+            # c: associate every occupied voxel of this object inside the shape that no
+            # ellipsoid has taken yet.
+            add(enclosed)
+            stall = stall + 1 if n == best[0] else 0
+            best = (n, fit, ratio, enclosed)
+            if stall >= p.patience:
+                break
+            # c: move the search centre to the ellipsoid's voxel nearest to its new centre
+            # (the lowest index on ties), "a position more favorable to their growth".
+            d = v_xyz[:, :n] - fit[0][:, None]
+            d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
+            moved_to = int(v_flat[:n][d2 == d2.min()].min())
+            # A fixed point (no growth, same centre, BFS exhausted) would repeat itself until
+            # the patience runs out: stop now, with the same result.
+            if stall and moved_to == center_voxel and bfs_state["frontier"].size == 0:
+                break
+            center_voxel = moved_to
+        center, dirs, semi = best[1]
+        return v_flat[:n].copy(), best[3], (center + seed_xyz, dirs, semi), best[2]
+
+    # -- the whole loop --------------------------------------------------------------------
+
+    def run(self) -> list[tuple[int, tuple[np.ndarray, ...], int, float]]:
+        """Decompose; returns ``(object, (center, directions, semi_axes), n_voxels,
+        empty_ratio)`` per accepted ellipsoid (padded voxel coordinates) and fills
+        ``self.labels``."""
+        out = []
+        # "The process is repeated until all voxels have been analyzed" (Algorithm 1).
+        while self.heap:
+            first, cid = heapq.heappop(self.heap)
+            if cid not in self.slices:
+                continue  # split or consumed after it was pushed
+            group = self.obj[first]
+            xyz, flat = self._component(cid)
+            if self.obj_free[group] < self.p.min_voxels:
+                self._retire(flat)
+                continue
+            support, voxels, fit, ratio = self._grow(self._seed(xyz, flat))
+            # Step d: accepted if it encloses at least min_voxels occupied voxels, which become
+            # assigned; otherwise they are only marked analyzed (they never seed again).
+            if len(voxels) >= self.p.min_voxels:
+                self.labels[voxels] = len(out)
+                self.free[voxels] = False
+                self.bfs_mark[voxels] = np.iinfo(np.int32).max
+                self.obj_free[group] -= len(voxels)
+                out.append((int(group), fit, len(voxels), ratio))
+                self._retire(voxels)
+            else:
+                self._retire(support)
+        return out
+
+
+def decompose(
+    grid: OccupancyGrid, params: DecompositionParams | None = None
+) -> DecompositionResult:
+    """Decompose the occupied voxels of a grid into ellipsoids and joints (VGD).
+
+    Args:
+        grid: occupancy grid; voxels with ``probability >= threshold`` are occupied.
+        params: algorithm parameters (defaults: :class:`DecompositionParams`).
+
+    Returns:
+        The accepted ellipsoids (ids in order of acceptance; centres and axes in metres, world
+        frame; ``group`` = index of the object, i.e. the connected component of the whole
+        occupancy, numbered 0.. in order of first appearance), the joints between them and the
+        (nx, ny, nz) int32 label array (ellipsoid id per voxel, -1 for none). Deterministic.
+
+    Raises:
+        ValueError: if the probability array is not 3-D or does not match the geometry.
+
+    References:
+        Simas et al. 2013, §5 (Algorithm 1, steps a-d) and §4 (joints); DESIGN §4.2.
+    """
+    params = DecompositionParams() if params is None else params
+    geometry = grid.geometry
+    prob = np.asarray(grid.probability)
+    if prob.ndim != 3 or tuple(prob.shape) != tuple(geometry.shape):
+        raise ValueError(
+            f"grid.probability must have shape geometry.shape={tuple(geometry.shape)!r}, "
+            f"got {prob.shape!r}"
+        )
+    occupied = grid.occupied
+    labels = np.full(geometry.shape, -1, dtype=np.int32)
+    if not occupied.any():
+        return DecompositionResult(grid.stamp_ns, geometry, (), (), labels)
+    # Work on the occupied bounding box only: cells outside it are empty, as are cells outside
+    # the grid, so the result is the same and the cost follows the object, not the grid.
+    spans = [np.flatnonzero(occupied.any(axis=ax)) for ax in ((1, 2), (0, 2), (0, 1))]
+    lo = np.array([s[0] for s in spans])
+    hi = np.array([s[-1] for s in spans])
+    box = tuple(slice(a, b + 1) for a, b in zip(lo, hi, strict=True))
+    dec = _Decomposer(occupied[box], params)
+    found = dec.run()
+    inner = tuple(slice(dec.pad, n - dec.pad) for n in dec.shape)
+    labels[box] = dec.labels.reshape(dec.shape)[inner]
+    res = float(geometry.resolution)
+    groups: dict[int, int] = {}
+    ellipsoids = []
+    for eid, (obj, (center, dirs, semi), n_vox, ratio) in enumerate(found):
+        ellipsoids.append(
+            Ellipsoid(
+                id=eid,
+                center=geometry.centers((center - dec.pad + lo)[None])[0],  # undo pad and crop
+                axes=dirs * (semi * res)[:, None],
+                n_voxels=n_vox,
+                empty_ratio=ratio,
+                group=groups.setdefault(obj, len(groups)),
+            )
+        )
+    ell = tuple(ellipsoids)
+    joints = find_joints(labels, ell, geometry, params.connectivity)
+    return DecompositionResult(
+        stamp_ns=grid.stamp_ns, geometry=geometry, ellipsoids=ell, joints=joints, labels=labels
+    )
