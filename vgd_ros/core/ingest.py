@@ -15,7 +15,13 @@ from vgd_ros.core.background import BackgroundModel, BackgroundParams, silhouett
 from vgd_ros.core.sync import MultiViewSynchronizer, SyncStats
 from vgd_ros.core.types import Rig, Silhouettes
 
-__all__ = ["IMAGE_KIND_FRAMES", "IMAGE_KIND_SILHOUETTES", "IngestParams", "IngestStage"]
+__all__ = [
+    "IMAGE_KIND_FRAMES",
+    "IMAGE_KIND_SILHOUETTES",
+    "IngestParams",
+    "IngestStage",
+    "quantize_probability",
+]
 
 #: Values of ``RigCalibration.image_kind``.
 IMAGE_KIND_FRAMES = 0
@@ -52,6 +58,16 @@ class IngestParams:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
         if self.min_cameras < 1:
             raise ValueError(f"min_cameras must be >= 1, got {self.min_cameras!r}")
+
+
+def quantize_probability(probability: np.ndarray) -> np.ndarray:
+    """Probabilities rounded to the 8 bits of a mono8 silhouette image, as float32.
+
+    ``MultiViewSilhouettes`` carries P × 255 as mono8, so the stage rounds here: the node graph
+    and the offline runner then fuse bit-identical inputs.
+    """
+    levels = np.rint(np.clip(probability, 0.0, 1.0) * 255.0).astype(np.uint8)
+    return levels.astype(np.float32) / np.float32(255.0)
 
 
 class IngestStage:
@@ -139,7 +155,7 @@ class IngestStage:
                 names=s.streams,
                 probabilities=tuple(m.payload for m in s.messages),
             )
-            for s in self._sync.add(camera, stamp_ns, probability)
+            for s in self._sync.add(camera, stamp_ns, quantize_probability(probability))
         ]
 
     def reset(self) -> None:

@@ -1,0 +1,41 @@
+"""The live node graph, fed a bag through real DDS, gives what ``vgd run`` gives."""
+
+from __future__ import annotations
+
+import pytest
+from conftest import next_domain_id
+from msg_samples import assert_same_fields
+
+from vgd_ros.config import load_config
+from vgd_ros.io.bag import BagReader
+from vgd_ros.io.synth_bag import write_scene_bag
+from vgd_ros.runner import run_bag
+from vgd_ros.testing import GraphHarness
+
+
+@pytest.fixture(scope="module")
+def small_bag(tmp_path_factory):
+    path = tmp_path_factory.mktemp("graph") / "dancer"
+    write_scene_bag("dancer", path, cameras=4, frames=3, size=(160, 120), background_frames=3)
+    return path
+
+
+def test_live_graph_equals_offline_runner(small_bag, tmp_path):
+    offline = tmp_path / "offline"
+    summary = run_bag(small_bag, offline, load_config(), progress=False)
+    assert summary.frames == 3
+    with BagReader(offline) as bag:
+        expected = {t: {m.log_time_ns: msg for m, msg in bag.read([t])} for t in
+                    ("ellipsoids", "joints", "loose_limbed_model")}  # fmt: skip
+
+    with GraphHarness(domain_id=next_domain_id()) as graph:
+        live = graph.replay(small_bag)
+
+    assert sorted(live.ellipsoids) == sorted(expected["ellipsoids"])
+    assert any(len(m.ellipsoids) for m in live.ellipsoids.values())
+    for stamp, msg in expected["ellipsoids"].items():
+        assert_same_fields(msg, live.ellipsoids[stamp], f"ellipsoids@{stamp}")
+        assert_same_fields(expected["joints"][stamp], live.joints[stamp], f"joints@{stamp}")
+        assert_same_fields(
+            expected["loose_limbed_model"][stamp], live.models[stamp], f"model@{stamp}"
+        )
