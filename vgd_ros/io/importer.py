@@ -132,7 +132,7 @@ def _check_camera(name: str, K: np.ndarray, R: np.ndarray, t: np.ndarray, where:
                                    f"{name!r} has non-finite values")
     if K[0, 0] <= 0 or K[1, 1] <= 0:
         raise CalibrationError(f"{where}: K of camera {name!r} has focal lengths "
-                               f"({K[0, 0]!r}, {K[1, 1]!r}): both must be > 0")
+                               f"({float(K[0, 0])!r}, {float(K[1, 1])!r}): both must be > 0")
     if np.linalg.matrix_rank(K) < 3:
         raise CalibrationError(f"{where}: K {K.ravel().tolist()} of camera {name!r} is singular")
     if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
@@ -171,7 +171,8 @@ def _read_list(path: Path) -> dict[str, CameraCalibration]:
         if len(numbers) in (14, 23):
             w, h = numbers[-2:]
             if w != int(w) or h != int(h) or w < 1 or h < 1:
-                raise DatasetError(f"{where}: camera {name!r}: image size {w!r} x {h!r} invalid")
+                raise DatasetError(
+                    f"{where}: camera {name!r}: image size {float(w)!r} x {float(h)!r} invalid")
             size, numbers = (int(w), int(h)), numbers[:-2]
         if len(numbers) == 12:
             K, R, t = decompose_projection(numbers.reshape(3, 4), where=f"{where} ({name!r})")
