@@ -21,6 +21,7 @@ COMMANDS: dict[str, str] = {
     "import": "import_",
     "info": "info",
     "run": "run",
+    "eval": "eval",
 }
 
 

@@ -1,0 +1,62 @@
+"""``vgd eval RUN_OR_BAG``: decomposition and model quality against the ground truth."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from vgd_ros.config import DEFAULT_CONFIG, load_config
+from vgd_ros.evaluation import evaluate
+
+HELP = "quality metrics of a run (or of a bag, run first) against the synthetic ground truth"
+
+_COLUMNS = (
+    ("stamp_ns", "stamp", "{:d}"),
+    ("n_ellipsoids", "ellipsoids", "{:d}"),
+    ("n_joints", "joints", "{:d}"),
+    ("coverage", "coverage", "{:.3f}"),
+    ("max_empty_ratio", "max empty", "{:.3f}"),
+    ("ari", "ARI", "{:.3f}"),
+    ("kmeans", "ARI k-means", "{:.3f}"),
+    ("gmm", "ARI GMM", "{:.3f}"),
+    ("ms", "ms", "{:.1f}"),
+)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("path", type=Path, help="output of `vgd run`, or an input bag")
+    parser.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="params file")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--every", type=int, default=1, help="evaluate every N-th frame")
+    parser.add_argument(
+        "--no-baselines", action="store_true", help="skip the k-means and GMM baselines"
+    )
+
+
+def _cell(row: dict, key: str) -> object:
+    if key == "ari":
+        return (row.get("segmentation") or {}).get("ari")
+    if key in ("kmeans", "gmm"):
+        return (row.get(key) or {}).get("ari")
+    return row.get(key)
+
+
+def run(args: argparse.Namespace) -> int:
+    result = evaluate(
+        args.path, load_config(args.config), baselines=not args.no_baselines, every=args.every
+    )
+    if args.json:
+        print(json.dumps(result.summary, indent=2))
+        return 0
+    header = "  ".join(f"{title:>11}" for _, title, _ in _COLUMNS)
+    print(header)
+    for row in result.rows:
+        cells = []
+        for key, _, fmt in _COLUMNS:
+            value = _cell(row, key)
+            cells.append(f"{'-' if value is None else fmt.format(value):>11}")
+        print("  ".join(cells))
+    print()
+    print(json.dumps(result.summary, indent=2))
+    return 0

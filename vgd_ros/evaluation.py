@@ -1,0 +1,201 @@
+"""``vgd eval``: quality of a run against the synthetic ground truth, per frame and over time.
+
+Works on the output of ``vgd run`` (occupancy, ellipsoids, ground truth), or on an input bag, which
+is run in memory first. The decomposition is re-run on each recorded grid with the same settings
+(it is deterministic): that gives the voxel labels that the messages do not carry, checks that the
+recorded ellipsoids are reproduced, and times it. The Loose-Limbed model is re-run the same way
+for the part associations the sequence metrics need.
+"""
+
+from __future__ import annotations
+
+import math
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from vgd_ros.config import PipelineConfig
+from vgd_ros.conversions.grid import occupancy_from_msg
+from vgd_ros.conversions.ground_truth import ground_truth_from_msg
+from vgd_ros.core import metrics, sequence_metrics
+from vgd_ros.core.decomposition import decompose
+from vgd_ros.core.loose_limbed import LooseLimbedModel
+from vgd_ros.core.synthetic.labels import ground_truth_labels
+from vgd_ros.errors import BagError
+from vgd_ros.io.bag import BagReader
+from vgd_ros.runner import run_bag
+
+__all__ = ["Evaluation", "evaluate"]
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """Per-frame rows and the summary that ``vgd eval --json`` prints."""
+
+    rows: list[dict]
+    summary: dict
+
+
+def _mean(values) -> float | None:
+    finite = [v for v in values if v is not None and not math.isnan(v)]
+    return float(np.mean(finite)) if finite else None
+
+
+def _majority_truth(labels: np.ndarray, truth: np.ndarray, n: int) -> np.ndarray:
+    """True part id holding most voxels of each ellipsoid (-1 if none)."""
+    out = np.full(n, -1, dtype=np.int64)
+    mask = (labels >= 0) & (truth >= 0)
+    for e in range(n):
+        values = truth[mask & (labels == e)]
+        if values.size:
+            ids, counts = np.unique(values, return_counts=True)
+            out[e] = ids[np.argmax(counts)]
+    return out
+
+
+def evaluate(
+    path: str | Path,
+    config: PipelineConfig,
+    *,
+    baselines: bool = True,
+    every: int = 1,
+) -> Evaluation:
+    """Metrics of every ``every``-th frame of a run output (or of an input bag, run first)."""
+    path = Path(path)
+    with BagReader(path) as bag:
+        topics = bag.topics()
+    if "occupancy" not in topics:
+        if "rig_calibration" not in topics:
+            raise BagError(f"bag {str(path)!r} has neither run outputs nor camera input")
+        with tempfile.TemporaryDirectory() as tmp:
+            run_bag(path, Path(tmp) / "run", config, progress=False)
+            return evaluate(Path(tmp) / "run", config, baselines=baselines, every=every)
+    return _evaluate_output(path, config, baselines=baselines, every=every)
+
+
+def _evaluate_output(
+    path: Path, config: PipelineConfig, *, baselines: bool, every: int
+) -> Evaluation:
+    params = config.decomposition.decomposition
+    model = LooseLimbedModel(config.model.model)
+    rows: list[dict] = []
+    reproduced = True
+    seq_true, seq_model, seq_weights = [], [], []
+    ari_frame, ari_model = [], []
+    last_state = last_truth = last_gt = last_labels = None
+    with BagReader(path) as bag:
+        truth_by_stamp = {m.log_time_ns: msg for m, msg in bag.read(["ground_truth"])}
+        recorded = {m.log_time_ns: len(msg.ellipsoids) for m, msg in bag.read(["ellipsoids"])}
+        for index, (message, grid_msg) in enumerate(bag.read(["occupancy"])):
+            grid = occupancy_from_msg(grid_msg)
+            start = time.perf_counter()
+            result = decompose(grid, params)
+            ms = (time.perf_counter() - start) * 1e3
+            reproduced &= recorded.get(message.log_time_ns) == len(result.ellipsoids)
+            state = model.update(result.stamp_ns, result.ellipsoids, result.joints)
+            if index % every:
+                continue
+            gt_msg = truth_by_stamp.get(grid.stamp_ns)
+            gt = ground_truth_from_msg(gt_msg) if gt_msg is not None else None
+            truth = ground_truth_labels(gt, grid.geometry) if gt is not None else None
+            true_joints = (
+                np.array([j[2] for j in gt.joints]).reshape(-1, 3) if gt is not None else None
+            )
+            fm = metrics.frame_metrics(result, grid, truth, true_joints)
+            row = {"stamp_ns": grid.stamp_ns, "ms": ms, **fm.to_dict()}
+            if truth is not None:
+                n = len(result.ellipsoids)
+                seq_true.append(_majority_truth(result.labels, truth, n))
+                seq_model.append(np.asarray(state.association, dtype=np.int64))
+                seq_weights.append(np.array([e.n_voxels for e in result.ellipsoids], float))
+                occupied = grid.occupied & (truth >= 0)
+                model_labels = sequence_metrics.part_labels(result.labels, state.association)
+                ari_frame.append(
+                    metrics.adjusted_rand_index(truth[occupied], result.labels[occupied])
+                )
+                ari_model.append(
+                    metrics.adjusted_rand_index(truth[occupied], model_labels[occupied])
+                )
+                last_state, last_truth, last_gt, last_labels = state, truth, gt, model_labels
+                if baselines and n > 0:
+                    for name, fn in (
+                        ("kmeans", metrics.kmeans_baseline),
+                        ("gmm", metrics.gmm_baseline),
+                    ):
+                        base = fn(grid, n)
+                        scores = metrics.segmentation_scores(base.labels, truth, occupied)
+                        row[name] = {"ari": scores.ari, "ms": base.elapsed_ms}
+            rows.append(row)
+    summary = _summarize(rows, reproduced)
+    if seq_true:
+        switches = sequence_metrics.identity_switches(seq_true, seq_model, weights=seq_weights)
+        summary["model"] = {
+            "identity_switches": int(sum(switches.values())),
+            "ari_refined": _mean(ari_model),
+            "ari_per_frame": _mean(ari_frame),
+            **_structure_scores(
+                last_state, last_truth, last_gt, last_labels, grid.geometry.resolution
+            ),
+        }
+    return Evaluation(rows, summary)
+
+
+def _structure_scores(state, truth, gt, model_labels, voxel_size: float) -> dict:
+    """Joint-centre error, edge precision/recall and tree-edit distance at the last frame."""
+    mapping = sequence_metrics.majority_mapping(model_labels, truth)
+    model_edges = [(c.part_a, c.part_b) for c in state.connections]
+    true_edges = [(parent, child) for parent, child, _ in gt.joints]
+    edges = sequence_metrics.edge_precision_recall(model_edges, true_edges, mapping)
+    joints = sequence_metrics.joint_centre_errors(
+        np.array([c.joint_world for c in state.connections]).reshape(-1, 3),
+        np.array([j[2] for j in gt.joints]).reshape(-1, 3),
+        voxel_size=voxel_size,
+        max_distance=4 * voxel_size,
+    )
+    ted = sequence_metrics.tree_edit_distance(
+        [p.id for p in state.parts], model_edges, [p.id for p in gt.parts], true_edges, mapping
+    )
+    return {
+        "parts": len(state.parts),
+        "connections": len(state.connections),
+        "edge_precision": edges.precision,
+        "edge_recall": edges.recall,
+        "joint_centre_error_voxels": _mean(list(joints.errors_voxels)),
+        "tree_edit_distance": int(ted),
+    }
+
+
+def _summarize(rows: list[dict], reproduced: bool) -> dict:
+    def col(key, sub=None):
+        return [(r.get(key) or {}).get(sub) if sub else r.get(key) for r in rows]
+
+    def seg(key):
+        return [(r.get("segmentation") or {}).get(key) for r in rows]
+
+    def joint(key):
+        return [(r.get("joints") or {}).get(key) for r in rows]
+
+    return {
+        "frames": len(rows),
+        "reproduced": reproduced,
+        "coverage": _mean(col("coverage")),
+        "union_iou": _mean(col("union_iou")),
+        "mean_empty_ratio": _mean(col("mean_empty_ratio")),
+        "max_empty_ratio": max((v for v in col("max_empty_ratio") if v is not None), default=None),
+        "ellipsoids": _mean(col("n_ellipsoids")),
+        "ari": _mean(seg("ari")),
+        "matched_part_iou": _mean(seg("matched_part_iou")),
+        "over_segmentation": _mean(seg("over_segmentation")),
+        "under_segmentation": _mean(seg("under_segmentation")),
+        "joint_precision": _mean(joint("precision")),
+        "joint_recall": _mean(joint("recall")),
+        "joint_error_voxels": _mean(joint("mean_error")),
+        "ms_per_frame": _mean(col("ms")),
+        "baselines": {
+            name: {"ari": _mean(col(name, "ari")), "ms_per_frame": _mean(col(name, "ms"))}
+            for name in ("kmeans", "gmm")
+        },
+    }
