@@ -112,14 +112,14 @@ def human_skeleton(height: float = 1.75) -> Skeleton:
     sq = PartShape.superquadric
     bones = [
         Bone("pelvis", None, np.zeros(3), sq((0.10, 0.16, 0.11), 0.6, 0.7), np.zeros(3)),
-        Bone("torso", "pelvis", np.array([0.0, 0.0, 0.08]), sq((0.24, 0.18, 0.11), 0.5, 0.7),
+        Bone("torso", "pelvis", np.array([0.0, 0.0, 0.08]), sq((0.24, 0.165, 0.11), 0.5, 0.7),
              np.array([0.0, 0.0, 0.24])),
         Bone("head", "torso", np.array([0.0, 0.0, 0.47]),
              PartShape.capsule(0.06, 0.10, 0.085, 0.095), np.array([0.0, 0.0, 0.12])),
     ]
     for side, sy in (("left", 1.0), ("right", -1.0)):
         bones += [
-            Bone.limb(f"{side}_upper_arm", "torso", (0.0, sy * 0.215, 0.40), (0, 0, -1), 0.30,
+            Bone.limb(f"{side}_upper_arm", "torso", (0.0, sy * 0.16, 0.40), (0, 0, -1), 0.30,
                       0.05),
             Bone.limb(f"{side}_forearm", f"{side}_upper_arm", (0, 0, -0.30), (0, 0, -1), 0.26,
                       0.04),
@@ -173,7 +173,7 @@ def _bump(u: float) -> float:
 
 
 def _human_local(*, head_pitch: float = 0.0, head_yaw: float = 0.0, torso_yaw: float = 0.0,
-                 abduct: tuple[float, float] = (8.0, 8.0), flex: tuple[float, float] = (0, 0),
+                 abduct: tuple[float, float] = (10.0, 10.0), flex: tuple[float, float] = (0, 0),
                  elbow: tuple[float, float] = (0, 0), elbow_up: tuple[float, float] = (0, 0),
                  wrist: tuple[float, float] = (0, 0), hip_side: tuple[float, float] = (0, 0),
                  hip_front: tuple[float, float] = (0, 0), knee: tuple[float, float] = (0, 0),
@@ -233,11 +233,11 @@ def _walker(height: float, position: tuple[float, float], heading: float,
         phase = 2 * math.pi * t / 1.0
         swing = math.sin(phase)
         lift_l, lift_r = max(0.0, swing), max(0.0, -swing)
-        right_abduct = 140 + 15 * math.sin(2 * phase) if wave else 8 + 5 * lift_l
+        right_abduct = 140 + 15 * math.sin(2 * phase) if wave else 10 + 5 * lift_l
         right_elbow_up = 30 + 30 * math.sin(2 * phase) if wave else 0.0
         local = _human_local(
             head_yaw=30 * math.sin(2 * math.pi * t / 6),
-            abduct=(8.0, right_abduct),
+            abduct=(10.0, right_abduct),
             flex=(-25 * swing, 0.0 if wave else 25 * swing),
             elbow=(20 + 10 * swing, 0.0 if wave else 20 - 10 * swing),
             elbow_up=(0.0, right_elbow_up),
@@ -259,7 +259,7 @@ def _protocol(height: float, duration: float) -> Callable[[float], MotionState]:
         def u(k: int) -> float:
             return (t - k * slot) / slot
 
-        arms = 8 + 82 * _smooth(u(2))  # from the 8 degree rest pose to horizontal
+        arms = 10 + 80 * _smooth(u(2))  # from the 10 degree rest pose to horizontal
         flex_l = _bump(u(9))
         local = _human_local(
             head_pitch=40 * _bump(u(1)),
