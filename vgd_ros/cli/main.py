@@ -22,6 +22,8 @@ COMMANDS: dict[str, str] = {
     "info": "info",
     "run": "run",
     "eval": "eval",
+    "render": "render",
+    "demo": "demo",
 }
 
 

@@ -1,0 +1,131 @@
+"""Pictures of results: ellipsoids and joints over camera images, a 3D view, a contact sheet.
+
+Plain OpenCV drawing on core types; ``vgd render`` feeds it from bags.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import cv2
+import numpy as np
+
+from vgd_ros.conversions.parts import PALETTE
+from vgd_ros.core.types import CameraModel, Ellipsoid, Joint, OccupancyGrid
+
+__all__ = ["contact_sheet", "draw_overlay", "draw_volume"]
+
+
+def _bgr(index: int) -> tuple[int, int, int]:
+    r, g, b = PALETTE[index % len(PALETTE)]
+    return int(255 * b), int(255 * g), int(255 * r)
+
+
+def _surface(e: Ellipsoid, n: int = 24) -> np.ndarray:
+    """(n*n, 3) points on an ellipsoid's surface, world frame."""
+    u, v = np.meshgrid(np.linspace(0, 2 * np.pi, n), np.linspace(0, np.pi, n))
+    sphere = np.stack([np.cos(u) * np.sin(v), np.sin(u) * np.sin(v), np.cos(v)], -1).reshape(-1, 3)
+    return e.center + sphere @ e.axes
+
+
+def _outline(points_2d: np.ndarray) -> np.ndarray:
+    return cv2.convexHull(np.round(points_2d).astype(np.int32))
+
+
+def draw_overlay(
+    image: np.ndarray,
+    camera: CameraModel,
+    ellipsoids: Sequence[Ellipsoid],
+    joints: Sequence[Joint],
+) -> np.ndarray:
+    """The camera image (bgr8) with the ellipsoids' outlines and the joints projected on it."""
+    canvas = image.copy() if image.ndim == 3 else cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
+    fill = canvas.copy()
+    for e in ellipsoids:
+        uv, depth = camera.project(_surface(e))
+        if np.all(depth > 0):
+            hull = _outline(uv)
+            cv2.fillConvexPoly(fill, hull, _bgr(e.id), lineType=cv2.LINE_AA)
+            cv2.polylines(canvas, [hull], True, _bgr(e.id), 1, cv2.LINE_AA)
+    canvas = cv2.addWeighted(fill, 0.35, canvas, 0.65, 0)
+    centers = {e.id: e.center for e in ellipsoids}
+    for j in joints:
+        pts = np.array([j.position, centers[j.ellipsoid_a], centers[j.ellipsoid_b]])
+        uv, depth = camera.project(pts)
+        if np.all(depth > 0):
+            p = np.round(uv).astype(int).tolist()
+            for q in p[1:]:
+                cv2.line(canvas, tuple(p[0]), tuple(q), (255, 255, 255), 1, cv2.LINE_AA)
+            cv2.circle(canvas, tuple(p[0]), 3, (255, 255, 255), -1, cv2.LINE_AA)
+    return canvas
+
+
+def draw_volume(
+    grid: OccupancyGrid,
+    ellipsoids: Sequence[Ellipsoid],
+    joints: Sequence[Joint],
+    *,
+    size: int = 480,
+    azimuth_deg: float = 35.0,
+    elevation_deg: float = 20.0,
+) -> np.ndarray:
+    """An orthographic 3D view: occupied voxels (grey, shaded by depth) and ellipsoid outlines."""
+    az, el = np.radians(azimuth_deg), np.radians(elevation_deg)
+    # View rotation: world z up → image up; looking from azimuth / elevation.
+    right = np.array([np.cos(az), np.sin(az), 0.0])
+    forward = np.array([-np.sin(az) * np.cos(el), np.cos(az) * np.cos(el), -np.sin(el)])
+    up = np.cross(right, forward)
+    g = grid.geometry
+    lo = g.origin - g.resolution / 2
+    hi = lo + g.resolution * np.array(g.shape)
+    centre = (lo + hi) / 2
+    scale = 0.9 * size / np.linalg.norm(hi - lo)
+
+    def to_px(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        rel = points - centre
+        xy = np.stack([rel @ right, -(rel @ up)], axis=1) * scale + size / 2
+        return xy, rel @ forward
+
+    canvas = np.full((size, size, 3), 30, np.uint8)
+    idx = np.argwhere(grid.occupied)
+    if idx.size:
+        xy, depth = to_px(g.centers(idx))
+        order = np.argsort(-depth)  # far first, so near voxels paint over them
+        shade = np.interp(depth[order], (depth.min(), depth.max() + 1e-9), (230, 90))
+        radius = max(1, round(0.5 * g.resolution * scale))
+        for (x, y), s in zip(np.round(xy[order]).astype(int).tolist(), shade.astype(int).tolist()):
+            cv2.circle(canvas, (x, y), radius, (s, s, s), -1)
+    fill = canvas.copy()
+    for e in ellipsoids:
+        xy, _ = to_px(_surface(e))
+        hull = _outline(xy)
+        cv2.fillConvexPoly(fill, hull, _bgr(e.id), lineType=cv2.LINE_AA)
+        cv2.polylines(canvas, [hull], True, _bgr(e.id), 1, cv2.LINE_AA)
+    canvas = cv2.addWeighted(fill, 0.45, canvas, 0.55, 0)
+    if joints:
+        xy, _ = to_px(np.array([j.position for j in joints]))
+        for x, y in np.round(xy).astype(int).tolist():
+            cv2.circle(canvas, (x, y), 3, (255, 255, 255), -1)
+    return canvas
+
+
+def contact_sheet(
+    images: Sequence[np.ndarray], *, columns: int = 4, width: int = 320
+) -> np.ndarray:
+    """Images scaled to ``width`` and tiled ``columns`` per row on a dark background."""
+    if not images:
+        raise ValueError("contact_sheet needs at least one image, got none")
+    tiles = []
+    for img in images:
+        h = round(img.shape[0] * width / img.shape[1])
+        tiles.append(cv2.resize(img, (width, h), interpolation=cv2.INTER_AREA))
+    height = max(t.shape[0] for t in tiles)
+    rows = []
+    for start in range(0, len(tiles), columns):
+        row = [
+            np.pad(t, ((0, height - t.shape[0]), (0, 0), (0, 0)))
+            for t in tiles[start : start + columns]
+        ]
+        row += [np.zeros((height, width, 3), np.uint8)] * (columns - len(row))
+        rows.append(np.hstack(row))
+    return np.vstack(rows)
