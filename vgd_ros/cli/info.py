@@ -54,7 +54,8 @@ def run(args: argparse.Namespace) -> int:
             raise BagError(f"bag {str(args.bag)!r}: metadata.yaml unreadable: {err}") from None
         topics = bag.topics()
         total = sum(t.count for t in topics.values())
-        start, end = bag.start_ns, bag.end_ns
+        # rosbags' end time is exclusive (last log time + 1 ns); show the last message's.
+        start, end = bag.start_ns, max(bag.start_ns, bag.end_ns - 1)
         lines = [
             f"Path:              {args.bag}",
             f"Files:             {', '.join(info.get('relative_file_paths') or [])}",
