@@ -1,0 +1,80 @@
+"""``vgd run`` / ``vgd eval`` / ``vgd render`` end to end, and their answers to bad input."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import pytest
+
+from vgd_ros.cli.main import main
+from vgd_ros.io.bag import BagReader
+from vgd_ros.io.synth_bag import write_scene_bag
+
+
+@pytest.fixture(scope="module")
+def balls_bag(tmp_path_factory):
+    path = tmp_path_factory.mktemp("run") / "balls"
+    write_scene_bag("balls", path, cameras=4, frames=4, size=(160, 120), background_frames=3)
+    return path
+
+
+def test_run_eval_render(balls_bag, tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["run", str(balls_bag), "--out", str(out), "--quiet"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["frames"] == 4
+    with BagReader(out) as bag:
+        topics = bag.topics()
+        stamps = [m.log_time_ns for m in bag.messages(["ellipsoids"])]
+        grid_stamps = [msg.header.stamp for _, msg in bag.read(["occupancy"])]
+    for topic in ("occupancy", "occupied_voxels", "ellipsoids", "joints", "markers",
+                  "loose_limbed_model", "model_markers", "ground_truth"):  # fmt: skip
+        assert topics[topic].count >= 4, topic
+    assert stamps == [s.sec * 1_000_000_000 + s.nanosec for s in grid_stamps]
+
+    assert main(["eval", str(out), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    for key in ("frames", "coverage", "mean_empty_ratio", "max_empty_ratio", "ari",
+                "joint_recall", "joint_error_voxels", "ms_per_frame"):  # fmt: skip
+        assert key in summary, key
+    assert summary["frames"] == 4
+    assert summary["reproduced"]
+    assert summary["coverage"] > 0.8
+    assert summary["ari"] > summary["baselines"]["kmeans"]["ari"] - 0.2
+    assert set(summary["baselines"]) == {"kmeans", "gmm"}
+
+    pictures = tmp_path / "pictures"
+    assert main(["render", str(out), "--input", str(balls_bag), "--out", str(pictures)]) == 0
+    assert (pictures / "contact_sheet.png").stat().st_size > 1000
+    assert len(list(pictures.glob("overlay_*.png"))) == 3 * 4
+
+
+def test_existing_output_is_refused_without_overwrite(balls_bag, tmp_path, capsys):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "keep.txt").write_text("precious")
+    assert main(["run", str(balls_bag), "--out", str(out), "--quiet"]) == 2
+    assert "exists" in capsys.readouterr().err
+    assert (out / "keep.txt").read_text() == "precious"
+
+
+@pytest.mark.parametrize("damage", ["missing", "no_metadata", "truncated", "no_camera"])
+def test_bad_bags_give_one_line_and_exit_2(balls_bag, tmp_path, capsys, damage):
+    bag = tmp_path / "bag"
+    if damage != "missing":
+        shutil.copytree(balls_bag, bag)
+    if damage == "no_metadata":
+        (bag / "metadata.yaml").unlink()
+    elif damage == "truncated":
+        (mcap,) = bag.glob("*.mcap")
+        mcap.write_bytes(mcap.read_bytes()[: mcap.stat().st_size // 2])
+    elif damage == "no_camera":
+        text = (bag / "metadata.yaml").read_text()
+        (bag / "metadata.yaml").write_text(text.replace("cam01/image_raw", "camXX/image_raw"))
+    code = main(["run", str(bag), "--out", str(tmp_path / "o"), "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert err.startswith("vgd run: error:"), err
+    assert len(err.strip().splitlines()) == 1, err
+    assert "Traceback" not in err

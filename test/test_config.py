@@ -1,0 +1,62 @@
+"""The shared config: the bundled params file, bad values, nodes and runner reading it alike."""
+
+from __future__ import annotations
+
+import pytest
+
+from vgd_ros.config import DEFAULT_CONFIG, NODE_SETTINGS, flatten_fields, load_config
+from vgd_ros.errors import ConfigError
+
+
+def test_bundled_config_loads_and_covers_every_parameter():
+    config = load_config()
+    assert config.fusion.geometry().shape == (64, 64, 64)
+    text = DEFAULT_CONFIG.read_text()
+    for cls in NODE_SETTINGS.values():
+        for name, _, description in flatten_fields(cls):
+            assert description, f"{name} has no description"
+            assert f"{name}:" in text, f"{name} missing from {DEFAULT_CONFIG.name}"
+
+
+def test_config_value_is_used(tmp_path):
+    path = tmp_path / "c.yaml"
+    path.write_text("decomposition:\n  ros__parameters:\n    decomposition.min_voxels: 40\n")
+    assert load_config(path).decomposition.decomposition.min_voxels == 40
+
+
+@pytest.mark.parametrize(
+    ("body", "needle"),
+    [
+        ("decomposition:\n  ros__parameters:\n    decomposition.min_voxels: 0\n", "min_voxels"),
+        ("decomposition:\n  ros__parameters:\n    decomposition.bogus: 1\n", "bogus"),
+        ("occupancy_fusion:\n  ros__parameters:\n    resolution: fine\n", "resolution"),
+        ("decompositon:\n  ros__parameters: {}\n", "decompositon"),
+        ("decomposition:\n  min_voxels: 3\n", "ros__parameters"),
+    ],
+)
+def test_bad_config_names_the_field(tmp_path, body, needle):
+    path = tmp_path / "bad.yaml"
+    path.write_text(body)
+    with pytest.raises(ConfigError, match=needle):
+        load_config(path)
+
+
+def test_node_reads_the_params_file_like_the_runner(ros_context, tmp_path):
+    from vgd_ros.nodes.decomposition import DecompositionNode
+
+    path = tmp_path / "c.yaml"
+    path.write_text(
+        "decomposition:\n  ros__parameters:\n    decomposition.min_voxels: 33\n"
+        "    decomposition.connectivity: 6\n"
+    )
+    node = DecompositionNode(
+        context=ros_context, cli_args=["--ros-args", "--params-file", str(path)]
+    )
+    try:
+        assert node.settings == load_config(path).decomposition
+        assert node.settings.decomposition.min_voxels == 33
+        descriptor = node.describe_parameter("decomposition.min_voxels")
+        assert "voxels" in descriptor.description
+        assert descriptor.read_only
+    finally:
+        node.destroy_node()
