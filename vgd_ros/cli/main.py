@@ -24,6 +24,7 @@ COMMANDS: dict[str, str] = {
     "eval": "eval",
     "render": "render",
     "demo": "demo",
+    "graph": "graph",
 }
 
 

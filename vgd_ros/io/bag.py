@@ -142,10 +142,21 @@ class BagWriter:
         return tuple(self._connections)
 
     def write(self, topic: str, log_time_ns: int, message: Any) -> None:
-        """Serialize an rclpy message object to CDR (as a publisher would) and write it."""
+        """Serialize an rclpy message object to CDR (as a publisher would) and write it.
+
+        rclpy's ``serialize_message`` leaves the CDR alignment padding uninitialized (whatever
+        was in memory), so the same message would give different bytes from run to run. One pass
+        through the rosbags typestore (same layout, zeroed padding) makes bags reproducible.
+        """
         from rclpy.serialization import serialize_message
 
-        self._writer.write(self._connection(topic), log_time_ns, serialize_message(message))
+        connection = self._connection(topic)
+        store = self._typestore
+        canonical = store.serialize_cdr(
+            store.deserialize_cdr(serialize_message(message), connection.msgtype),
+            connection.msgtype,
+        )
+        self._writer.write(connection, log_time_ns, canonical)
 
     def write_raw(self, topic: str, log_time_ns: int, data: bytes | memoryview) -> None:
         """Write already serialized CDR bytes."""

@@ -52,7 +52,6 @@ from vgd_ros.core.synthetic.render import EPOCH_NS
 from vgd_ros.core.types import CameraModel, Rig
 from vgd_ros.errors import CalibrationError, ConfigError, DatasetError
 from vgd_ros.io.bag import QOS_LATCHED, QOS_SENSOR, BagWriter
-from vgd_ros.io.synth_bag import write_canonical
 
 __all__ = [
     "IMAGE_EXTENSIONS",
@@ -424,7 +423,7 @@ def import_dataset(
         for n in names:
             bag.add_topic(f"{n}/image_raw", "sensor_msgs/msg/Image", QOS_SENSOR)
             bag.add_topic(f"{n}/camera_info", "sensor_msgs/msg/CameraInfo", QOS_SENSOR)
-        write_canonical(bag, "rig_calibration", stamp(0), rig_to_msg(
+        bag.write("rig_calibration", stamp(0), rig_to_msg(
             rig, stamp_ns=stamp(0), image_kind=kind,
             background_until_ns=stamp(n_background) if n_background else 0))
         schedule = [(i, {n: list(backgrounds[n].values())[i] for n in names
@@ -437,8 +436,8 @@ def import_dataset(
                     continue
                 msg = _image_msg(_load(files[cam.name]), as_silhouettes, stamp(index),
                                  f"{cam.name}_optical")
-                write_canonical(bag, f"{cam.name}/image_raw", stamp(index), msg)
-                write_canonical(bag, f"{cam.name}/camera_info", stamp(index),
+                bag.write(f"{cam.name}/image_raw", stamp(index), msg)
+                bag.write(f"{cam.name}/camera_info", stamp(index),
                                 camera_info(cam, stamp_ns=stamp(index)))
             if progress is not None:
                 progress(done, total)

@@ -39,32 +39,14 @@ from vgd_ros.core.synthetic import (
 from vgd_ros.core.synthetic.scenes import SCENES
 from vgd_ros.errors import ConfigError
 from vgd_ros.io.bag import QOS_LATCHED, QOS_RELIABLE, QOS_SENSOR, BagWriter
-from vgd_ros.io.typestore import vgd_typestore
 
-__all__ = ["DEFAULT_BACKGROUND_FRAMES", "write_canonical", "write_scene_bag"]
+__all__ = ["DEFAULT_BACKGROUND_FRAMES", "write_scene_bag"]
 
 #: Background-only frames written before the objects enter, by default.
 DEFAULT_BACKGROUND_FRAMES = 5
 
 #: ``progress(done, total)``, called after each frame.
 Progress = Callable[[int, int], None]
-
-
-def write_canonical(bag: BagWriter, topic: str, log_time_ns: int, message: Any) -> None:
-    """Write an rclpy message with its CDR alignment padding zeroed.
-
-    rclpy's ``serialize_message`` leaves padding bytes uninitialized (they carry whatever was
-    in memory), so the same message gives different bytes from run to run. Passing the bytes
-    once through the rosbags typestore (same layout, zeroed padding) makes bags reproducible.
-    """
-    from rclpy.serialization import serialize_message
-
-    cls = type(message)
-    msgtype = f"{cls.__module__.split('.')[0]}/msg/{cls.__name__}"
-    store = vgd_typestore()
-    raw = serialize_message(message)
-    bag.write_raw(topic, log_time_ns, store.serialize_cdr(store.deserialize_cdr(raw, msgtype),
-                                                          msgtype))
 
 
 def write_scene_bag(
@@ -150,7 +132,7 @@ def write_scene_bag(
             bag.add_topic(f"{cam.name}/image_raw", "sensor_msgs/msg/Image", QOS_SENSOR)
             bag.add_topic(f"{cam.name}/camera_info", "sensor_msgs/msg/CameraInfo", QOS_SENSOR)
         bag.add_topic("ground_truth", "vgd_msgs/msg/GroundTruth", QOS_RELIABLE)
-        write_canonical(bag, "rig_calibration", start_ns, rig_to_msg(
+        bag.write("rig_calibration", start_ns, rig_to_msg(
             published, stamp_ns=start_ns, image_kind=RigCalibration.IMAGE_KIND_FRAMES,
             background_until_ns=background_until))
         by_name = {cam.name: cam for cam in published.cameras}
@@ -159,11 +141,11 @@ def write_scene_bag(
                              rng=rng):
             for shot in frame.images:
                 frame_id = f"{shot.camera}_optical"
-                write_canonical(bag, f"{shot.camera}/image_raw", shot.stamp_ns, array_to_image(
+                bag.write(f"{shot.camera}/image_raw", shot.stamp_ns, array_to_image(
                     shot.image, encoding="bgr8", stamp_ns=shot.stamp_ns, frame_id=frame_id))
-                write_canonical(bag, f"{shot.camera}/camera_info", shot.stamp_ns,
+                bag.write(f"{shot.camera}/camera_info", shot.stamp_ns,
                           camera_info(by_name[shot.camera], stamp_ns=shot.stamp_ns))
-            write_canonical(bag, "ground_truth", frame.stamp_ns,
+            bag.write("ground_truth", frame.stamp_ns,
                             ground_truth_to_msg(frame.ground_truth))
             if progress is not None:
                 progress(frame.index + 1, total)
