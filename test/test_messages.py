@@ -107,7 +107,8 @@ def sample_bag(tmp_path_factory) -> Path:
 
 
 def test_bag_layout_is_rosbag2_version_9_with_qos(sample_bag):
-    info = yaml.safe_load((sample_bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    document = yaml.safe_load((sample_bag / "metadata.yaml").read_text())
+    info = document["rosbag2_bagfile_information"]
     assert info["version"] == 9
     assert info["storage_identifier"] == "mcap"
     topics = {t["topic_metadata"]["name"]: t for t in info["topics_with_message_count"]}
@@ -197,4 +198,5 @@ def test_make_setup_twice_reinstalls_nothing():
     )  # fmt: skip
     assert result.returncode == 0, result.stderr
     assert "Nothing to be done" in result.stdout, result.stdout
-    assert "pip install" not in result.stdout and "cmake" not in result.stdout
+    assert "pip install" not in result.stdout
+    assert "cmake" not in result.stdout
