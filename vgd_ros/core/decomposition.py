@@ -30,6 +30,7 @@ References:
 from __future__ import annotations
 
 import heapq
+import math
 from dataclasses import dataclass
 from typing import Literal
 
@@ -145,11 +146,27 @@ def _structure(connectivity: int) -> np.ndarray:
     return ndimage.generate_binary_structure(3, {6: 1, 18: 2, 26: 3}[connectivity])
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Cross product of two (3,) vectors (np.cross costs ~20x more on such small inputs)."""
-    return np.array(
-        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-    )
+# The 3-vector helpers below work on Python floats: on three components they are ~20x faster
+# than numpy calls, and the expansion calls them several times per BFS level.
+Vec = list[float]
+
+
+def _cross(a: Vec, b: Vec) -> Vec:
+    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+
+
+def _dot(a: Vec, b: Vec) -> float:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _unit(v: Vec) -> Vec:
+    """``v`` normalised, signed so that its largest-magnitude component is positive (the first
+    on ties): a deterministic sign for eigenvector directions."""
+    norm = _dot(v, v) ** 0.5
+    big = max(range(3), key=lambda i: abs(v[i]))
+    if v[big] < 0:
+        norm = -norm
+    return [v[0] / norm, v[1] / norm, v[2] / norm]
 
 
 def _unique(values: np.ndarray) -> np.ndarray:
@@ -160,11 +177,6 @@ def _unique(values: np.ndarray) -> np.ndarray:
     keep[:1] = True
     np.not_equal(v[1:], v[:-1], out=keep[1:])
     return v[keep]
-
-
-def _canonical_sign(v: np.ndarray) -> np.ndarray:
-    """``v`` or ``-v``, whichever has its largest-magnitude component positive (first on ties)."""
-    return v if v[np.argmax(np.abs(v))] >= 0 else -v
 
 
 def correct_axes(
@@ -188,25 +200,28 @@ def correct_axes(
     References:
         Simas et al. 2013, §5 c.2 ("Check Ellipsoid's Validity").
     """
-    directions = np.asarray(directions, dtype=float)
-    lengths = np.asarray(lengths, dtype=float)
-    n_short = int(np.count_nonzero(lengths < min_length))
-    out_len = np.where(lengths < min_length, min_length, lengths)
+    dirs = np.asarray(directions, dtype=float).tolist()
+    lens = np.asarray(lengths, dtype=float).tolist()
+    short = [v < min_length for v in lens]
+    out_len = np.array([min_length if sh else v for v, sh in zip(lens, short, strict=True)])
+    n_short = sum(short)
     if n_short == 3:
         # Case 1 of the paper: no direction is known, a standard minimal ellipsoid (a sphere).
-        return np.eye(3), np.full(3, float(min_length))
-    a = _canonical_sign(directions[0] / np.sqrt(directions[0] @ directions[0]))
+        return np.eye(3), out_len
+    a = _unit(dirs[0])
     if n_short == 2:
         # Case 2: only A is known; n is "an arbitrary vector not collinear with A" — the world
         # axis least aligned with A, so the cross product is well conditioned.
-        n = np.eye(3)[np.argmin(np.abs(a))]
+        n = [0.0, 0.0, 0.0]
+        n[min(range(3), key=lambda i: abs(a[i]))] = 1.0
         b = _cross(a, n)
     else:
-        # Case 3 (one short axis) and the valid case: A and B are known.
-        b = directions[1] - a * (a @ directions[1])
-    b = _canonical_sign(b / np.sqrt(b @ b))
-    c = _cross(a, b)
-    return np.stack([a, b, c]), out_len
+        # Case 3 (one short axis) and the valid case: A and B are known (B re-orthogonalised
+        # against A to remove rounding).
+        k = _dot(a, dirs[1])
+        b = [dirs[1][i] - k * a[i] for i in range(3)]
+    b = _unit(b)
+    return np.array([a, b, _cross(a, b)]), out_len
 
 
 def fit_ellipsoid(
@@ -251,40 +266,65 @@ def _fit(
     # Eq. (1): rotate the voxels into the principal frame; semi-axis = half the extent (plus half
     # a voxel, see extent_padding). Eq. (2): the directions are kept, only the lengths change.
     proj = dirs @ pts
-    shift = dirs @ mean
-    lo = proj.min(axis=1) - shift
-    hi = proj.max(axis=1) - shift
-    semi = np.maximum((hi - lo) / 2.0 + params.extent_padding, params.min_semi_axis)
-    center = mean + ((hi + lo) / 2.0) @ dirs if params.center == "extent" else mean
+    lo = (proj.min(axis=1) - dirs @ mean).tolist()
+    hi = (proj.max(axis=1) - dirs @ mean).tolist()
+    pad, floor = params.extent_padding, params.min_semi_axis
+    semi = [max((b - a) / 2.0 + pad, floor) for a, b in zip(lo, hi, strict=True)]
+    if params.center == "extent":
+        mid = [(b + a) / 2.0 for a, b in zip(lo, hi, strict=True)]
+        mean = mean + np.array(mid) @ dirs
     # The new lengths may reorder the axes: keep "longest first" and a right-handed frame.
-    order = np.argsort(-semi, kind="stable")
-    dirs, semi = dirs[order], semi[order]
-    if _cross(dirs[0], dirs[1]) @ dirs[2] < 0:
-        dirs[2] = -dirs[2]
-    return center, dirs, semi
+    order = sorted(range(3), key=lambda i: -semi[i])  # stable
+    rows = dirs.tolist()
+    rows = [rows[i] for i in order]
+    if _dot(_cross(rows[0], rows[1]), rows[2]) < 0:
+        rows[2] = [-v for v in rows[2]]
+    return mean, np.array(rows), np.array([semi[i] for i in order])
 
 
 def _box_quadratic(
     center: np.ndarray, dirs: np.ndarray, semi: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Integer bounding box ``(lo, hi)`` (inclusive) of an ellipsoid, and its quadratic-form
-    matrix M such that a point p is inside when (p - c)ᵀ M (p - c) <= 1."""
-    m = (dirs.T / semi**2) @ dirs
-    half = np.sqrt(((dirs * semi[:, None]) ** 2).sum(axis=0))
-    lo = np.floor(center - half).astype(np.int64)
-    hi = np.ceil(center + half).astype(np.int64)
-    return np.stack([lo, hi]), m
+) -> tuple[np.ndarray, list[list[float]]]:
+    """Integer bounding box ``[lo, hi]`` (2, 3), inclusive, of an ellipsoid, and its
+    quadratic-form matrix M (nested lists) such that a point p is inside when
+    (p - c)ᵀ M (p - c) <= 1. Python floats: this runs once per BFS level."""
+    d = np.asarray(dirs, dtype=float).tolist()
+    sv = np.asarray(semi, dtype=float).tolist()
+    c = np.asarray(center, dtype=float).tolist()
+    w = [1.0 / (v * v) for v in sv]
+    m = [[sum(d[k][i] * d[k][j] * w[k] for k in range(3)) for j in range(3)] for i in range(3)]
+    half = [math.sqrt(sum((d[k][i] * sv[k]) ** 2 for k in range(3))) for i in range(3)]
+    lo = [math.floor(c[i] - half[i]) for i in range(3)]
+    hi = [math.ceil(c[i] + half[i]) for i in range(3)]
+    return np.array([lo, hi], dtype=np.int64), m
 
 
-def _inside_box(lo: np.ndarray, hi: np.ndarray, center: np.ndarray, m: np.ndarray) -> np.ndarray:
-    """Boolean mask over the integer box [lo, hi] of the voxel centres inside the ellipsoid."""
+def _inside_box(
+    lo: np.ndarray, hi: np.ndarray, center: np.ndarray, m: list[list[float]]
+) -> np.ndarray:
+    """Boolean mask over the integer box [lo, hi] of the lattice points inside the ellipsoid
+    (p - c)ᵀ M (p - c) <= 1 (+ a 1e-9 tolerance)."""
     dx = (np.arange(lo[0], hi[0] + 1) - center[0])[:, None, None]
     dy = (np.arange(lo[1], hi[1] + 1) - center[1])[None, :, None]
     dz = (np.arange(lo[2], hi[2] + 1) - center[2])[None, None, :]
-    # Separable evaluation: only the last two terms are full-volume operations.
-    q_xy = m[0, 0] * dx * dx + m[1, 1] * dy * dy + 2.0 * m[0, 1] * dx * dy
-    lin = 2.0 * (m[0, 2] * dx + m[1, 2] * dy)
-    return q_xy + dz * (lin + m[2, 2] * dz) <= 1.0 + _INSIDE_EPS
+    # Separable evaluation: only the last three operations run over the whole box.
+    q_xy = m[0][0] * dx * dx + m[1][1] * dy * dy + (2.0 * m[0][1]) * dx * dy - 1.0
+    lin = (2.0 * m[0][2]) * dx + (2.0 * m[1][2]) * dy
+    return q_xy + dz * (lin + m[2][2] * dz) <= _INSIDE_EPS
+
+
+def _clipped(
+    lo: np.ndarray, hi: np.ndarray, shape: tuple[int, ...]
+) -> tuple[tuple[slice, ...], tuple[slice, ...]] | None:
+    """Slices of the box [lo, hi] that lie in an array of ``shape``: into the box's own mask,
+    and into the array; None when they do not overlap."""
+    clo = np.maximum(lo, 0)
+    chi = np.minimum(hi, np.asarray(shape) - 1)
+    if np.any(chi < clo):
+        return None
+    sub = tuple(slice(a - b, c - b + 1) for a, b, c in zip(clo, lo, chi, strict=True))
+    box = tuple(slice(a, c + 1) for a, c in zip(clo, chi, strict=True))
+    return sub, box
 
 
 def ellipsoid_mask(ellipsoid: Ellipsoid, geometry: GridGeometry) -> np.ndarray:
@@ -302,18 +342,12 @@ def ellipsoid_mask(ellipsoid: Ellipsoid, geometry: GridGeometry) -> np.ndarray:
     """
     res = geometry.resolution
     center = (np.asarray(ellipsoid.center, float) - np.asarray(geometry.origin, float)) / res
-    semi = ellipsoid.semi_axes / res
-    dirs = ellipsoid.rotation.T
-    (lo, hi), m = _box_quadratic(center, dirs, semi)
-    shape = np.asarray(geometry.shape)
-    clo = np.maximum(lo, 0)
-    chi = np.minimum(hi, shape - 1)
+    (lo, hi), m = _box_quadratic(center, ellipsoid.rotation.T, ellipsoid.semi_axes / res)
     out = np.zeros(geometry.shape, dtype=bool)
-    if np.any(chi < clo):
-        return out
-    out[clo[0] : chi[0] + 1, clo[1] : chi[1] + 1, clo[2] : chi[2] + 1] = _inside_box(
-        clo, chi, center, m
-    )
+    clipped = _clipped(lo, hi, geometry.shape)
+    if clipped is not None:
+        sub, box = clipped
+        out[box] = _inside_box(lo, hi, center, m)[sub]
     return out
 
 
@@ -339,14 +373,10 @@ def ellipsoid_empty_ratio(
     (lo, hi), m = _box_quadratic(center, ellipsoid.rotation.T, ellipsoid.semi_axes / res)
     inside = _inside_box(lo, hi, center, m)
     n_inside = int(np.count_nonzero(inside))
-    if n_inside == 0:
+    clipped = _clipped(lo, hi, geometry.shape)
+    if n_inside == 0 or clipped is None:
         return 1.0
-    clo = np.maximum(lo, 0)
-    chi = np.minimum(hi, np.asarray(geometry.shape) - 1)
-    if np.any(chi < clo):
-        return 1.0
-    sub = tuple(slice(a - b, c - b + 1) for a, b, c in zip(clo, lo, chi, strict=True))
-    box = tuple(slice(a, c + 1) for a, c in zip(clo, chi, strict=True))
+    sub, box = clipped
     n_occ = int(np.count_nonzero(inside[sub] & np.asarray(occupied)[box]))
     return (n_inside - n_occ) / n_inside
 
@@ -377,16 +407,22 @@ def find_joints(
     if connectivity not in (6, 18, 26):
         raise ValueError(f"connectivity must be 6, 18 or 26, got {connectivity!r}")
     n = len(ellipsoids)
-    lab = np.pad(np.asarray(labels), 1, constant_values=-1)
+    labels = np.asarray(labels)
+    assigned = labels >= 0
+    if not assigned.any():
+        return ()
+    # Work on the bounding box of the labelled voxels, padded so neighbours stay in range.
+    spans = [np.flatnonzero(assigned.any(axis=ax)) for ax in ((1, 2), (0, 2), (0, 1))]
+    start = np.array([sp[0] for sp in spans])
+    box = tuple(slice(sp[0], sp[-1] + 1) for sp in spans)
+    lab = np.pad(labels[box], 1, constant_values=-1)
     strides = np.array([lab.shape[1] * lab.shape[2], lab.shape[2], 1], dtype=np.int64)
     offs = _offsets(connectivity)
     # Half of the neighbourhood (lexicographically positive offsets) visits each pair once.
     offs = offs[[tuple(o) > (0, 0, 0) for o in offs]]
     flat_lab = lab.reshape(-1)
     idx = np.flatnonzero(flat_lab >= 0)
-    if idx.size == 0:
-        return ()
-    # One gather over the labelled voxels (the padding keeps neighbours in range).
+    # One gather over the labelled voxels.
     la = flat_lab[idx][:, None]
     lb = flat_lab[idx[:, None] + (offs @ strides)[None, :]]
     hit_v, hit_o = np.nonzero((lb >= 0) & (lb != la))
@@ -394,7 +430,7 @@ def find_joints(
         return ()
     la, lb = la[hit_v, 0].astype(np.int64), lb[hit_v, hit_o].astype(np.int64)
     key = np.minimum(la, lb) * n + np.maximum(la, lb)
-    xyz = np.array(np.unravel_index(idx[hit_v], lab.shape)).T - 1  # undo the padding
+    xyz = np.array(np.unravel_index(idx[hit_v], lab.shape)).T - 1 + start  # undo pad, crop
     mid = xyz + offs[hit_o] / 2.0
     uniq, inv, counts = np.unique(key, return_inverse=True, return_counts=True)
     sums = np.zeros((len(uniq), 3))
@@ -425,23 +461,22 @@ class _Decomposer:
         # The ellipsoid of a lone voxel (step c.2 case 1, then eq. (1)), centred on the voxel.
         self.unit_fit = _fit(np.zeros((3, 1)), np.zeros(3), np.zeros((3, 3)), params)
         (lo, hi), m = _box_quadratic(*self.unit_fit)
+        unit = np.argwhere(_inside_box(lo, hi, self.unit_fit[0], m)) + lo
         # Padding: one voxel for the neighbour offsets, and enough for the lone-voxel ellipsoid.
-        self.pad = int(max(1, -lo.min(), hi.max()))
+        self.pad = int(max(1, np.abs(unit).max()))
         occ = np.pad(occupied, self.pad)
         self.shape = occ.shape
         self.strides = np.array([occ.shape[1] * occ.shape[2], occ.shape[2], 1], dtype=np.int64)
-        self.empty3 = ~occ
-        self.empty = self.empty3.reshape(-1)
+        self.occ3 = occ
+        self.empty = ~occ.reshape(-1)
         self.struct = _structure(params.connectivity)
         self.offs = _offsets(params.connectivity) @ self.strides
-        self.unit_cells = (
-            np.argwhere(_inside_box(lo, hi, self.unit_fit[0], m)) + lo
-        ) @ self.strides
+        self.unit_cells = unit @ self.strides
         obj3, n_obj = ndimage.label(occ, structure=self.struct)
-        self.obj3 = obj3
         self.obj = obj3.reshape(-1)
         # Voxels a BFS may traverse and an ellipsoid may take: occupied and not yet assigned.
         self.free = occ.ravel().copy()
+        self.free3 = self.free.reshape(occ.shape)
         # Free voxels left in each object: an object with fewer than min_voxels of them cannot
         # yield an accepted ellipsoid any more, so its components are marked analyzed at once
         # (the same outcome as rejecting their ellipsoids one by one, without the work).
@@ -554,21 +589,17 @@ class _Decomposer:
         (lo, hi), m = _box_quadratic(*fit)
         inside = _inside_box(lo, hi, fit[0], m)
         n_inside = int(np.count_nonzero(inside))
-        if n_inside == 0:
+        lo_g = lo + seed_xyz
+        clipped = _clipped(lo_g, hi + seed_xyz, self.shape)
+        if n_inside == 0 or clipped is None:
             return 1.0, np.zeros(0, dtype=np.int64)
-        lo_g, hi_g = lo + seed_xyz, hi + seed_xyz
-        clo = np.maximum(lo_g, 0)
-        chi = np.minimum(hi_g, np.array(self.shape) - 1)
-        sub = tuple(slice(a - b, c - b + 1) for a, b, c in zip(clo, lo_g, chi, strict=True))
-        box = tuple(slice(a, c + 1) for a, c in zip(clo, chi, strict=True))
+        sub, box = clipped
         inside = inside[sub]
-        n_empty = (
-            n_inside
-            - int(np.count_nonzero(inside))
-            + int(np.count_nonzero(inside & self.empty3[box]))
-        )
-        flat = (np.argwhere(inside & (self.obj3[box] == group)) + clo) @ self.strides
-        return n_empty / n_inside, flat[self.free[flat]]
+        n_empty = n_inside - int(np.count_nonzero(inside & self.occ3[box]))
+        corner = np.array([b.start for b in box])
+        flat = (np.argwhere(inside & self.free3[box]) + corner) @ self.strides
+        flat = flat[self.obj[flat] == group]
+        return n_empty / n_inside, flat
 
     def _grow(self, seed: int) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, ...], float]:
         """Expand an ellipsoid from ``seed`` (step c). Returns the voxels it was fitted to and
