@@ -5,6 +5,28 @@ fraction of empty cells inside them small; ellipsoids whose voxels touch are lin
 The algorithm is the one of Simas et al. (2013), section 5 (steps a–d below, see DESIGN §4.2);
 every choice the paper leaves open is a field of :class:`DecompositionParams`.
 
+Readings of the paper where it is silent or ambiguous (besides the parameters):
+
+* "Inside" an ellipsoid means the voxel *centre* is inside; the empty-voxel ratio is the share
+  of those cells not occupied by any object, cells outside the grid counting as empty.
+* The expansion's BFS runs over *free* voxels: occupied and not assigned to an ellipsoid
+  (analyzed voxels included: they never seed again, but an ellipsoid may still take them, per
+  step c's "not yet been assigned to any ellipsoid"). It stays in the seed's object, and so does
+  the inclusion of the voxels inside the ellipsoid, so that every ellipsoid belongs to exactly
+  one object (its ``group``).
+* BFS levels are counted from the *current* search centre: level k is the set of free voxels at
+  most k BFS steps from it, recomputed when the centre moves (that is what makes moving the
+  centre "favorable to their growth"). The voxels gathered so far are kept (they only grow), and
+  every refit uses all of them.
+* The stop on the empty ratio is checked on the refitted ellipsoid before its inclusion step;
+  the state kept is the last one that passed, with the voxels gathered up to it.
+* An accepted ellipsoid's voxels are the free voxels of its object that it *encloses* (step d:
+  "must enclose a minimum number of occupied voxels"); voxels the fit used but the ellipsoid
+  does not enclose stay free and may seed again, so every assigned voxel lies inside its
+  ellipsoid. A rejected ellipsoid's gathered voxels become analyzed.
+* A seed voxel alone is a valid state (its ellipsoid is the lone-voxel sphere), the fallback if
+  the very first expansion is already invalid.
+
 Implementation notes (why it is fast enough for a 128³ grid in pure numpy/scipy):
 
 * The working arrays are cropped to the occupied bounding box, padded with empty voxels on every
@@ -290,12 +312,31 @@ def _box_quadratic(
     (p - c)ᵀ M (p - c) <= 1. Python floats: this runs once per BFS level."""
     d = np.asarray(dirs, dtype=float).tolist()
     sv = np.asarray(semi, dtype=float).tolist()
-    c = np.asarray(center, dtype=float).tolist()
-    w = [1.0 / (v * v) for v in sv]
-    m = [[sum(d[k][i] * d[k][j] * w[k] for k in range(3)) for j in range(3)] for i in range(3)]
-    half = [math.sqrt(sum((d[k][i] * sv[k]) ** 2 for k in range(3))) for i in range(3)]
-    lo = [math.floor(c[i] - half[i]) for i in range(3)]
-    hi = [math.ceil(c[i] + half[i]) for i in range(3)]
+    ctr = np.asarray(center, dtype=float).tolist()
+    (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = d  # rows: the three axis directions
+    wa, wb, wc = (1.0 / (v * v) for v in sv)
+    m = [
+        [
+            a0 * a0 * wa + b0 * b0 * wb + c0 * c0 * wc,
+            a0 * a1 * wa + b0 * b1 * wb + c0 * c1 * wc,
+            a0 * a2 * wa + b0 * b2 * wb + c0 * c2 * wc,
+        ],
+        [
+            0.0,
+            a1 * a1 * wa + b1 * b1 * wb + c1 * c1 * wc,
+            a1 * a2 * wa + b1 * b2 * wb + c1 * c2 * wc,
+        ],
+        [0.0, 0.0, a2 * a2 * wa + b2 * b2 * wb + c2 * c2 * wc],
+    ]
+    m[1][0], m[2][0], m[2][1] = m[0][1], m[0][2], m[1][2]
+    sa, sb, sc = (v * v for v in sv)
+    half = [
+        math.sqrt(a0 * a0 * sa + b0 * b0 * sb + c0 * c0 * sc),
+        math.sqrt(a1 * a1 * sa + b1 * b1 * sb + c1 * c1 * sc),
+        math.sqrt(a2 * a2 * sa + b2 * b2 * sb + c2 * c2 * sc),
+    ]
+    lo = [math.floor(ctr[i] - half[i]) for i in range(3)]
+    hi = [math.ceil(ctr[i] + half[i]) for i in range(3)]
     return np.array([lo, hi], dtype=np.int64), m
 
 
