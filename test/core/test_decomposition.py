@@ -66,6 +66,13 @@ def check_invariants(result, grid, params: DecompositionParams) -> None:
     for j in result.joints:
         assert j.ellipsoid_a < j.ellipsoid_b
         assert j.n_contacts >= 1
+    # The joints are those of the public helper on the returned labels.
+    again = find_joints(labels, result.ellipsoids, grid.geometry, params.connectivity)
+    assert [(j.ellipsoid_a, j.ellipsoid_b, j.n_contacts) for j in again] == [
+        (j.ellipsoid_a, j.ellipsoid_b, j.n_contacts) for j in result.joints
+    ]
+    for a, b in zip(again, result.joints, strict=True):
+        np.testing.assert_allclose(a.position, b.position, rtol=0, atol=1e-12)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])

@@ -447,7 +447,6 @@ def find_joints(
     """
     if connectivity not in (6, 18, 26):
         raise ValueError(f"connectivity must be 6, 18 or 26, got {connectivity!r}")
-    n = len(ellipsoids)
     labels = np.asarray(labels)
     assigned = labels >= 0
     if not assigned.any():
@@ -457,21 +456,38 @@ def find_joints(
     start = np.array([sp[0] for sp in spans])
     box = tuple(slice(sp[0], sp[-1] + 1) for sp in spans)
     lab = np.pad(labels[box], 1, constant_values=-1)
-    strides = np.array([lab.shape[1] * lab.shape[2], lab.shape[2], 1], dtype=np.int64)
+    flat = lab.reshape(-1)
+    return _joints(
+        flat, np.flatnonzero(flat >= 0), lab.shape, start - 1, ellipsoids, geometry, connectivity
+    )
+
+
+def _joints(
+    flat_labels: np.ndarray,
+    idx: np.ndarray,
+    shape: tuple[int, ...],
+    offset: np.ndarray,
+    ellipsoids: tuple[Ellipsoid, ...],
+    geometry: GridGeometry,
+    connectivity: int,
+) -> tuple[Joint, ...]:
+    """:func:`find_joints` on C-order flat labels of an array of ``shape`` whose border is
+    unlabelled; ``idx`` = flat indices of the labelled voxels, ``offset`` = grid index of the
+    array's voxel (0, 0, 0)."""
+    n = len(ellipsoids)
+    strides = np.array([shape[1] * shape[2], shape[2], 1], dtype=np.int64)
     offs = _offsets(connectivity)
     # Half of the neighbourhood (lexicographically positive offsets) visits each pair once.
     offs = offs[[tuple(o) > (0, 0, 0) for o in offs]]
-    flat_lab = lab.reshape(-1)
-    idx = np.flatnonzero(flat_lab >= 0)
     # One gather over the labelled voxels.
-    la = flat_lab[idx][:, None]
-    lb = flat_lab[idx[:, None] + (offs @ strides)[None, :]]
+    la = flat_labels[idx][:, None]
+    lb = flat_labels[idx[:, None] + (offs @ strides)[None, :]]
     hit_v, hit_o = np.nonzero((lb >= 0) & (lb != la))
     if hit_v.size == 0:
         return ()
     la, lb = la[hit_v, 0].astype(np.int64), lb[hit_v, hit_o].astype(np.int64)
     key = np.minimum(la, lb) * n + np.maximum(la, lb)
-    xyz = np.array(np.unravel_index(idx[hit_v], lab.shape)).T - 1 + start  # undo pad, crop
+    xyz = np.array(np.unravel_index(idx[hit_v], shape)).T + offset
     mid = xyz + offs[hit_o] / 2.0
     uniq, inv, counts = np.unique(key, return_inverse=True, return_counts=True)
     sums = np.zeros((len(uniq), 3))
@@ -515,13 +531,15 @@ class _Decomposer:
         self.unit_cells = unit @ self.strides
         obj3, n_obj = ndimage.label(occ, structure=self.struct)
         self.obj = obj3.reshape(-1)
+        # Flat indices of the occupied voxels, raster order (the arrays are mostly empty).
+        self.occupied_idx = np.flatnonzero(occ)
         # Voxels a BFS may traverse and an ellipsoid may take: occupied and not yet assigned.
         self.free = occ.ravel().copy()
         self.free3 = self.free.reshape(occ.shape)
         # Free voxels left in each object: an object with fewer than min_voxels of them cannot
         # yield an accepted ellipsoid any more, so its components are marked analyzed at once
         # (the same outcome as rejecting their ellipsoids one by one, without the work).
-        self.obj_free = np.bincount(self.obj, minlength=n_obj + 1)
+        self.obj_free = np.bincount(self.obj[self.occupied_idx], minlength=n_obj + 1)
         self.labels = np.full(occ.size, -1, dtype=np.int32)
         # Step a's components: occupied voxels neither assigned nor analyzed, one id per
         # component (0 elsewhere); a heap orders them by their first voxel in raster order.
@@ -530,7 +548,7 @@ class _Decomposer:
         self.comp = self.comp3.reshape(-1)
         self.slices: dict[int, tuple[slice, ...]] = {}
         self.heap: list[tuple[int, int]] = []
-        self._register(self.comp3, n_obj, np.zeros(3, dtype=np.int64), 0)
+        self._register(self.comp3, n_obj, np.zeros(3, dtype=np.int64), 0, self.occupied_idx)
         self.next_comp = n_obj + 1
         # Per-attempt marks (an int stamp avoids clearing arrays between attempts).
         self.in_v = np.zeros(occ.size, dtype=np.int32)
@@ -542,13 +560,22 @@ class _Decomposer:
 
     # -- step a: connected components ------------------------------------------------------
 
-    def _register(self, lab: np.ndarray, n: int, start: np.ndarray, base: int) -> None:
+    def _register(
+        self,
+        lab: np.ndarray,
+        n: int,
+        start: np.ndarray,
+        base: int,
+        nz: np.ndarray | None = None,
+    ) -> None:
         """Record the bounding boxes of components ``1..n`` of ``lab`` (a sub-box of the
-        padded grid starting at ``start``; global id = ``base`` + local id) and push them."""
+        padded grid starting at ``start``; global id = ``base`` + local id) and push them.
+        ``nz``: the flat indices of ``lab``'s labelled voxels, if known."""
         if n == 0:
             return
         flat_lab = lab.ravel()
-        nz = np.flatnonzero(flat_lab)
+        if nz is None:
+            nz = np.flatnonzero(flat_lab)
         # First occurrence in the sub-box's C order is the first in the grid's raster order.
         ids, first = np.unique(flat_lab[nz], return_index=True)
         first_flat = (np.array(np.unravel_index(nz[first], lab.shape)).T + start) @ self.strides
@@ -807,7 +834,10 @@ def decompose(
             )
         )
     ell = tuple(ellipsoids)
-    joints = find_joints(labels, ell, geometry, params.connectivity)
+    assigned = np.flatnonzero(dec.labels >= 0)
+    joints = _joints(
+        dec.labels, assigned, dec.shape, lo - dec.pad, ell, geometry, params.connectivity
+    )
     return DecompositionResult(
         stamp_ns=grid.stamp_ns, geometry=geometry, ellipsoids=ell, joints=joints, labels=labels
     )
