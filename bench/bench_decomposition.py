@@ -4,13 +4,13 @@ Run: ``python bench/bench_decomposition.py [--repeats N]``. Two scenes made of c
 standing human; a dog beside a man) are voxelised at 64³ and 128³ over the same 2.6 m cube, with
 the capsule index of each voxel as its ground-truth part label (nearest capsule axis where
 capsules overlap). For each grid, single-threaded, the median wall time over the repeats is
-printed for:
+printed (and the CPU time of the process) for:
 
 * :func:`vgd_ros.core.decomposition.decompose` (default parameters of Simas et al. 2013 §6);
 * k-means and a full-covariance Gaussian mixture (EM) with as many components as VGD found,
   timed on the same occupied voxels, seed 0;
 
-with the ratio of each time to the GMM's and the adjusted Rand index of each labelling against
+with the ratio of each CPU time to the GMM's and the adjusted Rand index of each labelling against
 the capsule labels (VGD's unassigned voxels count as one extra cluster).
 
 Targets (one core): decompose <= 30 ms at 64³ and <= 100 ms at 128³ for a human.
@@ -105,13 +105,16 @@ def voxelise(parts: list[Capsule], n: int) -> tuple[OccupancyGrid, np.ndarray]:
     return grid, labels
 
 
-def median_ms(fn: Callable[[], object], repeats: int) -> float:
-    times = []
+def median_ms(fn: Callable[[], object], repeats: int) -> tuple[float, float]:
+    """Median wall and CPU (process) time of ``fn`` in ms; on a shared machine the CPU time of
+    this single-threaded process is the steadier of the two."""
+    wall, cpu = [], []
     for _ in range(repeats):
-        start = time.perf_counter()
+        w, c = time.perf_counter(), time.process_time()
         fn()
-        times.append(time.perf_counter() - start)
-    return 1e3 * float(np.median(times))
+        wall.append(time.perf_counter() - w)
+        cpu.append(time.process_time() - c)
+    return 1e3 * float(np.median(wall)), 1e3 * float(np.median(cpu))
 
 
 def main() -> None:
@@ -126,8 +129,8 @@ def main() -> None:
         "dog+man": dog(-0.55, 0.3) + human(0.6, -0.3, turn=0.4),
     }
     header = (
-        f"{'scene':8} {'grid':>5} {'voxels':>7} {'method':7} {'k':>3} {'ms':>9} "
-        f"{'/GMM':>6} {'ARI':>6}  notes"
+        f"{'scene':8} {'grid':>5} {'voxels':>7} {'method':7} {'k':>3} {'wall ms':>9} "
+        f"{'cpu ms':>9} {'/GMM':>6} {'ARI':>6}  notes"
     )
     print(header)
     print("-" * len(header))
@@ -157,11 +160,11 @@ def main() -> None:
                 ("k-means", km_ms, km.labels, ""),
                 ("GMM", gm_ms, gm.labels, ""),
             ]
-            for method, ms, labels, notes in rows:
+            for method, (wall, cpu), labels, notes in rows:
                 ari = segmentation_scores(labels, truth).ari
                 print(
-                    f"{name:8} {n:>4}³ {n_occ:>7} {method:7} {k:>3} {ms:>9.1f} "
-                    f"{ms / gm_ms:>6.3f} {ari:>6.3f}  {notes}"
+                    f"{name:8} {n:>4}³ {n_occ:>7} {method:7} {k:>3} {wall:>9.1f} {cpu:>9.1f} "
+                    f"{cpu / gm_ms[1]:>6.3f} {ari:>6.3f}  {notes}"
                 )
 
 

@@ -75,6 +75,9 @@ __all__ = [
 # axis-aligned shapes with integer semi-axes) must not flip in or out with rounding.
 _INSIDE_EPS = 1e-9
 
+# Cell states of the decomposer's state array (see _Decomposer._enclosed).
+_EMPTY, _ASSIGNED, _FREE = 0, 1, 2
+
 
 @dataclass(frozen=True)
 class DecompositionParams:
@@ -524,7 +527,6 @@ class _Decomposer:
         occ = np.pad(occupied, self.pad)
         self.shape = occ.shape
         self.strides = np.array([occ.shape[1] * occ.shape[2], occ.shape[2], 1], dtype=np.int64)
-        self.occ3 = occ
         self.empty = ~occ.reshape(-1)
         self.struct = _structure(params.connectivity)
         self.offs = _offsets(params.connectivity) @ self.strides
@@ -533,9 +535,10 @@ class _Decomposer:
         self.obj = obj3.reshape(-1)
         # Flat indices of the occupied voxels, raster order (the arrays are mostly empty).
         self.occupied_idx = np.flatnonzero(occ)
-        # Voxels a BFS may traverse and an ellipsoid may take: occupied and not yet assigned.
-        self.free = occ.ravel().copy()
-        self.free3 = self.free.reshape(occ.shape)
+        # Cell states: empty, occupied and assigned, or free (occupied and not yet assigned:
+        # the voxels a BFS may traverse and an ellipsoid may take).
+        self.state3 = np.where(occ, _FREE, _EMPTY).astype(np.uint8)
+        self.state = self.state3.reshape(-1)
         # Free voxels left in each object: an object with fewer than min_voxels of them cannot
         # yield an accepted ellipsoid any more, so its components are marked analyzed at once
         # (the same outcome as rejecting their ellipsoids one by one, without the work).
@@ -554,7 +557,7 @@ class _Decomposer:
         self.in_v = np.zeros(occ.size, dtype=np.int32)
         # BFS visit stamps; voxels that are not free carry the maximum so that one comparison
         # (mark < current BFS id) tests "free and not yet visited".
-        self.bfs_mark = np.where(self.free, 0, np.iinfo(np.int32).max).astype(np.int32)
+        self.bfs_mark = np.where(occ.reshape(-1), 0, np.iinfo(np.int32).max).astype(np.int32)
         self.attempt = 0
         self.bfs_id = 0
 
@@ -662,10 +665,14 @@ class _Decomposer:
         if n_inside == 0 or clipped is None:
             return 1.0, np.zeros(0, dtype=np.int64)
         sub, box = clipped
-        inside = inside[sub]
-        n_empty = n_inside - int(np.count_nonzero(inside & self.occ3[box]))
-        corner = np.array([b.start for b in box])
-        flat = (np.argwhere(inside & self.free3[box]) + corner) @ self.strides
+        # One pass over the box: the positions of the cells inside, then their states.
+        pos = np.flatnonzero(inside[sub])
+        state = self.state3[box].reshape(-1)[pos] if pos.size else pos
+        n_empty = n_inside - int(np.count_nonzero(state))
+        pos = pos[state == _FREE]
+        shape = tuple(b.stop - b.start for b in box)
+        local = np.array(np.unravel_index(pos, shape)).T + [b.start for b in box]
+        flat = local @ self.strides
         flat = flat[self.obj[flat] == group]
         return n_empty / n_inside, flat
 
@@ -701,7 +708,7 @@ class _Decomposer:
 
         # The seed alone is the fallback state should the very first expansion be invalid.
         cells = seed + self.unit_cells
-        enclosed = cells[self.free[cells] & (self.obj[cells] == group)]
+        enclosed = cells[(self.state[cells] == _FREE) & (self.obj[cells] == group)]
         best = (n, self.unit_fit, np.count_nonzero(self.empty[cells]) / len(cells), enclosed)
         bfs_state: dict = {}
         center_voxel, level, stall = seed, 0, 0
@@ -766,7 +773,7 @@ class _Decomposer:
             # assigned; otherwise they are only marked analyzed (they never seed again).
             if len(voxels) >= self.p.min_voxels:
                 self.labels[voxels] = len(out)
-                self.free[voxels] = False
+                self.state[voxels] = _ASSIGNED
                 self.bfs_mark[voxels] = np.iinfo(np.int32).max
                 self.obj_free[group] -= len(voxels)
                 out.append((int(group), fit, len(voxels), ratio))
