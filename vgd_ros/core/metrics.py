@@ -337,8 +337,9 @@ def _kmeans(x: np.ndarray, k: int, rng: np.random.Generator, max_iter: int) -> n
             break
         labels = new
         counts = np.bincount(labels, minlength=k)
-        sums = np.zeros_like(centers)
-        np.add.at(sums, labels, x)
+        sums = np.stack(
+            [np.bincount(labels, weights=x[:, i], minlength=k) for i in range(x.shape[1])], axis=1
+        )
         # An emptied cluster keeps its previous centre.
         nonempty = counts > 0
         centers[nonempty] = sums[nonempty] / counts[nonempty, None]
@@ -388,15 +389,15 @@ def _check_baseline_args(n_components: int, max_iter: int) -> None:
 
 
 def _gaussian_log_pdf(x: np.ndarray, means: np.ndarray, covs: np.ndarray) -> np.ndarray:
-    """(N, K) log densities of full-covariance Gaussians, via Cholesky factors."""
+    """(N, K) log densities of K full-covariance Gaussians, via batched Cholesky factors."""
     n, d = x.shape
-    out = np.empty((n, len(means)))
-    for j in range(len(means)):
-        chol = np.linalg.cholesky(covs[j])
-        y = np.linalg.solve(chol, (x - means[j]).T)
-        log_det = 2.0 * np.log(np.diag(chol)).sum()
-        out[:, j] = -0.5 * ((y * y).sum(axis=0) + log_det + d * math.log(2.0 * math.pi))
-    return out
+    k = len(means)
+    inv_chol = np.linalg.inv(np.linalg.cholesky(covs))  # (K, d, d): L⁻¹, so |L⁻¹(x - μ)|²
+    # All K whitenings in one matrix product: (N, d) @ (d, K*d).
+    y = (x @ inv_chol.transpose(2, 0, 1).reshape(d, k * d)).reshape(n, k, d)
+    y -= np.einsum("kij,kj->ki", inv_chol, means)[None]
+    log_det = -2.0 * np.log(np.diagonal(inv_chol, axis1=1, axis2=2)).sum(axis=1)
+    return -0.5 * ((y * y).sum(axis=2) + log_det[None, :] + d * math.log(2.0 * math.pi))
 
 
 def gmm_baseline(
@@ -440,17 +441,19 @@ def gmm_baseline(
     if k == 0:
         return BaselineResult(_to_grid(occ, np.full(len(x), -1)), 0.0, 0)
     resp = np.eye(k)[_kmeans(x, k, np.random.default_rng(seed), max_iter)]
-    eye = np.eye(x.shape[1]) * reg_covar
+    # Centred coordinates keep the raw-moment covariances below accurate.
+    x = x - x.mean(axis=0)
+    d = x.shape[1]
+    outer = (x[:, :, None] * x[:, None, :]).reshape(len(x), d * d)
+    eye = np.eye(d) * reg_covar
     previous = -np.inf
     for _ in range(max_iter):
         # M-step from the responsibilities.
         nk = resp.sum(axis=0) + 10.0 * np.finfo(float).eps
         weights = nk / len(x)
         means = (resp.T @ x) / nk[:, None]
-        covs = np.empty((k, x.shape[1], x.shape[1]))
-        for j in range(k):
-            d = x - means[j]
-            covs[j] = (resp[:, j, None] * d).T @ d / nk[j] + eye
+        second = (resp.T @ outer).reshape(k, d, d) / nk[:, None, None]
+        covs = second - means[:, :, None] * means[:, None, :] + eye
         # E-step: responsibilities from the log densities (log-sum-exp for stability).
         log_p = _gaussian_log_pdf(x, means, covs) + np.log(weights)
         top = log_p.max(axis=1, keepdims=True)
