@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 from geometry_msgs.msg import Point, PoseWithCovariance
 from vgd_msgs.msg import LimbConnection, LimbPart, LooseLimbedModel
-from visualization_msgs.msg import Marker, MarkerArray
+from visualization_msgs.msg import MarkerArray
 
 from vgd_ros.conversions.camera import ns_to_time
-from vgd_ros.conversions.parts import ellipsoid_marker, joint_lines_marker, part_color
+from vgd_ros.conversions.parts import part_markers
 from vgd_ros.core.loose_limbed import ModelState
 from vgd_ros.core.rotations import matrix_to_quaternion
 
@@ -63,33 +63,12 @@ def model_to_msg(state: ModelState, *, frame_id: str) -> LooseLimbedModel:
 def model_markers(state: ModelState, *, frame_id: str, voxel_size: float) -> MarkerArray:
     """Parts as SPHERE markers (id and colour = part id, stable over frames) and connections
     as lines joint → both part centres. Starts with DELETEALL, since parts come and go."""
-    markers = MarkerArray()
-    clear = Marker()
-    clear.action = Marker.DELETEALL
-    markers.markers.append(clear)
-    for p in state.parts:
-        markers.markers.append(
-            ellipsoid_marker(
-                p.id,
-                p.position,
-                p.rotation,
-                p.semi_axes,
-                namespace="parts",
-                color=part_color(p.id),
-            )
-        )
-    centres = {p.id: p.position for p in state.parts}
-    segments = [
-        seg
-        for c in state.connections
-        if c.part_a in centres and c.part_b in centres
-        for seg in ((c.joint_world, centres[c.part_a]), (c.joint_world, centres[c.part_b]))
-    ]
-    markers.markers.append(
-        joint_lines_marker(segments, namespace="connections", width=voxel_size / 2)
+    return part_markers(
+        [(p.id, p.position, p.rotation, p.semi_axes) for p in state.parts],
+        [(c.joint_world, c.part_a, c.part_b) for c in state.connections],
+        namespaces=("parts", "connections"),
+        stamp_ns=state.stamp_ns,
+        frame_id=frame_id,
+        line_width=voxel_size / 2,
+        clear=True,
     )
-    stamp = ns_to_time(state.stamp_ns)
-    for m in markers.markers:
-        m.header.stamp = stamp
-        m.header.frame_id = frame_id
-    return markers

@@ -26,6 +26,7 @@ __all__ = [
     "joints_from_msg",
     "joints_to_msg",
     "part_color",
+    "part_markers",
 ]
 
 #: Twelve well separated colours (RGB in [0, 1]); part ``i`` gets ``PALETTE[i % 12]``.
@@ -171,6 +172,46 @@ def joint_lines_marker(
     return m
 
 
+def part_markers(
+    bodies: Sequence[tuple[int, np.ndarray, np.ndarray, np.ndarray]],
+    joints: Sequence[tuple[np.ndarray, int, int]],
+    *,
+    namespaces: tuple[str, str],
+    stamp_ns: int,
+    frame_id: str,
+    line_width: float,
+    clear: bool,
+) -> MarkerArray:
+    """SPHERE markers of ``(id, centre, rotation, semi_axes)`` bodies and one LINE_LIST of
+    ``(joint position, body a, body b)`` joints drawn joint → both centres; ``clear`` prepends a
+    DELETEALL. Marker id and colour are the body id, so a stable id keeps its colour."""
+    markers = MarkerArray()
+    if clear:
+        delete_all = Marker()
+        delete_all.action = Marker.DELETEALL
+        markers.markers.append(delete_all)
+    body_ns, joint_ns = namespaces
+    for body_id, center, rotation, semi_axes in bodies:
+        markers.markers.append(
+            ellipsoid_marker(
+                body_id, center, rotation, semi_axes, namespace=body_ns, color=part_color(body_id)
+            )
+        )
+    centers = {b[0]: b[1] for b in bodies}
+    segments = [
+        seg
+        for position, a, b in joints
+        if a in centers and b in centers
+        for seg in ((position, centers[a]), (position, centers[b]))
+    ]
+    markers.markers.append(joint_lines_marker(segments, namespace=joint_ns, width=line_width))
+    stamp = ns_to_time(stamp_ns)
+    for m in markers.markers:
+        m.header.stamp = stamp
+        m.header.frame_id = frame_id
+    return markers
+
+
 def decomposition_markers(
     result: DecompositionResult, *, frame_id: str, previous_count: int
 ) -> MarkerArray:
@@ -180,33 +221,12 @@ def decomposition_markers(
     keeps its order. When fewer ellipsoids remain than ``previous_count`` (the number published
     last time), the array starts with a DELETEALL so vanished parts disappear.
     """
-    markers = MarkerArray()
-    if len(result.ellipsoids) < previous_count:
-        clear = Marker()
-        clear.action = Marker.DELETEALL
-        markers.markers.append(clear)
-    for e in result.ellipsoids:
-        markers.markers.append(
-            ellipsoid_marker(
-                e.id,
-                e.center,
-                e.rotation,
-                e.semi_axes,
-                namespace="ellipsoids",
-                color=part_color(e.id),
-            )
-        )
-    centers = {e.id: e.center for e in result.ellipsoids}
-    segments = [
-        seg
-        for j in result.joints
-        for seg in ((j.position, centers[j.ellipsoid_a]), (j.position, centers[j.ellipsoid_b]))
-    ]
-    markers.markers.append(
-        joint_lines_marker(segments, namespace="joints", width=result.geometry.resolution / 2)
+    return part_markers(
+        [(e.id, e.center, e.rotation, e.semi_axes) for e in result.ellipsoids],
+        [(j.position, j.ellipsoid_a, j.ellipsoid_b) for j in result.joints],
+        namespaces=("ellipsoids", "joints"),
+        stamp_ns=result.stamp_ns,
+        frame_id=frame_id,
+        line_width=result.geometry.resolution / 2,
+        clear=len(result.ellipsoids) < previous_count,
     )
-    stamp = ns_to_time(result.stamp_ns)
-    for m in markers.markers:
-        m.header.stamp = stamp
-        m.header.frame_id = frame_id
-    return markers
