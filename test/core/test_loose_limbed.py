@@ -280,3 +280,21 @@ def test_stamps_must_increase() -> None:
     model.update(10, [], [])
     with pytest.raises(ValueError, match="stamp_ns"):
         model.update(10, [], [])
+
+
+def test_model_message_quaternions_equal_the_per_rotation_conversion() -> None:
+    from vgd_ros.conversions.model import model_to_msg
+    from vgd_ros.core.rotations import matrix_to_quaternion
+
+    frames, _ = hinge_sequence(n_frames=20)
+    state = run(frames)[-1]
+    assert state.parts
+    assert state.connections
+    msg = model_to_msg(state, frame_id="world")
+    poses = [p.pose.pose for p in msg.parts] + [c.relative_pose.pose for c in msg.connections]
+    rotations = [p.rotation for p in state.parts] + [
+        c.relative_rotation for c in state.connections
+    ]
+    for pose, rotation in zip(poses, rotations, strict=True):
+        q = pose.orientation
+        assert np.array_equal([q.x, q.y, q.z, q.w], matrix_to_quaternion(rotation))

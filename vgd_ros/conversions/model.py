@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 from geometry_msgs.msg import Point, PoseWithCovariance
+from scipy.spatial.transform import Rotation
 from vgd_msgs.msg import LimbConnection, LimbPart, LooseLimbedModel
 from visualization_msgs.msg import MarkerArray
 
 from vgd_ros.conversions.camera import ns_to_time
 from vgd_ros.conversions.parts import part_markers
 from vgd_ros.core.loose_limbed import ModelState
-from vgd_ros.core.rotations import matrix_to_quaternion
 
 __all__ = ["model_markers", "model_to_msg"]
 
@@ -19,12 +19,25 @@ def _point(v: np.ndarray) -> Point:
     return Point(x=float(v[0]), y=float(v[1]), z=float(v[2]))
 
 
+def _quaternions(rotations: list[np.ndarray]) -> np.ndarray:
+    """(K, 4) quaternions (x, y, z, w), ``w >= 0``, of K (3, 3) rotations in one scipy call.
+
+    The same values as :func:`vgd_ros.core.rotations.matrix_to_quaternion` on each rotation;
+    one stacked conversion instead of K (the per-call overhead dominated the runner's model
+    output: 1.6 s of a 12 s run).
+    """
+    if not rotations:
+        return np.zeros((0, 4))
+    quat = Rotation.from_matrix(np.asarray(rotations, dtype=float)).as_quat()
+    return np.where(quat[:, 3:] < 0, -quat, quat)
+
+
 def _pose(
-    position: np.ndarray, rotation: np.ndarray, covariance: np.ndarray
+    position: np.ndarray, quaternion: np.ndarray, covariance: np.ndarray
 ) -> PoseWithCovariance:
     pose = PoseWithCovariance()
     pose.pose.position = _point(position)
-    qx, qy, qz, qw = matrix_to_quaternion(rotation)
+    qx, qy, qz, qw = quaternion
     pose.pose.orientation.x, pose.pose.orientation.y = float(qx), float(qy)
     pose.pose.orientation.z, pose.pose.orientation.w = float(qz), float(qw)
     pose.covariance = np.asarray(covariance, dtype=float).reshape(36)
@@ -36,24 +49,25 @@ def model_to_msg(state: ModelState, *, frame_id: str) -> LooseLimbedModel:
     msg.header.stamp = ns_to_time(state.stamp_ns)
     msg.header.frame_id = frame_id
     msg.frame_count = int(state.frame_count)
-    for p in state.parts:
+    quats = _quaternions(
+        [p.rotation for p in state.parts] + [c.relative_rotation for c in state.connections]
+    )
+    for p, quat in zip(state.parts, quats):
         part = LimbPart()
         part.id, part.group = int(p.id), int(p.group)
         part.semi_axes.x, part.semi_axes.y, part.semi_axes.z = (float(v) for v in p.semi_axes)
-        part.pose = _pose(p.position, p.rotation, p.covariance)
+        part.pose = _pose(p.position, quat, p.covariance)
         part.velocity.x, part.velocity.y, part.velocity.z = (float(v) for v in p.velocity)
         part.observation_count = int(p.observation_count)
         part.frames_missing = int(p.frames_missing)
         msg.parts.append(part)
-    for c in state.connections:
+    for c, quat in zip(state.connections, quats[len(state.parts) :]):
         conn = LimbConnection()
         conn.part_a, conn.part_b = int(c.part_a), int(c.part_b)
         conn.joint_in_a, conn.joint_in_b = _point(c.joint_in_a), _point(c.joint_in_b)
         conn.joint_world = _point(c.joint_world)
         conn.joint_residual = float(c.joint_residual)
-        conn.relative_pose = _pose(
-            c.relative_translation, c.relative_rotation, c.relative_covariance
-        )
+        conn.relative_pose = _pose(c.relative_translation, quat, c.relative_covariance)
         conn.probability = float(c.probability)
         conn.observation_count = int(c.observation_count)
         msg.connections.append(conn)
