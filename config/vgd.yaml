@@ -155,6 +155,21 @@ loose_limbed_model:
     model.probability_clip: 0.02
     # a connection whose probability falls below this is dropped (0.05)
     model.drop_probability: 0.05
+    # frames with an observed contact before a connection is confirmed, i.e. published and used by
+    # BP (5); a connection the joint residuals contradict is dropped by its probability instead
+    model.confirm_frames: 5
+    # a connection whose parts were not seen in contact for this many frames is dropped (10)
+    model.contact_window: 10
+    # an ellipsoid left over by the assignment whose centre lies within this multiple of a part's
+    # sub-volume (refined pose) is taken as one more fragment of that part instead of starting a
+    # new part (1.0; 0 disables)
+    model.absorb_region_scale: 1.0
+    # two parts overlap when a sub-volume centre of one lies within this multiple of a sub-volume
+    # of the other (1.0; 0 disables the overlap merge)
+    model.overlap_scale: 1.0
+    # consecutive frames of overlap after which two parts are merged: two tracks that keep
+    # occupying the same volume are one rigid part (3)
+    model.overlap_frames: 3
     # frames of constant relative pose (and contact) before two parts merge (15)
     model.merge_window: 15
     # largest deviation of the relative translation from its window mean for a merge, metres

@@ -171,6 +171,98 @@ def test_connection_between_separating_balls_is_dropped() -> None:
     assert last.connections == ()
 
 
+def test_a_connection_is_published_once_confirmed() -> None:
+    frames, _ = hinge_sequence(n_frames=12)
+    states = run(frames, confirm_frames=4)
+    assert [len(s.connections) for s in states[:3]] == [0, 0, 0]
+    assert all(len(s.connections) == 1 for s in states[3:])
+    assert [s.connections[0].support for s in states[3:6]] == [4, 5, 6]
+
+
+def test_contact_that_stops_is_dropped_after_the_contact_window() -> None:
+    frames, _ = hinge_sequence(n_frames=40)
+    # The bodies keep moving as on a hinge, but the decomposition stops seeing them touch.
+    frames = [(e, j if t < 15 else []) for t, (e, j) in enumerate(frames)]
+    states = run(frames, contact_window=10)
+    assert len(states[23].connections) == 1
+    assert states[24].connections == ()
+    assert len(states[-1].parts) == 2
+
+
+def chain_with_shortcut(n_frames: int = 20, seed: int = 7):
+    """Three bodies in an L, moving as one: 0-1 and 1-2 seen touching every frame, 0-2 (a hand
+    resting on a hip) in every other frame. Every contact is consistent with a joint."""
+    rng = np.random.default_rng(seed)
+    shape = np.array([0.1, 0.04, 0.03])
+    local = [np.array([0.0, 0.0, 0.0]), np.array([0.2, 0.0, 0.0]), np.array([0.2, 0.2, 0.0])]
+    local_r = [np.eye(3), np.eye(3), rot([0.0, 0.0, np.pi / 2])]
+    frames = []
+    for t in range(n_frames):
+        s = t / 30.0
+        r = rot([0.0, 0.2 * s, 0.5 * s])
+        centers = [np.array([0.1 * s, 0.0, 1.0]) + r @ x for x in local]
+        es = [ellipsoid(k, centers[k], r @ local_r[k], shape, rng) for k in range(3)]
+        pairs = [(0, 1), (1, 2)] + ([(0, 2)] if t % 2 == 0 else [])
+        js = [
+            joint(n, a, b, 0.5 * (centers[a] + centers[b]), centers[a], centers[b])
+            for n, (a, b) in enumerate(pairs)
+        ]
+        frames.append((es, js))
+    return frames
+
+
+def test_published_structure_is_the_spanning_tree_of_most_support() -> None:
+    states = run(chain_with_shortcut(), merge_window=1000, contact_window=3)
+    last = states[-1]
+    assert len(last.parts) == 3
+    published = {(c.part_a, c.part_b) for c in last.connections}
+    ids = [last.association[k] for k in range(3)]
+    chain = {tuple(sorted((ids[0], ids[1]))), tuple(sorted((ids[1], ids[2])))}
+    assert published == chain  # the 0-2 shortcut is seen half as often: left out of the tree
+    assert all(c.support >= 15 for c in last.connections)
+
+
+def test_a_fragment_inside_a_part_takes_its_id() -> None:
+    rng = np.random.default_rng(8)
+    big = np.array([0.25, 0.06, 0.05])
+    frames = []
+    for t in range(12):
+        c = np.array([0.02 * t, 0.0, 1.0])
+        es = [ellipsoid(0, c, np.eye(3), big, rng)]
+        if t >= 4:
+            # From frame 4 on the decomposition also cuts two small pieces of the same body:
+            # composition takes the larger one as a sub-volume, the other one is left over.
+            for k, x in ((1, 0.2), (2, -0.19)):
+                piece = np.full(3, 0.03 if k == 1 else 0.028)
+                es.append(ellipsoid(k, c + np.array([x, 0.0, 0.0]), np.eye(3), piece))
+        frames.append((es, []))
+    states = run(frames)
+    assert all(len(s.parts) == 1 for s in states)
+    assert all(len(set(s.association)) == 1 for s in states)
+    # Without absorption the left-over piece starts a part of its own.
+    assert len(run(frames, absorb_region_scale=0.0)[4].parts) == 2
+
+
+def test_two_tracks_that_keep_overlapping_are_merged() -> None:
+    rng = np.random.default_rng(9)
+    shape = np.full(3, 0.1)
+    frames = []
+    for t in range(12):
+        gap = 0.25 if t < 4 else 0.05  # side by side, then (re-cut) one inside the other
+        ca, cb = np.array([0.0, 0.0, 1.0]), np.array([gap, 0.0, 1.0])
+        frames.append(
+            (
+                [ellipsoid(0, ca, np.eye(3), shape, rng), ellipsoid(1, cb, np.eye(3), shape, rng)],
+                [],
+            )
+        )
+    states = run(frames, overlap_frames=3)
+    assert [len(s.parts) for s in states[:6]] == [2, 2, 2, 2, 2, 2]
+    assert len(states[6].parts) == 1
+    assert len(states[-1].parts) == 1
+    assert len(run(frames, overlap_scale=0.0)[-1].parts) == 2
+
+
 def test_ids_are_stable_under_translation_with_shuffled_input() -> None:
     rng = np.random.default_rng(4)
     shapes = [

@@ -20,16 +20,23 @@ One :meth:`LooseLimbedModel.update` per frame runs, in order:
    predicted orientation (sign flips and swaps of nearly equal axes, right-handed).
 3. **Composition** (the 3D analogue of Kakadiaris & Metaxas' parametric composition): a part seen
    as one ellipsoid whose region now holds two becomes a part with two sub-volumes.
-4. **Kalman update** of each part's pose from its matched sub-volumes; unmatched ellipsoids start
-   new parts; parts unseen for ``max_missing`` frames are removed.
+4. **Kalman update** of each part's pose from its matched sub-volumes; an ellipsoid left over
+   whose centre lies inside a part's sub-volume is a fragment of that part (the decomposition
+   over-segments and cuts limbs at different places each frame) and takes its id; the other
+   left-over ellipsoids start new parts; parts unseen for ``max_missing`` frames are removed.
 5. **Connections**: created from the decomposition's joints; each joint centre is the point
    fixed in both parts' frames, by linear least squares over frames (Kakadiaris & Metaxas §4:
    joints as rotation centres); the connection's probability is a Bayes filter on whether that
-   point keeps coinciding.
-6. **Belief propagation** over the graph refines the poses (Gaussian BP, see below).
+   point keeps coinciding; its support counts the frames in which the contact was seen.
+6. **Belief propagation** over the published tree refines the poses (Gaussian BP, see below).
 7. **Structure**: split a composed part whose sub-volumes move relative to each other (criteria
-   C and D), drop connections whose probability fell below ``drop_probability``, merge touching
-   parts whose relative pose stays constant over ``merge_window`` frames.
+   C and D), drop connections whose probability fell below ``drop_probability`` or whose parts
+   were not seen in contact for ``contact_window`` frames, merge touching parts whose relative
+   pose stays constant over ``merge_window`` frames and parts whose volumes keep overlapping
+   for ``overlap_frames`` frames.
+8. **Published structure**: the connections seen in at least ``confirm_frames`` frames, reduced
+   to the maximum spanning forest over their support (one tree per connected group, see
+   :meth:`LooseLimbedModel._tree`); the other candidates keep gathering evidence.
 
 Why Gaussian BP and not particles (NBP / PAMPAS): the decomposition gives one ellipsoid per
 part per frame, so each part's evidence is unimodal and the Kalman posterior is Gaussian; the
@@ -54,6 +61,9 @@ References:
     Kakadiaris, I. A., Metaxas, D. (1998). Three-dimensional human body model acquisition from
     multiple views. IJCV 30(3), pp. 191–218 (part decomposition criteria C and D, §3.3–3.5;
     rotation centres, §4).
+    Chow, C. K., Liu, C. N. (1968). Approximating discrete probability distributions with
+    dependence trees. IEEE Trans. Information Theory 14(3), pp. 462–467 (maximum spanning tree
+    of pairwise evidence).
     Simas, G. M., de Bem, R. A., Botelho, S. S. C. (2013). 3D Representation Models Construction
     through a Volume Geometric Decomposition Method. VISAPP 2013, §7 (refinement by NBP / PAMPAS
     left as future work).
@@ -130,6 +140,18 @@ class LooseLimbedParams:
         probability_clip: probabilities are kept in [clip, 1 - clip] so evidence can always
             change them (0.02).
         drop_probability: a connection whose probability falls below this is dropped (0.05).
+        confirm_frames: frames with an observed contact before a connection is confirmed, i.e.
+            published and used by BP (5); a connection the joint residuals contradict is
+            dropped by its probability instead.
+        contact_window: a connection whose parts were not seen in contact for this many frames
+            is dropped (10).
+        absorb_region_scale: an ellipsoid left over by the assignment whose centre lies within
+            this multiple of a part's sub-volume (refined pose) is taken as one more fragment
+            of that part instead of starting a new part (1.0; 0 disables).
+        overlap_scale: two parts overlap when a sub-volume centre of one lies within this
+            multiple of a sub-volume of the other (1.0; 0 disables the overlap merge).
+        overlap_frames: consecutive frames of overlap after which two parts are merged: two
+            tracks that keep occupying the same volume are one rigid part (3).
         merge_window: frames of constant relative pose (and contact) before two parts merge (15).
         merge_translation_tolerance: largest deviation of the relative translation from its
             window mean for a merge, metres (0.01).
@@ -170,6 +192,11 @@ class LooseLimbedParams:
     initial_probability: float = 0.5
     probability_clip: float = 0.02
     drop_probability: float = 0.05
+    confirm_frames: int = 5
+    contact_window: int = 10
+    absorb_region_scale: float = 1.0
+    overlap_scale: float = 1.0
+    overlap_frames: int = 3
     merge_window: int = 15
     merge_translation_tolerance: float = 0.01
     merge_rotation_tolerance: float = 0.05
@@ -230,7 +257,19 @@ class LooseLimbedParams:
             raise ValueError(
                 f"axis_swap_tolerance must be in [0, 1), got {self.axis_swap_tolerance!r}"
             )
-        counts = {"max_missing": 0, "merge_window": 2, "split_frames": 1, "bp_iterations": 1}
+        for name in ("absorb_region_scale", "overlap_scale"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a number >= 0 (0 disables), got {value!r}")
+        counts = {
+            "max_missing": 0,
+            "merge_window": 2,
+            "split_frames": 1,
+            "bp_iterations": 1,
+            "confirm_frames": 1,
+            "overlap_frames": 1,
+            "contact_window": 1,
+        }
         for name, low in counts.items():
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < low:
@@ -292,6 +331,8 @@ class ConnectionState:
             rotation vector of ``mean^T R_a^T R_b``), m² / rad².
         probability: probability that the connection is real.
         observation_count: frames in which both parts were observed since it was created.
+        support: frames in which the two parts were seen in contact (the evidence the
+            spanning tree maximizes).
     """
 
     part_a: int
@@ -305,6 +346,7 @@ class ConnectionState:
     relative_covariance: np.ndarray
     probability: float
     observation_count: int
+    support: int
 
 
 @dataclass(frozen=True)
@@ -315,7 +357,8 @@ class ModelState:
         stamp_ns: stamp of the frame, nanoseconds.
         frame_count: frames processed so far.
         parts: parts in increasing id order.
-        connections: connections sorted by ``(part_a, part_b)``.
+        connections: the published (confirmed, spanning-tree) connections, sorted by
+            ``(part_a, part_b)``.
         association: part id of each input ellipsoid, indexed like the ``ellipsoids`` argument
             of the update (parts merged together share an id).
     """
@@ -386,6 +429,7 @@ class _Connection:
     observation_count: int = 0
     window: deque[tuple[np.ndarray, np.ndarray]] = field(default_factory=deque)
     last_contact: int = -1  # frame index of the latest observed contact
+    support: int = 0  # frames with an observed contact
 
 
 class LooseLimbedModel:
@@ -400,6 +444,7 @@ class LooseLimbedModel:
         self._connections: dict[tuple[int, int], _Connection] = {}
         self._next_id = 0
         self._frame = 0
+        self._overlap: dict[tuple[int, int], int] = {}
         self._stamp_ns: int | None = None
 
     # ------------------------------------------------------------------ public
@@ -454,6 +499,7 @@ class LooseLimbedModel:
             observed[pid] = self._observe(
                 self._parts[pid], matches[pid], obs_c, obs_sa, obs_r, weights, ellipsoids
             )
+        self._absorb(assigned, obs_c)
         for e in range(len(ellipsoids)):
             if e not in assigned:
                 pid = self._new_part(obs_c[e], obs_r[e], obs_sa[e], int(ellipsoids[e].group))
@@ -473,6 +519,7 @@ class LooseLimbedModel:
         self._split(observed, assigned, _ellipsoid_joints(joints, index_of))
         self._drop_connections()
         self._merge(assigned)
+        self._merge_overlapping(assigned, set(observed))
         self._frame += 1
         return self._state(stamp_ns, assigned, len(ellipsoids))
 
@@ -638,6 +685,31 @@ class LooseLimbedModel:
         part.group = int(ellipsoids[comp_matches[min(comp_matches)]].group)
         return poses
 
+    def _absorb(self, assigned: dict[int, tuple[int, int]], obs_c: np.ndarray) -> None:
+        """Give each left-over ellipsoid to the part whose sub-volume contains its centre.
+
+        The decomposition over-segments (about two ellipsoids per true part) and cuts a limb at
+        different places in every frame, so the fragments of one rigid part slide along it
+        from frame to frame and a one-to-one assignment leaves some of them over. A fragment
+        inside a part's region (a sub-volume scaled by ``absorb_region_scale``, at the refined
+        pose) is that part's: it takes the part's id in the association (its voxels are the
+        part's) without moving the part's pose, and starts no new part. The component index
+        of such an ellipsoid is -1.
+        """
+        scale = self.params.absorb_region_scale
+        left = [e for e in range(len(obs_c)) if e not in assigned]
+        if not left or not self._parts or scale == 0:
+            return
+        owners, centers, axes, lengths = self._region_slots()
+        offsets = obs_c[left][:, None, :] - centers[None, :, :]
+        local = np.einsum("esi,sij->esj", offsets, axes) / lengths[None, :, :]
+        radius = np.linalg.norm(local, axis=2)
+        # argmin takes the first of equal radii: slots are in id order, so ties are stable.
+        best = np.argmin(radius, axis=1)
+        for row, e in enumerate(left):
+            if radius[row, best[row]] <= scale:
+                assigned[e] = (int(owners[best[row]]), -1)
+
     def _new_part(
         self, center: np.ndarray, rotation: np.ndarray, semi_axes: np.ndarray, group: int
     ) -> int:
@@ -730,6 +802,8 @@ class LooseLimbedModel:
                 np.linalg.norm(ra @ conn.joint_in_a + ca - rb @ conn.joint_in_b - cb)
             )
             self._update_relative(conn, rab, ra.T @ y)
+            if key in contacts:
+                conn.support += 1
             # Binary Bayes filter on "the connection is real", evidence = small residual.
             odds = conn.probability / (1 - conn.probability)
             if conn.residual <= p.residual_threshold:
@@ -763,10 +837,53 @@ class LooseLimbedModel:
             conn.window.popleft()
 
     def _drop_connections(self) -> None:
+        """Drop the connections the data violate (probability) or no longer show (contact).
+
+        A connection is evidence that two parts touch at a joint; when the parts have not been
+        seen in contact for ``contact_window`` frames, the evidence is gone (two balls that
+        touched once, a hand that brushed a thigh) and so is the connection.
+        """
+        p = self.params
         for key in [
-            k for k, c in self._connections.items() if c.probability < self.params.drop_probability
+            k
+            for k, c in self._connections.items()
+            if c.probability < p.drop_probability
+            or self._frame - c.last_contact >= p.contact_window
         ]:
             del self._connections[key]
+
+    def _tree(self) -> set[tuple[int, int]]:
+        """The confirmed connections of a maximum spanning forest over their support.
+
+        An articulated object's kinematic structure is a tree: every part hangs from one
+        parent. The contact graph has cycles (parts touching without being articulated: a hand
+        on the hip, two thighs, fragments of one part that touch several neighbours), so the
+        published structure keeps, in each connected group, the spanning tree of largest total
+        support (frames of observed contact) — Kruskal, heaviest first. With
+        support read as evidence for each edge, that is the tree-structured model the data
+        support best, as Chow & Liu (1968) pick the tree of largest pairwise information. Ties
+        go to the higher probability, then the smaller key (deterministic).
+        """
+        p = self.params
+        confirmed = sorted(
+            (key for key, c in self._connections.items() if c.support >= p.confirm_frames),
+            key=lambda k: (-self._connections[k].support, -self._connections[k].probability, k),
+        )
+        root = {pid: pid for pid in self._parts}
+
+        def find(pid: int) -> int:
+            while root[pid] != pid:
+                root[pid] = root[root[pid]]
+                pid = root[pid]
+            return pid
+
+        tree: set[tuple[int, int]] = set()
+        for a, b in confirmed:
+            ra, rb = find(a), find(b)
+            if ra != rb:
+                root[max(ra, rb)] = min(ra, rb)
+                tree.add((a, b))
+        return tree
 
     # ---------------------------------------------------------- refinement
 
@@ -782,10 +899,12 @@ class LooseLimbedModel:
         """
         p = self.params
         ids = sorted(self._parts)
+        tree = self._tree()
         usable = [
             c
-            for _, c in sorted(self._connections.items())
-            if c.probability >= p.bp_min_probability
+            for key, c in sorted(self._connections.items())
+            if key in tree
+            and c.probability >= p.bp_min_probability
             and c.observation_count >= p.bp_min_observations
         ]
         if not usable:
@@ -973,6 +1092,58 @@ class LooseLimbedModel:
             if dev_r <= p.merge_rotation_tolerance:
                 self._merge_pair(key[0], key[1], assigned)
 
+    def _region_slots(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Owner id (S,), world centre (S, 3), axes (S, 3, 3), semi-axes (S, 3) of each slot."""
+        slots = self._slots()
+        owners = np.array([pid for pid, _ in slots], dtype=np.int64)
+        centers = np.empty((len(slots), 3))
+        axes = np.empty((len(slots), 3, 3))
+        lengths = np.empty((len(slots), 3))
+        for s, (pid, k) in enumerate(slots):
+            part = self._parts[pid]
+            comp = part.components[k]
+            centers[s] = part.position + part.rotation @ comp.translation
+            axes[s] = part.rotation @ comp.rotation
+            lengths[s] = comp.semi_axes
+        return owners, centers, axes, lengths
+
+    def _merge_overlapping(self, assigned: dict[int, tuple[int, int]], observed: set[int]) -> None:
+        """Merge two observed parts whose volumes kept overlapping for ``overlap_frames``.
+
+        Over-segmentation makes two tracks of one rigid piece (a fragment that started its own
+        part while its neighbour slid into its place); they move together by construction, so
+        the rigid-motion merge would need a full window. A sub-volume centre inside the other
+        part's sub-volume, frame after frame, is the stronger and quicker evidence.
+        """
+        p = self.params
+        if p.overlap_scale == 0 or len(self._parts) < 2:
+            self._overlap.clear()
+            return
+        owners, centers, axes, lengths = self._region_slots()
+        offsets = centers[:, None, :] - centers[None, :, :]  # [i, j] = centre i - centre j
+        local = np.einsum("ijk,jkl->ijl", offsets, axes) / lengths[None, :, :]
+        inside = np.linalg.norm(local, axis=2) <= p.overlap_scale
+        seen = np.isin(owners, sorted(observed))
+        pairs = set()
+        for i, j in zip(*np.nonzero(inside & seen[:, None] & seen[None, :])):
+            a, b = int(owners[i]), int(owners[j])
+            if a != b:
+                pairs.add((min(a, b), max(a, b)))
+        self._overlap = {k: self._overlap.get(k, 0) + 1 for k in sorted(pairs)}
+        for a, b in sorted(self._overlap):
+            if self._overlap[(a, b)] < p.overlap_frames:
+                continue
+            if a not in self._parts or b not in self._parts:
+                continue
+            if (a, b) not in self._connections:
+                self._new_connection(
+                    (a, b), 0.5 * (self._parts[a].position + self._parts[b].position)
+                )
+            self._merge_pair(a, b, assigned)
+        self._overlap = {
+            k: v for k, v in self._overlap.items() if k[0] in self._parts and k[1] in self._parts
+        }
+
     def _merge_pair(self, keep: int, gone: int, assigned: dict[int, tuple[int, int]]) -> None:
         a, b = self._parts[keep], self._parts[gone]
         worlds = [
@@ -1021,7 +1192,7 @@ class LooseLimbedModel:
             self._connections[key] = conn
         for e, (qpid, qk) in list(assigned.items()):
             if qpid == gone:
-                assigned[e] = (keep, n_a + qk)
+                assigned[e] = (keep, n_a + qk if qk >= 0 else -1)
 
     # ------------------------------------------------------------------ output
 
@@ -1047,7 +1218,10 @@ class LooseLimbedModel:
             for pid, part in sorted(self._parts.items())
         )
         connections = []
+        tree = self._tree()
         for key, c in sorted(self._connections.items()):
+            if key not in tree:
+                continue
             a, b = self._parts[key[0]], self._parts[key[1]]
             world = 0.5 * (
                 a.rotation @ c.joint_in_a + a.position + b.rotation @ c.joint_in_b + b.position
@@ -1065,6 +1239,7 @@ class LooseLimbedModel:
                     relative_covariance=_frozen(c.relative_covariance),
                     probability=float(c.probability),
                     observation_count=c.observation_count,
+                    support=c.support,
                 )
             )
         association = tuple(assigned[e][0] for e in range(n_ellipsoids))
