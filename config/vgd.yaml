@@ -170,6 +170,15 @@ loose_limbed_model:
     # consecutive frames of overlap after which two parts are merged: two tracks that keep
     # occupying the same volume are one rigid part (3)
     model.overlap_frames: 3
+    # an ellipsoid of fewer occupied voxels is a fragment (40, about 1.2 litres at 3.1 cm voxels;
+    # 0: none): it is matched to a part only after the larger ellipsoids (second pass, parts not
+    # yet seen this frame), is never composed into a part, and is absorbed within
+    # ``fragment_region_scale``. On the synthetic scenes the decomposition's phantom volumes
+    # (visual-hull ghosts) and most slivers it cuts off limbs are that small; they would otherwise
+    # keep short-lived parts alive
+    model.fragment_voxels: 40
+    # ``absorb_region_scale`` for fragments (2.0)
+    model.fragment_region_scale: 2.0
     # frames of constant relative pose (and contact) before two parts merge (15)
     model.merge_window: 15
     # largest deviation of the relative translation from its window mean for a merge, metres

@@ -222,25 +222,46 @@ def test_published_structure_is_the_spanning_tree_of_most_support() -> None:
     assert all(c.support >= 15 for c in last.connections)
 
 
-def test_a_fragment_inside_a_part_takes_its_id() -> None:
-    rng = np.random.default_rng(8)
+def body_with_pieces(n_frames: int = 12, seed: int = 8):
+    """One body moving along x; from frame 4 on the decomposition also cuts off a sliver at its
+    tip (inside the body's ellipsoid) and a small phantom blob just outside it."""
+    rng = np.random.default_rng(seed)
     big = np.array([0.25, 0.06, 0.05])
     frames = []
-    for t in range(12):
+    for t in range(n_frames):
         c = np.array([0.02 * t, 0.0, 1.0])
         es = [ellipsoid(0, c, np.eye(3), big, rng)]
         if t >= 4:
-            # From frame 4 on the decomposition also cuts two small pieces of the same body:
-            # composition takes the larger one as a sub-volume, the other one is left over.
-            for k, x in ((1, 0.2), (2, -0.19)):
-                piece = np.full(3, 0.03 if k == 1 else 0.028)
-                es.append(ellipsoid(k, c + np.array([x, 0.0, 0.0]), np.eye(3), piece))
+            es.append(ellipsoid(1, c + np.array([0.2, 0.0, 0.0]), np.eye(3), np.full(3, 0.03)))
+            es.append(ellipsoid(2, c + np.array([-0.3, 0.0, 0.0]), np.eye(3), np.full(3, 0.028)))
         frames.append((es, []))
+    return frames
+
+
+def test_fragments_near_a_part_take_its_id() -> None:
+    frames = body_with_pieces()
+    # 14 and 12 voxels (2 cm voxels): both pieces are fragments.
+    assert [e.n_voxels < 40 for e in frames[-1][0]] == [False, True, True]
     states = run(frames)
     assert all(len(s.parts) == 1 for s in states)
     assert all(len(set(s.association)) == 1 for s in states)
-    # Without absorption the left-over piece starts a part of its own.
-    assert len(run(frames, absorb_region_scale=0.0)[4].parts) == 2
+    # The sliver is inside the body's ellipsoid, the blob within twice it; with the ordinary
+    # region (1x) for fragments the blob starts a part of its own, without absorption both do.
+    assert len(run(frames, fragment_region_scale=1.0)[4].parts) == 2
+    assert len(run(frames, absorb_region_scale=0.0)[4].parts) == 3
+
+
+def test_a_small_part_on_its_own_keeps_its_id() -> None:
+    rng = np.random.default_rng(10)
+    frames = []
+    for t in range(20):
+        hand = ellipsoid(0, np.array([0.03 * t, 0.5, 1.0]), np.eye(3), np.full(3, 0.03), rng)
+        body = ellipsoid(1, np.array([0.0, 0.0, 1.0]), np.eye(3), np.array([0.2, 0.1, 0.1]), rng)
+        frames.append(([hand, body], []))
+    states = run(frames)
+    assert frames[0][0][0].n_voxels < 40  # a fragment, matched in the second pass
+    assert {s.association[0] for s in states} == {states[0].association[0]}
+    assert all(len(s.parts) == 2 for s in states)
 
 
 def test_two_tracks_that_keep_overlapping_are_merged() -> None:

@@ -17,7 +17,9 @@ One :meth:`LooseLimbedModel.update` per frame runs, in order:
 1. **Prediction** of every part with a constant-velocity model.
 2. **Association** of the ellipsoids with the parts' sub-volumes (Hungarian assignment on a
    predicted-position + shape cost with a gate); ellipsoid axes are resolved against the
-   predicted orientation (sign flips and swaps of nearly equal axes, right-handed).
+   predicted orientation (sign flips and swaps of nearly equal axes, right-handed). Small
+   ellipsoids (fragments, ``fragment_voxels``) are matched in a second pass, to the parts the
+   first one left unseen, so they never take a part's place from a larger ellipsoid.
 3. **Composition** (the 3D analogue of Kakadiaris & Metaxas' parametric composition): a part seen
    as one ellipsoid whose region now holds two becomes a part with two sub-volumes.
 4. **Kalman update** of each part's pose from its matched sub-volumes; an ellipsoid left over
@@ -152,6 +154,13 @@ class LooseLimbedParams:
             multiple of a sub-volume of the other (1.0; 0 disables the overlap merge).
         overlap_frames: consecutive frames of overlap after which two parts are merged: two
             tracks that keep occupying the same volume are one rigid part (3).
+        fragment_voxels: an ellipsoid of fewer occupied voxels is a fragment (40, about 1.2 litres
+            at 3.1 cm voxels; 0: none): it is matched to a part only after the larger ellipsoids
+            (second pass, parts not yet seen this frame), is never composed into a part, and
+            is absorbed within ``fragment_region_scale``. On the synthetic scenes the
+            decomposition's phantom volumes (visual-hull ghosts) and most slivers it cuts off
+            limbs are that small; they would otherwise keep short-lived parts alive.
+        fragment_region_scale: ``absorb_region_scale`` for fragments (2.0).
         merge_window: frames of constant relative pose (and contact) before two parts merge (15).
         merge_translation_tolerance: largest deviation of the relative translation from its
             window mean for a merge, metres (0.01).
@@ -197,6 +206,8 @@ class LooseLimbedParams:
     absorb_region_scale: float = 1.0
     overlap_scale: float = 1.0
     overlap_frames: int = 3
+    fragment_voxels: int = 40
+    fragment_region_scale: float = 2.0
     merge_window: int = 15
     merge_translation_tolerance: float = 0.01
     merge_rotation_tolerance: float = 0.05
@@ -257,7 +268,7 @@ class LooseLimbedParams:
             raise ValueError(
                 f"axis_swap_tolerance must be in [0, 1), got {self.axis_swap_tolerance!r}"
             )
-        for name in ("absorb_region_scale", "overlap_scale"):
+        for name in ("absorb_region_scale", "overlap_scale", "fragment_region_scale"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be a number >= 0 (0 disables), got {value!r}")
@@ -274,10 +285,10 @@ class LooseLimbedParams:
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < low:
                 raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
-        if not isinstance(self.bp_min_observations, int) or self.bp_min_observations < 0:
-            raise ValueError(
-                f"bp_min_observations must be an integer >= 0, got {self.bp_min_observations!r}"
-            )
+        for name in ("bp_min_observations", "fragment_voxels"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 0:
+                raise ValueError(f"{name} must be an integer >= 0, got {value!r}")
 
 
 def _frozen(array: np.ndarray) -> np.ndarray:
@@ -487,19 +498,20 @@ class LooseLimbedModel:
         if dt is not None:
             for part in self._parts.values():
                 self._predict(part, dt)
-        matches = self._associate(obs_c, obs_sa)
-        self._compose(matches, obs_c, obs_sa, obs_r, weights)
+        fragment = weights < self.params.fragment_voxels
+        matches = self._associate(obs_c, obs_sa, ~fragment, set(self._parts))
+        self._compose(matches, obs_c, obs_sa, obs_r, weights, fragment)
         # ellipsoid index → (part id, component index)
         assigned: dict[int, tuple[int, int]] = {}
-        for pid, comp_matches in matches.items():
-            for k, e in comp_matches.items():
-                assigned[e] = (pid, k)
         observed: dict[int, dict[int, tuple[np.ndarray, np.ndarray]]] = {}
-        for pid in sorted(matches):
-            observed[pid] = self._observe(
-                self._parts[pid], matches[pid], obs_c, obs_sa, obs_r, weights, ellipsoids
-            )
-        self._absorb(assigned, obs_c)
+        self._observe_all(matches, assigned, observed, obs_c, obs_sa, obs_r, weights, ellipsoids)
+        self._absorb(assigned, obs_c, fragment, set(observed))
+        # Second pass: what is left (mostly fragments) may still be a part that the first pass
+        # did not see (a small part, or one whose large ellipsoid was missing this frame).
+        left = np.array([e not in assigned for e in range(len(ellipsoids))], dtype=bool)
+        unseen = set(self._parts) - set(observed)
+        late = self._associate(obs_c, obs_sa, left, unseen)
+        self._observe_all(late, assigned, observed, obs_c, obs_sa, obs_r, weights, ellipsoids)
         for e in range(len(ellipsoids)):
             if e not in assigned:
                 pid = self._new_part(obs_c[e], obs_r[e], obs_sa[e], int(ellipsoids[e].group))
@@ -545,12 +557,41 @@ class LooseLimbedModel:
             for k in range(len(self._parts[pid].components))
         ]
 
-    def _associate(self, obs_c: np.ndarray, obs_sa: np.ndarray) -> dict[int, dict[int, int]]:
-        """Hungarian assignment of ellipsoids to part sub-volumes → {part: {component: index}}."""
+    def _observe_all(
+        self,
+        matches: dict[int, dict[int, int]],
+        assigned: dict[int, tuple[int, int]],
+        observed: dict[int, dict[int, tuple[np.ndarray, np.ndarray]]],
+        obs_c: np.ndarray,
+        obs_sa: np.ndarray,
+        obs_r: np.ndarray,
+        weights: np.ndarray,
+        ellipsoids: Sequence[Ellipsoid],
+    ) -> None:
+        """Record the matches in ``assigned`` and Kalman-update each matched part."""
+        for pid in sorted(matches):
+            for k, e in matches[pid].items():
+                assigned[e] = (pid, k)
+            observed[pid] = self._observe(
+                self._parts[pid], matches[pid], obs_c, obs_sa, obs_r, weights, ellipsoids
+            )
+
+    def _associate(
+        self,
+        obs_c: np.ndarray,
+        obs_sa: np.ndarray,
+        allowed: np.ndarray,
+        part_ids: set[int],
+    ) -> dict[int, dict[int, int]]:
+        """Hungarian assignment of ellipsoids to part sub-volumes → {part: {component: index}}.
+
+        Only the ellipsoids flagged in ``allowed`` (bool (N,)) and the sub-volumes of the parts
+        in ``part_ids`` take part.
+        """
         p = self.params
-        slots = self._slots()
+        slots = [slot for slot in self._slots() if slot[0] in part_ids]
         matches: dict[int, dict[int, int]] = {}
-        if not slots or len(obs_c) == 0:
+        if not slots or not np.any(allowed):
             return matches
         pred_c = np.empty((len(slots), 3))
         pred_sa = np.empty((len(slots), 3))
@@ -567,7 +608,7 @@ class LooseLimbedModel:
         log_pred = np.log(np.sort(pred_sa, axis=1))
         shape = np.sum((log_obs[:, None, :] - log_pred[None, :, :]) ** 2, axis=2)
         cost = d2 + shape / p.association_shape_scale**2
-        gated = np.where(cost <= p.gate_cost, cost, _FORBIDDEN)
+        gated = np.where((cost <= p.gate_cost) & allowed[:, None], cost, _FORBIDDEN)
         rows, cols = linear_sum_assignment(gated)
         for e, s in zip(rows, cols):
             if gated[e, s] < _FORBIDDEN:
@@ -582,6 +623,7 @@ class LooseLimbedModel:
         obs_sa: np.ndarray,
         obs_r: np.ndarray,
         weights: np.ndarray,
+        fragment: np.ndarray,
     ) -> None:
         """A one-ellipsoid part whose region now holds two ellipsoids becomes a composed part.
 
@@ -603,7 +645,7 @@ class LooseLimbedModel:
             candidates = [
                 e
                 for e in range(len(obs_c))
-                if (e in own or e not in taken) and inside[e] and smaller[e]
+                if (e in own or e not in taken) and inside[e] and smaller[e] and not fragment[e]
             ]
             if len(candidates) < 2 or not (set(candidates) - own):
                 continue
@@ -685,7 +727,13 @@ class LooseLimbedModel:
         part.group = int(ellipsoids[comp_matches[min(comp_matches)]].group)
         return poses
 
-    def _absorb(self, assigned: dict[int, tuple[int, int]], obs_c: np.ndarray) -> None:
+    def _absorb(
+        self,
+        assigned: dict[int, tuple[int, int]],
+        obs_c: np.ndarray,
+        fragment: np.ndarray,
+        observed: set[int],
+    ) -> None:
         """Give each left-over ellipsoid to the part whose sub-volume contains its centre.
 
         The decomposition over-segments (about two ellipsoids per true part) and cuts a limb at
@@ -701,13 +749,20 @@ class LooseLimbedModel:
         if not left or not self._parts or scale == 0:
             return
         owners, centers, axes, lengths = self._region_slots()
+        # Only parts observed this frame: their region is at a refined pose (a part that is not
+        # may be removed at this frame's end).
+        seen = np.isin(owners, sorted(observed))
+        if not np.any(seen):
+            return
+        owners, centers, axes, lengths = owners[seen], centers[seen], axes[seen], lengths[seen]
         offsets = obs_c[left][:, None, :] - centers[None, :, :]
         local = np.einsum("esi,sij->esj", offsets, axes) / lengths[None, :, :]
         radius = np.linalg.norm(local, axis=2)
         # argmin takes the first of equal radii: slots are in id order, so ties are stable.
         best = np.argmin(radius, axis=1)
         for row, e in enumerate(left):
-            if radius[row, best[row]] <= scale:
+            limit = self.params.fragment_region_scale if fragment[e] else scale
+            if radius[row, best[row]] <= limit:
                 assigned[e] = (int(owners[best[row]]), -1)
 
     def _new_part(
