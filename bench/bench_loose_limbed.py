@@ -3,7 +3,7 @@
 Run: ``python bench/bench_loose_limbed.py``. A chain of 30 ellipsoids joined end to end (a
 "snake" whose joints bend about varying axes) is fed to :class:`LooseLimbedModel`; after a
 warm-up that creates the parts and connections (and lets them reach the BP thresholds), the
-median per-frame update time is printed for:
+median per-frame update time (each frame's fastest of three runs) is printed for:
 
 * the full update (association, Kalman, joint least squares, Gaussian BP, structure checks);
 * the same sequence with ``enable_bp=False`` — the baseline the full update is compared with;
@@ -30,6 +30,7 @@ from vgd_ros.core.types import Ellipsoid, Joint  # noqa: E402
 N_PARTS = 30
 N_FRAMES = 80
 WARM_UP = 20
+REPEATS = 3
 FRAME_NS = 33_333_333
 
 
@@ -72,17 +73,22 @@ def chain_frames(seed: int = 0) -> list[tuple[list[Ellipsoid], list[Joint]]]:
 def per_frame_ms(
     frames, params: LooseLimbedParams, *, with_joints: bool = True
 ) -> tuple[float, int, int]:
-    """Median update time after the warm-up, ms; and the final part / connection counts."""
-    model = LooseLimbedModel(params)
-    times = []
+    """Median over the timed frames of each frame's fastest update in ``REPEATS`` runs, ms; and
+    the final part / connection counts (the model is deterministic: every run is the same).
+
+    The minimum over repeats filters out the other processes sharing the cores.
+    """
+    best = np.full(len(frames) - WARM_UP, np.inf)
     state = None
-    for t, (ellipsoids, joints) in enumerate(frames):
-        t0 = time.perf_counter()
-        state = model.update((t + 1) * FRAME_NS, ellipsoids, joints if with_joints else [])
-        if t >= WARM_UP:
-            times.append(time.perf_counter() - t0)
+    for _ in range(REPEATS):
+        model = LooseLimbedModel(params)
+        for t, (ellipsoids, joints) in enumerate(frames):
+            t0 = time.perf_counter()
+            state = model.update((t + 1) * FRAME_NS, ellipsoids, joints if with_joints else [])
+            if t >= WARM_UP:
+                best[t - WARM_UP] = min(best[t - WARM_UP], time.perf_counter() - t0)
     assert state is not None
-    return 1e3 * float(np.median(times)), len(state.parts), len(state.connections)
+    return 1e3 * float(np.median(best)), len(state.parts), len(state.connections)
 
 
 def main() -> None:
@@ -90,7 +96,7 @@ def main() -> None:
     full, n_parts, n_conn = per_frame_ms(frames, LooseLimbedParams())
     no_bp, _, _ = per_frame_ms(frames, LooseLimbedParams(enable_bp=False))
     tracking, _, _ = per_frame_ms(frames, LooseLimbedParams(), with_joints=False)
-    print(f"{N_PARTS}-part chain, {N_FRAMES - WARM_UP} timed frames, one core")
+    print(f"{N_PARTS}-part chain, {N_FRAMES - WARM_UP} timed frames, best of {REPEATS}, one core")
     print(f"  final model: {n_parts} parts, {n_conn} connections")
     print(f"  full update              {full:5.2f} ms/frame   (target <= 20 ms)")
     print(f"  update, BP disabled      {no_bp:5.2f} ms/frame   full / this = {full / no_bp:5.2f}")

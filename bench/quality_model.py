@@ -1,0 +1,94 @@
+"""Quality of the Loose-Limbed model over the moving synthetic scenes (the README's model table).
+
+Run: ``python bench/quality_model.py [--data DIR] [--config FILE]``. For each scene (dancer,
+protocol, dog_man, balls) it synthesizes the capture with the default settings and seed
+(or reuses ``DIR/<scene>`` when ``--data`` names a folder that holds it), runs the pipeline
+(``vgd run``), and evaluates every frame (``vgd eval --every 1``, no clustering baselines).
+Printed per scene, as a Markdown table:
+
+* identity switches of the true parts over the sequence;
+* ARI of the model's voxel labels (decomposition labels mapped through the association)
+  and of the per-frame decomposition, both averaged over every frame;
+* at the last frame: parts, published connections, edge precision / recall against the true
+  kinematic tree, joint-centre error (voxels, joints matched within 4 voxels) and the
+  tree-edit distance to the true skeleton.
+
+Everything is deterministic: the same code and config give the same table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[_var] = "1"
+
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+from vgd_ros.config import DEFAULT_CONFIG, load_config  # noqa: E402
+from vgd_ros.evaluation import evaluate  # noqa: E402
+from vgd_ros.io.synth_bag import write_scene_bag  # noqa: E402
+from vgd_ros.runner import run_bag  # noqa: E402
+
+# Frames with the objects in view: the demo's 36 for the dancer, the scenes' defaults otherwise
+# (protocol: 150, one time slot per movement of the MovB protocol).
+SCENE_FRAMES = {"dancer": 36, "protocol": 150, "dog_man": 36, "balls": 30}
+
+
+def _number(value: float | None, digits: int) -> str:
+    return "–" if value is None else f"{value:.{digits}f}"
+
+
+def scene_row(scene: str, data: Path | None, work: Path, config_path: Path) -> str:
+    """One Markdown table row of the model metrics of ``scene``."""
+    config = load_config(config_path)
+    bag = data / scene if data is not None else None
+    if bag is None or not (bag / "metadata.yaml").is_file():
+        bag = work / scene
+        write_scene_bag(scene, bag, frames=SCENE_FRAMES[scene], overwrite=True)
+    run_bag(bag, work / f"{scene}_run", config, overwrite=True, progress=False)
+    start = time.perf_counter()
+    summary = evaluate(work / f"{scene}_run", config, baselines=False, every=1).summary
+    elapsed = time.perf_counter() - start
+    model = summary["model"]
+    cells = [
+        scene,
+        str(summary["frames"]),
+        str(model["identity_switches"]),
+        _number(model["ari_refined"], 3),
+        _number(model["ari_per_frame"], 3),
+        str(model["parts"]),
+        str(model["connections"]),
+        _number(model["edge_precision"], 2),
+        _number(model["edge_recall"], 2),
+        _number(model["joint_centre_error_voxels"], 2),
+        str(model["tree_edit_distance"]),
+    ]
+    print(f"  {scene}: evaluated in {elapsed:.0f} s", flush=True)
+    return "| " + " | ".join(cells) + " |"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--data", type=Path, default=None, help="folder of <scene>/ input bags")
+    parser.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="params file")
+    args = parser.parse_args()
+    header = (
+        "| scene | frames | id switches | ARI model | ARI per frame | parts | connections "
+        "| edge precision | edge recall | joint error (vox) | tree-edit distance |"
+    )
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for scene in SCENE_FRAMES:
+            rows.append(scene_row(scene, args.data, Path(tmp), args.config))
+    print()
+    print(header)
+    print("|" + "---|" * (header.count("|") - 1))
+    print("\n".join(rows))
+
+
+if __name__ == "__main__":
+    main()
