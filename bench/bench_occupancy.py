@@ -1,14 +1,15 @@
 """Benchmark of occupancy fusion and foreground extraction, single-threaded.
 
 Run: ``python bench/bench_occupancy.py``. Prints, per grid size and camera count, the fusion time
-per frame next to the memory-bandwidth bound measured in the same run, then the foreground
-extraction time per 640x480 image for each background method, then the threshold table behind
-``FusionParams.threshold`` (volume IoU of the occupied voxels with a sphere seen by 8 cameras).
+per frame of the numpy reference path and of the compiled kernel next to the memory-bandwidth
+bound measured in the same run, then the foreground extraction time per 640x480 image for each
+background method, then the threshold table behind ``FusionParams.threshold`` (volume IoU of the
+occupied voxels with a sphere seen by 8 cameras).
 
 The bound is the bytes a frame must touch — the int32 look-up tables (4 B per voxel and camera),
-the float32 output (4 B per voxel), the float32 probability images read and their log-ratio
-images written and read back (3 x 4 B per pixel and camera) — divided by the copy bandwidth of
-``np.copyto`` on a 256 MiB array, counted as bytes read + bytes written.
+the float32 output (4 B per voxel), the float32 probability images read and their uint16 level
+images written and read back (4 + 2 + 2 B per pixel and camera) — divided by the copy bandwidth
+of ``np.copyto`` on a 256 MiB array, counted as bytes read + bytes written.
 """
 
 from __future__ import annotations
@@ -77,26 +78,36 @@ def sphere_silhouette(cam: CameraModel, r: float) -> np.ndarray:
 
 def bench_fusion(bandwidth: float) -> None:
     print(f"copy bandwidth (np.copyto, 256 MiB, read + write): {bandwidth / 1e9:.1f} GB/s")
-    print(f"{'grid':>6} {'cams':>5} {'ms/frame':>9} {'bound ms':>9} {'ratio':>6} {'MB':>7}")
+    print("ms/frame of the numpy path and of the compiled kernel; ratios to the bound")
+    print(
+        f"{'grid':>6} {'cams':>5} {'numpy':>7} {'compiled':>9} {'bound':>6} "
+        f"{'numpy/b':>8} {'comp/b':>7} {'MB':>6}"
+    )
     rng = np.random.default_rng(0)
     for n in (64, 128):
         geometry = grid_from_bounds([-1.0] * 3, [1.0] * 3, 2.0 / n)
         for n_cams in (8, 16):
             rig = ring(n_cams)
-            fusion = OccupancyFusion(rig, geometry)
+            numpy_path = OccupancyFusion(rig, geometry, FusionParams(compiled=False))
+            compiled = OccupancyFusion(rig, geometry)
             # Smooth images, so the gathers see the locality of real silhouettes.
             images = tuple(
                 cv2.GaussianBlur(rng.random((H, W), dtype=np.float32), (0, 0), 8)
                 for _ in range(n_cams)
             )
             sil = Silhouettes(0, rig.names, images)
-            seconds = best_of(lambda f=fusion, s=sil: f.update(s))
+            if not np.array_equal(
+                numpy_path.update(sil).probability, compiled.update(sil).probability
+            ):
+                raise SystemExit("the compiled kernel and the numpy path disagree")
+            slow = best_of(lambda f=numpy_path, s=sil: f.update(s))
+            fast = best_of(lambda f=compiled, s=sil: f.update(s), repeat=15)
             voxels = n**3
-            nbytes = 4 * voxels * n_cams + 4 * voxels + 3 * 4 * H * W * n_cams
+            nbytes = 4 * voxels * n_cams + 4 * voxels + (4 + 2 + 2) * H * W * n_cams
             bound = nbytes / bandwidth
             print(
-                f"{n:>5}^3 {n_cams:>5} {seconds * 1e3:>9.2f} {bound * 1e3:>9.2f} "
-                f"{seconds / bound:>6.1f} {nbytes / 1e6:>7.1f}"
+                f"{n:>5}^3 {n_cams:>5} {slow * 1e3:>7.2f} {fast * 1e3:>9.2f} {bound * 1e3:>6.2f} "
+                f"{slow / bound:>8.1f} {fast / bound:>7.1f} {nbytes / 1e6:>6.1f}"
             )
 
 

@@ -74,6 +74,9 @@ occupancy_fusion:
     fusion.min_views: 2
     # voxels fused per chunk; sized so the chunk's buffers stay in L2 cache
     fusion.chunk_voxels: 32768
+    # gather and sum with the compiled kernel; false runs the numpy reference path (bit-identical
+    # output, about 3x slower)
+    fusion.compiled: true
 
 decomposition:
   ros__parameters:

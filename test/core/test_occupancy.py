@@ -149,7 +149,11 @@ def test_sphere_inside_full_outside_carved(fusion: OccupancyFusion, sphere: Silh
 def test_matches_the_product_formula_per_voxel(rig: Rig) -> None:
     geometry = grid_from_bounds([-0.4, -0.4, -0.4], [0.4, 0.4, 0.4], 0.1)
     rng = np.random.default_rng(3)
-    images = tuple(rng.random((HEIGHT, WIDTH), dtype=np.float32) for _ in rig.cameras)
+    # Probabilities on the 8-bit levels the fusion reads (k / 255, as the messages decode).
+    images = tuple(
+        rng.integers(0, 256, (HEIGHT, WIDTH)).astype(np.float32) / np.float32(255)
+        for _ in rig.cameras
+    )
     params = FusionParams(p_detection=0.8, p_false_alarm=0.3, min_views=0)
     got = OccupancyFusion(rig, geometry, params).update(Silhouettes(0, rig.names, images))
     pts = geometry.all_centers()
@@ -255,6 +259,58 @@ def test_chunk_size_does_not_change_the_result(rig: Rig, sphere: Silhouettes) ->
     a = OccupancyFusion(rig, GEOMETRY, FusionParams(chunk_voxels=1000)).update(sphere)
     b = OccupancyFusion(rig, GEOMETRY, FusionParams(chunk_voxels=1 << 20)).update(sphere)
     np.testing.assert_array_equal(a.probability, b.probability)
+
+
+def test_float_input_is_read_to_8_bits(rig: Rig) -> None:
+    geometry = grid_from_bounds([-0.4, -0.4, -0.4], [0.4, 0.4, 0.4], 0.05)
+    fusion = OccupancyFusion(rig, geometry)
+    rng = np.random.default_rng(5)
+    images = [rng.random((HEIGHT, WIDTH), dtype=np.float32) for _ in rig.cameras]
+    images[0][:10] = np.nan  # NaN reads as background, values outside [0, 1] are clipped
+    images[1][:10] = -3.0
+    images[2][:10] = 7.0
+    levels = [np.rint(np.clip(np.nan_to_num(im), 0, 1) * 255) for im in images]
+    as_uint8 = Silhouettes(0, rig.names, tuple(lv.astype(np.uint8) for lv in levels))
+    as_levels = Silhouettes(0, rig.names, tuple(np.float32(lv) / np.float32(255) for lv in levels))
+    got = fusion.update(Silhouettes(0, rig.names, tuple(images))).probability
+    assert np.all(np.isfinite(got))
+    np.testing.assert_array_equal(got, fusion.update(as_uint8).probability)
+    np.testing.assert_array_equal(got, fusion.update(as_levels).probability)
+    float64 = Silhouettes(0, rig.names, tuple(im.astype(np.float64) for im in images))
+    np.testing.assert_array_equal(got, fusion.update(float64).probability)
+
+
+@pytest.mark.parametrize("n_cameras", [1, 3, 4, 6, 8])
+@pytest.mark.parametrize("outside_view", ["ignore", "empty"])
+def test_compiled_kernel_is_bit_identical_to_numpy(n_cameras: int, outside_view: str) -> None:
+    # Camera counts around the kernel's groups of four; a missing camera; odd chunk sizes.
+    rig = ring(8, aside=0.6)
+    geometry = grid_from_bounds([-1.6, -1.6, -1.6], [1.6, 1.6, 1.6], 0.1)
+    rng = np.random.default_rng(n_cameras)
+    # Smooth, high-contrast images with values beyond [0, 1] (clipped).
+    images = tuple(
+        (cv2.GaussianBlur(rng.random((HEIGHT, WIDTH), dtype=np.float32), (0, 0), 3) - 0.5) * 12
+        + 0.5
+        for _ in range(n_cameras)
+    )
+    sil = Silhouettes(0, rig.names[8 - n_cameras :], images)
+    base = FusionParams(outside_view=outside_view, min_views=3, chunk_voxels=5000)
+    numpy_path = OccupancyFusion(rig, geometry, dataclasses.replace(base, compiled=False))
+    compiled = OccupancyFusion(rig, geometry, base)
+    want = numpy_path.update(sil).probability
+    assert len(np.unique(want)) > 100  # not all saturated
+    weak = compiled.view_count < 3
+    assert 0 < weak.sum() < weak.size / 2
+    assert np.all(want[weak] == 0)
+    got = compiled.update(sil).probability
+    np.testing.assert_array_equal(got.view(np.uint32), want.view(np.uint32))
+    np.testing.assert_array_equal(
+        compiled.log_odds(sil).view(np.uint32), numpy_path.log_odds(sil).view(np.uint32)
+    )
+    mono8 = dataclasses.replace(sil, probabilities=tuple(np.uint8(im * 200) for im in images))
+    np.testing.assert_array_equal(
+        compiled.update(mono8).probability, numpy_path.update(mono8).probability
+    )
 
 
 def test_wrong_image_shape_raises(fusion: OccupancyFusion, sphere: Silhouettes) -> None:

@@ -7,15 +7,22 @@ prior 1/2 and independent views (DESIGN §4.1)::
     P(X occupied) = sigmoid(sum_i log[P_D f_i + (1-P_D)(1-f_i)] - log[P_FA f_i + (1-P_FA)(1-f_i)])
 
 The rig is static, so the voxel → pixel projection is computed once per calibration (lens
-distortion honoured) and stored per camera as flat int32 pixel indices. A frame is then, per
-camera, one log-ratio image (``H*W`` logs) and one gather of it through the camera's index table,
-summed in float32. Voxels are processed in cache-sized chunks, so the per-camera gathers and the
-sum stay in cache and the memory traffic is the index tables and the output only.
+distortion honoured) and stored per camera as flat pixel indices. Foreground probabilities are
+read to 8 bits, the precision of the mono8 ``MultiViewSilhouettes``: each pixel becomes a level
+k = rint(255 f), and a 258-entry look-up table holds the term of each level (half the log
+ratio, for f = k / 255 in float32, as the messages and the ingest stage write them), so a frame
+costs no logarithm per pixel. A frame is then, per camera, one level image and one gather of it
+through the camera's index table, summed in float32; voxels are processed in cache-sized
+chunks, and the sigmoid is applied while a chunk is in cache.
 
-Two extra entries at the end of each camera's log-ratio image make the tables branch-free: one
-holds what a camera that does not see the voxel contributes (0 with ``outside_view="ignore"``,
-the log ratio of a background pixel with ``"empty"``), the other a large negative value written
-for the voxels seen by fewer than ``min_views`` cameras, so they come out empty.
+Two extra levels make the tables branch-free: level 256 holds what a camera that does not see
+the voxel contributes (0 with ``outside_view="ignore"``, a background pixel's term with
+``"empty"``), level 257 a large negative value, written for the voxels seen by fewer than
+``min_views`` cameras so that they come out empty.
+
+The gather and sum run in a compiled kernel (:mod:`vgd_ros.core.occupancy_kernels`) or, with
+``compiled=False``, in numpy; both do the same float32 operations in the same order and give
+bit-identical grids.
 
 References:
     J.-S. Franco and E. Boyer, "Fusion of multi-view silhouette cues using a space occupancy
@@ -29,13 +36,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vgd_ros.core import occupancy_kernels
 from vgd_ros.core.types import CameraModel, GridGeometry, OccupancyGrid, Rig, Silhouettes
 
 __all__ = ["FusionParams", "OccupancyFusion", "grid_from_bounds"]
 
 _OUTSIDE_VIEW = ("ignore", "empty")
-# Log-odds written for voxels with too few views: tanh saturates to exactly -1, so P == 0.
-_FORCED_EMPTY = np.float32(-1e4)
+# Levels of the foreground probability (P x 255, as mono8), then the two sentinel levels.
+_TOP_LEVEL = 255
+_OUTSIDE_LEVEL = _TOP_LEVEL + 1
+_FORCED_EMPTY_LEVEL = _TOP_LEVEL + 2
+# Term of a voxel with too few views, per camera: tanh saturates to exactly -1, so P == 0.
+_FORCED_EMPTY = np.float32(-5e3)
 # Points are projected in batches of this many voxels while the tables are built.
 _BUILD_BATCH = 1 << 18
 
@@ -61,6 +73,8 @@ class FusionParams:
         min_views: voxels seen by fewer cameras of the rig get probability 0: a single view does
             not localise anything in depth. Counted on the rig, not per frame.
         chunk_voxels: voxels fused per chunk; sized so the chunk's buffers stay in L2 cache.
+        compiled: gather and sum with the compiled kernel; false runs the numpy reference path
+            (bit-identical output, about 3x slower).
     """
 
     p_detection: float = 0.9
@@ -69,6 +83,7 @@ class FusionParams:
     outside_view: str = "ignore"
     min_views: int = 2
     chunk_voxels: int = 32768
+    compiled: bool = True
 
     def __post_init__(self) -> None:
         for name in ("p_detection", "p_false_alarm", "threshold"):
@@ -136,18 +151,22 @@ def _monotone_radius(camera: CameraModel) -> float:
     return float(r[np.argmax(bad)]) if np.any(bad) else np.inf
 
 
-def _pixel_table(camera: CameraModel, geometry: GridGeometry) -> tuple[np.ndarray, np.ndarray]:
-    """Flat pixel index (int32) of every voxel centre in ``camera``, and whether it is seen.
+def _pixel_table(camera: CameraModel, geometry: GridGeometry, table: np.ndarray) -> np.ndarray:
+    """Write the flat pixel index of every voxel centre in ``camera``; return which are seen.
 
     Voxels are in grid order, x fastest. The index of the nearest pixel is ``v * width + u``;
     unseen voxels (behind the camera, outside the image, or beyond the distortion's monotone
     range) get ``width * height``.
+
+    Args:
+        camera: the camera.
+        geometry: the grid.
+        table: (n_voxels,) int32 output.
     """
     nx, ny, nz = geometry.shape
     n = nx * ny * nz
     w, h = camera.width, camera.height
     r_max = _monotone_radius(camera)
-    table = np.empty(n, dtype=np.int32)
     seen = np.empty(n, dtype=bool)
     for s in range(0, n, _BUILD_BATCH):
         flat = np.arange(s, min(n, s + _BUILD_BATCH))
@@ -164,9 +183,9 @@ def _pixel_table(camera: CameraModel, geometry: GridGeometry) -> tuple[np.ndarra
                 r2 = (cam[:, 0] ** 2 + cam[:, 1] ** 2) / cam[:, 2] ** 2
                 ok &= r2 < r_max**2
         pix = np.where(ok, v * w + u, w * h)
-        table[s : s + len(flat)] = pix.astype(np.int32)
+        table[s : s + len(flat)] = pix
         seen[s : s + len(flat)] = ok
-    return table, seen
+    return seen
 
 
 class OccupancyFusion:
@@ -198,26 +217,26 @@ class OccupancyFusion:
         self._rig = rig
         self._geometry = geometry
         p = self._params
-        tables, seen = zip(*(_pixel_table(c, geometry) for c in rig.cameras), strict=True)
-        views = np.sum(seen, axis=0, dtype=np.int32)
-        self._view_count = views
-        weak = views < p.min_views
-        self._tables: dict[str, np.ndarray] = {}
-        self._buffers: dict[str, np.ndarray] = {}
-        outside = self._log_ratio(np.zeros(1))[0] if p.outside_view == "empty" else 0.0
-        for cam, table, ok in zip(rig.cameras, tables, seen, strict=True):
-            hw = cam.width * cam.height
-            if p.outside_view == "empty":
-                table[~ok] = hw  # every camera observes every voxel, in or out of its image
-            table[weak] = hw + 1
-            self._tables[cam.name] = table
-            buf = np.empty(hw + 2, dtype=np.float32)
-            buf[hw] = outside
-            buf[hw + 1] = _FORCED_EMPTY
-            self._buffers[cam.name] = buf
-        self._chunk = np.empty(p.chunk_voxels, dtype=np.float32)
-        # Scratch for the log-ratio denominator, reused so no frame pays for fresh pages.
-        self._scratch = np.empty(max(c.width * c.height for c in rig.cameras), dtype=np.float32)
+        self._index = {cam.name: i for i, cam in enumerate(rig.cameras)}
+        n = int(np.prod(geometry.shape))
+        self._tables = np.empty((len(rig.cameras), n), dtype=np.int32)
+        self._view_count = np.zeros(n, dtype=np.int32)
+        for i, cam in enumerate(rig.cameras):
+            seen = _pixel_table(cam, geometry, self._tables[i])
+            self._view_count += seen
+        # The sentinels sit in every camera's level image, right after its pixels.
+        hw = np.array([c.width * c.height for c in rig.cameras])
+        self._levels = np.zeros((len(rig.cameras), int(hw.max()) + 2), dtype=np.uint16)
+        for i, pixels in enumerate(hw):
+            self._levels[i, pixels] = _OUTSIDE_LEVEL
+            self._levels[i, pixels + 1] = _FORCED_EMPTY_LEVEL
+        weak = self._view_count < p.min_views
+        self._tables[:, weak] = (hw + 1)[:, None]
+        self._lut = self._level_terms()
+        # Scratch of the numpy path, reused so no frame pays for fresh pages.
+        self._chunk_levels = np.empty(p.chunk_voxels, dtype=np.uint16)
+        self._chunk_terms = np.empty(p.chunk_voxels, dtype=np.float32)
+        self._scratch = np.empty(int(hw.max()), dtype=np.float32)
 
     @property
     def rig(self) -> Rig:
@@ -236,72 +255,96 @@ class OccupancyFusion:
         """Number of cameras whose image contains each voxel centre, int32, ``geometry.shape``."""
         return self._view_count.reshape(self._geometry.shape, order="F")
 
-    def _log_ratio(self, f: np.ndarray) -> np.ndarray:
-        """log[P_D f + (1-P_D)(1-f)] - log[P_FA f + (1-P_FA)(1-f)] of probabilities f."""
-        p = self._params
-        pd, pfa = p.p_detection, p.p_false_alarm
-        return np.log(((1 - pd) + (2 * pd - 1) * f) / ((1 - pfa) + (2 * pfa - 1) * f))
+    def _level_terms(self) -> np.ndarray:
+        """Half the log ratio of every level, then the outside and forced-empty terms, float32.
 
-    def _fill(self, cam: CameraModel, image: np.ndarray) -> np.ndarray:
-        """Write the camera's log-ratio image into its buffer (sentinels untouched)."""
+        Half, because sigmoid(x) = (1 + tanh(x / 2)) / 2 and halving is exact in floating
+        point: the sum of the halves is exactly half the sum. Level k stands for
+        f = float32(k) / 255, the value the messages and the ingest stage decode.
+        """
+        p = self._params
+        f = np.arange(_TOP_LEVEL + 1, dtype=np.float32) / np.float32(_TOP_LEVEL)
+        num = f * np.float32(2 * p.p_detection - 1) + np.float32(1 - p.p_detection)
+        den = f * np.float32(2 * p.p_false_alarm - 1) + np.float32(1 - p.p_false_alarm)
+        terms = np.empty(_FORCED_EMPTY_LEVEL + 1, dtype=np.float32)
+        terms[: _TOP_LEVEL + 1] = np.log(num / den) * np.float32(0.5)
+        terms[_OUTSIDE_LEVEL] = terms[0] if p.outside_view == "empty" else 0.0
+        terms[_FORCED_EMPTY_LEVEL] = _FORCED_EMPTY
+        return terms
+
+    def _fill(self, cam: CameraModel, image: np.ndarray) -> None:
+        """Write the level image of ``image`` into the camera's row (sentinels untouched)."""
         if image.shape != (cam.height, cam.width):
             raise ValueError(
                 f"silhouette of camera {cam.name!r} must have shape "
                 f"{(cam.height, cam.width)}, got {image.shape!r}"
             )
-        buf = self._buffers[cam.name]
-        f = buf[: cam.width * cam.height].reshape(image.shape)
+        row = self._levels[self._index[cam.name], : cam.width * cam.height]
         if image.dtype == np.uint8:
-            np.multiply(image, np.float32(1 / 255), out=f)
-        elif np.issubdtype(image.dtype, np.floating):
-            np.clip(image, 0.0, 1.0, out=f)
-        else:
+            if self._params.compiled:
+                occupancy_kernels.quantize_uint8(image, row)
+            else:
+                row[:] = image.ravel()
+            return
+        if not np.issubdtype(image.dtype, np.floating):
             raise ValueError(
                 f"silhouette of camera {cam.name!r} must be float or uint8, got {image.dtype}"
             )
-        # In place: numerator (1-P_D) + (2P_D-1) f over denominator, then the log.
-        p = self._params
-        den = self._scratch[: f.size].reshape(f.shape)
-        np.multiply(f, np.float32(2 * p.p_false_alarm - 1), out=den)
-        den += np.float32(1 - p.p_false_alarm)
-        f *= np.float32(2 * p.p_detection - 1)
-        f += np.float32(1 - p.p_detection)
-        f /= den
-        np.log(f, out=f)
-        return buf
+        f = image.astype(np.float32, copy=False)
+        if self._params.compiled:
+            occupancy_kernels.quantize_float(f, row)
+            return
+        q = self._scratch[: f.size].reshape(f.shape)
+        np.multiply(f, np.float32(_TOP_LEVEL), out=q)
+        np.rint(q, out=q)
+        np.fmax(q, np.float32(0), out=q)  # fmax, not maximum: NaN reads as level 0
+        np.fmin(q, np.float32(_TOP_LEVEL), out=q)
+        row[:] = q.ravel()
 
     def _fuse(self, silhouettes: Silhouettes, *, probability: bool) -> np.ndarray:
         by_name = dict(zip(silhouettes.names, silhouettes.probabilities, strict=True))
-        views = [
-            (self._fill(cam, np.asarray(by_name[cam.name])), self._tables[cam.name])
-            for cam in self._rig.cameras
-            if cam.name in by_name
-        ]
-        if not views:
+        present = [cam for cam in self._rig.cameras if cam.name in by_name]
+        if not present:
             raise ValueError(
                 f"silhouettes.names must include a camera of the rig {self._rig.names!r}, "
                 f"got {silhouettes.names!r}"
             )
+        for cam in present:
+            self._fill(cam, np.asarray(by_name[cam.name]))
+        cameras = np.array([self._index[cam.name] for cam in present], dtype=np.int64)
         n = self._view_count.size
         out = np.empty(n, dtype=np.float32)
         step = self._params.chunk_voxels
-        (buf0, table0), rest = views[0], views[1:]
         for s in range(0, n, step):
             acc = out[s : s + step]
-            tmp = self._chunk[: len(acc)]
-            # mode="clip" skips numpy's per-index error path; the tables are in range anyway.
-            np.take(buf0, table0[s : s + step], out=acc, mode="clip")
-            for buf, table in rest:
-                np.take(buf, table[s : s + step], out=tmp, mode="clip")
-                acc += tmp
+            if self._params.compiled:
+                occupancy_kernels.gather_sum(
+                    self._tables.view(np.uint32), self._levels, self._lut, cameras, acc,
+                    s, s + len(acc),
+                )  # fmt: skip
+            else:
+                self._gather_sum_numpy(cameras, acc, s)
             if probability:
-                # sigmoid(x) = (1 + tanh(x / 2)) / 2, computed while the chunk is in cache;
-                # tanh saturates without the overflow warnings of exp.
-                acc *= np.float32(0.5)
+                # The sums are half the log-odds: P = (1 + tanh(sum)) / 2, computed while the
+                # chunk is in cache; tanh saturates without the overflow warnings of exp.
                 np.tanh(acc, out=acc)
                 acc *= np.float32(0.5)
                 acc += np.float32(0.5)
+            else:
+                acc += acc  # doubling is exact
         return out.reshape(self._geometry.shape, order="F")
+
+    def _gather_sum_numpy(self, cameras: np.ndarray, acc: np.ndarray, start: int) -> None:
+        """The reference of :func:`occupancy_kernels.gather_sum`: one camera at a time."""
+        levels = self._chunk_levels[: len(acc)]
+        terms = self._chunk_terms[: len(acc)]
+        acc[:] = 0.0
+        for c in cameras:
+            # mode="clip" skips numpy's per-index error path; the tables are in range anyway.
+            np.take(self._levels[c], self._tables[c, start : start + len(acc)], out=levels,
+                    mode="clip")  # fmt: skip
+            np.take(self._lut, levels, out=terms, mode="clip")
+            acc += terms
 
     def log_odds(self, silhouettes: Silhouettes) -> np.ndarray:
         """Posterior log-odds log(P / (1 - P)) of every voxel, float32, ``geometry.shape``.
@@ -316,9 +359,9 @@ class OccupancyFusion:
 
         Args:
             silhouettes: one (height, width) image per camera, matched to the rig by name;
-                float values are clipped to [0, 1], uint8 values are read as P × 255. A rig
-                camera absent from the set contributes nothing; names not in the rig are
-                ignored.
+                float values are read as probabilities to 8 bits (clipped to [0, 1], NaN as
+                0), uint8 values as P × 255. A rig camera absent from the set contributes
+                nothing; names not in the rig are ignored.
 
         Returns:
             The grid at ``silhouettes.stamp_ns``; ``probability`` is float32 of shape
