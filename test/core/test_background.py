@@ -136,3 +136,26 @@ def test_bad_input_raises() -> None:
     model.learn(np.zeros((4, 4, 3), np.uint8))
     with pytest.raises(ValueError, match="shape"):
         model.learn(np.zeros((4, 5, 3), np.uint8))
+
+
+@pytest.mark.parametrize("channels", [1, 3])
+def test_compiled_distance_equals_the_numpy_formulation(channels: int) -> None:
+    learn, img, _ = scene(channels, seed=6)
+    model = trained(BackgroundParams(), learn)
+    # A strided view, as an image message with row padding gives it.
+    padded = np.zeros((H, W + 7, channels), np.uint8)
+    padded[:, :W] = img.reshape(H, W, channels)
+    view = padded[:, :W]
+    got = model.foreground_probability(view)
+    p = model.params
+    x = view.astype(np.float32)
+    mean, var = model._stats()  # the learned float32 statistics the kernel reads
+    g = model.gain(view)
+    d2 = np.zeros((H, W), np.float32)
+    for c in range(channels):
+        diff = x[:, :, c] - g[c] * mean[:, :, c]
+        d2 += diff * diff / ((g[c] * g[c]) * var[:, :, c] + np.float32(p.min_sigma**2))
+    z = (np.sqrt(d2) - np.float32(p.d_half)) * np.float32(0.5 * p.slope)
+    want = np.tanh(z) * np.float32(0.5) + np.float32(0.5)
+    assert 0.05 < np.mean(want > 0.5) < 0.5
+    np.testing.assert_array_equal(got, want)

@@ -34,6 +34,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import cv2
+import numba
 import numpy as np
 
 __all__ = ["BackgroundModel", "BackgroundParams", "as_image", "silhouette_to_probability"]
@@ -44,6 +45,35 @@ _METHODS = ("gaussian", "mog2", "knn")
 _GAIN_STRIDE = 4
 # Background means darker than this (grey levels) carry too little signal to estimate a gain.
 _GAIN_MIN_MEAN = 10.0
+
+
+@numba.njit(cache=True)
+def _scaled_distance(
+    image: np.ndarray,
+    mean: np.ndarray,
+    var: np.ndarray,
+    gain: np.ndarray,
+    floor: np.float32,
+    d_half: np.float32,
+    half_slope: np.float32,
+    out: np.ndarray,
+) -> None:
+    """``out = (d - d_half) * half_slope``, d the Mahalanobis distance of each pixel.
+
+    One pass over the pixels instead of a dozen numpy passes with (H, W) float32 temporaries.
+    The float32 operations and their order are those of the numpy formulation
+    ``d2 += diff * diff / (g**2 * var + floor)`` with ``diff = x - g * mean``, so the result is
+    bit-identical to it (no fastmath: nothing is reassociated or fused).
+    """
+    h, w, channels = image.shape
+    for y in range(h):
+        for x in range(w):
+            d2 = np.float32(0.0)
+            for c in range(channels):
+                g = gain[c]
+                diff = np.float32(image[y, x, c]) - g * mean[y, x, c]
+                d2 = d2 + diff * diff / ((g * g) * var[y, x, c] + floor)
+            out[y, x] = (np.sqrt(d2) - d_half) * half_slope
 
 
 @dataclass(frozen=True)
@@ -148,6 +178,7 @@ class BackgroundModel:
         self._sumsq: np.ndarray | None = None
         self._subtractor: cv2.BackgroundSubtractor | None = None
         self._cache: tuple[np.ndarray, np.ndarray] | None = None  # mean, variance
+        self._gain_cache: list[tuple[np.ndarray, np.ndarray]] | None = None
         p = self._params
         if p.method == "mog2":
             self._subtractor = cv2.createBackgroundSubtractorMOG2(
@@ -195,6 +226,7 @@ class BackgroundModel:
             # Learn at the rate of a cumulative mean, so every learning frame weighs the same.
             self._subtractor.apply(img, learningRate=1.0 / self._n)
         self._cache = None
+        self._gain_cache = None
 
     def update(self, image: np.ndarray) -> np.ndarray | None:
         """Learn the first ``learn_frames`` frames (returns None), then segment (see below)."""
@@ -206,19 +238,30 @@ class BackgroundModel:
     def gain(self, image: np.ndarray) -> np.ndarray:
         """Per-channel global gain of ``image`` relative to the background mean, shape (C,)."""
         img = as_image(image)
-        mean = self.mean
-        if img.shape != mean.shape:
-            raise ValueError(f"image shape must be {mean.shape!r}, got {img.shape!r}")
+        if self._sum is None:
+            raise ValueError("gain is undefined before learn() has seen a frame (n_learned=0)")
+        if img.shape != self._sum.shape:
+            raise ValueError(f"image shape must be {self._sum.shape!r}, got {img.shape!r}")
         s = _GAIN_STRIDE
-        sub = img[::s, ::s].reshape(-1, img.shape[2]).astype(np.float32)
-        ref = mean[::s, ::s].reshape(-1, img.shape[2])
         g = np.ones(img.shape[2], dtype=np.float32)
-        for c in range(img.shape[2]):
-            ok = ref[:, c] > _GAIN_MIN_MEAN
-            if np.any(ok):
-                g[c] = np.median(sub[ok, c] / ref[ok, c])
+        for c, (where, ref) in enumerate(self._gain_reference()):
+            if ref.size:
+                sub = img[::s, ::s, c][where].astype(np.float32)
+                g[c] = np.median(sub / ref)
         m = self._params.max_gain_change
         return np.clip(g, 1.0 / m, m)
+
+    def _gain_reference(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Per channel: which subsampled pixels estimate the gain, and their background means."""
+        if self._gain_cache is None:
+            mean, _ = self._stats()
+            s = _GAIN_STRIDE
+            self._gain_cache = []
+            for c in range(mean.shape[2]):
+                ref = mean[::s, ::s, c]
+                where = ref > _GAIN_MIN_MEAN
+                self._gain_cache.append((where, ref[where]))
+        return self._gain_cache
 
     def _stats(self) -> tuple[np.ndarray, np.ndarray]:
         """Background mean and variance (float32), computed once after learning changes."""
@@ -250,15 +293,12 @@ class BackgroundModel:
                 out[labels == 127] = p.shadow_probability
             return out
         mean, var = self._stats()
-        d2 = np.zeros(img.shape[:2], dtype=np.float32)
-        floor = np.float32(p.min_sigma**2)
-        for c in range(img.shape[2]):
-            diff = img[:, :, c].astype(np.float32) - g[c] * mean[:, :, c]
-            d2 += diff * diff / (np.float32(g[c] ** 2) * var[:, :, c] + floor)
+        z = np.empty(img.shape[:2], dtype=np.float32)
+        _scaled_distance(
+            img, mean, var, g.astype(np.float32), np.float32(p.min_sigma**2),
+            np.float32(p.d_half), np.float32(0.5 * p.slope), z,
+        )  # fmt: skip
         # Logistic of the distance, via tanh so that no exp overflows.
-        z = np.sqrt(d2)
-        z -= np.float32(p.d_half)
-        z *= np.float32(0.5 * p.slope)
         np.tanh(z, out=z)
         z *= np.float32(0.5)
         z += np.float32(0.5)
