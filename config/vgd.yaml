@@ -8,6 +8,13 @@ camera_ingest:
   ros__parameters:
     # world frame expected in the rig calibration
     frame_id: world
+    # seconds between health checks: a warning while no valid rig calibration has arrived, and the
+    # check for silent cameras and cameras that drop frames
+    health_period_s: 5.0
+    # a camera that delivers this fraction fewer images than the busiest camera over a health
+    # period (or whose images the synchronizer cannot match at this rate) is reported as dropping
+    # frames
+    drop_warning_fraction: 0.3
     # names of the cameras this stage serves; empty = every camera of the rig
     # ingest.cameras: [cam00, cam01]
     # messages kept per camera while waiting for a set (synchronizer queue)
@@ -59,6 +66,8 @@ occupancy_fusion:
     resolution: 0.03125
     # largest stamp spread between the input streams' sets, seconds
     max_interval_s: 0.01
+    # seconds between the warnings while no valid rig calibration has arrived
+    health_period_s: 5.0
     # P_D, probability that an occupied voxel's pixel is foreground, in (0, 1)
     fusion.p_detection: 0.9
     # P_FA, probability that an empty voxel's pixel is foreground, in (0, 1), below `p_detection`

@@ -52,11 +52,26 @@ class IngestSettings:
 
     Attributes:
         frame_id: world frame expected in the rig calibration.
+        health_period_s: seconds between health checks: a warning while no valid rig calibration
+            has arrived, and the check for silent cameras and cameras that drop frames.
+        drop_warning_fraction: a camera that delivers this fraction fewer images than the
+            busiest camera over a health period (or whose images the synchronizer cannot match
+            at this rate) is reported as dropping frames.
         ingest: cameras served, synchronization and background model.
     """
 
     frame_id: str = "world"
+    health_period_s: float = 5.0
+    drop_warning_fraction: float = 0.3
     ingest: IngestParams = field(default_factory=IngestParams)
+
+    def __post_init__(self) -> None:
+        if not self.health_period_s > 0:
+            raise ValueError(f"health_period_s must be > 0, got {self.health_period_s!r}")
+        if not 0 < self.drop_warning_fraction < 1:
+            raise ValueError(
+                f"drop_warning_fraction must be in (0, 1), got {self.drop_warning_fraction!r}"
+            )
 
 
 @dataclass(frozen=True)
@@ -70,6 +85,8 @@ class FusionSettings:
         grid_max: upper corner of the capture volume in the world frame, metres (x, y, z).
         resolution: voxel edge length, metres.
         max_interval_s: largest stamp spread between the input streams' sets, seconds.
+        health_period_s: seconds between the warnings while no valid rig calibration has
+            arrived.
         fusion: the Franco-Boyer fusion.
     """
 
@@ -78,7 +95,12 @@ class FusionSettings:
     grid_max: tuple[float, float, float] = (1.0, 1.0, 2.0)
     resolution: float = 0.03125
     max_interval_s: float = 0.01
+    health_period_s: float = 5.0
     fusion: FusionParams = field(default_factory=FusionParams)
+
+    def __post_init__(self) -> None:
+        if not self.health_period_s > 0:
+            raise ValueError(f"health_period_s must be > 0, got {self.health_period_s!r}")
 
     def geometry(self) -> GridGeometry:
         return grid_from_bounds(self.grid_min, self.grid_max, self.resolution)

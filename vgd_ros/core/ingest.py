@@ -133,8 +133,8 @@ class IngestStage:
         if pixels.shape[:2] != self._sizes[camera]:
             h, w = self._sizes[camera]
             raise ValueError(
-                f"camera {camera!r}: image is {pixels.shape[1]}x{pixels.shape[0]}, "
-                f"its calibration says {w}x{h}"
+                f"{camera}/image_raw.width x height {pixels.shape[1]}x{pixels.shape[0]} "
+                f"differs from its CameraInfo's {w}x{h}"
             )
         if self.image_kind == IMAGE_KIND_SILHOUETTES:
             probability = silhouette_to_probability(pixels)

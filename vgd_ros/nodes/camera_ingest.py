@@ -4,6 +4,12 @@ Subscribes to ``rig_calibration`` (latched) and, once it arrives, to ``<cam>/ima
 served camera (sensor-data QoS); publishes ``silhouettes`` (MultiViewSilhouettes) with the capture
 stamp. Several instances may each serve a subset of the cameras (parameter ``ingest.cameras``).
 Runs :class:`vgd_ros.core.ingest.IngestStage`.
+
+Bad input is logged once per cause (the field and its value), counted in ``problems.counts``, and
+skipped: an image whose size, encoding or data length is wrong, an image stamped no later than
+the camera's previous one, a calibration that is not valid (the whole message is rejected; the
+previous calibration, if any, stays in use). Every ``health_period_s`` the node warns while no
+valid calibration has arrived, and reports silent cameras and cameras that drop frames.
 """
 
 from __future__ import annotations
@@ -11,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 
 from rclpy.node import Node
+from rclpy.serialization import serialize_message
 from sensor_msgs.msg import Image
 from vgd_msgs.msg import MultiViewSilhouettes, RigCalibration
 
@@ -34,10 +41,8 @@ from vgd_ros.nodes.common import (
 
 #: A stamp this much older than the newest one seen means the source restarted (a bag loop).
 TIME_JUMP_NS = 1_000_000_000
-#: Seconds between health checks (calibration missing, silent or dropping cameras).
-HEALTH_PERIOD_S = 5.0
-#: Fraction of a camera's frames dropped by the synchronizer that is worth a warning.
-DROP_WARNING_FRACTION = 0.3
+#: Fewest images of the busiest camera in a health period that make a drop rate meaningful.
+MIN_IMAGES_FOR_DROP_RATE = 10
 
 
 class CameraIngestNode(Node):
@@ -46,39 +51,47 @@ class CameraIngestNode(Node):
         self.settings = declare_settings(self, IngestSettings)
         self.problems = ProblemLog(self)
         self.stage: IngestStage | None = None
+        #: Times the state was reset because time jumped backwards.
+        self.resets = 0
+        #: Health checks that found no valid calibration (each one logs a warning).
+        self.calibration_warnings = 0
         self._calibration_key: bytes | None = None
         self._image_subs: list = []
         self._newest_ns = -1
+        self._last_stamp: dict[str, int] = {}
         self._received: dict[str, int] = {}
         self._last_health: dict[str, int] = {}
         self.publisher = self.create_publisher(MultiViewSilhouettes, "silhouettes", RELIABLE_QOS)
         self.create_subscription(
             RigCalibration, "rig_calibration", self._on_calibration, LATCHED_QOS
         )
-        self.create_timer(HEALTH_PERIOD_S, self._check_health)
+        self.create_timer(self.settings.health_period_s, self._check_health)
 
     def _on_calibration(self, msg: RigCalibration) -> None:
-        from rclpy.serialization import serialize_message
-
         key = serialize_message(msg)
         if key == self._calibration_key:
             return
         try:
             rig, image_kind, background_until = rig_from_msg(msg)
-            wanted = self.settings.ingest.cameras or rig.names
-            missing = [n for n in wanted if n not in rig.names]
-            for name in missing:
-                self.problems.report(
-                    f"missing:{name}", f"camera {name!r} is not in the rig calibration {rig.names}"
-                )
-            served = tuple(n for n in wanted if n in rig.names)
-            params = dataclasses.replace(self.settings.ingest, cameras=served)
-            stage = IngestStage(
-                rig, params, image_kind=image_kind, background_until_ns=background_until
-            )
         except (VgdError, ValueError) as err:
-            self.problems.report("calibration", f"rig_calibration rejected: {err}")
+            # One cause per distinct error: its text names the camera, field and value.
+            self.problems.report(f"calibration:{err}", f"rig_calibration rejected: {err}")
             return
+        wanted = self.settings.ingest.cameras or rig.names
+        for name in wanted:
+            if name not in rig.names:
+                self.problems.report(
+                    f"missing:{name}",
+                    f"ingest.cameras names {name!r}, which rig_calibration.camera_names "
+                    f"{list(rig.names)} lacks: not served",
+                )
+        served = tuple(n for n in wanted if n in rig.names)
+        if not served:
+            return
+        params = dataclasses.replace(self.settings.ingest, cameras=served)
+        stage = IngestStage(
+            rig, params, image_kind=image_kind, background_until_ns=background_until
+        )
         self._calibration_key = key
         self.stage = stage
         for sub in self._image_subs:
@@ -97,16 +110,31 @@ class CameraIngestNode(Node):
             return
         stamp = time_to_ns(msg.header.stamp)
         if stamp + TIME_JUMP_NS < self._newest_ns:
-            self.get_logger().info("time jumped backwards (source restarted): state reset")
+            self.get_logger().info(
+                f"{camera}/image_raw: header.stamp {stamp} ns is more than 1 s before the newest "
+                f"{self._newest_ns} ns: the source restarted, state reset"
+            )
             stage.reset()
             self._newest_ns = -1
+            self._last_stamp.clear()
+            self.resets += 1
         self._newest_ns = max(self._newest_ns, stamp)
         self._received[camera] = self._received.get(camera, 0) + 1
+        last = self._last_stamp.get(camera)
+        if last is not None and stamp <= last:
+            self.problems.report(
+                f"stamp:{camera}",
+                f"{camera}/image_raw: header.stamp {stamp} ns is not later than the previous "
+                f"image's {last} ns (duplicate or out of order): image dropped",
+            )
+            return
+        self._last_stamp[camera] = stamp
         try:
             pixels = image_to_array(msg, field=f"{camera}/image_raw")
             sets = stage.add_image(camera, stamp, pixels)
         except (VgdError, ValueError) as err:
-            self.problems.report(f"image:{camera}:{type(err).__name__}", str(err))
+            # Messages start with "<camera>/image_raw.<field>": one cause per camera and field.
+            self.problems.report(f"image:{str(err).split()[0]}", f"image dropped: {err}")
             return
         frame_id = stage.rig.frame_id
         for silhouettes in sets:
@@ -114,25 +142,43 @@ class CameraIngestNode(Node):
 
     def _check_health(self) -> None:
         if self.stage is None:
+            self.calibration_warnings += 1
             self.get_logger().warning(
-                f"no rig calibration received yet on {self.resolve_topic_name('rig_calibration')}"
+                "no valid rig calibration received yet on "
+                f"{self.resolve_topic_name('rig_calibration')}: images are not processed"
             )
             return
+        period = self.settings.health_period_s
+        fraction = self.settings.drop_warning_fraction
+        counts = {
+            n: self._received.get(n, 0) - self._last_health.get(n, 0) for n in self.stage.names
+        }
+        self._last_health.update({n: self._received.get(n, 0) for n in self.stage.names})
+        busiest = max(counts.values())
         stats = self.stage.sync_stats.streams
-        for name in self.stage.names:
-            received = self._received.get(name, 0)
-            if received == self._last_health.get(name, 0) and any(self._received.values()):
-                self.problems.report(f"silent:{name}", f"camera {name!r} is silent")
-            self._last_health[name] = received
+        for name, count in counts.items():
+            if count == 0 and busiest > 0:
+                self.problems.report(
+                    f"silent:{name}",
+                    f"camera {name!r} is silent: no image on {name}/image_raw in {period} s, "
+                    f"{busiest} from the busiest camera",
+                )
+            elif busiest >= MIN_IMAGES_FOR_DROP_RATE and count < (1 - fraction) * busiest:
+                self.problems.report(
+                    f"dropping:{name}",
+                    f"camera {name!r} drops frames: {count} images on {name}/image_raw in "
+                    f"{period} s, {busiest} from the busiest camera",
+                )
             s = stats.get(name)
             if (
                 s is not None
-                and s.received >= 10
-                and s.dropped > DROP_WARNING_FRACTION * s.received
+                and s.received >= MIN_IMAGES_FOR_DROP_RATE
+                and (s.dropped > fraction * s.received)
             ):
                 self.problems.report(
-                    f"dropping:{name}",
-                    f"camera {name!r}: {s.dropped} of {s.received} frames could not be matched",
+                    f"unmatched:{name}",
+                    f"camera {name!r}: {s.dropped} of {s.received} images could not be matched "
+                    "into a synchronized set",
                 )
 
 

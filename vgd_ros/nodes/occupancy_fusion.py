@@ -4,11 +4,19 @@ Subscribes to ``rig_calibration`` (latched) and to the silhouette topics of para
 (one per camera_ingest instance; with several, their sets are synchronized by stamp and merged);
 publishes ``occupancy`` (OccupancyGrid3D) and ``occupied_voxels`` (PointCloud2) with the capture
 stamp. Runs :class:`vgd_ros.core.occupancy.OccupancyFusion`.
+
+Bad input is logged once per cause (the field and its value), counted in ``problems.counts``, and
+skipped: a silhouette message that cannot be decoded, a set stamped no later than the previous
+one of its topic, a camera missing from the calibration or whose image size differs from its
+CameraInfo (that camera is left out, the others are fused), a calibration that is not valid
+(the previous one, if any, stays in use). Time jumping backwards by more than a second resets the
+synchronizer; every ``health_period_s`` the node warns while no valid calibration has arrived.
 """
 
 from __future__ import annotations
 
 from rclpy.node import Node
+from rclpy.serialization import serialize_message
 from sensor_msgs.msg import PointCloud2
 from vgd_msgs.msg import MultiViewSilhouettes, OccupancyGrid3D, RigCalibration
 
@@ -21,6 +29,7 @@ from vgd_ros.core.types import Silhouettes
 from vgd_ros.errors import VgdError
 from vgd_ros.nodes.common import LATCHED_QOS, RELIABLE_QOS, ProblemLog, declare_settings, run_node
 
+#: A stamp this much older than the newest one seen means the source restarted (a bag loop).
 TIME_JUMP_NS = 1_000_000_000
 
 
@@ -30,8 +39,14 @@ class OccupancyFusionNode(Node):
         self.settings = declare_settings(self, FusionSettings)
         self.problems = ProblemLog(self)
         self.fusion: OccupancyFusion | None = None
+        #: Times the state was reset because time jumped backwards.
+        self.resets = 0
+        #: Health checks that found no valid calibration (each one logs a warning).
+        self.calibration_warnings = 0
+        self._calibration_key: bytes | None = None
         self._frame_id = "world"
         self._newest_ns = -1
+        self._last_stamp: dict[str, int] = {}
         self._sync = MultiViewSynchronizer(
             self.settings.inputs,
             queue_size=10,
@@ -47,20 +62,28 @@ class OccupancyFusionNode(Node):
                 MultiViewSilhouettes, topic, lambda m, t=topic: self._on_silhouettes(t, m),
                 RELIABLE_QOS,
             )  # fmt: skip
-        self.create_timer(5.0, self._check_calibration)
+        self.create_timer(self.settings.health_period_s, self._check_calibration)
 
     def _on_calibration(self, msg: RigCalibration) -> None:
+        key = serialize_message(msg)
+        if key == self._calibration_key:
+            return  # a latched message received again: the tables are built already
         try:
             rig, _, _ = rig_from_msg(msg)
             self.fusion = OccupancyFusion(rig, self.settings.geometry(), self.settings.fusion)
-            self._frame_id = rig.frame_id
         except (VgdError, ValueError) as err:
-            self.problems.report("calibration", f"rig_calibration rejected: {err}")
+            # One cause per distinct error: its text names the camera, field and value.
+            self.problems.report(f"calibration:{err}", f"rig_calibration rejected: {err}")
+            return
+        self._calibration_key = key
+        self._frame_id = rig.frame_id
 
     def _check_calibration(self) -> None:
         if self.fusion is None:
+            self.calibration_warnings += 1
             self.get_logger().warning(
-                f"no rig calibration received yet on {self.resolve_topic_name('rig_calibration')}"
+                "no valid rig calibration received yet on "
+                f"{self.resolve_topic_name('rig_calibration')}: silhouettes are not fused"
             )
 
     def _on_silhouettes(self, topic: str, msg: MultiViewSilhouettes) -> None:
@@ -69,17 +92,33 @@ class OccupancyFusionNode(Node):
         try:
             silhouettes = silhouettes_from_msg(msg)
         except VgdError as err:
-            self.problems.report(f"silhouettes:{topic}", f"{topic}: {err}")
+            # Messages start with "silhouettes[<camera>].<field>": one cause per topic and field.
+            self.problems.report(f"silhouettes:{topic}:{str(err).split()[0]}", f"{topic}: {err}")
             return
-        if silhouettes.stamp_ns + TIME_JUMP_NS < self._newest_ns:
-            self.get_logger().info("time jumped backwards (source restarted): state reset")
+        stamp = silhouettes.stamp_ns
+        if stamp + TIME_JUMP_NS < self._newest_ns:
+            self.get_logger().info(
+                f"{topic}: header.stamp {stamp} ns is more than 1 s before the newest "
+                f"{self._newest_ns} ns: the source restarted, state reset"
+            )
             self._sync.reset()
             self._newest_ns = -1
-        self._newest_ns = max(self._newest_ns, silhouettes.stamp_ns)
+            self._last_stamp.clear()
+            self.resets += 1
+        self._newest_ns = max(self._newest_ns, stamp)
+        last = self._last_stamp.get(topic)
+        if last is not None and stamp <= last:
+            self.problems.report(
+                f"stamp:{topic}",
+                f"{topic}: header.stamp {stamp} ns is not later than the previous set's {last} ns "
+                "(duplicate or out of order): set dropped",
+            )
+            return
+        self._last_stamp[topic] = stamp
         if len(self.settings.inputs) == 1:
             self._fuse(silhouettes)
             return
-        for synced in self._sync.add(topic, silhouettes.stamp_ns, silhouettes):
+        for synced in self._sync.add(topic, stamp, silhouettes):
             parts = [m.payload for m in synced.messages]
             self._fuse(
                 Silhouettes(
@@ -91,16 +130,28 @@ class OccupancyFusionNode(Node):
 
     def _fuse(self, silhouettes: Silhouettes) -> None:
         assert self.fusion is not None
-        unknown = [n for n in silhouettes.names if n not in self.fusion.rig.names]
-        for name in unknown:
-            self.problems.report(
-                f"unknown:{name}", f"camera {name!r} is not in the rig calibration"
-            )
-        try:
-            grid = self.fusion.update(silhouettes)
-        except ValueError as err:
-            self.problems.report(f"fusion:{type(err).__name__}", f"silhouettes rejected: {err}")
+        cameras = {cam.name: cam for cam in self.fusion.rig.cameras}
+        names, images = [], []
+        for name, image in zip(silhouettes.names, silhouettes.probabilities, strict=True):
+            cam = cameras.get(name)
+            if cam is None:
+                self.problems.report(
+                    f"unknown:{name}",
+                    f"silhouettes.camera_names has {name!r}, which rig_calibration.camera_names "
+                    f"{list(cameras)} lacks: left out",
+                )
+            elif image.shape != (cam.height, cam.width):
+                self.problems.report(
+                    f"size:{name}",
+                    f"silhouettes[{name!r}].width x height {image.shape[1]}x{image.shape[0]} "
+                    f"differs from its CameraInfo's {cam.width}x{cam.height}: left out",
+                )
+            else:
+                names.append(name)
+                images.append(image)
+        if not names:
             return
+        grid = self.fusion.update(Silhouettes(silhouettes.stamp_ns, tuple(names), tuple(images)))
         self.grid_pub.publish(occupancy_to_msg(grid, frame_id=self._frame_id))
         self.cloud_pub.publish(occupancy_to_cloud(grid, frame_id=self._frame_id))
 
