@@ -1,0 +1,273 @@
+"""camera_ingest on bad input: each cause logged once naming field and value, counted, survived.
+
+Most cases call the node's callbacks with constructed messages (DDS adds nothing to them) and
+record what it publishes; one case goes end to end through DDS.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from camera_inputs import (
+    HEIGHT,
+    SECOND,
+    WIDTH,
+    Recorder,
+    calibration,
+    mask_image,
+    small_rig,
+    warnings_about,
+)
+from rclpy.parameter import Parameter
+
+pytestmark = pytest.mark.ros
+
+FRAME = SECOND // 10  # 10 frames/s
+
+
+@pytest.fixture
+def make_node(ros_context):
+    from vgd_ros.nodes.camera_ingest import CameraIngestNode
+
+    nodes = []
+
+    def make(**overrides):
+        params = [Parameter(name, value=value) for name, value in overrides.items()]
+        node = CameraIngestNode(context=ros_context, parameter_overrides=params)
+        node.publisher = Recorder()
+        nodes.append(node)
+        return node
+
+    yield make
+    for node in nodes:
+        node.destroy_node()
+
+
+def feed(node, stamp_ns: int, cameras=("cam00", "cam01", "cam02")) -> None:
+    for name in cameras:
+        node._on_image(name, mask_image(stamp_ns))
+
+
+def published_stamps(node) -> list[int]:
+    return [m.header.stamp.sec * SECOND + m.header.stamp.nanosec for m in node.publisher.messages]
+
+
+def test_good_frames_give_silhouettes_of_the_capture_stamp(make_node) -> None:
+    node = make_node()
+    node._on_calibration(calibration(small_rig()))
+    feed(node, 5 * FRAME)
+    (msg,) = node.publisher.messages
+    assert published_stamps(node) == [5 * FRAME]
+    assert list(msg.camera_names) == ["cam00", "cam01", "cam02"]
+    assert node.problems.counts == {}
+
+
+def bad_size(stamp):
+    return mask_image(stamp, size=(WIDTH + 4, HEIGHT))
+
+
+def bad_encoding(stamp):
+    msg = mask_image(stamp)
+    msg.encoding = "yuv422"
+    return msg
+
+
+def bad_length(stamp):
+    msg = mask_image(stamp)
+    msg.data = msg.data[:-WIDTH]
+    return msg
+
+
+@pytest.mark.parametrize(
+    ("make_bad", "cause", "needles"),
+    [
+        (bad_size, "image:cam01/image_raw.width", ["36x24", f"{WIDTH}x{HEIGHT}", "CameraInfo"]),
+        (bad_encoding, "image:cam01/image_raw.encoding", ["'yuv422'", "bgr8, rgb8, mono8"]),
+        (bad_length, "image:cam01/image_raw.data", ["736 bytes", f"{HEIGHT} × {WIDTH}"]),
+    ],
+)
+def test_bad_image_is_logged_once_counted_and_survived(
+    make_node, capfd, make_bad, cause, needles
+) -> None:
+    node = make_node()
+    node._on_calibration(calibration(small_rig()))
+    for i in range(3):
+        node._on_image("cam00", mask_image(i * FRAME))
+        node._on_image("cam01", make_bad(i * FRAME))
+        node._on_image("cam02", mask_image(i * FRAME))
+    assert node.problems.counts == {cause: 3}
+    (line,) = warnings_about(capfd.readouterr().err, "image dropped")
+    for needle in needles:
+        assert needle in line
+    assert node.publisher.messages == []
+    feed(node, 3 * FRAME)
+    assert published_stamps(node) == [3 * FRAME]
+
+
+def test_different_causes_of_one_camera_are_each_logged(make_node, capfd) -> None:
+    node = make_node()
+    node._on_calibration(calibration(small_rig()))
+    node._on_image("cam00", bad_encoding(0))
+    node._on_image("cam00", bad_length(FRAME))
+    assert len(warnings_about(capfd.readouterr().err, "image dropped")) == 2
+
+
+@pytest.mark.parametrize(
+    ("k", "needle"),
+    [
+        ([np.nan, 0, 16, 0, 40, 12, 0, 0, 1], "nan"),
+        ([np.inf, 0, 16, 0, 40, 12, 0, 0, 1], "inf"),
+        ([0.0] * 9, "0.0"),
+    ],
+)
+def test_bad_intrinsics_reject_the_calibration_until_a_good_one(make_node, capfd, k, needle):
+    node = make_node()
+    node._on_calibration(calibration(small_rig(), k=k, camera=1))
+    other = [*k[:4], 41.0, *k[5:]]  # bad too, in another way
+    node._on_calibration(calibration(small_rig(), k=other, camera=1))
+    node._on_calibration(calibration(small_rig(), k=k, camera=1))
+    assert node.stage is None
+    assert sum(node.problems.counts.values()) == 3
+    lines = warnings_about(capfd.readouterr().err, "rig_calibration rejected")
+    assert len(lines) == 2  # two distinct bad K, each logged once
+    assert "'cam01': k " in lines[0]
+    assert needle in lines[0]
+    feed(node, FRAME)  # ignored: no calibration yet
+    node._on_calibration(calibration(small_rig()))
+    feed(node, 2 * FRAME)
+    assert published_stamps(node) == [2 * FRAME]
+
+
+def test_camera_missing_from_the_calibration_is_reported_and_the_rest_served(
+    make_node, capfd
+) -> None:
+    node = make_node(**{"ingest.cameras": ["cam00", "cam07", "cam02"]})
+    node._on_calibration(calibration(small_rig()))
+    node._on_calibration(calibration(small_rig(4)))  # still lacks cam07
+    assert node.problems.counts == {"missing:cam07": 2}
+    (line,) = warnings_about(capfd.readouterr().err, "cam07")
+    assert "ingest.cameras" in line
+    assert "camera_names" in line
+    feed(node, FRAME, cameras=("cam00", "cam02"))
+    assert list(node.publisher.messages[0].camera_names) == ["cam00", "cam02"]
+
+
+def test_no_served_camera_in_the_calibration_serves_nothing(make_node) -> None:
+    node = make_node(**{"ingest.cameras": ["cam07"]})
+    node._on_calibration(calibration(small_rig()))
+    assert node.stage is None
+    assert node.problems.counts == {"missing:cam07": 1}
+
+
+def test_missing_calibration_is_warned_about_periodically(make_node, spin_until, capfd):
+    node = make_node(health_period_s=0.02)
+    assert spin_until([node], lambda: node.calibration_warnings >= 3, timeout_s=5.0)
+    lines = warnings_about(capfd.readouterr().err, "no valid rig calibration")
+    assert len(lines) >= 3  # periodic, not once
+    assert "/rig_calibration" in lines[0]
+    node._on_calibration(calibration(small_rig()))
+    seen = node.calibration_warnings
+    spin_until([node], lambda: False, timeout_s=0.2)
+    assert node.calibration_warnings == seen
+
+
+def test_silent_camera_is_reported_and_sets_go_on_without_it(make_node, capfd) -> None:
+    node = make_node(**{"ingest.silent_timeout_s": 0.25})
+    node._on_calibration(calibration(small_rig()))
+    for i in range(10):
+        feed(node, i * FRAME, cameras=("cam00", "cam01"))
+        if i in (4, 9):
+            node._check_health()  # silent twice: counted twice, logged once
+    assert node.problems.counts == {"silent:cam02": 2}
+    (line,) = warnings_about(capfd.readouterr().err, "silent")
+    assert "cam02/image_raw" in line
+    stamps = published_stamps(node)
+    assert len(stamps) >= 6  # partial sets once cam02 lags by more than the timeout
+    assert all(list(m.camera_names) == ["cam00", "cam01"] for m in node.publisher.messages)
+    # cam02 is back: its first image is late for the set already emitted without it, the next
+    # ones are in full sets again.
+    feed(node, 10 * FRAME)
+    feed(node, 11 * FRAME)
+    assert published_stamps(node)[-2:] == [10 * FRAME, 11 * FRAME]
+    assert list(node.publisher.messages[-1].camera_names) == ["cam00", "cam01", "cam02"]
+
+
+def test_camera_dropping_30_percent_of_frames_is_reported(make_node, capfd) -> None:
+    node = make_node()
+    node._on_calibration(calibration(small_rig()))
+    for i in range(20):
+        cameras = ("cam00", "cam01", "cam02") if i % 10 < 6 else ("cam00", "cam01")
+        feed(node, i * FRAME, cameras=cameras)
+    node._check_health()
+    assert "dropping:cam02" in node.problems.counts
+    assert "dropping:cam00" not in node.problems.counts
+    (line,) = warnings_about(capfd.readouterr().err, "drops frames")
+    assert "12 images on cam02/image_raw" in line
+    assert "20 from the busiest" in line
+    assert 12 <= len(node.publisher.messages) <= 20
+
+
+@pytest.mark.parametrize("stamp", [4 * FRAME, 3 * FRAME], ids=["duplicate", "out_of_order"])
+def test_stale_stamp_is_dropped_logged_and_counted(make_node, capfd, stamp) -> None:
+    node = make_node()
+    node._on_calibration(calibration(small_rig()))
+    feed(node, 4 * FRAME)
+    node._on_image("cam01", mask_image(stamp))
+    node._on_image("cam01", mask_image(stamp))
+    assert node.problems.counts == {"stamp:cam01": 2}
+    (line,) = warnings_about(capfd.readouterr().err, "not later")
+    assert f"cam01/image_raw: header.stamp {stamp} ns" in line
+    assert f"previous image's {4 * FRAME} ns" in line
+    feed(node, 5 * FRAME)
+    assert published_stamps(node) == [4 * FRAME, 5 * FRAME]
+
+
+def test_time_jumping_backwards_resets_the_state(make_node) -> None:
+    node = make_node()
+    node._on_calibration(calibration(small_rig()))
+    for i in range(30, 33):
+        feed(node, i * FRAME)
+    node._on_image("cam00", mask_image(33 * FRAME))  # left waiting in the synchronizer
+    feed(node, 2 * FRAME)  # the bag looped: 3.1 s earlier
+    assert node.resets == 1
+    feed(node, 3 * FRAME)
+    assert published_stamps(node) == [30 * FRAME, 31 * FRAME, 32 * FRAME, 2 * FRAME, 3 * FRAME]
+    assert node.problems.counts == {}
+
+
+def test_end_to_end_through_dds(ros_context, spin_until) -> None:
+    """Calibration and images published over DDS: a bad one is counted, the good ones fused."""
+    from rclpy.node import Node
+    from sensor_msgs.msg import Image
+    from vgd_msgs.msg import MultiViewSilhouettes, RigCalibration
+
+    from vgd_ros.nodes.camera_ingest import CameraIngestNode
+    from vgd_ros.nodes.common import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS
+
+    ingest = CameraIngestNode(context=ros_context)
+    source = Node("source", context=ros_context)
+    try:
+        rig = small_rig()
+        received: list[MultiViewSilhouettes] = []
+        source.create_subscription(
+            MultiViewSilhouettes, "silhouettes", received.append, RELIABLE_QOS
+        )
+        source.create_publisher(RigCalibration, "rig_calibration", LATCHED_QOS).publish(
+            calibration(rig)
+        )
+        images = {
+            n: source.create_publisher(Image, f"{n}/image_raw", SENSOR_QOS) for n in rig.names
+        }
+        matched = lambda: all(p.get_subscription_count() for p in images.values())  # noqa: E731
+        assert spin_until([ingest, source], matched, timeout_s=10.0)
+        images["cam01"].publish(bad_encoding(0))
+        assert spin_until([ingest, source], lambda: ingest.problems.total == 1, timeout_s=10.0)
+        for name, pub in images.items():
+            pub.publish(mask_image(FRAME))
+            assert spin_until([ingest, source], lambda n=name: n in ingest._last_stamp, 10.0)
+        assert spin_until([ingest, source], lambda: len(received) == 1, timeout_s=10.0)
+        assert received[0].header.stamp.nanosec == FRAME
+        assert ingest.problems.counts == {"image:cam01/image_raw.encoding": 1}
+    finally:
+        source.destroy_node()
+        ingest.destroy_node()
