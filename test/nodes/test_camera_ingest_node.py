@@ -55,6 +55,9 @@ def published_stamps(node) -> list[int]:
 def test_good_frames_give_silhouettes_of_the_capture_stamp(make_node) -> None:
     node = make_node()
     node._on_calibration(calibration(small_rig()))
+    stage = node.stage
+    node._on_calibration(calibration(small_rig()))  # latched again: the stage is kept
+    assert node.stage is stage
     feed(node, 5 * FRAME)
     (msg,) = node.publisher.messages
     assert published_stamps(node) == [5 * FRAME]

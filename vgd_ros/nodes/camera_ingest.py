@@ -17,7 +17,6 @@ from __future__ import annotations
 import dataclasses
 
 from rclpy.node import Node
-from rclpy.serialization import serialize_message
 from sensor_msgs.msg import Image
 from vgd_msgs.msg import MultiViewSilhouettes, RigCalibration
 
@@ -55,7 +54,7 @@ class CameraIngestNode(Node):
         self.resets = 0
         #: Health checks that found no valid calibration (each one logs a warning).
         self.calibration_warnings = 0
-        self._calibration_key: bytes | None = None
+        self._calibration: RigCalibration | None = None
         self._image_subs: list = []
         self._newest_ns = -1
         self._last_stamp: dict[str, int] = {}
@@ -68,8 +67,8 @@ class CameraIngestNode(Node):
         self.create_timer(self.settings.health_period_s, self._check_health)
 
     def _on_calibration(self, msg: RigCalibration) -> None:
-        key = serialize_message(msg)
-        if key == self._calibration_key:
+        # Field-wise equality: serialized bytes differ in their uninitialised CDR padding.
+        if msg == self._calibration:
             return
         try:
             rig, image_kind, background_until = rig_from_msg(msg)
@@ -92,7 +91,7 @@ class CameraIngestNode(Node):
         stage = IngestStage(
             rig, params, image_kind=image_kind, background_until_ns=background_until
         )
-        self._calibration_key = key
+        self._calibration = msg
         self.stage = stage
         for sub in self._image_subs:
             self.destroy_subscription(sub)

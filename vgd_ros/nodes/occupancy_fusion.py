@@ -16,7 +16,6 @@ synchronizer; every ``health_period_s`` the node warns while no valid calibratio
 from __future__ import annotations
 
 from rclpy.node import Node
-from rclpy.serialization import serialize_message
 from sensor_msgs.msg import PointCloud2
 from vgd_msgs.msg import MultiViewSilhouettes, OccupancyGrid3D, RigCalibration
 
@@ -43,7 +42,7 @@ class OccupancyFusionNode(Node):
         self.resets = 0
         #: Health checks that found no valid calibration (each one logs a warning).
         self.calibration_warnings = 0
-        self._calibration_key: bytes | None = None
+        self._calibration: RigCalibration | None = None
         self._frame_id = "world"
         self._newest_ns = -1
         self._last_stamp: dict[str, int] = {}
@@ -65,8 +64,8 @@ class OccupancyFusionNode(Node):
         self.create_timer(self.settings.health_period_s, self._check_calibration)
 
     def _on_calibration(self, msg: RigCalibration) -> None:
-        key = serialize_message(msg)
-        if key == self._calibration_key:
+        # Field-wise equality: serialized bytes differ in their uninitialised CDR padding.
+        if msg == self._calibration:
             return  # a latched message received again: the tables are built already
         try:
             rig, _, _ = rig_from_msg(msg)
@@ -75,7 +74,7 @@ class OccupancyFusionNode(Node):
             # One cause per distinct error: its text names the camera, field and value.
             self.problems.report(f"calibration:{err}", f"rig_calibration rejected: {err}")
             return
-        self._calibration_key = key
+        self._calibration = msg
         self._frame_id = rig.frame_id
 
     def _check_calibration(self) -> None:

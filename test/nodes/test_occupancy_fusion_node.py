@@ -1,0 +1,223 @@
+"""occupancy_fusion on bad input: each cause logged once naming field and value, counted, survived.
+
+The callbacks get constructed messages and the publishers are recorders; every grid published is
+compared with the core fusion's on the same silhouettes, bit for bit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from camera_inputs import (
+    HEIGHT,
+    SECOND,
+    WIDTH,
+    Recorder,
+    calibration,
+    mask_image,
+    small_rig,
+    warnings_about,
+)
+from rclpy.parameter import Parameter
+
+from vgd_ros.config import FusionSettings
+from vgd_ros.core.occupancy import OccupancyFusion
+from vgd_ros.core.types import Silhouettes
+
+pytestmark = pytest.mark.ros
+
+FRAME = SECOND // 10
+# A coarse grid around the rig's capture volume keeps the tables small.
+GRID = {"grid_min": [-1.0, -1.0, 0.0], "grid_max": [1.0, 1.0, 2.0], "resolution": 0.25}
+
+
+@pytest.fixture
+def make_node(ros_context):
+    from vgd_ros.nodes.occupancy_fusion import OccupancyFusionNode
+
+    nodes = []
+
+    def make(**overrides):
+        params = [Parameter(n, value=v) for n, v in {**GRID, **overrides}.items()]
+        node = OccupancyFusionNode(context=ros_context, parameter_overrides=params)
+        node.grid_pub = Recorder()
+        node.cloud_pub = Recorder()
+        nodes.append(node)
+        return node
+
+    yield make
+    for node in nodes:
+        node.destroy_node()
+
+
+def silhouettes_msg(stamp_ns: int, names=("cam00", "cam01", "cam02")):
+    from vgd_msgs.msg import MultiViewSilhouettes
+
+    msg = MultiViewSilhouettes()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, SECOND)
+    msg.header.frame_id = "world"
+    msg.camera_names = list(names)
+    msg.silhouettes = [mask_image(stamp_ns) for _ in names]
+    msg.source_stamps = [msg.header.stamp for _ in names]
+    return msg
+
+
+def expected_grid(names: tuple[str, ...]) -> np.ndarray:
+    """What the core fusion gives for ``names``' silhouettes (the mask images)."""
+    settings = FusionSettings(
+        grid_min=tuple(GRID["grid_min"]), grid_max=tuple(GRID["grid_max"]), resolution=0.25
+    )
+    fusion = OccupancyFusion(small_rig(), settings.geometry(), settings.fusion)
+    image = np.frombuffer(bytes(mask_image(0).data), np.uint8).reshape(HEIGHT, WIDTH)
+    probability = image.astype(np.float32) / np.float32(255)
+    sil = Silhouettes(0, names, tuple(probability for _ in names))
+    return fusion.update(sil).probability.ravel(order="F")
+
+
+def grid_stamps(node) -> list[int]:
+    return [m.header.stamp.sec * SECOND + m.header.stamp.nanosec for m in node.grid_pub.messages]
+
+
+def last_grid(node) -> np.ndarray:
+    return np.frombuffer(node.grid_pub.messages[-1].probability, np.float32)
+
+
+def test_good_set_gives_the_core_grid_at_the_capture_stamp(make_node) -> None:
+    node = make_node()
+    node._on_calibration(calibration(small_rig()))
+    node._on_silhouettes("silhouettes", silhouettes_msg(3 * FRAME))
+    assert grid_stamps(node) == [3 * FRAME]
+    assert len(node.cloud_pub.messages) == 1
+    want = expected_grid(("cam00", "cam01", "cam02"))
+    assert np.any(want > 0.5)
+    np.testing.assert_array_equal(last_grid(node), want)
+    assert node.problems.counts == {}
+
+
+def test_image_size_differing_from_camera_info_leaves_that_camera_out(make_node, capfd):
+    node = make_node()
+    node._on_calibration(calibration(small_rig()))
+    for i in range(2):
+        msg = silhouettes_msg(i * FRAME)
+        msg.silhouettes[1] = mask_image(i * FRAME, size=(WIDTH, HEIGHT + 2))
+        node._on_silhouettes("silhouettes", msg)
+    assert node.problems.counts == {"size:cam01": 2}
+    (line,) = warnings_about(capfd.readouterr().err, "differs")
+    assert f"silhouettes['cam01'].width x height {WIDTH}x{HEIGHT + 2}" in line
+    assert f"CameraInfo's {WIDTH}x{HEIGHT}" in line
+    assert grid_stamps(node) == [0, FRAME]
+    np.testing.assert_array_equal(last_grid(node), expected_grid(("cam00", "cam02")))
+
+
+def rgb_silhouette(msg):
+    msg.silhouettes[0].encoding = "rgb8"
+    msg.silhouettes[0].width //= 3
+    return "silhouettes['cam00'].encoding", ["'rgb8'", "mono8 or 32FC1"]
+
+
+def unknown_encoding(msg):
+    msg.silhouettes[0].encoding = "16UC1"
+    return "silhouettes['cam00'].encoding", ["'16UC1'", "bgr8, rgb8, mono8"]
+
+
+def short_data(msg):
+    msg.silhouettes[0].data = bytes(msg.silhouettes[0].data)[:-1]
+    return "silhouettes['cam00'].data", [f"{WIDTH * HEIGHT - 1} bytes", f"{HEIGHT} × {WIDTH}"]
+
+
+@pytest.mark.parametrize("spoil", [rgb_silhouette, unknown_encoding, short_data])
+def test_undecodable_silhouettes_are_logged_once_and_skipped(make_node, capfd, spoil) -> None:
+    node = make_node()
+    node._on_calibration(calibration(small_rig()))
+    for i in range(3):
+        msg = silhouettes_msg(i * FRAME)
+        field, needles = spoil(msg)
+        node._on_silhouettes("silhouettes", msg)
+    assert node.problems.counts == {f"silhouettes:silhouettes:{field}": 3}
+    (line,) = warnings_about(capfd.readouterr().err, field)
+    for needle in needles:
+        assert needle in line
+    assert grid_stamps(node) == []
+    node._on_silhouettes("silhouettes", silhouettes_msg(3 * FRAME))
+    assert grid_stamps(node) == [3 * FRAME]
+
+
+@pytest.mark.parametrize("k", [[np.nan, 0, 16, 0, 40, 12, 0, 0, 1], [0.0] * 9])
+def test_bad_intrinsics_reject_the_calibration_until_a_good_one(make_node, capfd, k) -> None:
+    node = make_node()
+    node._on_calibration(calibration(small_rig(), k=k, camera=2))
+    node._on_calibration(calibration(small_rig(), k=k, camera=2))
+    assert node.fusion is None
+    assert sum(node.problems.counts.values()) == 2
+    (line,) = warnings_about(capfd.readouterr().err, "rig_calibration rejected")
+    assert "'cam02': k " in line
+    node._on_silhouettes("silhouettes", silhouettes_msg(FRAME))  # no calibration yet
+    node._on_calibration(calibration(small_rig()))
+    node._on_silhouettes("silhouettes", silhouettes_msg(2 * FRAME))
+    assert grid_stamps(node) == [2 * FRAME]
+
+
+def test_a_valid_calibration_stays_in_use_after_a_bad_one(make_node) -> None:
+    node = make_node()
+    node._on_calibration(calibration(small_rig()))
+    fusion = node.fusion
+    node._on_calibration(calibration(small_rig()))  # latched again: tables are not rebuilt
+    assert node.fusion is fusion
+    node._on_calibration(calibration(small_rig(), k=[0.0] * 9))
+    assert node.fusion is fusion
+    node._on_silhouettes("silhouettes", silhouettes_msg(FRAME))
+    assert grid_stamps(node) == [FRAME]
+
+
+def test_camera_missing_from_the_calibration_is_left_out(make_node, capfd) -> None:
+    node = make_node()
+    node._on_calibration(calibration(small_rig()))
+    names = ("cam00", "cam09", "cam01", "cam02")
+    node._on_silhouettes("silhouettes", silhouettes_msg(FRAME, names))
+    node._on_silhouettes("silhouettes", silhouettes_msg(2 * FRAME, names))
+    assert node.problems.counts == {"unknown:cam09": 2}
+    (line,) = warnings_about(capfd.readouterr().err, "cam09")
+    assert "silhouettes.camera_names has 'cam09'" in line
+    assert "rig_calibration.camera_names" in line
+    np.testing.assert_array_equal(last_grid(node), expected_grid(("cam00", "cam01", "cam02")))
+
+
+def test_missing_calibration_is_warned_about_periodically(make_node, spin_until, capfd):
+    node = make_node(health_period_s=0.02)
+    assert spin_until([node], lambda: node.calibration_warnings >= 3, timeout_s=5.0)
+    assert len(warnings_about(capfd.readouterr().err, "no valid rig calibration")) >= 3
+    node._on_calibration(calibration(small_rig()))
+    seen = node.calibration_warnings
+    spin_until([node], lambda: False, timeout_s=0.2)
+    assert node.calibration_warnings == seen
+
+
+@pytest.mark.parametrize("stamp", [4 * FRAME, 2 * FRAME], ids=["duplicate", "out_of_order"])
+def test_stale_set_is_dropped_logged_and_counted(make_node, capfd, stamp) -> None:
+    node = make_node()
+    node._on_calibration(calibration(small_rig()))
+    node._on_silhouettes("silhouettes", silhouettes_msg(4 * FRAME))
+    node._on_silhouettes("silhouettes", silhouettes_msg(stamp))
+    node._on_silhouettes("silhouettes", silhouettes_msg(stamp))
+    assert node.problems.counts == {"stamp:silhouettes": 2}
+    (line,) = warnings_about(capfd.readouterr().err, "not later")
+    assert f"silhouettes: header.stamp {stamp} ns" in line
+    assert f"previous set's {4 * FRAME} ns" in line
+    node._on_silhouettes("silhouettes", silhouettes_msg(5 * FRAME))
+    assert grid_stamps(node) == [4 * FRAME, 5 * FRAME]
+
+
+def test_time_jumping_backwards_resets_the_synchronizer(make_node) -> None:
+    node = make_node(inputs=["left", "right"])
+    node._on_calibration(calibration(small_rig()))
+    left, right = ("cam00", "cam01"), ("cam02",)
+    for i in (30, 31):
+        node._on_silhouettes("left", silhouettes_msg(i * FRAME, left))
+        node._on_silhouettes("right", silhouettes_msg(i * FRAME, right))
+    node._on_silhouettes("left", silhouettes_msg(32 * FRAME, left))  # waits for "right"
+    node._on_silhouettes("right", silhouettes_msg(2 * FRAME, right))  # the bag looped
+    assert node.resets == 1
+    node._on_silhouettes("left", silhouettes_msg(2 * FRAME, left))
+    assert grid_stamps(node) == [30 * FRAME, 31 * FRAME, 2 * FRAME]
+    np.testing.assert_array_equal(last_grid(node), expected_grid(("cam00", "cam01", "cam02")))
+    assert node.problems.counts == {}
