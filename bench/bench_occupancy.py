@@ -3,8 +3,8 @@
 Run: ``python bench/bench_occupancy.py``. Prints, per grid size and camera count, the fusion time
 per frame of the numpy reference path and of the compiled kernel next to the memory-bandwidth
 bound measured in the same run, then the foreground extraction time per 640x480 image for each
-background method, then the threshold table behind ``FusionParams.threshold`` (volume IoU of the
-occupied voxels with a sphere seen by 8 cameras).
+background method. The quality of the grid (behind the defaults of ``FusionParams``) is
+``bench/quality_occupancy.py``.
 
 The bound is the bytes a frame must touch — the int32 look-up tables (4 B per voxel and camera),
 the float32 output (4 B per voxel), the float32 probability images read and their uint16 level
@@ -65,17 +65,6 @@ def ring(n: int, radius: float = 3.0) -> Rig:
     return Rig("world", tuple(cams))
 
 
-def sphere_silhouette(cam: CameraModel, r: float) -> np.ndarray:
-    """1 where the pixel's ray hits the sphere of radius r at the origin (no distortion)."""
-    u, v = np.meshgrid(np.arange(cam.width, dtype=float), np.arange(cam.height, dtype=float))
-    pix = np.stack([u.ravel(), v.ravel(), np.ones(u.size)], axis=1)
-    rays = pix @ np.linalg.inv(cam.K).T @ cam.R
-    rays /= np.linalg.norm(rays, axis=1, keepdims=True)
-    along = rays @ -cam.center
-    hit = (cam.center @ cam.center - along**2 < r * r) & (along > 0)
-    return hit.reshape(cam.height, cam.width).astype(np.float32)
-
-
 def bench_fusion(bandwidth: float) -> None:
     print(f"copy bandwidth (np.copyto, 256 MiB, read + write): {bandwidth / 1e9:.1f} GB/s")
     print("ms/frame of the numpy path and of the compiled kernel; ratios to the bound")
@@ -126,30 +115,10 @@ def bench_background() -> None:
         print(f"{method:>9} {seconds * 1e3:>24.2f}")
 
 
-def threshold_table() -> None:
-    rig = ring(8)
-    geometry = grid_from_bounds([-0.5] * 3, [0.5] * 3, 0.02)
-    radius = 0.3
-    sil = Silhouettes(0, rig.names, tuple(sphere_silhouette(c, radius) for c in rig.cameras))
-    ball = (np.linalg.norm(geometry.all_centers(), axis=1) <= radius).reshape(
-        geometry.shape, order="F"
-    )
-    p = OccupancyFusion(rig, geometry).update(sil).probability
-    print("threshold  IoU with the sphere (8 cameras, 50^3, P_D 0.9, P_FA 0.1)")
-    for t in (0.5, 0.8, 0.9, 0.99, 0.9999):
-        occ = p >= t
-        print(f"{t:>9} {np.sum(occ & ball) / np.sum(occ | ball):>6.3f}")
-    p_hull = OccupancyFusion(rig, geometry, FusionParams(p_detection=0.99, p_false_alarm=0.5))
-    hull = p_hull.update(sil).probability >= 0.99
-    iou = np.sum(hull & ball) / np.sum(hull | ball)
-    print(f"visual hull (all 8 views foreground): IoU {iou:.3f}")
-
-
 def main() -> None:
     cv2.setNumThreads(1)
     bench_fusion(copy_bandwidth(256 << 20))
     bench_background()
-    threshold_table()
 
 
 if __name__ == "__main__":

@@ -68,12 +68,17 @@ occupancy_fusion:
     max_interval_s: 0.01
     # seconds between the warnings while no valid rig calibration has arrived
     health_period_s: 5.0
-    # P_D, probability that an occupied voxel's pixel is foreground, in (0, 1)
-    fusion.p_detection: 0.9
-    # P_FA, probability that an empty voxel's pixel is foreground, in (0, 1), below `p_detection`
-    fusion.p_false_alarm: 0.1
-    # probability at or above which a voxel counts as occupied (recorded in the grid)
-    fusion.threshold: 0.99
+    # P_D, probability that an occupied voxel's pixel is foreground, in (0, 1): high, as a missed
+    # detection is rare
+    fusion.p_detection: 0.99
+    # P_FA, probability that an empty voxel's pixel is foreground, in (0, 1), below `p_detection`.
+    # High: an empty voxel near the object often lies in its visual cone and projects onto its
+    # silhouette, so a foreground pixel says little while a background one vetoes: the grid
+    # approaches the visual hull
+    fusion.p_false_alarm: 0.5
+    # probability at or above which a voxel counts as occupied (recorded in the grid); 0.9 needs
+    # at least 4 foreground views and none in background up to 8 cameras (binary silhouettes)
+    fusion.threshold: 0.9
     # what a camera contributes to a voxel outside its image or behind it: `"ignore"` (nothing,
     # DESIGN §4.1) or `"empty"` (a background observation, which carves everything outside the
     # camera's field of view)

@@ -104,7 +104,7 @@ def test_grid_from_bounds_tiles_the_box() -> None:
     [
         ("p_detection", 1.0),
         ("p_false_alarm", 0.0),
-        ("p_false_alarm", 0.95),
+        ("p_false_alarm", 0.995),
         ("threshold", 0.0),
         ("outside_view", "carve"),
         ("min_views", -1),
@@ -139,11 +139,14 @@ def test_sphere_inside_full_outside_carved(fusion: OccupancyFusion, sphere: Silh
     touched = shell & (fg_views >= 1) & (fg_views <= 3)
     assert touched.sum() > 500
     assert p[touched].max() < 0.2
-    # With binary views and P_D = 1 - P_FA, the threshold is a vote: >= 6 of 8 foreground.
-    np.testing.assert_array_equal(grid.occupied, fg_views >= 6)
-    # Occupied voxels are the sphere up to the visual hull's slack.
+    # With binary views and the default rates, a background view vetoes: the visual hull.
+    np.testing.assert_array_equal(grid.occupied, fg_views == 8)
     iou = np.sum(grid.occupied & (r <= RADIUS)) / np.sum(grid.occupied | (r <= RADIUS))
-    assert iou > 0.75  # 0.77 measured: the visual hull of 8 views is larger than the sphere
+    assert iou > 0.9  # 0.95 measured: the hull of 8 views is a little larger than the sphere
+    # With P_D = 1 - P_FA, the threshold is a vote: 0.99 keeps k - m >= 3, 6 of 8 foreground.
+    vote = FusionParams(p_detection=0.9, p_false_alarm=0.1, threshold=0.99)
+    voted = OccupancyFusion(fusion.rig, GEOMETRY, vote).update(sphere)
+    np.testing.assert_array_equal(voted.occupied, fg_views >= 6)
 
 
 def test_matches_the_product_formula_per_voxel(rig: Rig) -> None:
@@ -178,10 +181,12 @@ def test_camera_looking_away_contributes_nothing(
     sil9 = Silhouettes(7, (*sphere.names, "away"), (*sphere.probabilities, full))
     ignored = OccupancyFusion(rig9, GEOMETRY).update(sil9).probability
     np.testing.assert_array_equal(ignored, fusion.update(sphere).probability)
-    # Treated as background instead, it adds a background vote log(0.1 / 0.9) everywhere.
+    # Treated as background instead, it adds a background term log((1-P_D) / (1-P_FA)) everywhere.
     carve = OccupancyFusion(rig9, GEOMETRY, FusionParams(outside_view="empty"))
     delta = carve.log_odds(sil9) - fusion.log_odds(sphere)
-    np.testing.assert_allclose(delta, np.log(0.1 / 0.9), atol=1e-5)
+    p = FusionParams()
+    background = np.log((1 - p.p_detection) / (1 - p.p_false_alarm))
+    np.testing.assert_allclose(delta, background, atol=1e-5)
 
 
 def test_rig_camera_missing_from_the_set_contributes_nothing(
@@ -206,7 +211,9 @@ def test_min_views_empties_voxels_seen_by_too_few_cameras(sphere: Silhouettes) -
     sil = Silhouettes(0, ("cam0",), (np.ones((HEIGHT, WIDTH), dtype=np.float32),))
     assert not np.any(OccupancyFusion(rig1, geometry).update(sil).probability)
     one_view = OccupancyFusion(rig1, geometry, FusionParams(min_views=1)).update(sil)
-    np.testing.assert_allclose(one_view.probability[one_view.probability > 0], 0.9, rtol=1e-6)
+    p = FusionParams()
+    alone = p.p_detection / (p.p_detection + p.p_false_alarm)  # one foreground view, prior 1/2
+    np.testing.assert_allclose(one_view.probability[one_view.probability > 0], alone, rtol=1e-6)
 
 
 def test_distortion_is_honoured() -> None:

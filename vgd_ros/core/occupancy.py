@@ -57,16 +57,23 @@ class FusionParams:
     """Parameters of :class:`OccupancyFusion`.
 
     Attributes:
-        p_detection: P_D, probability that an occupied voxel's pixel is foreground, in (0, 1).
+        p_detection: P_D, probability that an occupied voxel's pixel is foreground, in (0, 1):
+            high, as a missed detection is rare.
         p_false_alarm: P_FA, probability that an empty voxel's pixel is foreground, in (0, 1),
-            below ``p_detection``. With P_D = 1 - P_FA each view adds ±log(P_D / P_FA) to the
-            log-odds of a binary silhouette: a soft vote, robust to a camera's missed detection.
+            below ``p_detection``. High: an empty voxel near the object often lies in its
+            visual cone and projects onto its silhouette, so a foreground pixel says little
+            (log(P_D / P_FA) = +0.68 by default) while a background one vetoes
+            (log((1 - P_D) / (1 - P_FA)) = -3.9): the grid approaches the visual hull. With
+            P_D = 1 - P_FA instead (e.g. 0.9 / 0.1) each view is a ±log 9 vote and a fixed
+            threshold keeps more voxels the more cameras there are (IoU with the true volume
+            0.74 / 0.50 / 0.43 for 4 / 8 / 16 cameras at threshold 0.99, against 0.78 / 0.90 /
+            0.85 for the defaults; ``bench/quality_occupancy.py``).
         threshold: probability at or above which a voxel counts as occupied (recorded in the
-            grid). With binary silhouettes and the default rates, the log-odds is
-            (k - m) log 9 for k foreground and m background views, so a threshold is a vote:
-            0.99 keeps k - m >= 3 (6 of 8 views; 2 missed detections tolerated). On a sphere
-            seen by a ring of 8 cameras it gives a volume IoU of 0.77 with the sphere, against
-            0.66 for 0.8 (k > m) (``bench/bench_occupancy.py`` prints the table).
+            grid). With binary silhouettes and the default rates, k foreground and m background
+            views give log-odds 0.68 k - 3.9 m, and 0.9 (log-odds 2.2) needs at least 4
+            foreground views and none in background, up to 8 cameras; from 9 foreground views
+            on, one background view (a missed detection) is tolerated, from 15 on, two. Above
+            0.94, a ring of 4 cameras can never make a voxel occupied.
         outside_view: what a camera contributes to a voxel outside its image or behind it:
             ``"ignore"`` (nothing, DESIGN §4.1) or ``"empty"`` (a background observation, which
             carves everything outside the camera's field of view).
@@ -77,9 +84,9 @@ class FusionParams:
             (bit-identical output, about 3x slower).
     """
 
-    p_detection: float = 0.9
-    p_false_alarm: float = 0.1
-    threshold: float = 0.99
+    p_detection: float = 0.99
+    p_false_alarm: float = 0.5
+    threshold: float = 0.9
     outside_view: str = "ignore"
     min_views: int = 2
     chunk_voxels: int = 32768
