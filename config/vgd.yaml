@@ -66,7 +66,11 @@ occupancy_fusion:
     resolution: 0.03125
     # largest stamp spread between the input streams' sets, seconds
     max_interval_s: 0.01
-    # seconds between the warnings while no valid rig calibration has arrived
+    # an input whose stamps lag the newest stamp by more than this many seconds is left out of
+    # the sets until it speaks again (a camera host down); 0 = always wait for every input
+    silent_timeout_s: 1.0
+    # seconds between health checks: a warning while no valid rig calibration has arrived, and
+    # the check for silent inputs
     health_period_s: 5.0
     # P_D, probability that an occupied voxel's pixel is foreground, in (0, 1): high, as a missed
     # detection is rare
@@ -89,7 +93,7 @@ occupancy_fusion:
     # voxels fused per chunk; sized so the chunk's buffers stay in L2 cache
     fusion.chunk_voxels: 32768
     # gather and sum with the compiled kernel; false runs the numpy reference path (bit-identical
-    # output, about 3x slower)
+    # output, 2 to 4 times slower)
     fusion.compiled: true
 
 decomposition:

@@ -85,8 +85,11 @@ class FusionSettings:
         grid_max: upper corner of the capture volume in the world frame, metres (x, y, z).
         resolution: voxel edge length, metres.
         max_interval_s: largest stamp spread between the input streams' sets, seconds.
-        health_period_s: seconds between the warnings while no valid rig calibration has
-            arrived.
+        silent_timeout_s: an input whose stamps lag the newest stamp by more than this many
+            seconds is left out of the sets until it speaks again (a camera host down); 0 =
+            always wait for every input.
+        health_period_s: seconds between health checks: a warning while no valid rig
+            calibration has arrived, and the check for silent inputs.
         fusion: the Franco-Boyer fusion.
     """
 
@@ -95,12 +98,15 @@ class FusionSettings:
     grid_max: tuple[float, float, float] = (1.0, 1.0, 2.0)
     resolution: float = 0.03125
     max_interval_s: float = 0.01
+    silent_timeout_s: float = 1.0
     health_period_s: float = 5.0
     fusion: FusionParams = field(default_factory=FusionParams)
 
     def __post_init__(self) -> None:
         if not self.health_period_s > 0:
             raise ValueError(f"health_period_s must be > 0, got {self.health_period_s!r}")
+        if not self.silent_timeout_s >= 0:
+            raise ValueError(f"silent_timeout_s must be >= 0, got {self.silent_timeout_s!r}")
 
     def geometry(self) -> GridGeometry:
         return grid_from_bounds(self.grid_min, self.grid_max, self.resolution)

@@ -221,3 +221,16 @@ def test_time_jumping_backwards_resets_the_synchronizer(make_node) -> None:
     assert grid_stamps(node) == [30 * FRAME, 31 * FRAME, 2 * FRAME]
     np.testing.assert_array_equal(last_grid(node), expected_grid(("cam00", "cam01", "cam02")))
     assert node.problems.counts == {}
+
+
+def test_silent_input_is_reported_and_the_others_fused(make_node, capfd) -> None:
+    node = make_node(inputs=["left", "right"], silent_timeout_s=0.25)
+    node._on_calibration(calibration(small_rig()))
+    for i in range(10):
+        node._on_silhouettes("left", silhouettes_msg(i * FRAME, ("cam00", "cam01")))
+    node._check_health()
+    assert node.problems.counts == {"silent:right": 1}
+    (line,) = warnings_about(capfd.readouterr().err, "silent")
+    assert "input 'right'" in line
+    assert len(grid_stamps(node)) >= 6  # once "right" lags by more than the timeout
+    np.testing.assert_array_equal(last_grid(node), expected_grid(("cam00", "cam01")))

@@ -10,7 +10,9 @@ skipped: a silhouette message that cannot be decoded, a set stamped no later tha
 one of its topic, a camera missing from the calibration or whose image size differs from its
 CameraInfo (that camera is left out, the others are fused), a calibration that is not valid
 (the previous one, if any, stays in use). Time jumping backwards by more than a second resets the
-synchronizer; every ``health_period_s`` the node warns while no valid calibration has arrived.
+synchronizer; an input silent for ``silent_timeout_s`` is left out of the sets. Every
+``health_period_s`` the node warns while no valid calibration has arrived and reports silent
+inputs.
 """
 
 from __future__ import annotations
@@ -46,10 +48,13 @@ class OccupancyFusionNode(Node):
         self._frame_id = "world"
         self._newest_ns = -1
         self._last_stamp: dict[str, int] = {}
+        self._received = dict.fromkeys(self.settings.inputs, 0)
+        self._last_health = dict(self._received)
         self._sync = MultiViewSynchronizer(
             self.settings.inputs,
             queue_size=10,
             max_interval_ns=round(self.settings.max_interval_s * 1e9) or None,
+            silent_timeout_ns=round(self.settings.silent_timeout_s * 1e9) or None,
         )
         self.grid_pub = self.create_publisher(OccupancyGrid3D, "occupancy", RELIABLE_QOS)
         self.cloud_pub = self.create_publisher(PointCloud2, "occupied_voxels", RELIABLE_QOS)
@@ -61,7 +66,7 @@ class OccupancyFusionNode(Node):
                 MultiViewSilhouettes, topic, lambda m, t=topic: self._on_silhouettes(t, m),
                 RELIABLE_QOS,
             )  # fmt: skip
-        self.create_timer(self.settings.health_period_s, self._check_calibration)
+        self.create_timer(self.settings.health_period_s, self._check_health)
 
     def _on_calibration(self, msg: RigCalibration) -> None:
         # Field-wise equality: serialized bytes differ in their uninitialised CDR padding.
@@ -77,17 +82,29 @@ class OccupancyFusionNode(Node):
         self._calibration = msg
         self._frame_id = rig.frame_id
 
-    def _check_calibration(self) -> None:
+    def _check_health(self) -> None:
         if self.fusion is None:
             self.calibration_warnings += 1
             self.get_logger().warning(
                 "no valid rig calibration received yet on "
                 f"{self.resolve_topic_name('rig_calibration')}: silhouettes are not fused"
             )
+            return
+        counts = {t: self._received[t] - self._last_health[t] for t in self.settings.inputs}
+        self._last_health = dict(self._received)
+        busiest = max(counts.values())
+        for topic, count in counts.items():
+            if count == 0 and busiest > 0:
+                self.problems.report(
+                    f"silent:{topic}",
+                    f"input {topic!r} is silent: no set in {self.settings.health_period_s} s, "
+                    f"{busiest} on the busiest input",
+                )
 
     def _on_silhouettes(self, topic: str, msg: MultiViewSilhouettes) -> None:
         if self.fusion is None:
             return
+        self._received[topic] += 1
         try:
             silhouettes = silhouettes_from_msg(msg)
         except VgdError as err:
