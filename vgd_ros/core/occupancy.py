@@ -81,7 +81,7 @@ class FusionParams:
             not localise anything in depth. Counted on the rig, not per frame.
         chunk_voxels: voxels fused per chunk; sized so the chunk's buffers stay in L2 cache.
         compiled: gather and sum with the compiled kernel; false runs the numpy reference path
-            (bit-identical output, about 3x slower).
+            (bit-identical output, 2 to 4 times slower).
     """
 
     p_detection: float = 0.99
@@ -335,8 +335,11 @@ class OccupancyFusion:
                 # The sums are half the log-odds: P = (1 + tanh(sum)) / 2, computed while the
                 # chunk is in cache; tanh saturates without the overflow warnings of exp.
                 np.tanh(acc, out=acc)
-                acc *= np.float32(0.5)
-                acc += np.float32(0.5)
+                if self._params.compiled:
+                    occupancy_kernels.half_plus_half(acc)
+                else:
+                    acc *= np.float32(0.5)
+                    acc += np.float32(0.5)
             else:
                 acc += acc  # doubling is exact
         return out.reshape(self._geometry.shape, order="F")

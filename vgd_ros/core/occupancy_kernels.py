@@ -13,7 +13,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-__all__ = ["gather_sum", "quantize_float", "quantize_uint8"]
+__all__ = ["gather_sum", "half_plus_half", "quantize_float", "quantize_uint8"]
 
 # Voxels summed per pass over a group of cameras: the float32 partial sums (8 KiB) stay in L1.
 _SUB_CHUNK = 2048
@@ -105,3 +105,15 @@ def gather_sum(
                 v = np.uint64(i)
                 acc[v] = acc[v] + lut[l0[t0[v]]]
             c += 1
+
+
+@numba.njit(cache=True)
+def half_plus_half(values: np.ndarray) -> None:
+    """``values = values * 0.5 + 0.5`` in place, float32: the end of the sigmoid after tanh.
+
+    One pass instead of numpy's two; two roundings, as numpy's (no fastmath: not fused).
+    """
+    half = np.float32(0.5)
+    for i in range(values.size):
+        v = np.uint64(i)
+        values[v] = values[v] * half + half
