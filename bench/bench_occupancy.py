@@ -33,13 +33,17 @@ W, H = 640, 480
 
 
 def best_of(fn: Callable[[], object], repeat: int = 5) -> float:
-    """Fastest of ``repeat`` runs after one warm-up, seconds."""
+    """Fastest of ``repeat`` runs after one warm-up, CPU seconds of this thread.
+
+    CPU time, not wall time: on a shared machine the time other processes hold the core is not
+    counted (the code is single-threaded, so the two agree on an idle machine).
+    """
     fn()
     times = []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = time.thread_time()
         fn()
-        times.append(time.perf_counter() - t0)
+        times.append(time.thread_time() - t0)
     return min(times)
 
 
