@@ -13,7 +13,7 @@ the fusion exactly as ``vgd run`` does, and compares the thresholded grid with t
 It prints one table per (P_D, P_FA) pair: IoU / recall per threshold and camera count, averaged
 over the scenes and frames, then the per-scene numbers at the default parameters. The grid of a
 scene is its capture volume (centre ± radius, above the floor) at the default resolution
-(3.125 cm). Deterministic: same arguments, same table.
+(3.125 cm). Deterministic: same arguments, same table; about 8 minutes on a 2-core machine.
 """
 
 from __future__ import annotations

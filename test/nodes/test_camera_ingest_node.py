@@ -84,7 +84,7 @@ def bad_length(stamp):
 @pytest.mark.parametrize(
     ("make_bad", "cause", "needles"),
     [
-        (bad_size, "image:cam01/image_raw.width", ["36x24", f"{WIDTH}x{HEIGHT}", "CameraInfo"]),
+        (bad_size, "image:cam01/image_raw.size", ["36x24", f"{WIDTH}x{HEIGHT}", "CameraInfo"]),
         (bad_encoding, "image:cam01/image_raw.encoding", ["'yuv422'", "bgr8, rgb8, mono8"]),
         (bad_length, "image:cam01/image_raw.data", ["736 bytes", f"{HEIGHT} × {WIDTH}"]),
     ],

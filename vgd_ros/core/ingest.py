@@ -133,7 +133,7 @@ class IngestStage:
         if pixels.shape[:2] != self._sizes[camera]:
             h, w = self._sizes[camera]
             raise ValueError(
-                f"{camera}/image_raw.width x height {pixels.shape[1]}x{pixels.shape[0]} "
+                f"camera {camera!r}: image width x height {pixels.shape[1]}x{pixels.shape[0]} "
                 f"differs from its CameraInfo's {w}x{h}"
             )
         if self.image_kind == IMAGE_KIND_SILHOUETTES:

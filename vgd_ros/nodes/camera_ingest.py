@@ -128,12 +128,17 @@ class CameraIngestNode(Node):
             )
             return
         self._last_stamp[camera] = stamp
+        topic = f"{camera}/image_raw"
         try:
-            pixels = image_to_array(msg, field=f"{camera}/image_raw")
-            sets = stage.add_image(camera, stamp, pixels)
-        except (VgdError, ValueError) as err:
+            pixels = image_to_array(msg, field=topic)
+        except VgdError as err:
             # Messages start with "<camera>/image_raw.<field>": one cause per camera and field.
             self.problems.report(f"image:{str(err).split()[0]}", f"image dropped: {err}")
+            return
+        try:
+            sets = stage.add_image(camera, stamp, pixels)
+        except ValueError as err:  # the only one left: a size that differs from the CameraInfo
+            self.problems.report(f"image:{topic}.size", f"image dropped: {topic}: {err}")
             return
         frame_id = stage.rig.frame_id
         for silhouettes in sets:
