@@ -348,13 +348,15 @@ class OccupancyFusion:
         """The reference of :func:`occupancy_kernels.gather_sum`: one camera at a time."""
         levels = self._chunk_levels[: len(acc)]
         terms = self._chunk_terms[: len(acc)]
-        acc[:] = 0.0
-        for c in cameras:
+        for k, c in enumerate(cameras):
             # mode="clip" skips numpy's per-index error path; the tables are in range anyway.
             np.take(self._levels[c], self._tables[c, start : start + len(acc)], out=levels,
                     mode="clip")  # fmt: skip
-            np.take(self._lut, levels, out=terms, mode="clip")
-            acc += terms
+            if k == 0:
+                np.take(self._lut, levels, out=acc, mode="clip")
+            else:
+                np.take(self._lut, levels, out=terms, mode="clip")
+                acc += terms
 
     def log_odds(self, silhouettes: Silhouettes) -> np.ndarray:
         """Posterior log-odds log(P / (1 - P)) of every voxel, float32, ``geometry.shape``.

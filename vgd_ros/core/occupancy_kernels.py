@@ -61,26 +61,25 @@ def gather_sum(
     start: int,
     stop: int,
 ) -> None:
-    """``out[v - start] = 0 + lut[levels[c, tables[c, v]]]`` summed over ``cameras`` in order.
+    """``out[v - start] = sum of lut[levels[c, tables[c, v]]]`` over ``cameras``, in order.
 
     Args:
         tables: (n_cameras, n_voxels) uint32 pixel index of every voxel in each camera.
         levels: (n_cameras, n_pixels) uint16 level image of each camera (a LUT index).
         lut: (n_levels,) float32 contribution of each level.
-        cameras: int64 rows of ``tables`` and ``levels`` to sum, in summation order.
+        cameras: int64 rows of ``tables`` and ``levels`` to sum, in summation order (>= 1).
         out: (stop - start,) float32 sums of voxels ``start`` to ``stop``.
         start, stop: voxel range.
 
-    Cameras are summed four at a time, left to right (((acc + a) + b) + c) + d: the order of
-    the numpy path, which adds one camera at a time. Four table and level rows per pass keep
-    the pointers in registers while the loads of different voxels overlap.
+    The sum runs left to right, (((a + b) + c) + d) + ..., the order of the numpy path, which
+    adds one camera at a time. Four table and level rows per pass keep the pointers in
+    registers while the loads of different voxels overlap.
     """
     n_cams = cameras.size
     for a in range(start, stop, _SUB_CHUNK):
         b = min(stop, a + _SUB_CHUNK)
         m = b - a
         acc = out[a - start : b - start]
-        acc[:] = 0.0
         c = 0
         while c + 4 <= n_cams:
             t0 = tables[cameras[c], a:b]
@@ -91,19 +90,31 @@ def gather_sum(
             l1 = levels[cameras[c + 1]]
             l2 = levels[cameras[c + 2]]
             l3 = levels[cameras[c + 3]]
-            for i in range(m):
-                v = np.uint64(i)
-                s = acc[v] + lut[l0[t0[v]]]
-                s = s + lut[l1[t1[v]]]
-                s = s + lut[l2[t2[v]]]
-                acc[v] = s + lut[l3[t3[v]]]
+            if c == 0:
+                for i in range(m):
+                    v = np.uint64(i)
+                    s = lut[l0[t0[v]]] + lut[l1[t1[v]]]
+                    s = s + lut[l2[t2[v]]]
+                    acc[v] = s + lut[l3[t3[v]]]
+            else:
+                for i in range(m):
+                    v = np.uint64(i)
+                    s = acc[v] + lut[l0[t0[v]]]
+                    s = s + lut[l1[t1[v]]]
+                    s = s + lut[l2[t2[v]]]
+                    acc[v] = s + lut[l3[t3[v]]]
             c += 4
         while c < n_cams:
             t0 = tables[cameras[c], a:b]
             l0 = levels[cameras[c]]
-            for i in range(m):
-                v = np.uint64(i)
-                acc[v] = acc[v] + lut[l0[t0[v]]]
+            if c == 0:
+                for i in range(m):
+                    v = np.uint64(i)
+                    acc[v] = lut[l0[t0[v]]]
+            else:
+                for i in range(m):
+                    v = np.uint64(i)
+                    acc[v] = acc[v] + lut[l0[t0[v]]]
             c += 1
 
 
