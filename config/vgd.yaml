@@ -8,6 +8,13 @@ camera_ingest:
   ros__parameters:
     # world frame expected in the rig calibration
     frame_id: world
+    # seconds between health checks: a warning while no valid rig calibration has arrived, and the
+    # check for silent cameras and cameras that drop frames
+    health_period_s: 5.0
+    # a camera that delivers this fraction fewer images than the busiest camera over a health
+    # period (or whose images the synchronizer cannot match at this rate) is reported as dropping
+    # frames
+    drop_warning_fraction: 0.3
     # names of the cameras this stage serves; empty = every camera of the rig
     # ingest.cameras: [cam00, cam01]
     # messages kept per camera while waiting for a set (synchronizer queue)
@@ -59,12 +66,23 @@ occupancy_fusion:
     resolution: 0.03125
     # largest stamp spread between the input streams' sets, seconds
     max_interval_s: 0.01
-    # P_D, probability that an occupied voxel's pixel is foreground, in (0, 1)
-    fusion.p_detection: 0.9
-    # P_FA, probability that an empty voxel's pixel is foreground, in (0, 1), below `p_detection`
-    fusion.p_false_alarm: 0.1
-    # probability at or above which a voxel counts as occupied (recorded in the grid)
-    fusion.threshold: 0.99
+    # an input whose stamps lag the newest stamp by more than this many seconds is left out of
+    # the sets until it speaks again (a camera host down); 0 = always wait for every input
+    silent_timeout_s: 1.0
+    # seconds between health checks: a warning while no valid rig calibration has arrived, and
+    # the check for silent inputs
+    health_period_s: 5.0
+    # P_D, probability that an occupied voxel's pixel is foreground, in (0, 1): high, as a missed
+    # detection is rare
+    fusion.p_detection: 0.99
+    # P_FA, probability that an empty voxel's pixel is foreground, in (0, 1), below `p_detection`.
+    # High: an empty voxel near the object often lies in its visual cone and projects onto its
+    # silhouette, so a foreground pixel says little while a background one vetoes: the grid
+    # approaches the visual hull
+    fusion.p_false_alarm: 0.5
+    # probability at or above which a voxel counts as occupied (recorded in the grid); 0.9 needs
+    # at least 4 foreground views and none in background up to 8 cameras (binary silhouettes)
+    fusion.threshold: 0.9
     # what a camera contributes to a voxel outside its image or behind it: `"ignore"` (nothing,
     # DESIGN §4.1) or `"empty"` (a background observation, which carves everything outside the
     # camera's field of view)
@@ -74,6 +92,9 @@ occupancy_fusion:
     fusion.min_views: 2
     # voxels fused per chunk; sized so the chunk's buffers stay in L2 cache
     fusion.chunk_voxels: 32768
+    # gather and sum with the compiled kernel; false runs the numpy reference path (bit-identical
+    # output, 2 to 4 times slower)
+    fusion.compiled: true
 
 decomposition:
   ros__parameters:
