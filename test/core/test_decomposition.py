@@ -352,6 +352,7 @@ def test_mode_tie_break_picks_the_seed_of_a_flat_component(tie_break: str, expec
     dec = _Decomposer(
         np.ones((10, 1, 1), dtype=bool), DecompositionParams(mode_tie_break=tie_break)
     )
-    (_, cid) = dec.heap[0]
-    seed = dec._seed(*dec._component(cid))
+    component = dec._component(int(dec.occupied_idx[0]))
+    assert len(component) == 10
+    seed = dec._seed(component)
     assert np.unravel_index(seed, dec.shape)[0] - dec.pad == expected

@@ -1,0 +1,575 @@
+"""Compiled inner loops of the Volume Geometric Decomposition (numba).
+
+:mod:`vgd_ros.core.decomposition` keeps the algorithm's outer structure (cropping, the loop over
+components, acceptance, joints) in numpy; the sequential loops that run per voxel or per BFS level
+live here: the component search (step a), the seed (step b), the expansion with its refits,
+inside tests and stop rules (step c), and the geometry they share with the public helpers
+(the fit of c.1, c.2 and eq. (1)-(2), an ellipsoid's bounding box and quadratic form). In numpy
+these loops cost a dozen small array calls per BFS level, and per-call overhead dominated the
+decomposition; compiled, the cost follows the voxels.
+
+The grids the kernels work on are the decomposer's: cropped to the occupied box, padded with
+empty voxels and flattened in C order, so a voxel's neighbours are ``flat + offset`` with no
+bounds checks (the padding is at least one voxel and covers the lone-voxel ellipsoid).
+
+Floating point: no ``fastmath``, so LLVM neither reassociates nor fuses multiply-adds; every
+expression is evaluated in the order written, which makes the results bit-reproducible and the
+same on every CPU. The singular value decomposition is LAPACK's ``gesdd``, the routine
+``numpy.linalg.svd`` calls. Compiled code is cached next to this file (``cache=True``), so only
+the first process after a change pays the compile time.
+
+References:
+    Simas, G. M., de Bem, R. A., Botelho, S. S. C. (2013). 3D Representation Models Construction
+    through a Volume Geometric Decomposition Method. VISAPP 2013, §5.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+__all__ = [
+    "ASSIGNED",
+    "EMPTY",
+    "FREE",
+    "INSIDE_EPS",
+    "NOT_FREE",
+    "box_quadratic",
+    "component",
+    "correct_axes",
+    "first_seedable",
+    "fit",
+    "grow",
+    "inside_box",
+    "seed_voxel",
+]
+
+# Cell states of the decomposer's state array: empty, occupied and assigned to an ellipsoid, or
+# free (occupied and not yet assigned: the voxels a BFS may traverse and an ellipsoid may take).
+EMPTY, ASSIGNED, FREE = 0, 1, 2
+
+# BFS visit stamp of the voxels that are not free: larger than any BFS id, so one comparison
+# (mark < current BFS id) tests "free and not yet visited".
+NOT_FREE = np.iinfo(np.int32).max
+
+# Tolerance of the inside test q <= 1: a voxel centre lying exactly on the surface (common for
+# axis-aligned shapes with integer semi-axes) must not flip in or out with rounding.
+INSIDE_EPS = 1e-9
+
+# Squared distances (voxels²) closer than this to the nearest are ties in the centre move of
+# step c: far above the rounding of a computed centre, far below any real lattice difference.
+CENTER_TIE_EPS = 1e-9
+
+# Mode tie-break codes (DecompositionParams.mode_tie_break).
+TIE_LOWEST, TIE_MIDDLE, TIE_HIGHEST = 0, 1, 2
+
+
+@numba.njit(cache=True)
+def _unit(v: np.ndarray) -> np.ndarray:
+    """``v`` normalised, signed so that its largest-magnitude component is positive (the first
+    on ties): a deterministic sign for eigenvector directions."""
+    norm = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    big = 0
+    for i in range(1, 3):
+        if abs(v[i]) > abs(v[big]):
+            big = i
+    if v[big] < 0:
+        norm = -norm
+    return np.array([v[0] / norm, v[1] / norm, v[2] / norm])
+
+
+@numba.njit(cache=True)
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.array(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )
+
+
+@numba.njit(cache=True)
+def correct_axes(
+    directions: np.ndarray, lengths: np.ndarray, min_length: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Step c.2: replace the axes shorter than ``min_length`` (see the public
+    :func:`vgd_ros.core.decomposition.correct_axes`)."""
+    out_len = np.empty(3)
+    n_short = 0
+    for i in range(3):
+        if lengths[i] < min_length:
+            out_len[i] = min_length
+            n_short += 1
+        else:
+            out_len[i] = lengths[i]
+    out = np.zeros((3, 3))
+    if n_short == 3:
+        # Case 1 of the paper: no direction is known, a standard minimal ellipsoid (a sphere).
+        for i in range(3):
+            out[i, i] = 1.0
+        return out, out_len
+    a = _unit(directions[0])
+    if n_short == 2:
+        # Case 2: only A is known; n is "an arbitrary vector not collinear with A" — the world
+        # axis least aligned with A, so the cross product is well conditioned.
+        least = 0
+        for i in range(1, 3):
+            if abs(a[i]) < abs(a[least]):
+                least = i
+        n = np.zeros(3)
+        n[least] = 1.0
+        b = _cross(a, n)
+    else:
+        # Case 3 (one short axis) and the valid case: A and B are known (B re-orthogonalised
+        # against A to remove rounding).
+        d1 = directions[1]
+        k = a[0] * d1[0] + a[1] * d1[1] + a[2] * d1[2]
+        b = np.array([d1[0] - k * a[0], d1[1] - k * a[1], d1[2] - k * a[2]])
+    b = _unit(b)
+    out[0] = a
+    out[1] = b
+    out[2] = _cross(a, b)
+    return out, out_len
+
+
+@numba.njit(cache=True)
+def fit(
+    pts: np.ndarray,
+    n: int,
+    s1: np.ndarray,
+    s2: np.ndarray,
+    sigma_scale: float,
+    min_semi_axis: float,
+    extent_padding: float,
+    center_on_extent: bool,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The ellipsoid of the first ``n`` columns of the (3, >= n) voxel coordinates ``pts``, given
+    their sum (3,) and moment matrix (3, 3) (the expansion keeps these as running sums, exact for
+    integer voxel coordinates). Returns ``(center, directions, semi_axes)``: rows of the (3, 3)
+    directions form a right-handed frame, semi-axes longest first (voxels)."""
+    mean = s1 / n
+    # c.1: mean and covariance, SVD -> axis directions (rows of Vt, descending singular values).
+    cov = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            cov[i, j] = s2[i, j] / n - mean[i] * mean[j]
+    _, s, vt = np.linalg.svd(cov)
+    lengths = np.empty(3)
+    for i in range(3):
+        lengths[i] = sigma_scale * math.sqrt(max(s[i], 0.0))
+    # c.2: replace the axes shorter than the minimum.
+    dirs, _ = correct_axes(vt, lengths, min_semi_axis)
+    # Eq. (1): rotate the voxels into the principal frame; semi-axis = half the extent (plus half
+    # a voxel, see extent_padding). Eq. (2): the directions are kept, only the lengths change.
+    lo = np.full(3, np.inf)
+    hi = np.full(3, -np.inf)
+    for j in range(n):
+        x, y, z = pts[0, j], pts[1, j], pts[2, j]
+        for i in range(3):
+            p = dirs[i, 0] * x + dirs[i, 1] * y + dirs[i, 2] * z
+            lo[i] = min(lo[i], p)
+            hi[i] = max(hi[i], p)
+    semi = np.empty(3)
+    mid = np.empty(3)
+    for i in range(3):
+        dm = dirs[i, 0] * mean[0] + dirs[i, 1] * mean[1] + dirs[i, 2] * mean[2]
+        a, b = lo[i] - dm, hi[i] - dm
+        semi[i] = max((b - a) / 2.0 + extent_padding, min_semi_axis)
+        mid[i] = (b + a) / 2.0
+    center = mean.copy()
+    if center_on_extent:
+        for j in range(3):
+            center[j] = mean[j] + (mid[0] * dirs[0, j] + mid[1] * dirs[1, j] + mid[2] * dirs[2, j])
+    # The new lengths may reorder the axes: keep "longest first" (stable) and a right-handed
+    # frame.
+    order = np.arange(3)
+    for i in range(1, 3):
+        k = i
+        while k > 0 and semi[order[k]] > semi[order[k - 1]]:
+            order[k], order[k - 1] = order[k - 1], order[k]
+            k -= 1
+    rows = np.empty((3, 3))
+    out_semi = np.empty(3)
+    for i in range(3):
+        rows[i] = dirs[order[i]]
+        out_semi[i] = semi[order[i]]
+    c = _cross(rows[0], rows[1])
+    if c[0] * rows[2, 0] + c[1] * rows[2, 1] + c[2] * rows[2, 2] < 0:
+        for j in range(3):
+            rows[2, j] = -rows[2, j]
+    return center, rows, out_semi
+
+
+@numba.njit(cache=True)
+def box_quadratic(
+    center: np.ndarray, dirs: np.ndarray, semi: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Integer bounding box ``lo``, ``hi`` (3,) each, inclusive, of an ellipsoid, and its
+    (3, 3) quadratic-form matrix M: a point p is inside when (p - c)ᵀ M (p - c) <= 1."""
+    a0, a1, a2 = dirs[0, 0], dirs[0, 1], dirs[0, 2]
+    b0, b1, b2 = dirs[1, 0], dirs[1, 1], dirs[1, 2]
+    c0, c1, c2 = dirs[2, 0], dirs[2, 1], dirs[2, 2]
+    wa = 1.0 / (semi[0] * semi[0])
+    wb = 1.0 / (semi[1] * semi[1])
+    wc = 1.0 / (semi[2] * semi[2])
+    m = np.empty((3, 3))
+    m[0, 0] = a0 * a0 * wa + b0 * b0 * wb + c0 * c0 * wc
+    m[0, 1] = a0 * a1 * wa + b0 * b1 * wb + c0 * c1 * wc
+    m[0, 2] = a0 * a2 * wa + b0 * b2 * wb + c0 * c2 * wc
+    m[1, 1] = a1 * a1 * wa + b1 * b1 * wb + c1 * c1 * wc
+    m[1, 2] = a1 * a2 * wa + b1 * b2 * wb + c1 * c2 * wc
+    m[2, 2] = a2 * a2 * wa + b2 * b2 * wb + c2 * c2 * wc
+    m[1, 0], m[2, 0], m[2, 1] = m[0, 1], m[0, 2], m[1, 2]
+    sa, sb, sc = semi[0] * semi[0], semi[1] * semi[1], semi[2] * semi[2]
+    half = np.array(
+        [
+            math.sqrt(a0 * a0 * sa + b0 * b0 * sb + c0 * c0 * sc),
+            math.sqrt(a1 * a1 * sa + b1 * b1 * sb + c1 * c1 * sc),
+            math.sqrt(a2 * a2 * sa + b2 * b2 * sb + c2 * c2 * sc),
+        ]
+    )
+    lo = np.empty(3, dtype=np.int64)
+    hi = np.empty(3, dtype=np.int64)
+    for i in range(3):
+        lo[i] = math.floor(center[i] - half[i])
+        hi[i] = math.ceil(center[i] + half[i])
+    return lo, hi, m
+
+
+@numba.njit(cache=True)
+def _q_xy(m: np.ndarray, dx: float, dy: float) -> float:
+    # The quadratic form is evaluated separably: this part once per (x, y) column, the rest of
+    # it per z (see _inside_z).
+    return m[0, 0] * dx * dx + m[1, 1] * dy * dy + (2.0 * m[0, 1]) * dx * dy - 1.0
+
+
+@numba.njit(cache=True)
+def _inside_z(m: np.ndarray, q_xy: float, dx: float, dy: float, dz: float) -> bool:
+    lin = (2.0 * m[0, 2]) * dx + (2.0 * m[1, 2]) * dy
+    return q_xy + dz * (lin + m[2, 2] * dz) <= INSIDE_EPS
+
+
+@numba.njit(cache=True)
+def inside_box(lo: np.ndarray, hi: np.ndarray, center: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """Boolean mask over the integer box [lo, hi] of the lattice points inside the ellipsoid
+    (p - c)ᵀ M (p - c) <= 1 (+ INSIDE_EPS)."""
+    out = np.zeros((hi[0] - lo[0] + 1, hi[1] - lo[1] + 1, hi[2] - lo[2] + 1), dtype=np.bool_)
+    for i in range(out.shape[0]):
+        dx = float(lo[0] + i) - center[0]
+        for j in range(out.shape[1]):
+            dy = float(lo[1] + j) - center[1]
+            q_xy = _q_xy(m, dx, dy)
+            for k in range(out.shape[2]):
+                out[i, j, k] = _inside_z(m, q_xy, dx, dy, float(lo[2] + k) - center[2])
+    return out
+
+
+@numba.njit(cache=True)
+def _enclosed(
+    center: np.ndarray,
+    dirs: np.ndarray,
+    semi: np.ndarray,
+    seed_xyz: np.ndarray,
+    state: np.ndarray,
+    obj: np.ndarray,
+    group: int,
+    shape: np.ndarray,
+    out: np.ndarray,
+) -> tuple[float, int]:
+    """Empty ratio of a fitted ellipsoid (coordinates relative to ``seed_xyz``) and the free
+    voxels of object ``group`` it encloses, written to ``out`` in raster order (their count is
+    returned). Cells outside the array count as empty: the array is the occupied box padded
+    with empty voxels, and nothing observed outside the grid supports the ellipsoid."""
+    lo, hi, m = box_quadratic(center, dirs, semi)
+    n_inside = 0
+    n_empty = 0
+    n_out = 0
+    for x in range(lo[0], hi[0] + 1):
+        dx = float(x) - center[0]
+        gx = x + seed_xyz[0]
+        for y in range(lo[1], hi[1] + 1):
+            dy = float(y) - center[1]
+            gy = y + seed_xyz[1]
+            q_xy = _q_xy(m, dx, dy)
+            row_in = 0 <= gx < shape[0] and 0 <= gy < shape[1]
+            for z in range(lo[2], hi[2] + 1):
+                if not _inside_z(m, q_xy, dx, dy, float(z) - center[2]):
+                    continue
+                n_inside += 1
+                gz = z + seed_xyz[2]
+                if not (row_in and 0 <= gz < shape[2]):
+                    n_empty += 1
+                    continue
+                flat = (gx * shape[1] + gy) * shape[2] + gz
+                cell = state[flat]
+                if cell == EMPTY:
+                    n_empty += 1
+                elif cell == FREE and obj[flat] == group:
+                    out[n_out] = flat
+                    n_out += 1
+    if n_inside == 0:
+        return 1.0, 0
+    return n_empty / n_inside, n_out
+
+
+@numba.njit(cache=True)
+def first_seedable(seedable: np.ndarray, occupied_idx: np.ndarray, start: int) -> int:
+    """Position in ``occupied_idx`` (flat indices, raster order) of the first voxel at or after
+    ``start`` that may still seed; ``len(occupied_idx)`` when none is left."""
+    k = start
+    while k < occupied_idx.shape[0] and not seedable[occupied_idx[k]]:
+        k += 1
+    return k
+
+
+@numba.njit(cache=True)
+def component(
+    seedable: np.ndarray, offsets: np.ndarray, first: int, mark: np.ndarray, stamp: int
+) -> np.ndarray:
+    """Step a: the flat indices of the voxels connected to ``first`` through seedable voxels
+    (BFS over the neighbour ``offsets``; ``mark`` records visits with ``stamp``)."""
+    out = np.empty(16, dtype=np.int64)
+    out[0] = first
+    mark[first] = stamp
+    n, head = 1, 0
+    while head < n:
+        v = out[head]
+        head += 1
+        for o in offsets:
+            nb = v + o
+            if seedable[nb] and mark[nb] != stamp:
+                mark[nb] = stamp
+                if n == out.shape[0]:
+                    grown = np.empty(2 * n, dtype=np.int64)
+                    grown[:n] = out
+                    out = grown
+                out[n] = nb
+                n += 1
+    return out[:n]
+
+
+@numba.njit(cache=True)
+def _mode(values: np.ndarray, tie_break: int) -> int:
+    """Most frequent of the non-negative ints ``values``; ties broken by ``tie_break``."""
+    counts = np.zeros(values.max() + 1, dtype=np.int64)
+    for v in values:
+        counts[v] += 1
+    top = counts.max()
+    tied = np.flatnonzero(counts == top)
+    if tie_break == TIE_LOWEST:
+        return tied[0]
+    if tie_break == TIE_MIDDLE:
+        return tied[(len(tied) - 1) // 2]
+    return tied[len(tied) - 1]
+
+
+@numba.njit(cache=True)
+def seed_voxel(voxels: np.ndarray, shape: np.ndarray, tie_break: int) -> int:
+    """Step b: the voxel of a component (flat indices) nearest to the per-axis mode of its
+    voxel positions (footnote 1 of the paper); the lowest flat index on ties."""
+    n = voxels.shape[0]
+    xyz = np.empty((3, n), dtype=np.int64)
+    for j in range(n):
+        v = voxels[j]
+        xyz[0, j] = v // (shape[1] * shape[2])
+        xyz[1, j] = (v // shape[2]) % shape[1]
+        xyz[2, j] = v % shape[2]
+    mode = np.empty(3, dtype=np.int64)
+    for k in range(3):
+        lo = xyz[k].min()
+        mode[k] = _mode(xyz[k] - lo, tie_break) + lo
+    best, best_d2 = -1, -1
+    for j in range(n):
+        d2 = 0
+        for k in range(3):
+            d = xyz[k, j] - mode[k]
+            d2 += d * d
+        if best < 0 or d2 < best_d2 or (d2 == best_d2 and voxels[j] < best):
+            best, best_d2 = voxels[j], d2
+    return best
+
+
+@numba.njit(cache=True)
+def grow(
+    seed: int,
+    state: np.ndarray,
+    obj: np.ndarray,
+    bfs_mark: np.ndarray,
+    in_v: np.ndarray,
+    counters: np.ndarray,
+    offsets: np.ndarray,
+    unit_cells: np.ndarray,
+    unit_center: np.ndarray,
+    unit_dirs: np.ndarray,
+    unit_semi: np.ndarray,
+    shape: np.ndarray,
+    capacity: int,
+    max_empty_ratio: float,
+    patience: int,
+    sigma_scale: float,
+    min_semi_axis: float,
+    extent_padding: float,
+    center_on_extent: bool,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
+    """Step c: expand an ellipsoid from ``seed``.
+
+    ``capacity`` bounds the voxels it can gather (the free voxels of the seed's object);
+    ``counters`` = [attempt stamp, BFS id], advanced here (``in_v`` and ``bfs_mark`` hold those
+    stamps); the ``unit_*`` arrays are the lone-voxel ellipsoid centred on the origin and its
+    cells as flat offsets. Returns the voxels the ellipsoid was fitted to and the free voxels it
+    encloses (flat indices), its centre (relative to the array's voxel (0, 0, 0)), directions
+    and semi-axes, and its empty ratio.
+    """
+    counters[0] += 1
+    stamp = counters[0]
+    group = obj[seed]
+    seed_xyz = np.array(
+        [seed // (shape[1] * shape[2]), (seed // shape[2]) % shape[1], seed % shape[2]]
+    )
+    v_flat = np.empty(capacity, dtype=np.int64)
+    v_xyz = np.empty((3, capacity))  # voxel units, relative to the seed
+    # Running sums of the coordinates and their products (exact: small integers).
+    s1 = np.zeros(3)
+    s2 = np.zeros((3, 3))
+    v_flat[0] = seed
+    v_xyz[:, 0] = 0.0
+    in_v[seed] = stamp
+    n = 1
+    # The enclosed voxels of the current fit and of the best (last valid) state: two buffers
+    # that swap roles when a fit becomes the best.
+    enc = np.empty((2, capacity), dtype=np.int64)
+    cur, best = 0, 1
+    # The seed alone is the fallback state should the very first expansion be invalid.
+    n_empty, n_best_enc = 0, 0
+    for c in unit_cells:
+        cell = seed + c
+        if state[cell] == EMPTY:
+            n_empty += 1
+        elif state[cell] == FREE and obj[cell] == group:
+            enc[best, n_best_enc] = cell
+            n_best_enc += 1
+    best_n, best_ratio = 1, n_empty / unit_cells.shape[0]
+    best_center, best_dirs, best_semi = unit_center, unit_dirs, unit_semi
+    frontier = np.empty(capacity, dtype=np.int64)
+    next_frontier = np.empty(capacity, dtype=np.int64)
+    n_front, bfs_center, bfs_level = 0, -1, 0
+    center_voxel, level, stall = seed, 0, 0
+    fit_n = 1  # size of the voxel set the last fit was computed on
+    while True:
+        # c: add one more BFS level around the current search centre. Levels are counted from
+        # the current centre: a new centre restarts the BFS, which then reaches ``level`` steps
+        # from it at once.
+        level += 1
+        if bfs_center != center_voxel:
+            counters[1] += 1
+            bfs_center, bfs_level, n_front = center_voxel, 0, 1
+            bfs_mark[center_voxel] = counters[1]
+            frontier[0] = center_voxel  # already gathered: the seed or a gathered voxel
+        bfs_id = counters[1]
+        while bfs_level < level and n_front > 0:
+            n_next = 0
+            for f in range(n_front):
+                v = frontier[f]
+                for o in offsets:
+                    nb = v + o
+                    if bfs_mark[nb] < bfs_id:
+                        bfs_mark[nb] = bfs_id
+                        next_frontier[n_next] = nb
+                        n_next += 1
+                        if in_v[nb] != stamp:
+                            in_v[nb] = stamp
+                            n = _append(nb, seed_xyz, shape, v_flat, v_xyz, n, s1, s2)
+            frontier, next_frontier = next_frontier, frontier
+            n_front = n_next
+            bfs_level += 1
+        # c.1, c.2, eq. (1)-(2): refit the ellipsoid to every voxel added so far (the same
+        # voxels give the same ellipsoid: reuse it).
+        if n == fit_n:
+            center, dirs, semi, ratio = best_center, best_dirs, best_semi, best_ratio
+            cur, n_enc = best, n_best_enc
+        else:
+            fit_n = n
+            center, dirs, semi = fit(
+                v_xyz, n, s1, s2, sigma_scale, min_semi_axis, extent_padding, center_on_extent
+            )
+            cur = 1 - best
+            ratio, n_enc = _enclosed(
+                center, dirs, semi, seed_xyz, state, obj, group, shape, enc[cur]
+            )
+        # c: an ellipsoid whose empty-voxel rate exceeds the threshold is invalid; the expansion
+        # ends and the last valid state is kept (voxels are appended in order, so truncating the
+        # list restores it).
+        if ratio > max_empty_ratio:
+            n = best_n
+            break
+        # c: associate every occupied voxel of this object inside the shape that no ellipsoid
+        # has taken yet.
+        for e in range(n_enc):
+            v = enc[cur, e]
+            if in_v[v] != stamp:
+                in_v[v] = stamp
+                n = _append(v, seed_xyz, shape, v_flat, v_xyz, n, s1, s2)
+        stall = stall + 1 if n == best_n else 0
+        best_n, best_ratio, best, n_best_enc = n, ratio, cur, n_enc
+        best_center, best_dirs, best_semi = center, dirs, semi
+        if stall >= patience:
+            break
+        # c: move the search centre to the ellipsoid's voxel nearest to its new centre, "a
+        # position more favorable to their growth". Distances within CENTER_TIE_EPS of the
+        # nearest are ties, broken by the lowest index: centres often lie exactly between
+        # voxels, and the last bit of a computed centre must not decide.
+        dist2 = np.empty(n)
+        for j in range(n):
+            d0 = v_xyz[0, j] - center[0]
+            d1 = v_xyz[1, j] - center[1]
+            d2 = v_xyz[2, j] - center[2]
+            dist2[j] = d0 * d0 + d1 * d1 + d2 * d2
+        near = dist2.min() + CENTER_TIE_EPS
+        moved_to = -1
+        for j in range(n):
+            if dist2[j] <= near and (moved_to < 0 or v_flat[j] < moved_to):
+                moved_to = v_flat[j]
+        # A fixed point (no growth, same centre, BFS exhausted) would repeat itself until the
+        # patience runs out: stop now, with the same result.
+        if stall and moved_to == center_voxel and n_front == 0:
+            break
+        center_voxel = moved_to
+    out_center = best_center + seed_xyz
+    return (
+        v_flat[:n].copy(),
+        enc[best, :n_best_enc].copy(),
+        out_center,
+        best_dirs,
+        best_semi,
+        best_ratio,
+    )
+
+
+@numba.njit(cache=True)
+def _append(
+    flat: int,
+    seed_xyz: np.ndarray,
+    shape: np.ndarray,
+    v_flat: np.ndarray,
+    v_xyz: np.ndarray,
+    n: int,
+    s1: np.ndarray,
+    s2: np.ndarray,
+) -> int:
+    """Add voxel ``flat`` to the expansion's voxel list and running sums; returns the new
+    count."""
+    x = float(flat // (shape[1] * shape[2]) - seed_xyz[0])
+    y = float((flat // shape[2]) % shape[1] - seed_xyz[1])
+    z = float(flat % shape[2] - seed_xyz[2])
+    v_flat[n] = flat
+    v_xyz[0, n], v_xyz[1, n], v_xyz[2, n] = x, y, z
+    s1[0] += x
+    s1[1] += y
+    s1[2] += z
+    s2[0, 0] += x * x
+    s2[0, 1] += x * y
+    s2[0, 2] += x * z
+    s2[1, 1] += y * y
+    s2[1, 2] += y * z
+    s2[2, 2] += z * z
+    s2[1, 0], s2[2, 0], s2[2, 1] = s2[0, 1], s2[0, 2], s2[1, 2]
+    return n + 1
