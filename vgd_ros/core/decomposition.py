@@ -441,6 +441,7 @@ class _Decomposer:
         # searches, of the voxels gathered per expansion, and of the expansion's BFS, where
         # voxels that are not free carry kernels.NOT_FREE.
         self.comp_mark = np.zeros(occ.size, dtype=np.int32)
+        self.comp_buffer = np.empty(len(self.occupied_idx), dtype=np.int64)
         self.in_v = np.zeros(occ.size, dtype=np.int32)
         self.bfs_mark = np.where(self.state == kernels.FREE, 0, kernels.NOT_FREE).astype(np.int32)
         self.counters = np.zeros(2, dtype=np.int64)  # [expansion stamp, BFS id]
@@ -454,9 +455,10 @@ class _Decomposer:
     def _component(self, first: int) -> np.ndarray:
         """Step a: flat indices of the seedable voxels connected to ``first``."""
         self.n_components += 1
-        return kernels.component(
-            self.seedable, self.offs, first, self.comp_mark, self.n_components
+        n = kernels.component(
+            self.seedable, self.offs, first, self.comp_mark, self.n_components, self.comp_buffer
         )
+        return self.comp_buffer[:n]
 
     def _seed(self, component: np.ndarray) -> int:
         # Step b: the mode of the voxel positions, computed separately per axis (footnote 1),

@@ -153,6 +153,7 @@ def fit(
         for j in range(3):
             cov[i, j] = s2[i, j] / n - mean[i] * mean[j]
     _, s, vt = np.linalg.svd(cov)
+    vt = np.ascontiguousarray(vt)  # LAPACK returns Fortran order; one layout, one compile
     lengths = np.empty(3)
     for i in range(3):
         lengths[i] = sigma_scale * math.sqrt(max(s[i], 0.0))
@@ -323,43 +324,57 @@ def first_seedable(seedable: np.ndarray, occupied_idx: np.ndarray, start: int) -
 
 @numba.njit(cache=True)
 def component(
-    seedable: np.ndarray, offsets: np.ndarray, first: int, mark: np.ndarray, stamp: int
-) -> np.ndarray:
-    """Step a: the flat indices of the voxels connected to ``first`` through seedable voxels
-    (BFS over the neighbour ``offsets``; ``mark`` records visits with ``stamp``)."""
-    out = np.empty(16, dtype=np.int64)
+    seedable: np.ndarray,
+    offsets: np.ndarray,
+    first: int,
+    mark: np.ndarray,
+    stamp: int,
+    out: np.ndarray,
+) -> int:
+    """Step a: the voxels connected to ``first`` through seedable voxels (BFS over the
+    neighbour ``offsets``; ``mark`` records visits with ``stamp``), written to ``out`` (flat
+    indices; room for every occupied voxel); returns their count."""
     out[0] = first
     mark[first] = stamp
     n, head = 1, 0
     while head < n:
         v = out[head]
         head += 1
-        for o in offsets:
-            nb = v + o
+        # Indexed loops: iterating over an array directly compiles to slower code.
+        for k in range(offsets.shape[0]):
+            nb = v + offsets[k]
             if seedable[nb] and mark[nb] != stamp:
                 mark[nb] = stamp
-                if n == out.shape[0]:
-                    grown = np.empty(2 * n, dtype=np.int64)
-                    grown[:n] = out
-                    out = grown
                 out[n] = nb
                 n += 1
-    return out[:n]
+    return n
 
 
 @numba.njit(cache=True)
 def _mode(values: np.ndarray, tie_break: int) -> int:
     """Most frequent of the non-negative ints ``values``; ties broken by ``tie_break``."""
     counts = np.zeros(values.max() + 1, dtype=np.int64)
-    for v in values:
-        counts[v] += 1
-    top = counts.max()
-    tied = np.flatnonzero(counts == top)
+    for j in range(values.shape[0]):
+        counts[values[j]] += 1
+    top, n_tied = 0, 0
+    for v in range(counts.shape[0]):
+        c = counts[v]
+        if c > top:
+            top, n_tied = c, 1
+        elif c == top:
+            n_tied += 1
     if tie_break == TIE_LOWEST:
-        return tied[0]
-    if tie_break == TIE_MIDDLE:
-        return tied[(len(tied) - 1) // 2]
-    return tied[len(tied) - 1]
+        pick = 0
+    elif tie_break == TIE_MIDDLE:
+        pick = (n_tied - 1) // 2
+    else:
+        pick = n_tied - 1
+    for v in range(counts.shape[0]):
+        if counts[v] == top:
+            if pick == 0:
+                return v
+            pick -= 1
+    return -1  # unreachable: values is not empty
 
 
 @numba.njit(cache=True)
@@ -440,8 +455,8 @@ def grow(
     cur, best = 0, 1
     # The seed alone is the fallback state should the very first expansion be invalid.
     n_empty, n_best_enc = 0, 0
-    for c in unit_cells:
-        cell = seed + c
+    for k in range(unit_cells.shape[0]):
+        cell = seed + unit_cells[k]
         if state[cell] == EMPTY:
             n_empty += 1
         elif state[cell] == FREE and obj[cell] == group:
@@ -469,8 +484,8 @@ def grow(
             n_next = 0
             for f in range(n_front):
                 v = frontier[f]
-                for o in offsets:
-                    nb = v + o
+                for k in range(offsets.shape[0]):
+                    nb = v + offsets[k]
                     if bfs_mark[nb] < bfs_id:
                         bfs_mark[nb] = bfs_id
                         next_frontier[n_next] = nb
