@@ -19,6 +19,9 @@ from vgd_ros.core.decomposition import (
     fit_ellipsoid,
 )
 from vgd_ros.core.metrics import coverage
+from vgd_ros.core.occupancy import grid_from_bounds
+from vgd_ros.core.synthetic.labels import ground_truth_labels
+from vgd_ros.core.synthetic.scenes import build_scene
 from vgd_ros.core.types import Ellipsoid, GridGeometry, OccupancyGrid
 
 RES = 0.01  # metres per voxel in every test grid
@@ -285,6 +288,25 @@ def test_articulated_human_is_covered_by_several_jointed_ellipsoids() -> None:
     assert coverage(result, grid) >= 0.95
     assert len(result.ellipsoids) >= 6
     assert len(result.joints) >= 5
+    assert {e.group for e in result.ellipsoids} == {0}
+
+
+@pytest.mark.parametrize("time_s", [0.0, 0.4, 0.8])
+def test_dancer_scene_is_covered(time_s: float) -> None:
+    # The dancer of the synthetic capture, voxelised exactly from its ground truth (no cameras,
+    # so the test measures the decomposition, not the visual hull's surplus) over the default
+    # 2 m capture volume at 96³ (2.1 cm voxels). At the 64³ default the hands hold 10-14
+    # voxels, below the paper's min_voxels (15), so a hand can never be a part of its own
+    # (coverage 0.92-0.97 per frame there); at 96³ they hold 35-45.
+    scene = build_scene("dancer")
+    geometry = grid_from_bounds((-1.0, -1.0, 0.0), (1.0, 1.0, 2.0), 2.0 / 96)
+    truth = ground_truth_labels(scene.ground_truth(time_s, stamp_ns=0), geometry)
+    grid = OccupancyGrid(0, geometry, (truth >= 0).astype(np.float32), 0.5)
+    params = DecompositionParams()
+    result = decompose(grid, params)
+    check_invariants(result, grid, params)
+    assert coverage(result, grid) >= 0.95
+    assert 15 <= len(result.ellipsoids) <= 30  # 15 true parts; no wholesale fragmentation
     assert {e.group for e in result.ellipsoids} == {0}
 
 
