@@ -95,12 +95,13 @@ decomposition:
     # minimal semi-axis length, voxels (step c.2 threshold and lower bound of every final semi-
     # axis)
     decomposition.min_semi_axis: 0.5
-    # added to each half extent of eq
+    # added to each half extent of eq. (1), voxels
     decomposition.extent_padding: 0.5
     # which of several equally frequent coordinates is the per-axis mode of a component (step b):
     # `"lowest"`, `"middle"` (the median of the tied values, rounding down) or `"highest"`
     decomposition.mode_tie_break: middle
-    # centre of the adjusted ellipsoid of eq
+    # centre of the adjusted ellipsoid of eq. (1)-(2): `"extent"` (midpoint of the voxels' extent
+    # along each principal axis) or `"mean"` (the voxels' mean, step c.1)
     decomposition.center: extent
 
 loose_limbed_model:
