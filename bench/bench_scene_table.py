@@ -1,0 +1,97 @@
+"""Per-scene quality and time of VGD against k-means and a Gaussian mixture (the README table).
+
+Run: ``python bench/bench_scene_table.py [--frames N] [--every K] [--config FILE] [--work DIR]``.
+For every synthetic scene (dancer, protocol, child_ball, dog_man, balls) it renders the capture
+(its default cameras, 640×480, seed 0; ``--frames`` frames with the objects in view), runs the
+whole pipeline on it with the given config (``vgd run``: fusion, decomposition, model) and
+evaluates every ``--every``-th frame against the ground truth (``vgd eval``), the baselines
+with as many clusters as VGD found, on the same occupied voxels. It prints the parameters and a
+Markdown table. Everything is deterministic except the times; these are CPU-bound single calls
+on this machine, measured in the same run for the three methods.
+
+The adjusted Rand index is computed on the occupied voxels that lie inside a true part (the
+visual hull's surplus voxels have no true label); coverage is over all occupied voxels.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[_var] = "1"
+
+import argparse  # noqa: E402
+import dataclasses  # noqa: E402
+import tempfile  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+from vgd_ros.config import DEFAULT_CONFIG, load_config  # noqa: E402
+from vgd_ros.core.synthetic import build_scene  # noqa: E402
+from vgd_ros.core.synthetic.scenes import SCENES  # noqa: E402
+from vgd_ros.evaluation import evaluate  # noqa: E402
+from vgd_ros.io.synth_bag import write_scene_bag  # noqa: E402
+from vgd_ros.runner import run_bag  # noqa: E402
+
+ORDER = ("dancer", "protocol", "child_ball", "dog_man", "balls")
+
+
+def scene_row(name: str, work: Path, frames: int, every: int, config) -> str:
+    """One Markdown table row: render, run and evaluate scene ``name`` in ``work``."""
+    bag = write_scene_bag(name, work / name, frames=frames, overwrite=True)
+    run_bag(bag, work / f"{name}.run", config, overwrite=True, progress=False)
+    s = evaluate(work / f"{name}.run", config, every=every).summary
+    scene = build_scene(name)
+    km, gm = s["baselines"]["kmeans"], s["baselines"]["gmm"]
+    cells = [
+        name,
+        scene.cameras,
+        len(scene.part_names()),
+        s["frames"],
+        f"**{_fmt(s['ari'], '.2f')}**",
+        _fmt(s["coverage"], ".2f"),
+        _fmt(s["ellipsoids"], ".1f"),
+        _fmt(s["joint_recall"], ".2f"),  # none for scenes without joints (balls)
+        _fmt(s["ms_per_frame"], ".0f"),
+        _fmt(km["ari"], ".2f"),
+        _fmt(km["ms_per_frame"], ".0f"),
+        _fmt(gm["ari"], ".2f"),
+        _fmt(gm["ms_per_frame"], ".0f"),
+    ]
+    return "| " + " | ".join(str(c) for c in cells) + " |"
+
+
+def _fmt(value: float | None, spec: str) -> str:
+    return "–" if value is None else format(value, spec)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--frames", type=int, default=36, help="frames per scene (>= 30)")
+    parser.add_argument("--every", type=int, default=6, help="evaluate every K-th frame")
+    parser.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="params file")
+    parser.add_argument("--work", type=Path, help="keep bags and runs here (default: a temp dir)")
+    parser.add_argument("--scenes", nargs="+", default=ORDER, choices=SCENES, help="scenes")
+    args = parser.parse_args()
+    config = load_config(args.config)
+    decomposition = dataclasses.asdict(config.decomposition.decomposition)
+    geometry = config.fusion.geometry()
+    print(
+        f"Parameters: decomposition {decomposition}; grid {'×'.join(map(str, geometry.shape))} "
+        f"of {100 * geometry.resolution:.2f} cm voxels; occupancy threshold "
+        f"{config.fusion.fusion.threshold}; {args.frames} frames per scene, every "
+        f"{args.every}th evaluated.\n"
+    )
+    print(
+        "| scene | cameras | true parts | frames | VGD ARI | coverage | ellipsoids "
+        "| joint recall | VGD ms | k-means ARI | k-means ms | GMM ARI | GMM ms |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    with tempfile.TemporaryDirectory() as tmp:
+        work = args.work or Path(tmp)
+        work.mkdir(parents=True, exist_ok=True)
+        for name in args.scenes:
+            print(scene_row(name, work, args.frames, args.every, config), flush=True)
+
+
+if __name__ == "__main__":
+    main()
