@@ -429,19 +429,20 @@ class _Decomposer:
         # Flat indices of the occupied voxels, raster order (the arrays are mostly empty).
         self.occupied_idx = np.flatnonzero(occ)
         self.state = np.where(occ, kernels.FREE, kernels.EMPTY).astype(np.uint8).reshape(-1)
-        # Voxels that may still seed a component (step a): occupied, neither assigned nor
-        # analyzed.
-        self.seedable = occ.reshape(-1).copy()
+        # Step a's marks: NOT_FREE for the voxels that may not seed a component (empty,
+        # assigned or analyzed), else the stamp of the last component search that visited it.
+        self.seed_mark = np.where(occ.reshape(-1), 0, kernels.NOT_FREE).astype(np.int32)
         # Free voxels left in each object: an object with fewer than min_voxels of them cannot
         # yield an accepted ellipsoid any more, so its components are marked analyzed at once
         # (the same outcome as rejecting their ellipsoids one by one, without the work).
         self.obj_free = np.bincount(self.obj[self.occupied_idx], minlength=n_obj + 1)
         self.labels = np.full(occ.size, -1, dtype=np.int32)
-        # Visit stamps (an int stamp avoids clearing arrays between searches): of the component
-        # searches, of the voxels gathered per expansion, and of the expansion's BFS, where
-        # voxels that are not free carry kernels.NOT_FREE.
-        self.comp_mark = np.zeros(occ.size, dtype=np.int32)
+        # Visit stamps (an int stamp avoids clearing arrays between searches): of the voxels
+        # gathered per expansion, and of the expansion's BFS, where voxels that are not free
+        # carry kernels.NOT_FREE.
         self.comp_buffer = np.empty(len(self.occupied_idx), dtype=np.int64)
+        self.work_idx = np.empty((5, len(self.occupied_idx)), dtype=np.int64)
+        self.work_xyz = np.empty((3, len(self.occupied_idx)))
         self.in_v = np.zeros(occ.size, dtype=np.int32)
         self.bfs_mark = np.where(self.state == kernels.FREE, 0, kernels.NOT_FREE).astype(np.int32)
         self.counters = np.zeros(2, dtype=np.int64)  # [expansion stamp, BFS id]
@@ -456,7 +457,7 @@ class _Decomposer:
         """Step a: flat indices of the seedable voxels connected to ``first``."""
         self.n_components += 1
         n = kernels.component(
-            self.seedable, self.offs, first, self.comp_mark, self.n_components, self.comp_buffer
+            self.seed_mark, self.offs, first, self.n_components, self.comp_buffer
         )
         return self.comp_buffer[:n]
 
@@ -481,7 +482,8 @@ class _Decomposer:
             self.unit_cells,
             *self.unit_fit,
             self.shape_arr,
-            int(self.obj_free[self.obj[seed]]),
+            self.work_idx,
+            self.work_xyz,
             p.max_empty_ratio,
             p.patience,
             p.sigma_scale,
@@ -501,14 +503,14 @@ class _Decomposer:
         position = 0
         # "The process is repeated until all voxels have been analyzed" (Algorithm 1).
         while True:
-            position = kernels.first_seedable(self.seedable, self.occupied_idx, position)
+            position = kernels.first_seedable(self.seed_mark, self.occupied_idx, position)
             if position == len(self.occupied_idx):
                 return out
             first = int(self.occupied_idx[position])
             group = self.obj[first]
             component = self._component(first)
             if self.obj_free[group] < self.p.min_voxels:
-                self.seedable[component] = False
+                self.seed_mark[component] = kernels.NOT_FREE
                 continue
             support, voxels, fit, ratio = self._grow(self._seed(component))
             # Step d: accepted if it encloses at least min_voxels occupied voxels, which become
@@ -517,11 +519,11 @@ class _Decomposer:
                 self.labels[voxels] = len(out)
                 self.state[voxels] = kernels.ASSIGNED
                 self.bfs_mark[voxels] = kernels.NOT_FREE
-                self.seedable[voxels] = False
+                self.seed_mark[voxels] = kernels.NOT_FREE
                 self.obj_free[group] -= len(voxels)
                 out.append((int(group), fit, len(voxels), ratio))
             else:
-                self.seedable[support] = False
+                self.seed_mark[support] = kernels.NOT_FREE
 
 
 def decompose(

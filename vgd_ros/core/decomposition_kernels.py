@@ -313,29 +313,27 @@ def _enclosed(
 
 
 @numba.njit(cache=True)
-def first_seedable(seedable: np.ndarray, occupied_idx: np.ndarray, start: int) -> int:
+def first_seedable(seed_mark: np.ndarray, occupied_idx: np.ndarray, start: int) -> int:
     """Position in ``occupied_idx`` (flat indices, raster order) of the first voxel at or after
-    ``start`` that may still seed; ``len(occupied_idx)`` when none is left."""
+    ``start`` that may still seed (``seed_mark`` below NOT_FREE); ``len(occupied_idx)`` when
+    none is left."""
     k = start
-    while k < occupied_idx.shape[0] and not seedable[occupied_idx[k]]:
+    while k < occupied_idx.shape[0] and seed_mark[occupied_idx[k]] == NOT_FREE:
         k += 1
     return k
 
 
 @numba.njit(cache=True)
 def component(
-    seedable: np.ndarray,
-    offsets: np.ndarray,
-    first: int,
-    mark: np.ndarray,
-    stamp: int,
-    out: np.ndarray,
+    seed_mark: np.ndarray, offsets: np.ndarray, first: int, stamp: int, out: np.ndarray
 ) -> int:
-    """Step a: the voxels connected to ``first`` through seedable voxels (BFS over the
-    neighbour ``offsets``; ``mark`` records visits with ``stamp``), written to ``out`` (flat
-    indices; room for every occupied voxel); returns their count."""
+    """Step a: the voxels connected to ``first`` through voxels that may still seed (BFS over
+    the neighbour ``offsets``), written to ``out`` (flat indices; room for every occupied
+    voxel); returns their count. ``seed_mark`` holds NOT_FREE for the voxels that may not seed
+    and a visit stamp below ``stamp`` for the others: one comparison tests both, and the
+    visits are marked with ``stamp``."""
     out[0] = first
-    mark[first] = stamp
+    seed_mark[first] = stamp
     n, head = 1, 0
     while head < n:
         v = out[head]
@@ -343,8 +341,8 @@ def component(
         # Indexed loops: iterating over an array directly compiles to slower code.
         for k in range(offsets.shape[0]):
             nb = v + offsets[k]
-            if seedable[nb] and mark[nb] != stamp:
-                mark[nb] = stamp
+            if seed_mark[nb] < stamp:
+                seed_mark[nb] = stamp
                 out[n] = nb
                 n += 1
     return n
@@ -417,7 +415,8 @@ def grow(
     unit_dirs: np.ndarray,
     unit_semi: np.ndarray,
     shape: np.ndarray,
-    capacity: int,
+    work_idx: np.ndarray,
+    work_xyz: np.ndarray,
     max_empty_ratio: float,
     patience: int,
     sigma_scale: float,
@@ -427,12 +426,14 @@ def grow(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
     """Step c: expand an ellipsoid from ``seed``.
 
-    ``capacity`` bounds the voxels it can gather (the free voxels of the seed's object);
-    ``counters`` = [attempt stamp, BFS id], advanced here (``in_v`` and ``bfs_mark`` hold those
-    stamps); the ``unit_*`` arrays are the lone-voxel ellipsoid centred on the origin and its
-    cells as flat offsets. Returns the voxels the ellipsoid was fitted to and the free voxels it
-    encloses (flat indices), its centre (relative to the array's voxel (0, 0, 0)), directions
-    and semi-axes, and its empty ratio.
+    ``work_idx`` (5, N) int64 and ``work_xyz`` (3, N) float64 are scratch space, N at least
+    the number of free voxels of the seed's object (reused across calls: allocating it per
+    call costs more than many small expansions); ``counters`` = [attempt stamp, BFS id],
+    advanced here (``in_v`` and ``bfs_mark`` hold those stamps); the ``unit_*`` arrays are the
+    lone-voxel ellipsoid centred on the origin and its cells as flat offsets. Returns the
+    voxels the ellipsoid was fitted to and the free voxels it encloses (flat indices), its
+    centre (relative to the array's voxel (0, 0, 0)), directions and semi-axes, and its empty
+    ratio.
     """
     counters[0] += 1
     stamp = counters[0]
@@ -440,8 +441,8 @@ def grow(
     seed_xyz = np.array(
         [seed // (shape[1] * shape[2]), (seed // shape[2]) % shape[1], seed % shape[2]]
     )
-    v_flat = np.empty(capacity, dtype=np.int64)
-    v_xyz = np.empty((3, capacity))  # voxel units, relative to the seed
+    v_flat = work_idx[0]
+    v_xyz = work_xyz  # voxel units, relative to the seed
     # Running sums of the coordinates and their products (exact: small integers).
     s1 = np.zeros(3)
     s2 = np.zeros((3, 3))
@@ -451,7 +452,7 @@ def grow(
     n = 1
     # The enclosed voxels of the current fit and of the best (last valid) state: two buffers
     # that swap roles when a fit becomes the best.
-    enc = np.empty((2, capacity), dtype=np.int64)
+    enc = work_idx[1:3]
     cur, best = 0, 1
     # The seed alone is the fallback state should the very first expansion be invalid.
     n_empty, n_best_enc = 0, 0
@@ -464,8 +465,7 @@ def grow(
             n_best_enc += 1
     best_n, best_ratio = 1, n_empty / unit_cells.shape[0]
     best_center, best_dirs, best_semi = unit_center, unit_dirs, unit_semi
-    frontier = np.empty(capacity, dtype=np.int64)
-    next_frontier = np.empty(capacity, dtype=np.int64)
+    frontier, next_frontier = work_idx[3], work_idx[4]
     n_front, bfs_center, bfs_level = 0, -1, 0
     center_voxel, level, stall = seed, 0, 0
     fit_n = 1  # size of the voxel set the last fit was computed on
