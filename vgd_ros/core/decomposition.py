@@ -26,6 +26,9 @@ Readings of the paper where it is silent or ambiguous (besides the parameters):
   ellipsoid. A rejected ellipsoid's gathered voxels become analyzed.
 * A seed voxel alone is a valid state (its ellipsoid is the lone-voxel sphere), the fallback if
   the very first expansion is already invalid.
+* The centre move goes to the gathered voxel nearest the new centre; squared distances within
+  1e-9 voxel² of the nearest are ties, taken by the lowest index. Centres often lie exactly
+  between voxels, and without the tolerance the last bit of the computed centre would decide.
 
 Implementation notes:
 
