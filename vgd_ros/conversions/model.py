@@ -4,32 +4,19 @@ from __future__ import annotations
 
 import numpy as np
 from geometry_msgs.msg import Point, PoseWithCovariance
-from scipy.spatial.transform import Rotation
 from vgd_msgs.msg import LimbConnection, LimbPart, LooseLimbedModel
 from visualization_msgs.msg import MarkerArray
 
 from vgd_ros.conversions.camera import ns_to_time
 from vgd_ros.conversions.parts import part_markers
 from vgd_ros.core.loose_limbed import ModelState
+from vgd_ros.core.rotations import matrix_to_quaternion
 
 __all__ = ["model_markers", "model_to_msg"]
 
 
 def _point(v: np.ndarray) -> Point:
     return Point(x=float(v[0]), y=float(v[1]), z=float(v[2]))
-
-
-def _quaternions(rotations: list[np.ndarray]) -> np.ndarray:
-    """(K, 4) quaternions (x, y, z, w), ``w >= 0``, of K (3, 3) rotations in one scipy call.
-
-    The same values as :func:`vgd_ros.core.rotations.matrix_to_quaternion` on each rotation;
-    one stacked conversion instead of K (the per-call overhead dominated the runner's model
-    output: 1.6 s of a 12 s run).
-    """
-    if not rotations:
-        return np.zeros((0, 4))
-    quat = Rotation.from_matrix(np.asarray(rotations, dtype=float)).as_quat()
-    return np.where(quat[:, 3:] < 0, -quat, quat)
 
 
 def _pose(
@@ -49,8 +36,11 @@ def model_to_msg(state: ModelState, *, frame_id: str) -> LooseLimbedModel:
     msg.header.stamp = ns_to_time(state.stamp_ns)
     msg.header.frame_id = frame_id
     msg.frame_count = int(state.frame_count)
-    quats = _quaternions(
-        [p.rotation for p in state.parts] + [c.relative_rotation for c in state.connections]
+    quats = matrix_to_quaternion(
+        np.reshape(
+            [p.rotation for p in state.parts] + [c.relative_rotation for c in state.connections],
+            (-1, 3, 3),
+        )
     )
     for p, quat in zip(state.parts, quats):
         part = LimbPart()

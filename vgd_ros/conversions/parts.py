@@ -54,14 +54,17 @@ def _set_vector(target, v: np.ndarray) -> None:
     target.x, target.y, target.z = float(v[0]), float(v[1]), float(v[2])
 
 
-def ellipsoid_to_msg(ellipsoid: Ellipsoid) -> EllipsoidMsg:
+def ellipsoid_to_msg(ellipsoid: Ellipsoid, quaternion: np.ndarray | None = None) -> EllipsoidMsg:
+    """``quaternion`` (x, y, z, w) of ``ellipsoid.rotation`` when already computed."""
     msg = EllipsoidMsg()
     msg.id = int(ellipsoid.id)
     msg.group = int(ellipsoid.group)
     msg.center = _point(ellipsoid.center)
     for target, axis in zip((msg.axis_a, msg.axis_b, msg.axis_c), ellipsoid.axes):
         _set_vector(target, axis)
-    qx, qy, qz, qw = matrix_to_quaternion(ellipsoid.rotation)
+    if quaternion is None:
+        quaternion = matrix_to_quaternion(ellipsoid.rotation)
+    qx, qy, qz, qw = quaternion
     msg.orientation.x, msg.orientation.y = float(qx), float(qy)
     msg.orientation.z, msg.orientation.w = float(qz), float(qw)
     _set_vector(msg.semi_axes, ellipsoid.semi_axes)
@@ -75,7 +78,10 @@ def ellipsoids_to_msg(result: DecompositionResult, *, frame_id: str) -> Ellipsoi
     msg.header.stamp = ns_to_time(result.stamp_ns)
     msg.header.frame_id = frame_id
     msg.voxel_size = float(result.geometry.resolution)
-    msg.ellipsoids = [ellipsoid_to_msg(e) for e in result.ellipsoids]
+    quaternions = matrix_to_quaternion(
+        np.reshape([e.rotation for e in result.ellipsoids], (-1, 3, 3))
+    )
+    msg.ellipsoids = [ellipsoid_to_msg(e, q) for e, q in zip(result.ellipsoids, quaternions)]
     return msg
 
 
@@ -141,14 +147,15 @@ def joints_from_msg(msg: JointArray) -> tuple[int, tuple[Joint, ...]]:
 
 
 def ellipsoid_marker(
-    marker_id: int, center: np.ndarray, rotation: np.ndarray, semi_axes: np.ndarray,
+    marker_id: int, center: np.ndarray, quaternion: np.ndarray, semi_axes: np.ndarray,
     *, namespace: str, color: ColorRGBA,
 ) -> Marker:  # fmt: skip
-    """A SPHERE marker: scale = full diameters, pose = centre and body orientation."""
+    """A SPHERE marker: scale = full diameters, pose = centre and body orientation
+    (quaternion x, y, z, w)."""
     m = Marker()
     m.ns, m.id, m.type, m.action = namespace, int(marker_id), Marker.SPHERE, Marker.ADD
     m.pose.position = _point(center)
-    qx, qy, qz, qw = matrix_to_quaternion(rotation)
+    qx, qy, qz, qw = quaternion
     m.pose.orientation.x, m.pose.orientation.y = float(qx), float(qy)
     m.pose.orientation.z, m.pose.orientation.w = float(qz), float(qw)
     # A degenerate axis would make the marker invisible; keep a hair of thickness.
@@ -191,10 +198,16 @@ def part_markers(
         delete_all.action = Marker.DELETEALL
         markers.markers.append(delete_all)
     body_ns, joint_ns = namespaces
-    for body_id, center, rotation, semi_axes in bodies:
+    quaternions = matrix_to_quaternion(np.reshape([b[2] for b in bodies], (-1, 3, 3)))
+    for (body_id, center, _, semi_axes), quaternion in zip(bodies, quaternions):
         markers.markers.append(
             ellipsoid_marker(
-                body_id, center, rotation, semi_axes, namespace=body_ns, color=part_color(body_id)
+                body_id,
+                center,
+                quaternion,
+                semi_axes,
+                namespace=body_ns,
+                color=part_color(body_id),
             )
         )
     centers = {b[0]: b[1] for b in bodies}

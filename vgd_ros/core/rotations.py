@@ -9,9 +9,16 @@ __all__ = ["matrix_to_quaternion", "quaternion_to_matrix"]
 
 
 def matrix_to_quaternion(matrix: np.ndarray) -> np.ndarray:
-    """Unit quaternion (x, y, z, w), ``w >= 0``, of a (3, 3) rotation matrix."""
-    quat = Rotation.from_matrix(np.asarray(matrix, dtype=float)).as_quat()
-    return -quat if quat[3] < 0 else quat
+    """Unit quaternions (x, y, z, w), ``w >= 0``, of (..., 3, 3) rotation matrices: (..., 4).
+
+    Pass a whole stack at once where there are many: scipy's per-call overhead, not the maths,
+    is what a loop of single conversions pays for.
+    """
+    matrix = np.asarray(matrix, dtype=float)
+    if matrix.ndim > 2 and matrix.shape[0] == 0:
+        return np.zeros((0, 4))
+    quat = Rotation.from_matrix(matrix).as_quat()
+    return np.where(quat[..., 3:] < 0, -quat, quat)
 
 
 def quaternion_to_matrix(quat: np.ndarray) -> np.ndarray:
