@@ -25,6 +25,8 @@ COMMANDS: dict[str, str] = {
     "render": "render",
     "demo": "demo",
     "graph": "graph",
+    "play": "play",
+    "record": "record",
 }
 
 

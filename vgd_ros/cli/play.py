@@ -1,0 +1,175 @@
+"""``vgd play BAG``: publish a bag live — raw CDR, the recorded QoS and timing, optional /clock."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import time
+from pathlib import Path
+
+from vgd_ros.io.bag import BagReader
+from vgd_ros.io.player import PlayOptions, PlayProgress
+
+HELP = "publish a bag live with its recorded QoS and timing (raw CDR), optionally /clock"
+
+#: /clock rate when ``--clock`` is given without one (rosbag2's default).
+DEFAULT_CLOCK_HZ = 40.0
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("bag", type=Path, help="rosbag2 folder to play")
+    parser.add_argument(
+        "--rate", type=float, default=1.0, help="speed factor (default 1; 2 plays twice as fast)"
+    )
+    parser.add_argument("--loop", action="store_true", help="start over at the end, until Ctrl-C")
+    parser.add_argument(
+        "--start",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="start S seconds into the bag (latched topics are still published)",
+    )
+    parser.add_argument(
+        "--topics",
+        nargs="+",
+        default=None,
+        metavar="TOPIC",
+        help="play only these topics (default: all)",
+    )
+    parser.add_argument(
+        "--clock",
+        type=float,
+        nargs="?",
+        const=DEFAULT_CLOCK_HZ,
+        default=0.0,
+        metavar="HZ",
+        help="publish the bag time on /clock "
+        f"(rosgraph_msgs/Clock) at HZ (default {DEFAULT_CLOCK_HZ:g} Hz)",
+    )
+    wait = parser.add_argument_group(
+        "waiting for subscribers",
+        "Volatile messages published before a subscriber has matched are lost, so the player "
+        "can wait: until every topic of --wait-topics has N matched subscriptions, or until "
+        "--wait-timeout seconds have passed (then it plays anyway and says which topics are "
+        "short).",
+    )  # fmt: skip
+    wait.add_argument(
+        "--wait-for",
+        type=int,
+        default=0,
+        metavar="N",
+        help="subscriptions to wait for on each wait topic (default 0: no wait)",
+    )
+    wait.add_argument(
+        "--wait-topics",
+        nargs="+",
+        default=None,
+        metavar="TOPIC",
+        help="the topics --wait-for counts on (default: every played topic)",
+    )
+    wait.add_argument(
+        "--wait-timeout",
+        type=float,
+        default=None,
+        metavar="S",
+        help="play anyway after S seconds of waiting (default: wait as long as it takes)",
+    )
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+class _ProgressBar:
+    """One line on stderr: redrawn a few times a second on a terminal, every 10 % otherwise."""
+
+    def __init__(self) -> None:
+        self.tty = sys.stderr.isatty()
+        self._next_draw = 0.0
+        self._tenth = -1
+
+    def __call__(self, p: PlayProgress) -> None:
+        done = p.published >= p.total
+        if self.tty:
+            now = time.monotonic()
+            if now < self._next_draw and not done:
+                return
+            self._next_draw = now + 0.2
+        else:
+            tenth = 10 * p.published // max(p.total, 1)
+            if tenth == self._tenth:
+                return
+            self._tenth = tenth
+        width = 30
+        filled = width * p.published // max(p.total, 1)
+        bar = "#" * filled + "-" * (width - filled)
+        loop = f", loop {p.loop + 1}" if p.loop else ""
+        print(
+            f"\rvgd play [{bar}] {p.bag_s:6.1f}/{p.duration_s:.1f} s, "
+            f"{p.published}/{p.total} messages{loop}",
+            end="\n" if done or not self.tty else "",
+            file=sys.stderr,
+            flush=True,
+        )
+
+
+def _interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
+
+
+def run(args: argparse.Namespace) -> int:
+    options = PlayOptions(
+        rate=args.rate,
+        start_s=args.start,
+        loop=args.loop,
+        topics=tuple(args.topics) if args.topics else None,
+        clock_hz=args.clock,
+        wait_for=args.wait_for,
+        wait_topics=tuple(args.wait_topics) if args.wait_topics else None,
+        wait_timeout_s=args.wait_timeout,
+    )
+    BagReader(args.bag)  # a missing or incomplete bag fails here, before ROS starts
+
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    from vgd_ros.io.player import BagPlayer
+
+    # Our own handlers: SIGTERM ends the playback like Ctrl-C (exit 0), and rclpy's handlers
+    # (which shut the context down under a running publisher) stay out of the way.
+    previous = signal.signal(signal.SIGTERM, _interrupt)
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node("vgd_play", start_parameter_services=False)
+    try:
+        with BagPlayer(args.bag, node, options) as player:
+            for line in player.notes:
+                print(f"vgd play: note: {line}", file=sys.stderr)
+            if options.wait_for > 0:
+                topics = player.wait_topics
+                print(
+                    f"vgd play: waiting for {options.wait_for} subscription(s) on "
+                    f"{len(topics)} topic(s): {', '.join(topics)}",
+                    file=sys.stderr,
+                )
+                short = player.wait_for_subscribers()
+                if short:
+                    print(
+                        f"vgd play: still short of subscriptions on {', '.join(short)} after "
+                        f"{options.wait_timeout_s:g} s; playing anyway",
+                        file=sys.stderr,
+                    )
+            summary = player.play(None if args.quiet else _ProgressBar())
+    except KeyboardInterrupt:  # while waiting for subscribers
+        print("\nvgd play: interrupted before the first message", file=sys.stderr)
+        return 0
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+        signal.signal(signal.SIGTERM, previous)
+    ending = " (interrupted)" if summary.interrupted else ""
+    if summary.interrupted and not args.quiet:
+        print(file=sys.stderr)
+    print(
+        f"played {args.bag}: {summary.messages} messages, {summary.passes} full pass(es) in "
+        f"{summary.wall_s:.1f} s, at most {1000 * summary.max_late_s:.0f} ms behind schedule"
+        f"{ending}"
+    )
+    return 0

@@ -1,0 +1,309 @@
+"""Replaying a bag live (``vgd play``): raw CDR, the recorded QoS, the recorded timing.
+
+Messages are published exactly as stored (serialized CDR handed to ``Publisher.publish`` as
+``bytes``, never deserialized), each at its log time relative to the start of the playback,
+divided by the rate. A player that falls behind (a slow disk, a loaded machine) publishes the late
+messages at once rather than dropping them, and reports how late it got.
+
+QoS: a topic is published with the profile its bag recorded; with several recorded profiles, with
+the one that matches all of them (:func:`~vgd_ros.io.qos.adapt_qos`); with none, with
+:data:`~vgd_ros.io.qos.FALLBACK_QOS` (the player says so).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+from rclpy.duration import Duration
+from rclpy.node import Node
+from rclpy.publisher import Publisher
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from vgd_ros.errors import BagError, ConfigError
+from vgd_ros.io.bag import BagMessage, BagReader, TopicSummary, message_class
+from vgd_ros.io.qos import FALLBACK_QOS, adapt_qos, qos_to_rclpy
+
+__all__ = ["BagPlayer", "PlayOptions", "PlayProgress", "PlaySummary"]
+
+#: /clock as rosbag2 publishes it (and rclpy's time source subscribes to it).
+CLOCK_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.BEST_EFFORT,
+    durability=DurabilityPolicy.VOLATILE,
+)
+#: After the last message, how long reliable publishers may wait for their acknowledgements,
+#: so that the process ending does not lose what is still in flight.
+LINGER_S = 2.0
+
+
+@dataclass(frozen=True)
+class PlayOptions:
+    """How a bag is replayed.
+
+    Attributes:
+        rate: speed factor of the playback (2 plays twice as fast); > 0.
+        start_s: seconds into the bag to start at. The last message before that point of each
+            latched (transient-local) topic, such as the rig calibration, is still published
+            first: it is the state the rest of the bag assumes.
+        loop: start over at the end, until interrupted. Each pass starts right after the last
+            message of the previous one.
+        topics: play only these topics (None: every topic).
+        clock_hz: publish the bag time being played on ``/clock`` (``rosgraph_msgs/Clock``) at
+            this rate, Hz; 0: no ``/clock``.
+        wait_for: before the first message, wait until each topic of ``wait_topics`` has at
+            least this many matched subscriptions; 0: do not wait.
+        wait_topics: the topics ``wait_for`` counts on (None: every played topic).
+        wait_timeout_s: stop waiting after this many seconds and play anyway (None: no limit).
+    """
+
+    rate: float = 1.0
+    start_s: float = 0.0
+    loop: bool = False
+    topics: tuple[str, ...] | None = None
+    clock_hz: float = 0.0
+    wait_for: int = 0
+    wait_topics: tuple[str, ...] | None = None
+    wait_timeout_s: float | None = None
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.rate) and self.rate > 0):
+            raise ConfigError(f"rate must be a positive number, got {self.rate!r}")
+        if not (math.isfinite(self.start_s) and self.start_s >= 0):
+            raise ConfigError(f"start must be >= 0 seconds, got {self.start_s!r}")
+        if not (math.isfinite(self.clock_hz) and self.clock_hz >= 0):
+            raise ConfigError(f"clock rate must be >= 0 Hz, got {self.clock_hz!r}")
+        if self.wait_for < 0:
+            raise ConfigError(f"wait_for must be >= 0 subscriptions, got {self.wait_for!r}")
+        if self.wait_timeout_s is not None and not self.wait_timeout_s >= 0:
+            raise ConfigError(f"wait timeout must be >= 0 seconds, got {self.wait_timeout_s!r}")
+
+
+@dataclass(frozen=True)
+class PlayProgress:
+    """Where a playback is: messages of this pass, its bag seconds, the pass (0 = first)."""
+
+    published: int
+    total: int
+    bag_s: float
+    duration_s: float
+    loop: int
+
+
+@dataclass
+class PlaySummary:
+    """What a playback did: messages published, passes finished, wall time, worst lateness."""
+
+    messages: int = 0
+    passes: int = 0
+    wall_s: float = 0.0
+    max_late_s: float = 0.0
+    interrupted: bool = False
+
+
+def _bag_name(wanted: str, topics: dict[str, TopicSummary]) -> str | None:
+    """The bag's name of a topic given with or without the leading slash."""
+    for name in (wanted, wanted.lstrip("/"), "/" + wanted.lstrip("/")):
+        if name in topics:
+            return name
+    return None
+
+
+class BagPlayer:
+    """Publishes a bag's messages live from ``node``; see the module docstring.
+
+    Opening reads the bag's topics and creates one publisher per played topic (plus ``/clock``).
+    :attr:`notes` lists what the user should know (topics without recorded QoS, skipped topics);
+    :attr:`wait_topics` are the topics :meth:`wait_for_subscribers` counts on.
+
+    Raises:
+        BagError: a missing or damaged bag, a requested topic the bag lacks, or a requested
+            topic whose type is not installed.
+    """
+
+    def __init__(self, bag_path: str | Path, node: Node, options: PlayOptions) -> None:
+        self.options = options
+        self.notes: list[str] = []
+        self._bag = BagReader(bag_path)
+        self._bag.__enter__()
+        try:
+            self._setup(node)
+        except BaseException:
+            self.close()
+            raise
+
+    def _setup(self, node: Node) -> None:
+        bag, options = self._bag, self.options
+        available = bag.topics()
+        if options.topics is None:
+            chosen = list(available)
+        else:
+            chosen = []
+            for wanted in options.topics:
+                name = _bag_name(wanted, available)
+                if name is None:
+                    raise BagError(f"bag {str(bag.path)!r} has no topic {wanted!r}")
+                chosen.append(name)
+        self.publishers: dict[str, Publisher] = {}
+        self.latched: set[str] = set()
+        for name in chosen:
+            summary = available[name]
+            try:
+                cls = message_class(summary.msgtype)
+            except BagError:
+                if options.topics is not None:
+                    raise
+                self.notes.append(f"{name}: type {summary.msgtype} is not installed, not played")
+                continue
+            if len(summary.qos) == 1:
+                qos = qos_to_rclpy(summary.qos[0])
+            elif summary.qos:
+                qos = adapt_qos([qos_to_rclpy(q) for q in summary.qos])
+            else:
+                qos = FALLBACK_QOS
+                self.notes.append(
+                    f"{name}: no QoS recorded, publishing reliable, transient local, keep last "
+                    f"{FALLBACK_QOS.depth} (reaches every subscriber)"
+                )
+            if qos.durability == DurabilityPolicy.TRANSIENT_LOCAL:
+                self.latched.add(name)
+            self.publishers[name] = node.create_publisher(cls, name, qos)
+        self.total = sum(available[name].count for name in self.publishers)
+        self._origin_ns = bag.start_ns + round(options.start_s * 1e9)
+        self.duration_s = max(0.0, (bag.end_ns - 1 - self._origin_ns) / 1e9)
+        self._clock = None
+        if options.clock_hz > 0:
+            from rosgraph_msgs.msg import Clock
+
+            self._clock_msg = Clock()
+            self._clock = node.create_publisher(Clock, "/clock", CLOCK_QOS)
+        wait_topics = options.wait_topics if options.wait_topics is not None else chosen
+        self.wait_topics: tuple[str, ...] = ()
+        for wanted in wait_topics:
+            name = _bag_name(wanted, {n: available[n] for n in self.publishers})
+            if name is None:
+                raise ConfigError(f"wait topic {wanted!r} is not one of the played topics")
+            self.wait_topics += (name,)
+
+    def close(self) -> None:
+        """Close the bag (publishers belong to the node and go with it)."""
+        self._bag.__exit__(None, None, None)
+
+    def __enter__(self) -> BagPlayer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def wait_for_subscribers(self) -> list[str]:
+        """Wait as :class:`PlayOptions` asks; return the topics still short of subscribers."""
+        need, timeout = self.options.wait_for, self.options.wait_timeout_s
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while True:
+            short = [
+                name
+                for name in self.wait_topics
+                if self.publishers[name].get_subscription_count() < need
+            ]
+            if not short or (deadline is not None and time.monotonic() >= deadline):
+                return short
+            time.sleep(0.02)
+
+    def play(self, progress: Callable[[PlayProgress], None] | None = None) -> PlaySummary:
+        """Publish the bag (again and again with ``loop``) until its end or Ctrl-C.
+
+        Ctrl-C (``KeyboardInterrupt``) ends the playback at once and is reported in the
+        summary, not raised. After a complete playback, reliable publishers wait up to
+        :data:`LINGER_S` for their subscribers' acknowledgements.
+        """
+        summary = PlaySummary()
+        started = time.monotonic()
+        pass_start = started
+        try:
+            while True:
+                pass_start = self._play_pass(pass_start, summary, progress)
+                summary.passes += 1
+                if not self.options.loop:
+                    break
+            for pub in self.publishers.values():
+                pub.wait_for_all_acked(Duration(seconds=LINGER_S))
+        except KeyboardInterrupt:
+            summary.interrupted = True
+        summary.wall_s = time.monotonic() - started
+        return summary
+
+    def _latched_before_start(self) -> list[BagMessage]:
+        """Each latched topic's last message before the start point, in log-time order."""
+        if self.options.start_s == 0 or not self.latched:
+            return []
+        last: dict[str, BagMessage] = {}
+        for message in self._bag.messages(sorted(self.latched)):
+            if message.log_time_ns >= self._origin_ns:
+                break
+            last[message.topic] = message
+        return sorted(last.values(), key=lambda m: m.log_time_ns)
+
+    def _play_pass(
+        self,
+        pass_start: float,
+        summary: PlaySummary,
+        progress: Callable[[PlayProgress], None] | None,
+    ) -> float:
+        """One pass over the bag from ``pass_start`` (monotonic s); returns when it ended."""
+        scale = 1.0 / (self.options.rate * 1e9)
+        published = 0
+        for message in self._latched_before_start():
+            self.publishers[message.topic].publish(message.raw)
+            published += 1
+            summary.messages += 1
+        self._tick_clock(pass_start, pass_start)
+        for message in self._bag.messages(self.publishers):
+            if message.log_time_ns < self._origin_ns:
+                continue
+            due = pass_start + (message.log_time_ns - self._origin_ns) * scale
+            self._sleep_until(due, pass_start)
+            self.publishers[message.topic].publish(message.raw)
+            published += 1
+            summary.messages += 1
+            summary.max_late_s = max(summary.max_late_s, time.monotonic() - due)
+            if progress is not None:
+                progress(
+                    PlayProgress(
+                        published,
+                        self.total,
+                        (message.log_time_ns - self._origin_ns) / 1e9,
+                        self.duration_s,
+                        summary.passes,
+                    )
+                )
+        return time.monotonic()
+
+    def _sleep_until(self, due: float, pass_start: float) -> None:
+        """Sleep until ``due`` (monotonic s), publishing ``/clock`` ticks on the way."""
+        while True:
+            now = time.monotonic()
+            if self._clock is None:
+                if due > now:
+                    time.sleep(due - now)
+                return
+            next_tick = self._next_tick
+            if next_tick > due:
+                if due > now:
+                    time.sleep(due - now)
+                return
+            if next_tick > now:
+                time.sleep(next_tick - now)
+            self._tick_clock(time.monotonic(), pass_start)
+
+    def _tick_clock(self, now: float, pass_start: float) -> None:
+        """Publish the bag time that corresponds to ``now`` on ``/clock``."""
+        if self._clock is None:
+            return
+        bag_ns = self._origin_ns + round((now - pass_start) * self.options.rate * 1e9)
+        self._clock_msg.clock.sec, self._clock_msg.clock.nanosec = divmod(bag_ns, 1_000_000_000)
+        self._clock.publish(self._clock_msg)
+        self._next_tick = now + 1.0 / self.options.clock_hz
