@@ -260,12 +260,12 @@ class BagPlayer:
             self.publishers[message.topic].publish(message.raw)
             published += 1
             summary.messages += 1
-        self._tick_clock(pass_start, pass_start)
+        self._tick_clock(pass_start, pass_start, self._origin_ns)
         for message in self._bag.messages(self.publishers):
             if message.log_time_ns < self._origin_ns:
                 continue
             due = pass_start + (message.log_time_ns - self._origin_ns) * scale
-            self._sleep_until(due, pass_start)
+            self._sleep_until(due, pass_start, message.log_time_ns)
             self.publishers[message.topic].publish(message.raw)
             published += 1
             summary.messages += 1
@@ -282,28 +282,29 @@ class BagPlayer:
                 )
         return time.monotonic()
 
-    def _sleep_until(self, due: float, pass_start: float) -> None:
-        """Sleep until ``due`` (monotonic s), publishing ``/clock`` ticks on the way."""
+    def _sleep_until(self, due: float, pass_start: float, due_ns: int) -> None:
+        """Sleep until ``due`` (monotonic s), publishing ``/clock`` ticks on the way.
+
+        ``due_ns`` is the log time of the message due then: the clock never shows a later time
+        before that message is out, so a sim-time subscriber never receives a message from its
+        past just because the player woke up late.
+        """
         while True:
             now = time.monotonic()
-            if self._clock is None:
+            if self._clock is None or self._next_tick > due:
                 if due > now:
                     time.sleep(due - now)
                 return
-            next_tick = self._next_tick
-            if next_tick > due:
-                if due > now:
-                    time.sleep(due - now)
-                return
-            if next_tick > now:
-                time.sleep(next_tick - now)
-            self._tick_clock(time.monotonic(), pass_start)
+            if self._next_tick > now:
+                time.sleep(self._next_tick - now)
+            self._tick_clock(time.monotonic(), pass_start, due_ns)
 
-    def _tick_clock(self, now: float, pass_start: float) -> None:
-        """Publish the bag time that corresponds to ``now`` on ``/clock``."""
+    def _tick_clock(self, now: float, pass_start: float, limit_ns: int) -> None:
+        """Publish on ``/clock`` the bag time that corresponds to ``now``, at most ``limit_ns``."""
         if self._clock is None:
             return
         bag_ns = self._origin_ns + round((now - pass_start) * self.options.rate * 1e9)
+        bag_ns = min(bag_ns, limit_ns)
         self._clock_msg.clock.sec, self._clock_msg.clock.nanosec = divmod(bag_ns, 1_000_000_000)
         self._clock.publish(self._clock_msg)
         self._next_tick = now + 1.0 / self.options.clock_hz

@@ -1,0 +1,213 @@
+"""``vgd play`` → ``vgd record`` through real DDS: same bytes, same order, the recorded QoS.
+
+The in-process tests run the player and the recorder — the classes behind both commands — on one
+context with its own domain id; the subprocess test runs the commands themselves and stops them
+with SIGINT and SIGTERM.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from itertools import pairwise
+from statistics import median
+
+import pytest
+from conftest import next_domain_id
+
+from vgd_ros.cli.main import main
+from vgd_ros.io.bag import BagReader, BagWriter
+from vgd_ros.io.player import BagPlayer, PlayOptions
+from vgd_ros.io.recorder import TopicRecorder
+from vgd_ros.io.synth_bag import write_scene_bag
+
+pytestmark = pytest.mark.ros
+
+
+@pytest.fixture(scope="module")
+def tiny_bag(tmp_path_factory):
+    """2 cameras, 6 frames at 30 fps (0.17 s), 32×24 images: 31 messages on 6 topics."""
+    path = tmp_path_factory.mktemp("play") / "balls"
+    write_scene_bag("balls", path, cameras=2, frames=4, size=(32, 24), background_frames=2)
+    return path
+
+
+def _messages(path) -> dict[str, list[tuple[int, bytes]]]:
+    """(log time, raw CDR) per topic, in log-time order."""
+    out: dict[str, list[tuple[int, bytes]]] = {}
+    with BagReader(path) as bag:
+        for message in bag.messages():
+            out.setdefault(message.topic, []).append((message.log_time_ns, message.raw))
+    return out
+
+
+@contextmanager
+def _live(out, topics) -> Iterator[tuple[object, TopicRecorder]]:
+    """A player node and a recorder spinning in a thread, on a context of their own."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+
+    context = Context()
+    rclpy.init(context=context, domain_id=next_domain_id())
+    player_node = rclpy.create_node("test_player", context=context)
+    recorder_node = rclpy.create_node("test_recorder", context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(recorder_node)
+    stop = threading.Event()
+    try:
+        with BagWriter(out) as writer:
+            recorder = TopicRecorder(recorder_node, writer, topics)
+            spinner = threading.Thread(target=recorder.spin, args=(executor, stop.is_set))
+            spinner.start()
+            try:
+                yield player_node, recorder
+            finally:
+                stop.set()
+                spinner.join(timeout=10)
+    finally:
+        executor.shutdown()
+        player_node.destroy_node()
+        recorder_node.destroy_node()
+        context.try_shutdown()
+
+
+def _wait_for(condition, timeout_s: float = 10.0) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while not condition() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    return condition()
+
+
+def _count(recorder: TopicRecorder, topic: str) -> int:
+    recorded = recorder.recorded.get(topic)
+    return 0 if recorded is None else recorded.messages
+
+
+def test_play_then_record_gives_the_same_bytes_in_the_same_order(tiny_bag, tmp_path):
+    source = _messages(tiny_bag)
+    total = sum(len(v) for v in source.values())
+    out = tmp_path / "recorded"
+    with _live(out, list(source)) as (node, recorder):
+        options = PlayOptions(wait_for=1, wait_timeout_s=20)
+        with BagPlayer(tiny_bag, node, options) as player:
+            assert player.wait_for_subscribers() == []
+            summary = player.play()
+        assert summary.messages == total
+        assert not summary.interrupted
+        assert _wait_for(lambda: recorder.messages == total), recorder.messages
+    recorded = _messages(out)
+    assert set(recorded) == set(source)
+    for topic, messages in source.items():
+        assert [raw for _, raw in recorded[topic]] == [raw for _, raw in messages], topic
+    # Across topics: the recorded (receive-time) order is the bag's order of capture stamps.
+    stamp_of = {raw: t for messages in source.values() for t, raw in messages}
+    arrival = sorted((t, raw) for messages in recorded.values() for t, raw in messages)
+    stamps = [stamp_of[raw] for _, raw in arrival]
+    assert stamps == sorted(stamps)
+    with BagReader(tiny_bag) as a, BagReader(out) as b:
+        played, got = a.topics(), b.topics()
+    for topic in source:
+        (want,), (have,) = played[topic].qos, got[topic].qos
+        assert (have.reliability, have.durability) == (want.reliability, want.durability), topic
+
+
+@pytest.mark.parametrize(("rate", "start_s"), [(0.5, 0.0), (3.0, 0.1)])
+def test_topics_rate_start_and_clock(tiny_bag, tmp_path, rate, start_s):
+    source = _messages(tiny_bag)
+    played = ("cam00/image_raw", "rig_calibration")
+    start_ns = source["rig_calibration"][0][0] + round(start_s * 1e9)
+    images = [(t, raw) for t, raw in source["cam00/image_raw"] if t >= start_ns]
+    out = tmp_path / "recorded"
+    with _live(out, [*source, "/clock"]) as (node, recorder):
+        options = PlayOptions(
+            rate=rate, start_s=start_s, topics=played, clock_hz=200, wait_for=1,
+            wait_timeout_s=20,
+        )  # fmt: skip
+        with BagPlayer(tiny_bag, node, options) as player:
+            player.wait_for_subscribers()
+            player.play()
+        # The rig calibration, latched, comes even after a --start.
+        assert _wait_for(
+            lambda: (
+                _count(recorder, "cam00/image_raw") == len(images)
+                and _count(recorder, "rig_calibration") == 1
+            )
+        )
+    recorded = _messages(out)
+    assert set(recorded) == {*played, "/clock"}
+    assert [raw for _, raw in recorded["cam00/image_raw"]] == [raw for _, raw in images]
+    assert [raw for _, raw in recorded["rig_calibration"]] == [source["rig_calibration"][0][1]]
+    # Spacing scales with 1/rate (median of the gaps: one late wake-up does not matter).
+    nominal = median(b[0] - a[0] for a, b in pairwise(images)) / rate
+    live = recorded["cam00/image_raw"]
+    gap = median(b[0] - a[0] for a, b in pairwise(live))
+    assert 0.7 * nominal < gap < 1.6 * nominal, (gap, nominal)
+    with BagReader(out) as bag:
+        clock = [
+            msg.clock.sec * 1_000_000_000 + msg.clock.nanosec for _, msg in bag.read(["/clock"])
+        ]
+    assert len(clock) >= 2
+    assert clock == sorted(clock)
+    assert start_ns <= clock[0]
+    assert clock[-1] <= source["ground_truth"][-1][0]
+
+
+def test_play_a_missing_bag_gives_one_line_and_exit_2(tmp_path, capsys):
+    assert main(["play", str(tmp_path / "nope")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("vgd play: error:"), err
+    assert "does not exist" in err
+    assert len(err.strip().splitlines()) == 1, err
+
+
+def test_record_refuses_an_existing_bag(tmp_path, capsys):
+    (tmp_path / "out").mkdir()
+    assert main(["record", str(tmp_path / "out"), "--topics", "x"]) == 2
+    assert "exists" in capsys.readouterr().err
+
+
+def _vgd(*args, env, stderr) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "vgd_ros.cli.main", *args],
+        env=env, stdout=subprocess.PIPE, stderr=stderr, text=True,
+    )  # fmt: skip
+
+
+def test_sigint_ends_a_looping_play_and_sigterm_leaves_a_readable_bag(tiny_bag, tmp_path):
+    env = {**os.environ, "ROS_DOMAIN_ID": str(next_domain_id())}
+    out = tmp_path / "recorded"
+    topics = ["cam00/image_raw", "rig_calibration"]
+    play_log = tmp_path / "play.err"
+    record = _vgd("record", str(out), "--topics", *topics, env=env, stderr=subprocess.PIPE)
+    with play_log.open("w") as log:
+        play = _vgd(
+            "play", str(tiny_bag), "--loop", "--topics", *topics, "--wait-for", "1",
+            env=env, stderr=log,
+        )  # fmt: skip
+        try:
+            assert _wait_for(lambda: "loop 3" in play_log.read_text(), timeout_s=60)
+            play.send_signal(signal.SIGINT)
+            play_out, _ = play.communicate(timeout=20)
+        finally:
+            play.kill()
+    assert play.returncode == 0
+    assert "(interrupted)" in play_out
+    assert "Traceback" not in play_log.read_text()
+
+    record.send_signal(signal.SIGTERM)
+    record_out, record_err = record.communicate(timeout=20)
+    assert record.returncode == 0, record_err
+    assert "Traceback" not in record_err
+    assert f"wrote {out}" in record_out
+    source = {raw for _, raw in _messages(tiny_bag)["cam00/image_raw"]}
+    recorded = _messages(out)
+    assert len(recorded["rig_calibration"]) >= 1
+    assert len(recorded["cam00/image_raw"]) >= 2 * len(source)  # two whole passes at least
+    assert {raw for _, raw in recorded["cam00/image_raw"]} == source
