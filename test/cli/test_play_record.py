@@ -211,3 +211,16 @@ def test_sigint_ends_a_looping_play_and_sigterm_leaves_a_readable_bag(tiny_bag, 
     assert len(recorded["rig_calibration"]) >= 1
     assert len(recorded["cam00/image_raw"]) >= 2 * len(source)  # two whole passes at least
     assert {raw for _, raw in recorded["cam00/image_raw"]} == source
+
+
+def test_a_reader_that_goes_away_ends_the_command_quietly(tiny_bag):
+    """`vgd info BAG | head -0`: no BrokenPipeError traceback, the exit code of SIGPIPE."""
+    info = subprocess.Popen(
+        [sys.executable, "-m", "vgd_ros.cli.main", "info", str(tiny_bag)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    info.stdout.close()  # before the command has written anything: it starts in ~1 s
+    with info.stderr:
+        err = info.stderr.read()
+    assert info.wait(timeout=30) == 141
+    assert err == ""

@@ -37,8 +37,9 @@ CLOCK_QOS = QoSProfile(
     durability=DurabilityPolicy.VOLATILE,
 )
 #: After the last message, how long reliable publishers may wait for their acknowledgements,
-#: so that the process ending does not lose what is still in flight.
-LINGER_S = 2.0
+#: so that the process ending does not cut a retransmission short. Fast DDS acknowledges on its
+#: heartbeat (every few seconds) between processes, so this is a bound, not the usual wait.
+LINGER_S = 0.5
 
 
 @dataclass(frozen=True)
