@@ -97,10 +97,10 @@ def test_play_then_record_gives_the_same_bytes_in_the_same_order(tiny_bag, tmp_p
     with _live(out, list(source)) as (node, recorder):
         options = PlayOptions(wait_for=1, wait_timeout_s=20)
         with BagPlayer(tiny_bag, node, options) as player:
-            assert player.wait_for_subscribers() == []
             summary = player.play()
         assert summary.messages == total
         assert not summary.interrupted
+        assert summary.unmatched == []
         assert _wait_for(lambda: recorder.messages == total), recorder.messages
     recorded = _messages(out)
     assert set(recorded) == set(source)
@@ -131,8 +131,7 @@ def test_topics_rate_start_and_clock(tiny_bag, tmp_path, rate, start_s):
             wait_timeout_s=20,
         )  # fmt: skip
         with BagPlayer(tiny_bag, node, options) as player:
-            player.wait_for_subscribers()
-            player.play()
+            assert player.play().unmatched == []
         # The rig calibration, latched, comes even after a --start.
         assert _wait_for(
             lambda: (

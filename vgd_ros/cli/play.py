@@ -50,9 +50,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     wait = parser.add_argument_group(
         "waiting for subscribers",
         "Volatile messages published before a subscriber has matched are lost, so the player "
-        "can wait: until every topic of --wait-topics has N matched subscriptions, or until "
-        "--wait-timeout seconds have passed (then it plays anyway and says which topics are "
-        "short).",
+        "can wait: before the first message of each topic of --wait-topics, until that topic "
+        "has N matched subscriptions or --wait-timeout seconds have passed (then it plays it "
+        "anyway and says so). The wait is per topic because a graph may subscribe in stages "
+        "(camera_ingest subscribes to the images once it has the rig calibration); the "
+        "playback's timing resumes after each wait.",
     )  # fmt: skip
     wait.add_argument(
         "--wait-for",
@@ -142,24 +144,10 @@ def run(args: argparse.Namespace) -> int:
         with BagPlayer(args.bag, node, options) as player:
             for line in player.notes:
                 print(f"vgd play: note: {line}", file=sys.stderr)
-            if options.wait_for > 0:
-                topics = player.wait_topics
-                print(
-                    f"vgd play: waiting for {options.wait_for} subscription(s) on "
-                    f"{len(topics)} topic(s): {', '.join(topics)}",
-                    file=sys.stderr,
-                )
-                short = player.wait_for_subscribers()
-                if short:
-                    print(
-                        f"vgd play: still short of subscriptions on {', '.join(short)} after "
-                        f"{options.wait_timeout_s:g} s; playing anyway",
-                        file=sys.stderr,
-                    )
-            summary = player.play(None if args.quiet else _ProgressBar())
-    except KeyboardInterrupt:  # while waiting for subscribers
-        print("\nvgd play: interrupted before the first message", file=sys.stderr)
-        return 0
+            summary = player.play(
+                None if args.quiet else _ProgressBar(),
+                note=lambda line: print(f"\nvgd play: {line}", file=sys.stderr, flush=True),
+            )
     finally:
         node.destroy_node()
         rclpy.try_shutdown()

@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from rclpy.duration import Duration
@@ -56,10 +56,15 @@ class PlayOptions:
         topics: play only these topics (None: every topic).
         clock_hz: publish the bag time being played on ``/clock`` (``rosgraph_msgs/Clock``) at
             this rate, Hz; 0: no ``/clock``.
-        wait_for: before the first message, wait until each topic of ``wait_topics`` has at
-            least this many matched subscriptions; 0: do not wait.
+        wait_for: before the first message of each topic of ``wait_topics``, wait until that
+            topic has at least this many matched subscriptions; 0: do not wait. The wait is per
+            topic, at its first message, because a graph may subscribe in stages: the ingest
+            node subscribes to the images only once it has the rig calibration, which the bag
+            holds before them. The schedule resumes after the wait (nothing is published late
+            because of it).
         wait_topics: the topics ``wait_for`` counts on (None: every played topic).
-        wait_timeout_s: stop waiting after this many seconds and play anyway (None: no limit).
+        wait_timeout_s: stop waiting for a topic after this many seconds and play it anyway
+            (None: no limit).
     """
 
     rate: float = 1.0
@@ -97,13 +102,17 @@ class PlayProgress:
 
 @dataclass
 class PlaySummary:
-    """What a playback did: messages published, passes finished, wall time, worst lateness."""
+    """What a playback did: messages, passes finished, wall time, worst lateness.
+
+    ``unmatched`` lists the wait topics whose wait timed out short of subscriptions.
+    """
 
     messages: int = 0
     passes: int = 0
     wall_s: float = 0.0
     max_late_s: float = 0.0
     interrupted: bool = False
+    unmatched: list[str] = field(default_factory=list)
 
 
 def _bag_name(wanted: str, topics: dict[str, TopicSummary]) -> str | None:
@@ -119,7 +128,7 @@ class BagPlayer:
 
     Opening reads the bag's topics and creates one publisher per played topic (plus ``/clock``).
     :attr:`notes` lists what the user should know (topics without recorded QoS, skipped topics);
-    :attr:`wait_topics` are the topics :meth:`wait_for_subscribers` counts on.
+    :attr:`wait_topics` are the topics whose first message waits for subscriptions.
 
     Raises:
         BagError: a missing or damaged bag, a requested topic the bag lacks, or a requested
@@ -200,36 +209,29 @@ class BagPlayer:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def wait_for_subscribers(self) -> list[str]:
-        """Wait as :class:`PlayOptions` asks; return the topics still short of subscribers."""
-        need, timeout = self.options.wait_for, self.options.wait_timeout_s
-        deadline = None if timeout is None else time.monotonic() + timeout
-        while True:
-            short = [
-                name
-                for name in self.wait_topics
-                if self.publishers[name].get_subscription_count() < need
-            ]
-            if not short or (deadline is not None and time.monotonic() >= deadline):
-                return short
-            time.sleep(0.02)
-
-    def play(self, progress: Callable[[PlayProgress], None] | None = None) -> PlaySummary:
+    def play(
+        self,
+        progress: Callable[[PlayProgress], None] | None = None,
+        note: Callable[[str], None] = lambda line: None,
+    ) -> PlaySummary:
         """Publish the bag (again and again with ``loop``) until its end or Ctrl-C.
 
         Ctrl-C (``KeyboardInterrupt``) ends the playback at once and is reported in the
         summary, not raised. After a complete playback, reliable publishers wait up to
-        :data:`LINGER_S` for their subscribers' acknowledgements.
+        :data:`LINGER_S` for their subscribers' acknowledgements. ``note`` gets one line when
+        a wait for subscriptions begins and when one times out.
         """
         summary = PlaySummary()
         started = time.monotonic()
-        pass_start = started
+        self._t0 = started
+        self._waits = set(self.wait_topics) if self.options.wait_for > 0 else set()
         try:
             while True:
-                pass_start = self._play_pass(pass_start, summary, progress)
+                self._play_pass(summary, progress, note)
                 summary.passes += 1
                 if not self.options.loop:
                     break
+                self._t0 = time.monotonic()
             for pub in self.publishers.values():
                 pub.wait_for_all_acked(Duration(seconds=LINGER_S))
         except KeyboardInterrupt:
@@ -248,25 +250,51 @@ class BagPlayer:
             last[message.topic] = message
         return sorted(last.values(), key=lambda m: m.log_time_ns)
 
+    def _wait_for_subscriptions(
+        self, topic: str, summary: PlaySummary, note: Callable[[str], None]
+    ) -> None:
+        """Wait for ``topic``'s subscriptions before its first message.
+
+        The schedule then resumes where it stopped: the wait shifts every later message.
+        """
+        self._waits.discard(topic)
+        publisher, need = self.publishers[topic], self.options.wait_for
+        if publisher.get_subscription_count() >= need:
+            return
+        note(f"waiting for {need} subscription(s) on {topic}")
+        began = time.monotonic()
+        timeout = self.options.wait_timeout_s
+        while publisher.get_subscription_count() < need:
+            if timeout is not None and time.monotonic() - began >= timeout:
+                summary.unmatched.append(topic)
+                note(f"{topic}: short of subscriptions after {timeout:g} s; playing it anyway")
+                break
+            time.sleep(0.01)
+        self._t0 += time.monotonic() - began
+
     def _play_pass(
         self,
-        pass_start: float,
         summary: PlaySummary,
         progress: Callable[[PlayProgress], None] | None,
-    ) -> float:
-        """One pass over the bag from ``pass_start`` (monotonic s); returns when it ended."""
+        note: Callable[[str], None],
+    ) -> None:
+        """One pass over the bag, its start point played at monotonic time ``self._t0``."""
         scale = 1.0 / (self.options.rate * 1e9)
         published = 0
         for message in self._latched_before_start():
+            if message.topic in self._waits:
+                self._wait_for_subscriptions(message.topic, summary, note)
             self.publishers[message.topic].publish(message.raw)
             published += 1
             summary.messages += 1
-        self._tick_clock(pass_start, pass_start, self._origin_ns)
+        self._tick_clock(self._t0, self._origin_ns)
         for message in self._bag.messages(self.publishers):
             if message.log_time_ns < self._origin_ns:
                 continue
-            due = pass_start + (message.log_time_ns - self._origin_ns) * scale
-            self._sleep_until(due, pass_start, message.log_time_ns)
+            if message.topic in self._waits:
+                self._wait_for_subscriptions(message.topic, summary, note)
+            due = self._t0 + (message.log_time_ns - self._origin_ns) * scale
+            self._sleep_until(due, message.log_time_ns)
             self.publishers[message.topic].publish(message.raw)
             published += 1
             summary.messages += 1
@@ -281,9 +309,8 @@ class BagPlayer:
                         summary.passes,
                     )
                 )
-        return time.monotonic()
 
-    def _sleep_until(self, due: float, pass_start: float, due_ns: int) -> None:
+    def _sleep_until(self, due: float, due_ns: int) -> None:
         """Sleep until ``due`` (monotonic s), publishing ``/clock`` ticks on the way.
 
         ``due_ns`` is the log time of the message due then: the clock never shows a later time
@@ -298,13 +325,13 @@ class BagPlayer:
                 return
             if self._next_tick > now:
                 time.sleep(self._next_tick - now)
-            self._tick_clock(time.monotonic(), pass_start, due_ns)
+            self._tick_clock(time.monotonic(), due_ns)
 
-    def _tick_clock(self, now: float, pass_start: float, limit_ns: int) -> None:
+    def _tick_clock(self, now: float, limit_ns: int) -> None:
         """Publish on ``/clock`` the bag time that corresponds to ``now``, at most ``limit_ns``."""
         if self._clock is None:
             return
-        bag_ns = self._origin_ns + round((now - pass_start) * self.options.rate * 1e9)
+        bag_ns = self._origin_ns + round((now - self._t0) * self.options.rate * 1e9)
         bag_ns = min(bag_ns, limit_ns)
         self._clock_msg.clock.sec, self._clock_msg.clock.nanosec = divmod(bag_ns, 1_000_000_000)
         self._clock.publish(self._clock_msg)
