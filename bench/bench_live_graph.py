@@ -11,10 +11,11 @@ then the measured pass. It prints:
 
 * input rate (image sets per second) and output rate (models per second), and their ratio;
 * dropped sets: frames with the objects in view that gave no model;
-* capture-to-model latency p50 / p99. A set's start is the wall time its last image (the last
-  camera's) arrived at a probe subscriber in this process, i.e. when the set was published plus
-  one transport; its end is the arrival of the ``loose_limbed_model`` with the same stamp. (The
-  header stamp is the bag's capture time, not a wall time, so it cannot be the start.)
+* capture-to-model latency p50 / p99. A set's start is the wall time the last message of the set
+  in the bag — the last camera's ``camera_info``, published right after its image — arrived at
+  a probe subscriber in this process, i.e. when the set was out plus one (small) transport; its
+  end is the arrival of the ``loose_limbed_model`` with the same stamp. (The header stamp is the
+  bag's capture time, not a wall time, so it cannot be the start.)
 * CPU per process during the measured pass (user + system, from /proc), as a share of one core;
 * offline ``vgd run`` frames per second on the same bag, in the same run.
 
@@ -55,12 +56,12 @@ def header_stamp_ns(cdr: bytes) -> int:
 
 
 class Probe:
-    """Arrival wall times, by header stamp, of the last camera's images and of the models."""
+    """Arrival wall times, by header stamp, of the sets' last messages and of the models."""
 
-    def __init__(self, image_topic: str) -> None:
+    def __init__(self, last_topic: str) -> None:
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
-        from sensor_msgs.msg import Image
+        from sensor_msgs.msg import CameraInfo
         from vgd_msgs.msg import LooseLimbedModel
 
         from vgd_ros.nodes.common import LATCHED_QOS, SENSOR_QOS
@@ -68,9 +69,9 @@ class Probe:
         self.sets: dict[int, float] = {}
         self.models: dict[int, float] = {}
         self.node = rclpy.create_node("bench_probe")
-        # Raw: the probe only reads the stamp, it must not cost the graph a deserialization.
+        # Raw: the probe only reads the stamp.
         self.node.create_subscription(
-            Image, image_topic, lambda m: self._arrived(self.sets, m), SENSOR_QOS, raw=True
+            CameraInfo, last_topic, lambda m: self._arrived(self.sets, m), SENSOR_QOS, raw=True
         )
         self.node.create_subscription(
             LooseLimbedModel,
@@ -115,7 +116,7 @@ def play(bag: Path, wait_topics: list[str]) -> tuple[float, float]:
     return time.monotonic() - t0, usage.ru_utime + usage.ru_stime
 
 
-def settle(probe: Probe, expected: int, quiet_s: float = 3.0, limit_s: float = 120.0) -> None:
+def settle(probe: Probe, expected: int, quiet_s: float = 10.0, limit_s: float = 180.0) -> None:
     """Wait until every expected model came out, or none came for ``quiet_s``."""
     deadline = time.monotonic() + limit_s
     last_count, last_change = -1, time.monotonic()
@@ -189,7 +190,7 @@ def main() -> None:
             graph = [subprocess.Popen(vgd("graph"))]
             names = ["graph (all nodes)"]
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)  # Ctrl-C: clean up below
-        probe = Probe(images[-1])
+        probe = Probe(f"{rig.cameras[-1].name}/camera_info")
         try:
             wait_topics = [*images, "rig_calibration"]
             play(bag, wait_topics)  # warm-up: kernels compiled, look-up tables built
@@ -203,16 +204,24 @@ def main() -> None:
             # CPU shares over the time the graph had work: until the last model came out.
             wall = max([t0 + play_wall, *probe.models.values()]) - t0
         finally:
-            probe.close()
-            rclpy.try_shutdown()
+            # The graph goes first, and is killed if it does not end: with LARGE_DATA, Fast DDS
+            # can deadlock tearing down a participant whose TCP peer is still alive (seen
+            # here in a node busy with its backlog, and then in the probe waiting on it).
             for proc in graph:
                 proc.terminate()
             for proc in graph:
-                proc.wait(timeout=30)
+                try:
+                    proc.wait(timeout=15)
+                except subprocess.TimeoutExpired:
+                    print(f"pid {proc.pid} ignored SIGTERM for 15 s; killed", file=sys.stderr)
+                    proc.kill()
+                    proc.wait()
+            probe.close()
+            rclpy.try_shutdown()
 
         sets = {s: t for s, t in probe.sets.items() if s >= background_until}
-        models = {s: t for s, t in probe.models.items() if s in sets}
-        latency_ms = 1e3 * np.array([models[s] - sets[s] for s in models])
+        models = {s: t for s, t in probe.models.items() if s >= background_until}
+        latency_ms = 1e3 * np.array([models[s] - sets[s] for s in models if s in sets])
         in_rate, out_rate = rate(list(sets.values())), rate(list(models.values()))
         mode = "one process per node" if args.processes else "one process, multi-threaded"
         shape = "x".join(map(str, grid.shape))

@@ -37,8 +37,8 @@ CLOCK_QOS = QoSProfile(
     durability=DurabilityPolicy.VOLATILE,
 )
 #: After the last message, how long reliable publishers may wait for their acknowledgements,
-#: so that the process ending does not cut a retransmission short. Fast DDS acknowledges on its
-#: heartbeat (every few seconds) between processes, so this is a bound, not the usual wait.
+#: so that the process ending does not cut a retransmission short. Between processes Fast DDS
+#: often acknowledges only on its next heartbeat (seconds away), so the wait is kept short.
 LINGER_S = 0.5
 
 
