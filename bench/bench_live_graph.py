@@ -41,6 +41,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 CLK_TCK = os.sysconf("SC_CLK_TCK")
+SHM_2MB = "SHM?max_msg_size=2MB&sockets_size=16MB"
 
 
 def cpu_seconds(pid: int) -> float:
@@ -102,14 +103,22 @@ def vgd(*args: str) -> list[str]:
     return [sys.executable, "-m", "vgd_ros.cli.main", *args]
 
 
-def play(bag: Path, wait_topics: list[str]) -> tuple[float, float]:
+def play(bag: Path, wait_topics: list[str], limit_s: float = 300.0) -> tuple[float, float]:
     """``vgd play`` the bag once; its wall seconds and CPU seconds (from wait4's rusage)."""
     proc = subprocess.Popen(
         vgd("play", str(bag), "--quiet", "--wait-for", "1", "--wait-topics", *wait_topics),
         stdout=subprocess.DEVNULL,
     )
     t0 = time.monotonic()
-    _, status, usage = os.wait4(proc.pid, 0)
+    while True:
+        pid, status, usage = os.wait4(proc.pid, os.WNOHANG)
+        if pid:
+            break
+        if time.monotonic() - t0 > limit_s:
+            proc.kill()
+            _, status, usage = os.wait4(proc.pid, 0)
+            break
+        time.sleep(0.05)
     proc.returncode = os.waitstatus_to_exitcode(status)
     if proc.returncode != 0:
         raise SystemExit(f"vgd play failed with exit code {proc.returncode}")
@@ -139,7 +148,7 @@ def rate(times: list[float]) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--bag", type=Path, default=None, help="bag to play (default: synthesize)")
-    parser.add_argument("--frames", type=int, default=20, help="frames with the dancer in view")
+    parser.add_argument("--frames", type=int, default=40, help="frames with the dancer in view")
     parser.add_argument("--fps", type=float, default=10.0, help="capture rate of the bag, Hz")
     parser.add_argument("--cameras", type=int, default=8, help="cameras of the synthesized bag")
     parser.add_argument("--processes", action="store_true", help="one process per node")
@@ -147,9 +156,10 @@ def main() -> None:
     args = parser.parse_args()
     os.environ["ROS_DOMAIN_ID"] = str(args.domain_id)
     # Fast DDS's default transport (UDP, 64 KiB fragments) drops parts of best-effort
-    # megabyte images between processes; LARGE_DATA carries them over shared memory / TCP.
-    # Every process of the run inherits this; set the variable to DEFAULT to compare.
-    transport = os.environ.setdefault("FASTDDS_BUILTIN_TRANSPORTS", "LARGE_DATA")
+    # megabyte images between processes; shared memory with 2 MB messages carries them.
+    # (LARGE_DATA does too, but its TCP teardown can deadlock a process at exit in this
+    # Fast DDS 3.2.) Every process of the run inherits this; set it to DEFAULT to compare.
+    transport = os.environ.setdefault("FASTDDS_BUILTIN_TRANSPORTS", SHM_2MB)
 
     import rclpy
     from rclpy.signals import SignalHandlerOptions
@@ -176,10 +186,12 @@ def main() -> None:
                 {m.log_time_ns for m in reader.messages([f"{rig.cameras[0].name}/image_raw"])}
             )
         object_frames = [s for s in stamps if s >= background_until]
-        if stamps[-1] - stamps[0] <= 1_200_000_000:
-            # The nodes restart on a stamp jumping back by more than a second; a shorter bag's
-            # second pass would be taken for late frames and dropped.
-            raise SystemExit("the bag must last more than 1.2 s (more --frames)")
+        if stamps[-1] - stamps[0] < 3_000_000_000:
+            # Each node restarts on a stamp jumping back by more than a second from the last it
+            # saw. A graph that drops the first sets of the measured pass shows the model a
+            # smaller jump than the bag's length: a short bag's pass would be taken for late
+            # frames and dropped whole.
+            raise SystemExit("the bag must last at least 3 s (more --frames)")
         images = [f"{cam.name}/image_raw" for cam in rig.cameras]
         grid = load_config().fusion.geometry()
 
@@ -192,7 +204,9 @@ def main() -> None:
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)  # Ctrl-C: clean up below
         probe = Probe(f"{rig.cameras[-1].name}/camera_info")
         try:
-            wait_topics = [*images, "rig_calibration"]
+            # The probe's topic too: nothing else subscribes to it, and a set published before
+            # the probe has matched the new player would have no start time.
+            wait_topics = [*images, "rig_calibration", f"{rig.cameras[-1].name}/camera_info"]
             play(bag, wait_topics)  # warm-up: kernels compiled, look-up tables built
             settle(probe, len(object_frames))
             probe.clear()
@@ -229,7 +243,8 @@ def main() -> None:
               f"grid {shape}, Fast DDS transport {transport}:")  # fmt: skip
         print(f"  input  {in_rate:5.2f} sets/s ({len(sets)} of {len(object_frames)} sets seen "
               f"by the probe)")  # fmt: skip
-        print(f"  output {out_rate:5.2f} models/s = {out_rate / max(in_rate, 1e-9):.2f} x input")
+        ratio = f" = {out_rate / in_rate:.2f} x input" if in_rate else ""
+        print(f"  output {out_rate:5.2f} models/s{ratio}")
         print(f"  dropped sets: {len(object_frames) - len(models)} of {len(object_frames)}")
         if len(latency_ms):
             print(f"  capture-to-model latency: p50 {np.percentile(latency_ms, 50):.0f} ms, "
