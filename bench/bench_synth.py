@@ -55,12 +55,20 @@ def main() -> None:
     print(f"render only:            {n / render_s:6.1f} images/s  ({1e3 * render_s / n:.1f} ms)")
 
     t0 = time.perf_counter()
-    frames = capture(scene, rig, frames=args.frames, background_frames=0, fps=30.0,
-                     realism=Realism(), rng=np.random.default_rng(0))
+    frames = capture(
+        scene,
+        rig,
+        frames=args.frames,
+        background_frames=0,
+        fps=30.0,
+        realism=Realism(),
+        rng=np.random.default_rng(0),
+    )
     count = sum(len(f.images) for f in frames)
     full_s = time.perf_counter() - t0
-    print(f"capture (incl. setup):  {count / full_s:6.1f} images/s  "
-          f"({1e3 * full_s / count:.1f} ms)")
+    print(
+        f"capture (incl. setup):  {count / full_s:6.1f} images/s  ({1e3 * full_s / count:.1f} ms)"
+    )
 
     if not args.skip_bag:
         from vgd_ros.io.synth_bag import write_scene_bag
@@ -70,8 +78,10 @@ def main() -> None:
             path = write_scene_bag("dancer", Path(tmp) / "demo")
             bag_s = time.perf_counter() - t0
             size = sum(f.stat().st_size for f in path.rglob("*") if f.is_file())
-        print(f"default demo bag (dancer, 8 cameras, 36 + 5 frames, 640x480): {bag_s:.1f} s, "
-              f"{size / 2**20:.0f} MiB (target < 60 s)")
+        print(
+            f"default demo bag (dancer, 8 cameras, 36 + 5 frames, 640x480): {bag_s:.1f} s, "
+            f"{size / 2**20:.0f} MiB (target < 60 s)"
+        )
 
 
 if __name__ == "__main__":

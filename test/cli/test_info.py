@@ -9,8 +9,9 @@ from vgd_ros.io.synth_bag import write_scene_bag
 
 
 def test_info_prints_topics_counts_and_rig(tmp_path: Path, capsys) -> None:
-    bag = write_scene_bag("balls", tmp_path / "bag", cameras=2, frames=3, size=(48, 32),
-                          background_frames=1)
+    bag = write_scene_bag(
+        "balls", tmp_path / "bag", cameras=2, frames=3, size=(48, 32), background_frames=1
+    )
     assert main(["info", str(bag)]) == 0
     out = capsys.readouterr().out
     lines = out.splitlines()

@@ -126,8 +126,9 @@ def test_ground_truth_labels_match_point_labels_and_first_part_wins() -> None:
 @pytest.mark.parametrize("k1", [0.0, -0.12])
 def test_every_voxel_of_a_true_part_projects_into_every_silhouette(k1: float) -> None:
     scene = build_scene("dancer")
-    rig = camera_ring(4, size=(160, 120), center=scene.center, radius=scene.radius,
-                      distortion_k1=k1)
+    rig = camera_ring(
+        4, size=(160, 120), center=scene.center, radius=scene.radius, distortion_k1=k1
+    )
     renderer = Renderer(rig, textured_background=False)
     gt = scene.ground_truth(0.7, stamp_ns=0)
     geometry = GridGeometry(np.array([-1.0, -1.0, 0.0]), 0.025, (80, 80, 72))
@@ -174,8 +175,15 @@ def test_capture_is_deterministic_and_seeded() -> None:
     realism = Realism(noise_sigma=3.0, drop_rate=0.3, jitter_ms=2.0)
 
     def run(seed: int) -> list[tuple[str, int, bytes]]:
-        frames = capture(scene, rig, frames=3, background_frames=1, fps=30.0, realism=realism,
-                         rng=np.random.default_rng(seed))
+        frames = capture(
+            scene,
+            rig,
+            frames=3,
+            background_frames=1,
+            fps=30.0,
+            realism=realism,
+            rng=np.random.default_rng(seed),
+        )
         return [(i.camera, i.stamp_ns, i.image.tobytes()) for f in frames for i in f.images]
 
     assert run(5) == run(5)
@@ -209,7 +217,9 @@ def test_protocol_reveals_one_articulation_per_slot() -> None:
 
 
 def test_core_does_not_import_rclpy() -> None:
-    code = ("import sys, vgd_ros.core.synthetic as s; s.build_scene('dancer'); "
-            "print('rclpy' in sys.modules)")
+    code = (
+        "import sys, vgd_ros.core.synthetic as s; s.build_scene('dancer'); "
+        "print('rclpy' in sys.modules)"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"

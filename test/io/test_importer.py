@@ -35,8 +35,9 @@ def _read_bag(path: Path):
 @pytest.fixture(scope="module")
 def synth_bag(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("synth") / "bag"
-    return write_scene_bag("balls", out, cameras=3, frames=2, size=(96, 72), seed=3,
-                           background_frames=1)
+    return write_scene_bag(
+        "balls", out, cameras=3, frames=2, size=(96, 72), seed=3, background_frames=1
+    )
 
 
 def _export(bag: Path, folder: Path) -> None:
@@ -86,8 +87,14 @@ def test_decompose_projection_recovers_k_r_t() -> None:
     np.testing.assert_allclose(t1, t, atol=1e-9)
 
 
-def _dataset(root: Path, *, cameras=("cam00", "cam01"), size=(40, 30), frames=2,
-             calibration: str | None = None) -> Path:
+def _dataset(
+    root: Path,
+    *,
+    cameras=("cam00", "cam01"),
+    size=(40, 30),
+    frames=2,
+    calibration: str | None = None,
+) -> Path:
     root.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(0)
     for name in cameras:
@@ -132,14 +139,16 @@ def test_camera_yaml_opencv_and_ros_styles(tmp_path: Path) -> None:
         "  data: [-0.1, 0.01, 0., 0., 0.]\n"
         "rotation_matrix: !!opencv-matrix\n  rows: 3\n  cols: 3\n  dt: d\n"
         "  data: [1., 0., 0., 0., 1., 0., 0., 0., 1.]\n"
-        "translation_vector: [0.0, 0.0, 2.0]\n")
+        "translation_vector: [0.0, 0.0, 2.0]\n"
+    )
     (root / "calibration" / "cam01.yaml").write_text(
         "camera_name: cam01\nimage_width: 40\nimage_height: 30\n"
         "camera_matrix: {rows: 3, cols: 3, data: [50, 0, 20, 0, 50, 15, 0, 0, 1]}\n"
         "distortion_model: plumb_bob\n"
         "distortion_coefficients: {rows: 1, cols: 5, data: [0, 0, 0, 0, 0]}\n"
         "rotation_matrix: {rows: 3, cols: 3, data: [0, -1, 0, 1, 0, 0, 0, 0, 1]}\n"
-        "translation_vector: {rows: 3, cols: 1, data: [0.1, 0, 2]}\n")
+        "translation_vector: {rows: 3, cols: 1, data: [0.1, 0, 2]}\n"
+    )
     cal = read_calibration(root / "calibration")
     assert sorted(cal) == ["cam00", "cam01"]
     np.testing.assert_allclose(cal["cam00"].D, [-0.1, 0.01, 0, 0, 0])
@@ -152,18 +161,71 @@ def test_camera_yaml_opencv_and_ros_styles(tmp_path: Path) -> None:
 def test_calibration_names_a_camera_without_images(tmp_path: Path) -> None:
     root = _dataset(tmp_path / "d")
     with (root / "calibration.txt").open("a") as f:
-        f.write("cam07 " + " ".join(["50", "0", "20", "0", "50", "15", "0", "0",
-                                                  "1", "1", "0", "0", "0", "1", "0", "0", "0",
-                                                  "1", "0", "0", "2"]) + "\n")
+        f.write(
+            "cam07 "
+            + " ".join(
+                [
+                    "50",
+                    "0",
+                    "20",
+                    "0",
+                    "50",
+                    "15",
+                    "0",
+                    "0",
+                    "1",
+                    "1",
+                    "0",
+                    "0",
+                    "0",
+                    "1",
+                    "0",
+                    "0",
+                    "0",
+                    "1",
+                    "0",
+                    "0",
+                    "2",
+                ]
+            )
+            + "\n"
+        )
     with pytest.raises(DatasetError, match=r"calibration\.txt:3: camera 'cam07' has no image"):
         import_dataset(root, tmp_path / "bag")
 
 
 def test_image_folder_missing_from_calibration(tmp_path: Path) -> None:
     root = _dataset(tmp_path / "d")
-    _dataset(root, cameras=("extra",), calibration="cam00 " + " ".join(
-        ["50", "0", "20", "0", "50", "15", "0", "0", "1", "1", "0", "0", "0", "1", "0", "0",
-         "0", "1", "0", "0", "2"]))
+    _dataset(
+        root,
+        cameras=("extra",),
+        calibration="cam00 "
+        + " ".join(
+            [
+                "50",
+                "0",
+                "20",
+                "0",
+                "50",
+                "15",
+                "0",
+                "0",
+                "1",
+                "1",
+                "0",
+                "0",
+                "0",
+                "1",
+                "0",
+                "0",
+                "0",
+                "1",
+                "0",
+                "0",
+                "2",
+            ]
+        ),
+    )
     with pytest.raises(DatasetError, match=r"extra.*camera 'extra' is not in calibration"):
         import_dataset(root, tmp_path / "bag")
 
@@ -173,8 +235,11 @@ def test_image_size_differs_from_calibration(tmp_path: Path) -> None:
     text = (root / "calibration.txt").read_text().splitlines()
     text[0] += " 64 48"
     (root / "calibration.txt").write_text("\n".join(text) + "\n")
-    with pytest.raises(DatasetError, match=r"cam00.000\.png' is 40x30 but .*calibration\.txt:1 "
-                                           r"says 64x48"):
+    with pytest.raises(
+        DatasetError,
+        match=r"cam00.000\.png' is 40x30 but .*calibration\.txt:1 "
+        r"says 64x48",
+    ):
         import_dataset(root, tmp_path / "bag")
 
 
@@ -187,10 +252,14 @@ def test_unreadable_image(tmp_path: Path) -> None:
 
 def test_projection_matrix_of_rank_two(tmp_path: Path) -> None:
     P = ["1", "0", "0", "0", "0", "1", "0", "0", "1", "1", "0", "1"]
-    root = _dataset(tmp_path / "d", calibration="\n".join(
-        ["cam00 " + " ".join(P), "cam01 " + " ".join(P)]))
-    with pytest.raises(CalibrationError, match=r"calibration\.txt:1 \('cam00'\): P \[1\.0, .*"
-                                               r"rank 2"):
+    root = _dataset(
+        tmp_path / "d", calibration="\n".join(["cam00 " + " ".join(P), "cam01 " + " ".join(P)])
+    )
+    with pytest.raises(
+        CalibrationError,
+        match=r"calibration\.txt:1 \('cam00'\): P \[1\.0, .*"
+        r"rank 2",
+    ):
         import_dataset(root, tmp_path / "bag")
 
 
@@ -204,8 +273,11 @@ def test_non_finite_matrix(tmp_path: Path) -> None:
 def test_intrinsics_with_non_positive_focal(tmp_path: Path) -> None:
     line = "cam00 -50 0 20 0 50 15 0 0 1 1 0 0 0 1 0 0 0 1 0 0 2"
     root = _dataset(tmp_path / "d", cameras=("cam00",), calibration=line)
-    with pytest.raises(CalibrationError, match=r"calibration\.txt:1: K of camera 'cam00' has "
-                                               r"focal lengths \(-50\.0, 50\.0\)"):
+    with pytest.raises(
+        CalibrationError,
+        match=r"calibration\.txt:1: K of camera 'cam00' has "
+        r"focal lengths \(-50\.0, 50\.0\)",
+    ):
         import_dataset(root, tmp_path / "bag")
 
 

@@ -28,8 +28,9 @@ EXACT = {"noise_sigma": 0.0, "gain_drift": 0.0}
 
 @pytest.fixture(scope="module")
 def dancer_bag(tmp_path_factory) -> Path:
-    return write_scene_bag("dancer", tmp_path_factory.mktemp("b") / "dancer", seed=1, **SMALL,
-                           **EXACT)
+    return write_scene_bag(
+        "dancer", tmp_path_factory.mktemp("b") / "dancer", seed=1, **SMALL, **EXACT
+    )
 
 
 def _raw(path: Path) -> list[tuple[str, int, bytes]]:
@@ -54,7 +55,8 @@ def test_bag_is_valid_rosbag2_mcap(dancer_bag: Path) -> None:
     assert meta["storage_identifier"] == "mcap"
     topics = {t["topic_metadata"]["name"]: t for t in meta["topics_with_message_count"]}
     expected = {"rig_calibration", "ground_truth"} | {
-        f"cam{i:02d}/{kind}" for i in range(4) for kind in ("image_raw", "camera_info")}
+        f"cam{i:02d}/{kind}" for i in range(4) for kind in ("image_raw", "camera_info")
+    }
     assert set(topics) == expected
     for t in topics.values():
         assert t["topic_metadata"]["serialization_format"] == "cdr"
@@ -161,14 +163,26 @@ def test_ground_truth_message_round_trip() -> None:
         np.testing.assert_allclose(b.shape.radii, a.shape.radii, atol=0)
         assert (b.shape.kind, b.shape.half_length) == (a.shape.kind, a.shape.half_length)
     geometry = GridGeometry(np.array([-2.0, -2.0, 0.0]), 0.05, (80, 80, 40))
-    np.testing.assert_array_equal(ground_truth_labels(back, geometry),
-                                  ground_truth_labels(gt, geometry))
+    np.testing.assert_array_equal(
+        ground_truth_labels(back, geometry), ground_truth_labels(gt, geometry)
+    )
 
 
 def test_realism_options(tmp_path: Path) -> None:
-    path = write_scene_bag("balls", tmp_path / "r", seed=2, cameras=3, frames=6,
-                           size=(64, 48), background_frames=0, drop_rate=0.3, jitter_ms=3.0,
-                           distortion_k1=-0.1, calib_rotation_deg=0.5, calib_translation_m=0.01)
+    path = write_scene_bag(
+        "balls",
+        tmp_path / "r",
+        seed=2,
+        cameras=3,
+        frames=6,
+        size=(64, 48),
+        background_frames=0,
+        drop_rate=0.3,
+        jitter_ms=3.0,
+        distortion_k1=-0.1,
+        calib_rotation_deg=0.5,
+        calib_translation_m=0.01,
+    )
     with BagReader(path) as bag:
         topics = bag.topics()
         items = list(bag.read())
@@ -207,8 +221,27 @@ def test_cli_synth_writes_a_bag(tmp_path: Path, capsys) -> None:
     from vgd_ros.cli.main import main
 
     out = tmp_path / "cli"
-    assert main(["synth", "balls", "--out", str(out), "--cameras", "2", "--frames", "2",
-                 "--size", "48x32", "--background-frames", "1", "--seed", "3"]) == 0
+    assert (
+        main(
+            [
+                "synth",
+                "balls",
+                "--out",
+                str(out),
+                "--cameras",
+                "2",
+                "--frames",
+                "2",
+                "--size",
+                "48x32",
+                "--background-frames",
+                "1",
+                "--seed",
+                "3",
+            ]
+        )
+        == 0
+    )
     captured = capsys.readouterr()
     assert "3/3" in captured.err  # progress bar on stderr
     with BagReader(out) as bag:

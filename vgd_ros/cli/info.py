@@ -21,16 +21,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _stamp(ns: int) -> str:
     when = datetime.fromtimestamp(ns // 1_000_000_000, tz=UTC)
-    return (f"{when:%b %d %Y %H:%M:%S}.{ns % 1_000_000_000:09d} UTC "
-            f"({ns // 1_000_000_000}.{ns % 1_000_000_000:09d})")
+    return (
+        f"{when:%b %d %Y %H:%M:%S}.{ns % 1_000_000_000:09d} UTC "
+        f"({ns // 1_000_000_000}.{ns % 1_000_000_000:09d})"
+    )
 
 
 def _qos(profiles: tuple) -> str:
     if not profiles:
         return "none recorded"
     q = profiles[0]
-    return (f"{q.reliability.name.lower()}, {q.durability.name.lower()}, "
-            f"{q.history.name.lower()} {q.depth}")
+    return (
+        f"{q.reliability.name.lower()}, {q.durability.name.lower()}, "
+        f"{q.history.name.lower()} {q.depth}"
+    )
 
 
 def _size(path: Path) -> str:
@@ -70,21 +74,28 @@ def run(args: argparse.Namespace) -> int:
         width = max((len(n) for n in topics), default=0)
         type_width = max((len(t.msgtype) for t in topics.values()), default=0)
         for name, t in topics.items():
-            lines.append(f"  {name:<{width}}  {t.msgtype:<{type_width}}  {t.count:>6}  "
-                         f"QoS: {_qos(t.qos)}")
+            lines.append(
+                f"  {name:<{width}}  {t.msgtype:<{type_width}}  {t.count:>6}  QoS: {_qos(t.qos)}"
+            )
         if "rig_calibration" in topics:
             first = next(iter(bag.read(["rig_calibration"])), None)
             if first is not None:
                 rig, kind, until = rig_from_msg(first[1])
-                lines.append(f"Rig calibration:   {len(rig.cameras)} cameras in "
-                             f"{rig.frame_id!r}, image_kind {_KIND.get(kind, kind)}")
-                lines.append("Background until:  "
-                             + (_stamp(until) if until else "none (no background-only frames)"))
+                lines.append(
+                    f"Rig calibration:   {len(rig.cameras)} cameras in "
+                    f"{rig.frame_id!r}, image_kind {_KIND.get(kind, kind)}"
+                )
+                lines.append(
+                    "Background until:  "
+                    + (_stamp(until) if until else "none (no background-only frames)")
+                )
                 for cam in rig.cameras:
                     c = cam.center
-                    lines.append(f"  {cam.name}  {cam.width}x{cam.height}  "
-                                 f"f=({cam.K[0, 0]:.1f}, {cam.K[1, 1]:.1f})  "
-                                 f"{cam.distortion_model if any(cam.D) else 'no distortion'}  "
-                                 f"at ({c[0]:.3f}, {c[1]:.3f}, {c[2]:.3f}) m")
+                    lines.append(
+                        f"  {cam.name}  {cam.width}x{cam.height}  "
+                        f"f=({cam.K[0, 0]:.1f}, {cam.K[1, 1]:.1f})  "
+                        f"{cam.distortion_model if any(cam.D) else 'no distortion'}  "
+                        f"at ({c[0]:.3f}, {c[1]:.3f}, {c[2]:.3f}) m"
+                    )
     print("\n".join(lines))
     return 0

@@ -37,34 +37,78 @@ def _size(text: str) -> tuple[int, int]:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("scene", choices=SCENES, help="scene to render")
     parser.add_argument("--out", type=Path, required=True, help="bag folder to write")
-    parser.add_argument("--cameras", type=int, default=None,
-                        help="number of cameras (default: 8, 16 for dog_man)")
-    parser.add_argument("--frames", type=int, default=None,
-                        help="frames with the objects in view (default: the scene's, >= 30)")
-    parser.add_argument("--background-frames", type=int, default=5,
-                        help="empty-room frames before the objects enter (default 5)")
+    parser.add_argument(
+        "--cameras", type=int, default=None, help="number of cameras (default: 8, 16 for dog_man)"
+    )
+    parser.add_argument(
+        "--frames",
+        type=int,
+        default=None,
+        help="frames with the objects in view (default: the scene's, >= 30)",
+    )
+    parser.add_argument(
+        "--background-frames",
+        type=int,
+        default=5,
+        help="empty-room frames before the objects enter (default 5)",
+    )
     parser.add_argument("--fps", type=float, default=30.0, help="frame rate (default 30)")
-    parser.add_argument("--size", type=_size, default=(640, 480),
-                        help="image size WxH in pixels (default 640x480)")
+    parser.add_argument(
+        "--size", type=_size, default=(640, 480), help="image size WxH in pixels (default 640x480)"
+    )
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing bag")
     realism = parser.add_argument_group("realism")
-    realism.add_argument("--noise", type=float, default=2.0,
-                         help="Gaussian pixel noise sigma, grey levels (default 2)")
-    realism.add_argument("--plain-background", action="store_true",
-                         help="plain grey background instead of the textured room")
-    realism.add_argument("--gain-drift", type=float, default=0.03,
-                         help="relative brightness change over the capture (default 0.03)")
-    realism.add_argument("--distortion", type=float, default=0.0, metavar="K1",
-                         help="plumb_bob radial distortion k1 of every lens (default 0)")
-    realism.add_argument("--calib-rot-error", type=float, default=0.0, metavar="DEG",
-                         help="sigma of the published orientation error, degrees")
-    realism.add_argument("--calib-trans-error", type=float, default=0.0, metavar="M",
-                         help="sigma of the published position error, metres")
-    realism.add_argument("--drop-rate", type=float, default=0.0,
-                         help="probability that a camera drops a frame (default 0)")
-    realism.add_argument("--jitter-ms", type=float, default=0.0,
-                         help="sigma of per-camera stamp jitter, milliseconds (default 0)")
+    realism.add_argument(
+        "--noise",
+        type=float,
+        default=2.0,
+        help="Gaussian pixel noise sigma, grey levels (default 2)",
+    )
+    realism.add_argument(
+        "--plain-background",
+        action="store_true",
+        help="plain grey background instead of the textured room",
+    )
+    realism.add_argument(
+        "--gain-drift",
+        type=float,
+        default=0.03,
+        help="relative brightness change over the capture (default 0.03)",
+    )
+    realism.add_argument(
+        "--distortion",
+        type=float,
+        default=0.0,
+        metavar="K1",
+        help="plumb_bob radial distortion k1 of every lens (default 0)",
+    )
+    realism.add_argument(
+        "--calib-rot-error",
+        type=float,
+        default=0.0,
+        metavar="DEG",
+        help="sigma of the published orientation error, degrees",
+    )
+    realism.add_argument(
+        "--calib-trans-error",
+        type=float,
+        default=0.0,
+        metavar="M",
+        help="sigma of the published position error, metres",
+    )
+    realism.add_argument(
+        "--drop-rate",
+        type=float,
+        default=0.0,
+        help="probability that a camera drops a frame (default 0)",
+    )
+    realism.add_argument(
+        "--jitter-ms",
+        type=float,
+        default=0.0,
+        help="sigma of per-camera stamp jitter, milliseconds (default 0)",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -75,13 +119,24 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--cameras must be >= 1, got {args.cameras!r}")
     progress = None if args.quiet else text_progress(f"synth {args.scene}")
     path = write_scene_bag(
-        args.scene, args.out, cameras=args.cameras, frames=args.frames, fps=args.fps,
-        size=args.size, seed=args.seed, overwrite=args.overwrite,
-        background_frames=args.background_frames, progress=progress,
-        noise_sigma=args.noise, textured_background=not args.plain_background,
-        gain_drift=args.gain_drift, distortion_k1=args.distortion,
-        calib_rotation_deg=args.calib_rot_error, calib_translation_m=args.calib_trans_error,
-        drop_rate=args.drop_rate, jitter_ms=args.jitter_ms,
+        args.scene,
+        args.out,
+        cameras=args.cameras,
+        frames=args.frames,
+        fps=args.fps,
+        size=args.size,
+        seed=args.seed,
+        overwrite=args.overwrite,
+        background_frames=args.background_frames,
+        progress=progress,
+        noise_sigma=args.noise,
+        textured_background=not args.plain_background,
+        gain_drift=args.gain_drift,
+        distortion_k1=args.distortion,
+        calib_rotation_deg=args.calib_rot_error,
+        calib_translation_m=args.calib_trans_error,
+        drop_rate=args.drop_rate,
+        jitter_ms=args.jitter_ms,
     )
     print(f"wrote {path}")
     return 0

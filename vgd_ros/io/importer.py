@@ -89,8 +89,9 @@ class CameraCalibration:
     source: str
 
 
-def decompose_projection(P: np.ndarray, *, where: str) -> tuple[np.ndarray, np.ndarray,
-                                                                  np.ndarray]:
+def decompose_projection(
+    P: np.ndarray, *, where: str
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """K, R, t of a 3×4 projection matrix ``P ~ K [R | t]``.
 
     Args:
@@ -111,7 +112,8 @@ def decompose_projection(P: np.ndarray, *, where: str) -> tuple[np.ndarray, np.n
     rank = int(np.linalg.matrix_rank(M, tol=1e-12 * max(1.0, float(np.abs(M).max()))))
     if rank < 3:
         raise CalibrationError(
-            f"{where}: P {P.ravel().tolist()} is not a camera (left 3x3 block has rank {rank})")
+            f"{where}: P {P.ravel().tolist()} is not a camera (left 3x3 block has rank {rank})"
+        )
     if np.linalg.det(M) < 0:
         P = -P  # the same camera; makes det R = +1 below
         M = P[:, :3]
@@ -128,16 +130,22 @@ def decompose_projection(P: np.ndarray, *, where: str) -> tuple[np.ndarray, np.n
 def _check_camera(name: str, K: np.ndarray, R: np.ndarray, t: np.ndarray, where: str) -> None:
     for label, value in (("K", K), ("R", R), ("t", t)):
         if not np.all(np.isfinite(value)):
-            raise CalibrationError(f"{where}: {label} {value.ravel().tolist()} of camera "
-                                   f"{name!r} has non-finite values")
+            raise CalibrationError(
+                f"{where}: {label} {value.ravel().tolist()} of camera "
+                f"{name!r} has non-finite values"
+            )
     if K[0, 0] <= 0 or K[1, 1] <= 0:
-        raise CalibrationError(f"{where}: K of camera {name!r} has focal lengths "
-                               f"({float(K[0, 0])!r}, {float(K[1, 1])!r}): both must be > 0")
+        raise CalibrationError(
+            f"{where}: K of camera {name!r} has focal lengths "
+            f"({float(K[0, 0])!r}, {float(K[1, 1])!r}): both must be > 0"
+        )
     if np.linalg.matrix_rank(K) < 3:
         raise CalibrationError(f"{where}: K {K.ravel().tolist()} of camera {name!r} is singular")
     if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
-        raise CalibrationError(f"{where}: R {R.ravel().tolist()} of camera {name!r} is not a "
-                               "rotation (orthonormal, det +1)")
+        raise CalibrationError(
+            f"{where}: R {R.ravel().tolist()} of camera {name!r} is not a "
+            "rotation (orthonormal, det +1)"
+        )
 
 
 def _stem(token: str) -> str:
@@ -172,7 +180,8 @@ def _read_list(path: Path) -> dict[str, CameraCalibration]:
             w, h = numbers[-2:]
             if w != int(w) or h != int(h) or w < 1 or h < 1:
                 raise DatasetError(
-                    f"{where}: camera {name!r}: image size {float(w)!r} x {float(h)!r} invalid")
+                    f"{where}: camera {name!r}: image size {float(w)!r} x {float(h)!r} invalid"
+                )
             size, numbers = (int(w), int(h)), numbers[:-2]
         if len(numbers) == 12:
             K, R, t = decompose_projection(numbers.reshape(3, 4), where=f"{where} ({name!r})")
@@ -185,7 +194,8 @@ def _read_list(path: Path) -> dict[str, CameraCalibration]:
         else:
             raise DatasetError(
                 f"{where}: camera {name!r} has {len(values)} numbers; expected 12 (P), 21 "
-                "(K R t), or either followed by width and height")
+                "(K R t), or either followed by width and height"
+            )
         if name in cameras:
             raise DatasetError(f"{where}: camera {name!r} is listed twice")
         cameras[name] = CameraCalibration(name, K, np.zeros(0), "", R, t, size, where)
@@ -257,8 +267,10 @@ def _read_yaml(path: Path) -> CameraCalibration:
         try:
             size = (int(doc["image_width"]), int(doc["image_height"]))
         except (KeyError, TypeError, ValueError):
-            raise DatasetError(f"{where}: image_width {doc.get('image_width')!r} / image_height "
-                               f"{doc.get('image_height')!r} invalid") from None
+            raise DatasetError(
+                f"{where}: image_width {doc.get('image_width')!r} / image_height "
+                f"{doc.get('image_height')!r} invalid"
+            ) from None
     model = str(doc.get("distortion_model") or "plumb_bob") if D.size else ""
     return CameraCalibration(name, K, D, model, R, t, size, where)
 
@@ -366,24 +378,34 @@ def import_dataset(
                 calibration = candidate
                 break
         else:
-            raise DatasetError(f"dataset {str(root)!r} has neither calibration.txt nor a "
-                               "calibration/ folder")
+            raise DatasetError(
+                f"dataset {str(root)!r} has neither calibration.txt nor a calibration/ folder"
+            )
     cal = read_calibration(calibration)
     cal_path = Path(calibration)
-    folders = {p.name: p for p in root.iterdir()
-               if p.is_dir() and p.resolve() != cal_path.resolve() and _images(p)}
+    folders = {
+        p.name: p
+        for p in root.iterdir()
+        if p.is_dir() and p.resolve() != cal_path.resolve() and _images(p)
+    }
     for name, cam in cal.items():
         if name not in folders:
-            raise DatasetError(f"{cam.source}: camera {name!r} has no image folder "
-                               f"{str(root / name)!r} (or it holds no image)")
+            raise DatasetError(
+                f"{cam.source}: camera {name!r} has no image folder "
+                f"{str(root / name)!r} (or it holds no image)"
+            )
     for name in folders:
         if name not in cal:
-            raise DatasetError(f"image folder {str(folders[name])!r}: camera {name!r} is not in "
-                               f"calibration {str(cal_path)!r}")
+            raise DatasetError(
+                f"image folder {str(folders[name])!r}: camera {name!r} is not in "
+                f"calibration {str(cal_path)!r}"
+            )
     names = sorted(cal, key=_natural)
     frames = {n: _images(folders[n]) for n in names}
-    backgrounds = {n: (_images(folders[n] / "background")
-                       if (folders[n] / "background").is_dir() else {}) for n in names}
+    backgrounds = {
+        n: (_images(folders[n] / "background") if (folders[n] / "background").is_dir() else {})
+        for n in names
+    }
 
     # First pass: read and check every image before writing anything.
     sizes: dict[str, tuple[int, int]] = {}
@@ -396,18 +418,34 @@ def import_dataset(
             if expected is None:
                 expected, origin = size, f"the first image of camera {n!r}"
             if size != expected:
-                raise DatasetError(f"image {str(path)!r} is {size[0]}x{size[1]} but "
-                                   f"{origin} says {expected[0]}x{expected[1]}")
+                raise DatasetError(
+                    f"image {str(path)!r} is {size[0]}x{size[1]} but "
+                    f"{origin} says {expected[0]}x{expected[1]}"
+                )
             if binary and path.parent == folders[n]:
                 grey = _grey(image)
                 binary = grey is not None and (
-                    bool(np.all((grey == 0) | (grey == 255))) or bool(np.all(grey <= 1)))
+                    bool(np.all((grey == 0) | (grey == 255))) or bool(np.all(grey <= 1))
+                )
         sizes[n] = expected
     as_silhouettes = binary if silhouettes is None else silhouettes
 
-    rig = Rig("world", tuple(
-        CameraModel(n, sizes[n][0], sizes[n][1], cal[n].K, cal[n].D, cal[n].distortion_model,
-                    cal[n].R, cal[n].t) for n in names))
+    rig = Rig(
+        "world",
+        tuple(
+            CameraModel(
+                n,
+                sizes[n][0],
+                sizes[n][1],
+                cal[n].K,
+                cal[n].D,
+                cal[n].distortion_model,
+                cal[n].R,
+                cal[n].t,
+            )
+            for n in names
+        ),
+    )
     n_background = max((len(b) for b in backgrounds.values()), default=0)
     instants = sorted({s for f in frames.values() for s in f}, key=_natural)
 
@@ -415,30 +453,48 @@ def import_dataset(
         return EPOCH_NS + round(i * 1e9 / fps)
 
     total = n_background + len(instants)
-    kind = (RigCalibration.IMAGE_KIND_SILHOUETTES if as_silhouettes
-            else RigCalibration.IMAGE_KIND_FRAMES)
+    kind = (
+        RigCalibration.IMAGE_KIND_SILHOUETTES
+        if as_silhouettes
+        else RigCalibration.IMAGE_KIND_FRAMES
+    )
     path = Path(out)
     with BagWriter(path, overwrite=overwrite) as bag:
         bag.add_topic("rig_calibration", "vgd_msgs/msg/RigCalibration", QOS_LATCHED)
         for n in names:
             bag.add_topic(f"{n}/image_raw", "sensor_msgs/msg/Image", QOS_SENSOR)
             bag.add_topic(f"{n}/camera_info", "sensor_msgs/msg/CameraInfo", QOS_SENSOR)
-        bag.write("rig_calibration", stamp(0), rig_to_msg(
-            rig, stamp_ns=stamp(0), image_kind=kind,
-            background_until_ns=stamp(n_background) if n_background else 0))
-        schedule = [(i, {n: list(backgrounds[n].values())[i] for n in names
-                         if i < len(backgrounds[n])}) for i in range(n_background)]
-        schedule += [(n_background + j, {n: frames[n][s] for n in names if s in frames[n]})
-                     for j, s in enumerate(instants)]
+        bag.write(
+            "rig_calibration",
+            stamp(0),
+            rig_to_msg(
+                rig,
+                stamp_ns=stamp(0),
+                image_kind=kind,
+                background_until_ns=stamp(n_background) if n_background else 0,
+            ),
+        )
+        schedule = [
+            (i, {n: list(backgrounds[n].values())[i] for n in names if i < len(backgrounds[n])})
+            for i in range(n_background)
+        ]
+        schedule += [
+            (n_background + j, {n: frames[n][s] for n in names if s in frames[n]})
+            for j, s in enumerate(instants)
+        ]
         for done, (index, files) in enumerate(schedule, start=1):
             for cam in rig.cameras:
                 if cam.name not in files:
                     continue
-                msg = _image_msg(_load(files[cam.name]), as_silhouettes, stamp(index),
-                                 f"{cam.name}_optical")
+                msg = _image_msg(
+                    _load(files[cam.name]), as_silhouettes, stamp(index), f"{cam.name}_optical"
+                )
                 bag.write(f"{cam.name}/image_raw", stamp(index), msg)
-                bag.write(f"{cam.name}/camera_info", stamp(index),
-                                camera_info(cam, stamp_ns=stamp(index)))
+                bag.write(
+                    f"{cam.name}/camera_info",
+                    stamp(index),
+                    camera_info(cam, stamp_ns=stamp(index)),
+                )
             if progress is not None:
                 progress(done, total)
     return path

@@ -113,13 +113,21 @@ def write_scene_bag(
         raise ConfigError(f"cameras must be >= 1, got {cameras!r}")
     the_scene = build_scene(scene, duration=frames / fps)
     rng = np.random.default_rng(seed)
-    true_rig = camera_ring(cameras, size=(width, height), center=the_scene.center,
-                           radius=the_scene.radius, distortion_k1=options.distortion_k1)
+    true_rig = camera_ring(
+        cameras,
+        size=(width, height),
+        center=the_scene.center,
+        radius=the_scene.radius,
+        distortion_k1=options.distortion_k1,
+    )
     published = true_rig
     if options.calib_rotation_deg > 0 or options.calib_translation_m > 0:
-        published = perturb_rig(true_rig, rotation_deg=options.calib_rotation_deg,
-                                translation_m=options.calib_translation_m,
-                                rng=np.random.default_rng([seed, 1]))
+        published = perturb_rig(
+            true_rig,
+            rotation_deg=options.calib_rotation_deg,
+            translation_m=options.calib_translation_m,
+            rng=np.random.default_rng([seed, 1]),
+        )
     # Jitter may stamp a first image up to a quarter period early: the calibration, written
     # first, must not come after it.
     start_ns = frame_stamp_ns(0, fps) - (round(1e9 / fps / 4) if options.jitter_ms > 0 else 0)
@@ -132,21 +140,41 @@ def write_scene_bag(
             bag.add_topic(f"{cam.name}/image_raw", "sensor_msgs/msg/Image", QOS_SENSOR)
             bag.add_topic(f"{cam.name}/camera_info", "sensor_msgs/msg/CameraInfo", QOS_SENSOR)
         bag.add_topic("ground_truth", "vgd_msgs/msg/GroundTruth", QOS_RELIABLE)
-        bag.write("rig_calibration", start_ns, rig_to_msg(
-            published, stamp_ns=start_ns, image_kind=RigCalibration.IMAGE_KIND_FRAMES,
-            background_until_ns=background_until))
+        bag.write(
+            "rig_calibration",
+            start_ns,
+            rig_to_msg(
+                published,
+                stamp_ns=start_ns,
+                image_kind=RigCalibration.IMAGE_KIND_FRAMES,
+                background_until_ns=background_until,
+            ),
+        )
         by_name = {cam.name: cam for cam in published.cameras}
-        for frame in capture(the_scene, true_rig, frames=frames,
-                             background_frames=background_frames, fps=fps, realism=options,
-                             rng=rng):
+        for frame in capture(
+            the_scene,
+            true_rig,
+            frames=frames,
+            background_frames=background_frames,
+            fps=fps,
+            realism=options,
+            rng=rng,
+        ):
             for shot in frame.images:
                 frame_id = f"{shot.camera}_optical"
-                bag.write(f"{shot.camera}/image_raw", shot.stamp_ns, array_to_image(
-                    shot.image, encoding="bgr8", stamp_ns=shot.stamp_ns, frame_id=frame_id))
-                bag.write(f"{shot.camera}/camera_info", shot.stamp_ns,
-                          camera_info(by_name[shot.camera], stamp_ns=shot.stamp_ns))
-            bag.write("ground_truth", frame.stamp_ns,
-                            ground_truth_to_msg(frame.ground_truth))
+                bag.write(
+                    f"{shot.camera}/image_raw",
+                    shot.stamp_ns,
+                    array_to_image(
+                        shot.image, encoding="bgr8", stamp_ns=shot.stamp_ns, frame_id=frame_id
+                    ),
+                )
+                bag.write(
+                    f"{shot.camera}/camera_info",
+                    shot.stamp_ns,
+                    camera_info(by_name[shot.camera], stamp_ns=shot.stamp_ns),
+                )
+            bag.write("ground_truth", frame.stamp_ns, ground_truth_to_msg(frame.ground_truth))
             if progress is not None:
                 progress(frame.index + 1, total)
     return path

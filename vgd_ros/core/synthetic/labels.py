@@ -60,5 +60,3 @@ def ground_truth_labels(gt: GroundTruthFrame, geometry: GridGeometry) -> np.ndar
         sel = tuple(idx[inside].T)
         labels[sel] = part.id
     return labels
-
-

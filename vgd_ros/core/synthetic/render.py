@@ -144,8 +144,9 @@ class Renderer:
         texture_seed: seed of the room's procedural texture (the same room for every camera).
     """
 
-    def __init__(self, rig: Rig, *, textured_background: bool = True,
-                 texture_seed: int = 0) -> None:
+    def __init__(
+        self, rig: Rig, *, textured_background: bool = True, texture_seed: int = 0
+    ) -> None:
         self.rig = rig
         self._rays = [pixel_rays(cam) for cam in rig.cameras]
         self._backgrounds = [
@@ -200,14 +201,16 @@ class Renderer:
         return image.reshape(h, w, 3), labels.reshape(h, w)
 
     @staticmethod
-    def _pixel_box(cam: CameraModel, bounds: tuple[np.ndarray, np.ndarray]
-                   ) -> tuple[int, int, int, int] | None:
+    def _pixel_box(
+        cam: CameraModel, bounds: tuple[np.ndarray, np.ndarray]
+    ) -> tuple[int, int, int, int] | None:
         """Pixel range ``(u0, u1, v0, v1)`` (exclusive ends) containing a world box's image."""
         lo, hi = bounds
         # A 3x3x3 lattice on the box rather than its 8 corners: with lens distortion straight
         # edges project to curves that may bulge outside the corners' bounding box.
-        grid = np.stack(np.meshgrid(*[np.linspace(lo[i], hi[i], 3) for i in range(3)],
-                                    indexing="ij"), axis=-1).reshape(-1, 3)
+        grid = np.stack(
+            np.meshgrid(*[np.linspace(lo[i], hi[i], 3) for i in range(3)], indexing="ij"), axis=-1
+        ).reshape(-1, 3)
         uv, z = cam.project(grid)
         if np.any(z <= 1e-3):
             return 0, cam.width, 0, cam.height
@@ -230,8 +233,14 @@ class Renderer:
         # Nearest of: floor z = 0, ceiling, four walls |x| = half, |y| = half.
         best = np.full(len(rays), np.inf)
         surface = np.zeros(len(rays), dtype=np.int8)
-        planes = [(2, 0.0, 0), (2, _ROOM_HEIGHT, 1), (0, half, 2), (0, -half, 3), (1, half, 4),
-                  (1, -half, 5)]
+        planes = [
+            (2, 0.0, 0),
+            (2, _ROOM_HEIGHT, 1),
+            (0, half, 2),
+            (0, -half, 3),
+            (1, half, 4),
+            (1, -half, 5),
+        ]
         for axis, value, sid in planes:
             with np.errstate(divide="ignore", invalid="ignore"):
                 t = (value - origin[axis]) / rays[:, axis]
@@ -243,8 +252,14 @@ class Renderer:
         # Every camera sees the same room: textures depend on world coordinates only.
         rng = np.random.default_rng([seed, 0x7E57])
         colors = np.zeros((len(rays), 3))
-        base = {0: (95, 110, 120), 1: (200, 200, 200), 2: (150, 120, 90), 3: (90, 140, 120),
-                4: (120, 100, 160), 5: (140, 150, 100)}
+        base = {
+            0: (95, 110, 120),
+            1: (200, 200, 200),
+            2: (150, 120, 90),
+            3: (90, 140, 120),
+            4: (120, 100, 160),
+            5: (140, 150, 100),
+        }
         coords = {0: (0, 1), 1: (0, 1), 2: (1, 2), 3: (1, 2), 4: (0, 2), 5: (0, 2)}
         for sid in range(6):
             sel = surface == sid
@@ -283,8 +298,16 @@ class CaptureFrame:
     images: tuple[CapturedImage, ...]
 
 
-def capture(scene: Scene, rig: Rig, *, frames: int, background_frames: int, fps: float,
-            realism: Realism, rng: np.random.Generator) -> Iterator[CaptureFrame]:
+def capture(
+    scene: Scene,
+    rig: Rig,
+    *,
+    frames: int,
+    background_frames: int,
+    fps: float,
+    realism: Realism,
+    rng: np.random.Generator,
+) -> Iterator[CaptureFrame]:
     """Render a capture: ``background_frames`` frames of the empty room, then ``frames``
     frames with the scene's objects (animation time 0 at the first of them).
 
@@ -301,8 +324,9 @@ def capture(scene: Scene, rig: Rig, *, frames: int, background_frames: int, fps:
     """
     if fps <= 0 or not math.isfinite(fps):
         raise ValueError(f"fps must be positive, got {fps!r}")
-    renderer = Renderer(rig, textured_background=realism.textured_background,
-                        texture_seed=int(rng.integers(2**31)))
+    renderer = Renderer(
+        rig, textured_background=realism.textured_background, texture_seed=int(rng.integers(2**31))
+    )
     total = frames + background_frames
     period_ns = 1e9 / fps
     max_jitter_ns = period_ns / 4
@@ -316,8 +340,13 @@ def capture(scene: Scene, rig: Rig, *, frames: int, background_frames: int, fps:
         for ci, cam in enumerate(rig.cameras):
             jitter = 0
             if realism.jitter_ms > 0:
-                jitter = round(float(np.clip(rng.normal(0.0, realism.jitter_ms * 1e6),
-                                             -max_jitter_ns, max_jitter_ns)))
+                jitter = round(
+                    float(
+                        np.clip(
+                            rng.normal(0.0, realism.jitter_ms * 1e6), -max_jitter_ns, max_jitter_ns
+                        )
+                    )
+                )
             dropped = realism.drop_rate > 0 and rng.random() < realism.drop_rate
             if dropped:
                 continue

@@ -33,8 +33,15 @@ def look_at(center: np.ndarray, target: np.ndarray) -> np.ndarray:
     return np.stack([x, y, z])
 
 
-def camera_ring(n: int, *, size: tuple[int, int], center: np.ndarray, radius: float,
-                distortion_k1: float = 0.0, frame_id: str = "world") -> Rig:
+def camera_ring(
+    n: int,
+    *,
+    size: tuple[int, int],
+    center: np.ndarray,
+    radius: float,
+    distortion_k1: float = 0.0,
+    frame_id: str = "world",
+) -> Rig:
     """``n`` cameras in a ring seeing the whole sphere (``center``, ``radius``, metres).
 
     Args:
@@ -65,19 +72,23 @@ def camera_ring(n: int, *, size: tuple[int, int], center: np.ndarray, radius: fl
     cameras = []
     for i in range(n):
         azimuth = 2 * math.pi * i / n
-        position = np.array([
-            center[0] + distance * math.cos(azimuth),
-            center[1] + distance * math.sin(azimuth),
-            2.0 + (0.4 if i % 2 else -0.4),
-        ])
+        position = np.array(
+            [
+                center[0] + distance * math.cos(azimuth),
+                center[1] + distance * math.sin(azimuth),
+                2.0 + (0.4 if i % 2 else -0.4),
+            ]
+        )
         R = look_at(position, center)
-        cameras.append(CameraModel(camera_name(i), width, height, K.copy(), D.copy(), model, R,
-                                   -R @ position))
+        cameras.append(
+            CameraModel(camera_name(i), width, height, K.copy(), D.copy(), model, R, -R @ position)
+        )
     return Rig(frame_id, tuple(cameras))
 
 
-def perturb_rig(rig: Rig, *, rotation_deg: float, translation_m: float,
-                rng: np.random.Generator) -> Rig:
+def perturb_rig(
+    rig: Rig, *, rotation_deg: float, translation_m: float, rng: np.random.Generator
+) -> Rig:
     """A calibration error: each camera's orientation turned by a random rotation whose angle
     is normal with σ = ``rotation_deg`` degrees, and its position moved by normal noise of σ =
     ``translation_m`` metres per axis. Intrinsics are unchanged."""
@@ -86,6 +97,16 @@ def perturb_rig(rig: Rig, *, rotation_deg: float, translation_m: float,
         delta = Rotation.from_rotvec(rng.normal(0.0, math.radians(rotation_deg), 3)).as_matrix()
         R = delta @ cam.R
         position = cam.center + rng.normal(0.0, translation_m, 3)
-        cameras.append(CameraModel(cam.name, cam.width, cam.height, cam.K, cam.D,
-                                   cam.distortion_model, R, -R @ position))
+        cameras.append(
+            CameraModel(
+                cam.name,
+                cam.width,
+                cam.height,
+                cam.K,
+                cam.D,
+                cam.distortion_model,
+                R,
+                -R @ position,
+            )
+        )
     return Rig(rig.frame_id, tuple(cameras))

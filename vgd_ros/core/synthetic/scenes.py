@@ -87,8 +87,9 @@ class Scene:
                     names.append(f"{obj.name}/{bone.name}" if several else bone.name)
         return names
 
-    def ground_truth(self, time_s: float, *, stamp_ns: int,
-                     background_only: bool = False) -> GroundTruthFrame:
+    def ground_truth(
+        self, time_s: float, *, stamp_ns: int, background_only: bool = False
+    ) -> GroundTruthFrame:
         """The true state at ``time_s`` seconds after the objects entered (no parts if
         ``background_only``)."""
         if background_only:
@@ -97,12 +98,16 @@ class Scene:
         parts: list[GroundTruthPart] = []
         for object_id, obj in enumerate(self.objects):
             ids = {b.name: len(parts) + i for i, b in enumerate(obj.skeleton.bones)}
-            for bone, (_, rotation, centre, joint) in zip(obj.skeleton.bones,
-                                                          pose_object(obj, time_s)):
+            for bone, (_, rotation, centre, joint) in zip(
+                obj.skeleton.bones, pose_object(obj, time_s)
+            ):
                 pid = ids[bone.name]
                 parent = pid if bone.parent is None else ids[bone.parent]
-                parts.append(GroundTruthPart(pid, names[pid], object_id, parent, bone.shape,
-                                             rotation, centre, joint))
+                parts.append(
+                    GroundTruthPart(
+                        pid, names[pid], object_id, parent, bone.shape, rotation, centre, joint
+                    )
+                )
         return GroundTruthFrame(stamp_ns, self.name, False, tuple(parts))
 
 
@@ -112,28 +117,52 @@ def human_skeleton(height: float = 1.75) -> Skeleton:
     sq = PartShape.superquadric
     bones = [
         Bone("pelvis", None, np.zeros(3), sq((0.10, 0.16, 0.11), 0.6, 0.7), np.zeros(3)),
-        Bone("torso", "pelvis", np.array([0.0, 0.0, 0.08]), sq((0.24, 0.165, 0.11), 0.5, 0.7),
-             np.array([0.0, 0.0, 0.24])),
-        Bone("head", "torso", np.array([0.0, 0.0, 0.47]),
-             PartShape.capsule(0.06, 0.10, 0.085, 0.095), np.array([0.0, 0.0, 0.12])),
+        Bone(
+            "torso",
+            "pelvis",
+            np.array([0.0, 0.0, 0.08]),
+            sq((0.24, 0.165, 0.11), 0.5, 0.7),
+            np.array([0.0, 0.0, 0.24]),
+        ),
+        Bone(
+            "head",
+            "torso",
+            np.array([0.0, 0.0, 0.47]),
+            PartShape.capsule(0.06, 0.10, 0.085, 0.095),
+            np.array([0.0, 0.0, 0.12]),
+        ),
     ]
     for side, sy in (("left", 1.0), ("right", -1.0)):
         bones += [
-            Bone.limb(f"{side}_upper_arm", "torso", (0.0, sy * 0.16, 0.40), (0, 0, -1), 0.30,
-                      0.05),
-            Bone.limb(f"{side}_forearm", f"{side}_upper_arm", (0, 0, -0.30), (0, 0, -1), 0.26,
-                      0.04),
-            Bone.limb(f"{side}_hand", f"{side}_forearm", (0, 0, -0.26), (0, 0, -1), 0.14, 0.035,
-                      radius_y=0.02, radius_z=0.045),
+            Bone.limb(
+                f"{side}_upper_arm", "torso", (0.0, sy * 0.16, 0.40), (0, 0, -1), 0.30, 0.05
+            ),
+            Bone.limb(
+                f"{side}_forearm", f"{side}_upper_arm", (0, 0, -0.30), (0, 0, -1), 0.26, 0.04
+            ),
+            Bone.limb(
+                f"{side}_hand",
+                f"{side}_forearm",
+                (0, 0, -0.26),
+                (0, 0, -1),
+                0.14,
+                0.035,
+                radius_y=0.02,
+                radius_z=0.045,
+            ),
         ]
     for side, sy in (("left", 1.0), ("right", -1.0)):
         bones += [
-            Bone.limb(f"{side}_thigh", "pelvis", (0.0, sy * 0.095, -0.05), (0, 0, -1), 0.43,
-                      0.07),
+            Bone.limb(f"{side}_thigh", "pelvis", (0.0, sy * 0.095, -0.05), (0, 0, -1), 0.43, 0.07),
             Bone.limb(f"{side}_shank", f"{side}_thigh", (0, 0, -0.43), (0, 0, -1), 0.42, 0.05),
-            Bone(f"{side}_foot", f"{side}_shank", np.array([0.0, 0.0, -0.42]),
-                 PartShape.capsule(0.16, 0.04, 0.045, 0.035), np.array([0.06, 0.0, -0.045]),
-                 np.array([1.0, 0.0, 0.0])),
+            Bone(
+                f"{side}_foot",
+                f"{side}_shank",
+                np.array([0.0, 0.0, -0.42]),
+                PartShape.capsule(0.16, 0.04, 0.045, 0.035),
+                np.array([0.06, 0.0, -0.045]),
+                np.array([1.0, 0.0, 0.0]),
+            ),
         ]
     return Skeleton(tuple(bones)).scaled(height / _HUMAN_BASE_HEIGHT)
 
@@ -141,8 +170,14 @@ def human_skeleton(height: float = 1.75) -> Skeleton:
 def dog_skeleton() -> Skeleton:
     """A medium dog (back at ~0.6 m), 12 parts, root (body centre) at its frame's origin."""
     bones = [
-        Bone("body", None, np.zeros(3), PartShape.superquadric((0.32, 0.12, 0.14), 0.6, 0.9),
-             np.zeros(3), np.array([1.0, 0.0, 0.0])),
+        Bone(
+            "body",
+            None,
+            np.zeros(3),
+            PartShape.superquadric((0.32, 0.12, 0.14), 0.6, 0.9),
+            np.zeros(3),
+            np.array([1.0, 0.0, 0.0]),
+        ),
         Bone.limb("neck", "body", (0.27, 0.0, 0.07), (1, 0, 1), 0.16, 0.055),
         Bone.limb("head", "neck", (0.113, 0.0, 0.113), (1, 0, -0.3), 0.16, 0.07),
         Bone.limb("tail", "body", (-0.30, 0.0, 0.06), (-1, 0, 1), 0.26, 0.025),
@@ -152,8 +187,9 @@ def dog_skeleton() -> Skeleton:
             name = f"{end}_{side}"
             bones += [
                 Bone.limb(f"{name}_upper", "body", (sx, sy, -0.06), (0, 0, -1), 0.21, 0.045),
-                Bone.limb(f"{name}_lower", f"{name}_upper", (0, 0, -0.21), (0, 0, -1), 0.20,
-                          0.035),
+                Bone.limb(
+                    f"{name}_lower", f"{name}_upper", (0, 0, -0.21), (0, 0, -1), 0.20, 0.035
+                ),
             ]
     return Skeleton(tuple(bones))
 
@@ -172,12 +208,21 @@ def _bump(u: float) -> float:
     return math.sin(math.pi * u) ** 2 if 0.0 <= u <= 1.0 else 0.0
 
 
-def _human_local(*, head_pitch: float = 0.0, head_yaw: float = 0.0, torso_yaw: float = 0.0,
-                 abduct: tuple[float, float] = (10.0, 10.0), flex: tuple[float, float] = (0, 0),
-                 elbow: tuple[float, float] = (0, 0), elbow_up: tuple[float, float] = (0, 0),
-                 wrist: tuple[float, float] = (0, 0), hip_side: tuple[float, float] = (0, 0),
-                 hip_front: tuple[float, float] = (0, 0), knee: tuple[float, float] = (0, 0),
-                 ankle: tuple[float, float] = (0, 0)) -> dict[str, np.ndarray]:
+def _human_local(
+    *,
+    head_pitch: float = 0.0,
+    head_yaw: float = 0.0,
+    torso_yaw: float = 0.0,
+    abduct: tuple[float, float] = (10.0, 10.0),
+    flex: tuple[float, float] = (0, 0),
+    elbow: tuple[float, float] = (0, 0),
+    elbow_up: tuple[float, float] = (0, 0),
+    wrist: tuple[float, float] = (0, 0),
+    hip_side: tuple[float, float] = (0, 0),
+    hip_front: tuple[float, float] = (0, 0),
+    knee: tuple[float, float] = (0, 0),
+    ankle: tuple[float, float] = (0, 0),
+) -> dict[str, np.ndarray]:
     """Local rotations of a human from anatomical angles in degrees, (left, right) pairs.
 
     Positive angles: head pitch tilts back, abduct lifts an arm to the side, flex lifts it to the
@@ -208,8 +253,9 @@ def _dancer(height: float) -> Callable[[float], MotionState]:
         beat = w * t / 1.2
         lift_l = max(0.0, math.sin(beat))
         lift_r = max(0.0, -math.sin(beat))
-        root = np.array([0.25 * math.cos(w * t / 4), 0.25 * math.sin(w * t / 4),
-                         _PELVIS_HEIGHT * s])
+        root = np.array(
+            [0.25 * math.cos(w * t / 4), 0.25 * math.sin(w * t / 4), _PELVIS_HEIGHT * s]
+        )
         local = _human_local(
             head_pitch=10 * math.sin(2 * beat),
             torso_yaw=20 * math.sin(beat),
@@ -225,8 +271,9 @@ def _dancer(height: float) -> Callable[[float], MotionState]:
     return motion
 
 
-def _walker(height: float, position: tuple[float, float], heading: float,
-            wave: bool = False) -> Callable[[float], MotionState]:
+def _walker(
+    height: float, position: tuple[float, float], heading: float, wave: bool = False
+) -> Callable[[float], MotionState]:
     s = height / _HUMAN_BASE_HEIGHT
 
     def motion(t: float) -> MotionState:
@@ -281,10 +328,16 @@ def _dog(radius: float, period: float) -> Callable[[float], MotionState]:
         angle = 2 * math.pi * t / period
         root = np.array([radius * math.cos(angle), radius * math.sin(angle), 0.47])
         trot = 2 * math.pi * t / 0.6
-        local: dict[str, np.ndarray] = {"tail": rot("x", 25 * math.sin(2 * trot)),
-                                        "head": rot("y", 8 * math.sin(trot))}
-        for name, phase in (("front_left", 0.0), ("hind_right", 0.0), ("front_right", math.pi),
-                            ("hind_left", math.pi)):
+        local: dict[str, np.ndarray] = {
+            "tail": rot("x", 25 * math.sin(2 * trot)),
+            "head": rot("y", 8 * math.sin(trot)),
+        }
+        for name, phase in (
+            ("front_left", 0.0),
+            ("hind_right", 0.0),
+            ("front_right", math.pi),
+            ("hind_left", math.pi),
+        ):
             a = math.sin(trot + phase)
             local[f"{name}_upper"] = rot("y", -25 * a)
             bend = 35 * max(0.0, a)
@@ -351,8 +404,13 @@ def build_scene(name: str, *, duration: float | None = None) -> Scene:
         r = 0.11
 
         def roll(t: float) -> np.ndarray:
-            return np.array([0.9 * math.sin(2 * math.pi * t / 4), 0.75,
-                             r + 0.25 * abs(math.sin(2 * math.pi * t / 0.8))])
+            return np.array(
+                [
+                    0.9 * math.sin(2 * math.pi * t / 4),
+                    0.75,
+                    r + 0.25 * abs(math.sin(2 * math.pi * t / 0.8)),
+                ]
+            )
 
         objects = (
             SceneObject("child", human_skeleton(1.1), _walker(1.1, (-0.1, -0.15), 0.0)),
@@ -366,13 +424,29 @@ def build_scene(name: str, *, duration: float | None = None) -> Scene:
         )
         return Scene(name, objects, 16, frames, np.array([0.0, 0.0, 0.9]), 1.95)
     balls = (
-        _ball_object("ball_0", 0.15, lambda t: np.array(
-            [0.0, 0.0, 0.15 + 0.5 * abs(math.sin(2 * math.pi * t / 1.4))])),
-        _ball_object("ball_1", 0.10, lambda t: np.array(
-            [0.9 * math.cos(2 * math.pi * t / 3), 0.9 * math.sin(2 * math.pi * t / 3), 0.10])),
-        _ball_object("ball_2", 0.12, lambda t: np.array(
-            [-0.45 * math.cos(2 * math.pi * t / 2), -0.45 * math.sin(2 * math.pi * t / 2),
-             0.12 + 0.2 * abs(math.sin(2 * math.pi * t / 0.9))])),
+        _ball_object(
+            "ball_0",
+            0.15,
+            lambda t: np.array([0.0, 0.0, 0.15 + 0.5 * abs(math.sin(2 * math.pi * t / 1.4))]),
+        ),
+        _ball_object(
+            "ball_1",
+            0.10,
+            lambda t: np.array(
+                [0.9 * math.cos(2 * math.pi * t / 3), 0.9 * math.sin(2 * math.pi * t / 3), 0.10]
+            ),
+        ),
+        _ball_object(
+            "ball_2",
+            0.12,
+            lambda t: np.array(
+                [
+                    -0.45 * math.cos(2 * math.pi * t / 2),
+                    -0.45 * math.sin(2 * math.pi * t / 2),
+                    0.12 + 0.2 * abs(math.sin(2 * math.pi * t / 0.9)),
+                ]
+            ),
+        ),
     )
     return Scene(name, balls, 8, frames, np.array([0.0, 0.0, 0.35]), 1.2)
 

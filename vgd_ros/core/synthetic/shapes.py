@@ -64,16 +64,22 @@ class PartShape:
                 raise ValueError(f"{name} must be in (0, 2] (convex), got {value!r}")
 
     @classmethod
-    def capsule(cls, length: float, radius: float, radius_y: float | None = None,
-                radius_z: float | None = None) -> PartShape:
+    def capsule(
+        cls,
+        length: float,
+        radius: float,
+        radius_y: float | None = None,
+        radius_z: float | None = None,
+    ) -> PartShape:
         """A capsule whose segment is ``length`` long (total extent ``length + 2 radius``)."""
         ry = radius if radius_y is None else radius_y
         rz = radius if radius_z is None else radius_z
         return cls(SHAPE_CAPSULE, length / 2.0, np.array([radius, ry, rz]))
 
     @classmethod
-    def superquadric(cls, radii: tuple[float, float, float], axial: float,
-                     section: float) -> PartShape:
+    def superquadric(
+        cls, radii: tuple[float, float, float], axial: float, section: float
+    ) -> PartShape:
         """A superquadric with semi-axes ``radii`` (metres) and the two exponents."""
         return cls(SHAPE_SUPERQUADRIC, 0.0, np.asarray(radii, dtype=float), axial, section)
 

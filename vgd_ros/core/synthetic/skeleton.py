@@ -70,10 +70,18 @@ class Bone:
     axis: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 1.0]))
 
     @classmethod
-    def limb(cls, name: str, parent: str, offset: tuple[float, float, float],
-             direction: tuple[float, float, float], length: float, radius: float,
-             inset: float = 0.6, radius_y: float | None = None,
-             radius_z: float | None = None) -> Bone:
+    def limb(
+        cls,
+        name: str,
+        parent: str,
+        offset: tuple[float, float, float],
+        direction: tuple[float, float, float],
+        length: float,
+        radius: float,
+        inset: float = 0.6,
+        radius_y: float | None = None,
+        radius_z: float | None = None,
+    ) -> Bone:
         """A capsule from this joint along ``direction`` to a child joint ``length`` away.
 
         The segment is shortened by ``inset * radius`` at both ends so that neighbouring capsules
@@ -106,10 +114,16 @@ class Skeleton:
         bones = []
         for b in self.bones:
             s = b.shape
-            shape = PartShape(s.kind, s.half_length * factor, s.radii * factor,
-                              s.exponent_axial, s.exponent_section)
-            bones.append(Bone(b.name, b.parent, b.offset * factor, shape, b.center * factor,
-                              b.axis))
+            shape = PartShape(
+                s.kind,
+                s.half_length * factor,
+                s.radii * factor,
+                s.exponent_axial,
+                s.exponent_section,
+            )
+            bones.append(
+                Bone(b.name, b.parent, b.offset * factor, shape, b.center * factor, b.axis)
+            )
         return Skeleton(tuple(bones))
 
 
@@ -199,8 +213,9 @@ class GroundTruthFrame:
         )
 
 
-def pose_object(obj: SceneObject, time_s: float) -> list[tuple[str, np.ndarray, np.ndarray,
-                                                                  np.ndarray]]:
+def pose_object(
+    obj: SceneObject, time_s: float
+) -> list[tuple[str, np.ndarray, np.ndarray, np.ndarray]]:
     """World poses of an object's parts at ``time_s``.
 
     Returns:
