@@ -1,12 +1,15 @@
 """Per-scene quality and time of VGD against k-means and a Gaussian mixture (the README table).
 
-Run: ``python bench/bench_scene_table.py [--frames N] [--every K] [--config FILE] [--work DIR]``.
+Run: ``python bench/bench_scene_table.py [--frames N] [--every K] [--config FILE] [--work DIR]
+[--reuse-bags] [--scenes NAME ...]``.
 For every synthetic scene (dancer, protocol, child_ball, dog_man, balls) it renders the capture
 (its default cameras, 640×480, seed 0; ``--frames`` frames with the objects in view), runs the
 whole pipeline on it with the given config (``vgd run``: fusion, decomposition, model) and
 evaluates every ``--every``-th frame against the ground truth (``vgd eval``), the baselines
 with as many clusters as VGD found, on the same occupied voxels. It prints the parameters and a
-Markdown table. Everything is deterministic except the times; these are CPU-bound single calls
+Markdown table. With ``--reuse-bags``, a scene bag already in ``--work`` is used as it is instead
+of being rendered again (rendering is most of the time; a decomposition retune does not change
+it). Everything is deterministic except the times; these are CPU-bound single calls
 on this machine, measured in the same run for the three methods.
 
 The adjusted Rand index is computed on the occupied voxels that lie inside a true part (the
@@ -35,9 +38,12 @@ from vgd_ros.runner import run_bag  # noqa: E402
 ORDER = ("dancer", "protocol", "child_ball", "dog_man", "balls")
 
 
-def scene_row(name: str, work: Path, frames: int, every: int, config) -> str:
-    """One Markdown table row: render, run and evaluate scene ``name`` in ``work``."""
-    bag = write_scene_bag(name, work / name, frames=frames, overwrite=True)
+def scene_row(name: str, work: Path, frames: int, every: int, config, reuse_bag: bool) -> str:
+    """One Markdown table row: render (unless ``reuse_bag`` and the bag exists), run and
+    evaluate scene ``name`` in ``work``."""
+    bag = work / name
+    if not (reuse_bag and bag.exists()):
+        write_scene_bag(name, bag, frames=frames, overwrite=True)
     run_bag(bag, work / f"{name}.run", config, overwrite=True, progress=False)
     s = evaluate(work / f"{name}.run", config, every=every).summary
     scene = build_scene(name)
@@ -70,6 +76,11 @@ def main() -> None:
     parser.add_argument("--every", type=int, default=6, help="evaluate every K-th frame")
     parser.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="params file")
     parser.add_argument("--work", type=Path, help="keep bags and runs here (default: a temp dir)")
+    parser.add_argument(
+        "--reuse-bags",
+        action="store_true",
+        help="use the bags already in --work (rendered with the same --frames)",
+    )
     parser.add_argument("--scenes", nargs="+", default=ORDER, choices=SCENES, help="scenes")
     args = parser.parse_args()
     config = load_config(args.config)
@@ -90,7 +101,8 @@ def main() -> None:
         work = args.work or Path(tmp)
         work.mkdir(parents=True, exist_ok=True)
         for name in args.scenes:
-            print(scene_row(name, work, args.frames, args.every, config), flush=True)
+            row = scene_row(name, work, args.frames, args.every, config, args.reuse_bags)
+            print(row, flush=True)
 
 
 if __name__ == "__main__":

@@ -102,8 +102,8 @@ decomposition:
     # joint contacts: 6, 18 or 26
     decomposition.connectivity: 26
     # minimum number of occupied voxels an ellipsoid must enclose to be accepted as a part (step
-    # d)
-    decomposition.min_voxels: 15
+    # d); the paper's 15 would keep the hands and feet of the 64³ grid from being parts
+    decomposition.min_voxels: 10
     # largest accepted fraction of the grid cells inside an ellipsoid that are not occupied by any
     # object; an expansion step that exceeds it ends the expansion and the last valid ellipsoid is
     # kept (step c)
@@ -123,7 +123,7 @@ decomposition:
     decomposition.mode_tie_break: middle
     # centre of the adjusted ellipsoid of eq. (1)-(2): `"extent"` (midpoint of the voxels' extent
     # along each principal axis) or `"mean"` (the voxels' mean, step c.1)
-    decomposition.center: extent
+    decomposition.center: mean
 
 loose_limbed_model:
   ros__parameters:
