@@ -8,6 +8,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
+from vgd_ros.config import load_config
 from vgd_ros.core.decomposition import (
     DecompositionParams,
     _Decomposer,
@@ -18,9 +19,12 @@ from vgd_ros.core.decomposition import (
     find_joints,
     fit_ellipsoid,
 )
+from vgd_ros.core.ingest import IMAGE_KIND_SILHOUETTES, IngestStage
 from vgd_ros.core.metrics import adjusted_rand_index, coverage
-from vgd_ros.core.occupancy import grid_from_bounds
+from vgd_ros.core.occupancy import OccupancyFusion, grid_from_bounds
 from vgd_ros.core.synthetic.labels import ground_truth_labels
+from vgd_ros.core.synthetic.render import Renderer
+from vgd_ros.core.synthetic.rig import camera_ring
 from vgd_ros.core.synthetic.scenes import build_scene
 from vgd_ros.core.types import Ellipsoid, GridGeometry, OccupancyGrid
 
@@ -312,6 +316,33 @@ def test_dancer_scene_is_covered(time_s: float) -> None:
     occ = grid.occupied
     assert adjusted_rand_index(truth[occ], result.labels[occ]) >= 0.6
     assert {e.group for e in result.ellipsoids} == {0}
+
+
+def test_fused_dancer_grid_is_covered() -> None:
+    # The dancer seen by the default 8-camera ring through the real ingest and fusion stages
+    # with the default config (64³, 3.1 cm voxels), from exact silhouettes rendered at 160×120
+    # so the test stays fast; the grid is the visual hull, a little larger than the true volume.
+    # The defaults of the fat-grid tuning (centre on the extent, min_voxels 15) cover 0.93 of it.
+    config = load_config()
+    scene = build_scene("dancer")
+    rig = camera_ring(8, size=(160, 120), center=scene.center, radius=scene.radius)
+    renderer = Renderer(rig, textured_background=False)
+    ingest = IngestStage(rig, config.ingest.ingest, image_kind=IMAGE_KIND_SILHOUETTES)
+    truth_frame = scene.ground_truth(0.0, stamp_ns=1)
+    sets = []
+    for index, camera in enumerate(rig.cameras):
+        _, part_ids = renderer.render(index, truth_frame)
+        sets += ingest.add_image(camera.name, 1, ((part_ids >= 0) * 255).astype(np.uint8))
+    assert len(sets) == 1
+    grid = OccupancyFusion(rig, config.fusion.geometry(), config.fusion.fusion).update(sets[0])
+    params = config.decomposition.decomposition
+    result = decompose(grid, params)
+    check_invariants(result, grid, params)
+    assert coverage(result, grid) >= 0.95
+    assert 15 <= len(result.ellipsoids) <= 40
+    truth = ground_truth_labels(truth_frame, grid.geometry)
+    inside = grid.occupied & (truth >= 0)
+    assert adjusted_rand_index(truth[inside], result.labels[inside]) >= 0.6
 
 
 @pytest.mark.parametrize("connectivity", [6, 18])
