@@ -6,7 +6,7 @@ same 2.6 m cube, with the capsule index of each voxel as its ground-truth part l
 capsule axis where capsules overlap). For each grid, single-threaded, the minimum wall time over
 the repeats is printed (and the minimum CPU time of the process) for:
 
-* :func:`vgd_ros.core.decomposition.decompose` (default parameters of Simas et al. 2013 §6), with
+* :func:`vgd_ros.core.decomposition.decompose` (default :class:`DecompositionParams`), with
   its numba kernels compiled and loaded before timing;
 * the numpy-only implementation it replaced (``decomposition.py`` at git revision REV, loaded
   from the repository's history; default: the last commit before the kernels), on the same grid;
