@@ -185,23 +185,29 @@ def test_sigint_ends_a_looping_play_and_sigterm_leaves_a_readable_bag(tiny_bag, 
     topics = ["cam00/image_raw", "rig_calibration"]
     play_log = tmp_path / "play.err"
     record = _vgd("record", str(out), "--topics", *topics, env=env, stderr=subprocess.PIPE)
-    with play_log.open("w") as log:
-        play = _vgd(
-            "play", str(tiny_bag), "--loop", "--topics", *topics, "--wait-for", "1",
-            env=env, stderr=log,
-        )  # fmt: skip
-        try:
-            assert _wait_for(lambda: "loop 3" in play_log.read_text(), timeout_s=60)
-            play.send_signal(signal.SIGINT)
-            play_out, _ = play.communicate(timeout=20)
-        finally:
-            play.kill()
-    assert play.returncode == 0
-    assert "(interrupted)" in play_out
-    assert "Traceback" not in play_log.read_text()
+    try:
+        with play_log.open("w") as log:
+            play = _vgd(
+                "play", str(tiny_bag), "--loop", "--topics", *topics, "--wait-for", "1",
+                env=env, stderr=log,
+            )  # fmt: skip
+            try:
+                assert _wait_for(lambda: "loop 3" in play_log.read_text(), timeout_s=60)
+                play.send_signal(signal.SIGINT)
+                play_out, _ = play.communicate(timeout=20)
+            finally:
+                play.kill()
+                play.communicate()
+        assert play.returncode == 0
+        assert "(interrupted)" in play_out
+        assert "Traceback" not in play_log.read_text()
 
-    record.send_signal(signal.SIGTERM)
-    record_out, record_err = record.communicate(timeout=20)
+        record.send_signal(signal.SIGTERM)
+        record_out, record_err = record.communicate(timeout=20)
+    finally:
+        # A failed assertion must not leave the recorder running (or its pipes open).
+        record.kill()
+        record.communicate()
     assert record.returncode == 0, record_err
     assert "Traceback" not in record_err
     assert f"wrote {out}" in record_out
