@@ -267,7 +267,8 @@ def test_end_to_end_through_dds(ros_context, spin_until) -> None:
         assert spin_until([ingest, source], lambda: ingest.problems.total == 1, timeout_s=10.0)
         for name, pub in images.items():
             pub.publish(mask_image(FRAME))
-            assert spin_until([ingest, source], lambda n=name: n in ingest._last_stamp, 10.0)
+            taken = lambda n=name: ingest.stamps.last_ns(n) is not None  # noqa: E731
+            assert spin_until([ingest, source], taken, 10.0)
         assert spin_until([ingest, source], lambda: len(received) == 1, timeout_s=10.0)
         assert received[0].header.stamp.nanosec == FRAME
         assert ingest.problems.counts == {"image:cam01/image_raw.encoding": 1}

@@ -28,6 +28,7 @@ from vgd_ros.conversions.camera import (
     time_to_ns,
 )
 from vgd_ros.core.ingest import IngestStage
+from vgd_ros.core.stamps import StampOrder, StampVerdict
 from vgd_ros.errors import VgdError
 from vgd_ros.nodes.common import (
     LATCHED_QOS,
@@ -38,8 +39,6 @@ from vgd_ros.nodes.common import (
     run_node,
 )
 
-#: A stamp this much older than the newest one seen means the source restarted (a bag loop).
-TIME_JUMP_NS = 1_000_000_000
 #: Fewest images of the busiest camera in a health period that make a drop rate meaningful.
 MIN_IMAGES_FOR_DROP_RATE = 10
 
@@ -56,8 +55,7 @@ class CameraIngestNode(Node):
         self.calibration_warnings = 0
         self._calibration: RigCalibration | None = None
         self._image_subs: list = []
-        self._newest_ns = -1
-        self._last_stamp: dict[str, int] = {}
+        self.stamps = StampOrder()
         self._received: dict[str, int] = {}
         self._last_health: dict[str, int] = {}
         self.publisher = self.create_publisher(MultiViewSilhouettes, "silhouettes", RELIABLE_QOS)
@@ -108,26 +106,23 @@ class CameraIngestNode(Node):
         if stage is None:
             return
         stamp = time_to_ns(msg.header.stamp)
-        if stamp + TIME_JUMP_NS < self._newest_ns:
+        newest, last = self.stamps.newest_ns, self.stamps.last_ns(camera)
+        verdict = self.stamps.classify(camera, stamp)
+        if verdict is StampVerdict.RESTART:
             self.get_logger().info(
-                f"{camera}/image_raw: header.stamp {stamp} ns is more than 1 s before the newest "
-                f"{self._newest_ns} ns: the source restarted, state reset"
+                f"{camera}/image_raw: header.stamp {stamp} ns is before the newest {newest} ns "
+                "(the source restarted): state reset"
             )
             stage.reset()
-            self._newest_ns = -1
-            self._last_stamp.clear()
             self.resets += 1
-        self._newest_ns = max(self._newest_ns, stamp)
         self._received[camera] = self._received.get(camera, 0) + 1
-        last = self._last_stamp.get(camera)
-        if last is not None and stamp <= last:
+        if verdict is StampVerdict.STALE:
             self.problems.report(
                 f"stamp:{camera}",
                 f"{camera}/image_raw: header.stamp {stamp} ns is not later than the previous "
                 f"image's {last} ns (duplicate or out of order): image dropped",
             )
             return
-        self._last_stamp[camera] = stamp
         topic = f"{camera}/image_raw"
         try:
             pixels = image_to_array(msg, field=topic)

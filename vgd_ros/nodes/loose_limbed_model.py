@@ -17,6 +17,7 @@ from vgd_ros.conversions.camera import time_to_ns
 from vgd_ros.conversions.model import model_markers, model_to_msg
 from vgd_ros.conversions.parts import ellipsoids_from_msg, joints_from_msg
 from vgd_ros.core.loose_limbed import LooseLimbedModel as Model
+from vgd_ros.core.stamps import StampOrder, StampVerdict
 from vgd_ros.errors import MessageError
 from vgd_ros.nodes.common import LATCHED_QOS, RELIABLE_QOS, ProblemLog, declare_settings, run_node
 
@@ -27,7 +28,7 @@ class LooseLimbedModelNode(Node):
         self.settings = declare_settings(self, ModelSettings)
         self.problems = ProblemLog(self)
         self.model = Model(self.settings.model)
-        self._last_stamp = -1
+        self.stamps = StampOrder()
         self._ellipsoids: dict[int, EllipsoidArray] = {}
         self._joints: dict[int, JointArray] = {}
         self.model_pub = self.create_publisher(LooseLimbedModel, "loose_limbed_model", LATCHED_QOS)
@@ -49,13 +50,19 @@ class LooseLimbedModelNode(Node):
             return
         ellipsoid_msg = self._ellipsoids.pop(stamp)
         joint_msg = self._joints.pop(stamp)
-        if stamp <= self._last_stamp:
-            if stamp + 1_000_000_000 < self._last_stamp:
-                self.get_logger().info("time jumped backwards (source restarted): model reset")
-                self.model = Model(self.settings.model)
-            else:
-                self.problems.report("stamp", f"frame stamped {stamp} ns arrived out of order")
-                return
+        newest = self.stamps.newest_ns
+        verdict = self.stamps.classify("frames", stamp)
+        if verdict is StampVerdict.RESTART:
+            self.get_logger().info(
+                f"frame stamped {stamp} ns is before the newest {newest} ns "
+                "(the source restarted): model reset"
+            )
+            self.model = Model(self.settings.model)
+        elif verdict is StampVerdict.STALE:
+            self.problems.report(
+                "stamp", f"frame stamped {stamp} ns is not later than {newest} ns: skipped"
+            )
+            return
         try:
             _, ellipsoids = ellipsoids_from_msg(ellipsoid_msg)
             _, joints = joints_from_msg(joint_msg)
@@ -63,7 +70,6 @@ class LooseLimbedModelNode(Node):
         except (MessageError, ValueError) as err:
             self.problems.report(f"frame:{type(err).__name__}", f"frame {stamp} skipped: {err}")
             return
-        self._last_stamp = stamp
         frame_id = ellipsoid_msg.header.frame_id
         self.model_pub.publish(model_to_msg(state, frame_id=frame_id))
         self.marker_pub.publish(

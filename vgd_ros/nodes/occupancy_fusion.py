@@ -9,7 +9,8 @@ Bad input is logged once per cause (the field and its value), counted in ``probl
 skipped: a silhouette message that cannot be decoded, a set stamped no later than the previous
 one of its topic, a camera missing from the calibration or whose image size differs from its
 CameraInfo (that camera is left out, the others are fused), a calibration that is not valid
-(the previous one, if any, stays in use). Time jumping backwards by more than a second resets the
+(the previous one, if any, stays in use). A restart of the source (time jumping backwards by
+more than a second, or three stale sets in a row: :mod:`vgd_ros.core.stamps`) resets the
 synchronizer; an input silent for ``silent_timeout_s`` is left out of the sets. Every
 ``health_period_s`` the node warns while no valid calibration has arrived and reports silent
 inputs.
@@ -25,13 +26,11 @@ from vgd_ros.config import FusionSettings
 from vgd_ros.conversions.camera import rig_from_msg, silhouettes_from_msg
 from vgd_ros.conversions.grid import occupancy_to_cloud, occupancy_to_msg
 from vgd_ros.core.occupancy import OccupancyFusion
+from vgd_ros.core.stamps import StampOrder, StampVerdict
 from vgd_ros.core.sync import MultiViewSynchronizer
 from vgd_ros.core.types import Silhouettes
 from vgd_ros.errors import VgdError
 from vgd_ros.nodes.common import LATCHED_QOS, RELIABLE_QOS, ProblemLog, declare_settings, run_node
-
-#: A stamp this much older than the newest one seen means the source restarted (a bag loop).
-TIME_JUMP_NS = 1_000_000_000
 
 
 class OccupancyFusionNode(Node):
@@ -46,8 +45,7 @@ class OccupancyFusionNode(Node):
         self.calibration_warnings = 0
         self._calibration: RigCalibration | None = None
         self._frame_id = "world"
-        self._newest_ns = -1
-        self._last_stamp: dict[str, int] = {}
+        self.stamps = StampOrder()
         self._received = dict.fromkeys(self.settings.inputs, 0)
         self._last_health = dict(self._received)
         self._sync = MultiViewSynchronizer(
@@ -112,25 +110,22 @@ class OccupancyFusionNode(Node):
             self.problems.report(f"silhouettes:{topic}:{str(err).split()[0]}", f"{topic}: {err}")
             return
         stamp = silhouettes.stamp_ns
-        if stamp + TIME_JUMP_NS < self._newest_ns:
+        newest, last = self.stamps.newest_ns, self.stamps.last_ns(topic)
+        verdict = self.stamps.classify(topic, stamp)
+        if verdict is StampVerdict.RESTART:
             self.get_logger().info(
-                f"{topic}: header.stamp {stamp} ns is more than 1 s before the newest "
-                f"{self._newest_ns} ns: the source restarted, state reset"
+                f"{topic}: header.stamp {stamp} ns is before the newest {newest} ns "
+                "(the source restarted): state reset"
             )
             self._sync.reset()
-            self._newest_ns = -1
-            self._last_stamp.clear()
             self.resets += 1
-        self._newest_ns = max(self._newest_ns, stamp)
-        last = self._last_stamp.get(topic)
-        if last is not None and stamp <= last:
+        elif verdict is StampVerdict.STALE:
             self.problems.report(
                 f"stamp:{topic}",
                 f"{topic}: header.stamp {stamp} ns is not later than the previous set's {last} ns "
                 "(duplicate or out of order): set dropped",
             )
             return
-        self._last_stamp[topic] = stamp
         if len(self.settings.inputs) == 1:
             self._fuse(silhouettes)
             return

@@ -1,0 +1,55 @@
+"""StampOrder: new, stale (duplicate / out of order) and restarted sources."""
+
+from __future__ import annotations
+
+import pytest
+
+from vgd_ros.core.stamps import StampOrder, StampVerdict
+
+NEW, STALE, RESTART = StampVerdict.NEW, StampVerdict.STALE, StampVerdict.RESTART
+MS = 1_000_000
+
+
+def _verdicts(order: StampOrder, events: list[tuple[str, int]]) -> list[StampVerdict]:
+    return [order.classify(stream, stamp * MS) for stream, stamp in events]
+
+
+def test_growing_stamps_are_new_and_streams_are_independent() -> None:
+    # cam1 trailing cam0 by a frame is normal multi-camera traffic, not disorder.
+    events = [("cam0", 100), ("cam0", 200), ("cam1", 100), ("cam1", 200), ("cam0", 300)]
+    assert _verdicts(StampOrder(), events) == [NEW] * 5
+
+
+def test_a_duplicate_or_a_reordered_stamp_is_stale_and_not_accepted() -> None:
+    order = StampOrder()
+    assert _verdicts(order, [("a", 100), ("a", 200), ("a", 200), ("a", 150), ("a", 300)]) == [
+        NEW, NEW, STALE, STALE, NEW,
+    ]  # fmt: skip
+    assert order.last_ns("a") == 300 * MS
+
+
+def test_a_jump_back_of_more_than_the_threshold_is_a_restart() -> None:
+    order = StampOrder(jump_ns=1000 * MS)
+    assert _verdicts(order, [("a", 5000), ("b", 5000), ("a", 100)]) == [NEW, NEW, RESTART]
+    # Everything before the restart is forgotten: the other stream starts afresh too.
+    assert order.last_ns("b") is None
+    assert _verdicts(order, [("b", 100), ("a", 200)]) == [NEW, NEW]
+
+
+def test_a_short_loop_is_a_restart_after_a_run_of_stale_stamps() -> None:
+    # A 0.5 s loop whose first frames were lost comes back less than jump_ns behind.
+    order = StampOrder(jump_ns=1000 * MS, stale_run=3)
+    first_pass = [("a", t) for t in (0, 100, 200, 300, 400, 500)]
+    events = [*first_pass, ("a", 200), ("a", 300), ("a", 400)]
+    assert _verdicts(order, events) == [NEW] * 6 + [STALE, STALE, RESTART]
+    assert _verdicts(order, [("a", 500)]) == [NEW]
+
+
+def test_repeated_duplicates_of_the_last_stamp_never_restart() -> None:
+    order = StampOrder(stale_run=2)
+    assert _verdicts(order, [("a", 100)] * 5) == [NEW] + [STALE] * 4
+
+
+def test_bad_thresholds_are_refused() -> None:
+    with pytest.raises(ValueError, match="stale_run"):
+        StampOrder(stale_run=0)

@@ -1,0 +1,72 @@
+"""Stamp order of the streams a node consumes: a new message, a stale one, or a restart.
+
+A live source's stamps only grow. A stamp no later than its stream's previous one is a duplicate
+or out of order, and is dropped. A source that starts over (a bag played with ``--loop``, a
+restarted driver) sends old stamps on purpose, and the node must then reset instead of dropping
+everything until time catches up. Two signs of a restart are used:
+
+* a stamp more than ``jump_ns`` before the newest stamp of any stream (the usual case);
+* ``stale_run`` consecutive stale stamps on one stream: a short loop whose first frames were lost
+  on the way (best-effort images, a busy graph) comes back less than ``jump_ns`` behind, and
+  would otherwise be dropped for a whole pass. Single duplicates or reorderings stay drops.
+"""
+
+from __future__ import annotations
+
+from enum import Enum
+
+__all__ = ["StampOrder", "StampVerdict"]
+
+
+class StampVerdict(Enum):
+    NEW = "new"
+    STALE = "stale"
+    RESTART = "restart"
+
+
+class StampOrder:
+    """Classifies each stream's stamps; state is forgotten at every restart.
+
+    Args:
+        jump_ns: a stamp this much older than the newest one means a restart.
+        stale_run: this many stale stamps in a row on one stream mean a restart.
+    """
+
+    def __init__(self, *, jump_ns: int = 1_000_000_000, stale_run: int = 3) -> None:
+        if jump_ns <= 0 or stale_run < 1:
+            raise ValueError(f"need jump_ns > 0 and stale_run >= 1, got {jump_ns}, {stale_run}")
+        self.jump_ns = jump_ns
+        self.stale_run = stale_run
+        self._last: dict[str, int] = {}
+        self._stale: dict[str, int] = {}
+        self._newest = -1
+
+    @property
+    def newest_ns(self) -> int:
+        """The newest stamp since the last restart (-1 before any)."""
+        return self._newest
+
+    def last_ns(self, stream: str) -> int | None:
+        """The stream's last accepted stamp, None before any."""
+        return self._last.get(stream)
+
+    def classify(self, stream: str, stamp_ns: int) -> StampVerdict:
+        """The verdict on ``stamp_ns`` of ``stream``; NEW and RESTART accept it as the latest."""
+        last = self._last.get(stream)
+        if stamp_ns + self.jump_ns < self._newest:
+            return self._restart(stream, stamp_ns)
+        if last is not None and stamp_ns <= last:
+            self._stale[stream] = self._stale.get(stream, 0) + 1
+            if self._stale[stream] >= self.stale_run and stamp_ns < last:
+                return self._restart(stream, stamp_ns)
+            return StampVerdict.STALE
+        self._stale[stream] = 0
+        self._last[stream] = stamp_ns
+        self._newest = max(self._newest, stamp_ns)
+        return StampVerdict.NEW
+
+    def _restart(self, stream: str, stamp_ns: int) -> StampVerdict:
+        self._last = {stream: stamp_ns}
+        self._stale = {}
+        self._newest = stamp_ns
+        return StampVerdict.RESTART
