@@ -128,7 +128,7 @@ class GraphHarness:
                 pubs[topic].publish(image)
                 expected[topic.split("/")[0]] += 1
             self._wait(
-                lambda: all(self.ingest._received.get(c, 0) >= n for c, n in expected.items()),
+                lambda: all(self.ingest.received.get(c, 0) >= n for c, n in expected.items()),
                 f"the images of {stamp} ns",
             )
             if stamp >= background_until:

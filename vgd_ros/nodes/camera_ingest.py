@@ -55,8 +55,10 @@ class CameraIngestNode(Node):
         self.calibration_warnings = 0
         self._calibration: RigCalibration | None = None
         self._image_subs: list = []
+        #: Stamp order of the served cameras (duplicates, reordering, restarts).
         self.stamps = StampOrder()
-        self._received: dict[str, int] = {}
+        #: Images taken per camera, bad ones included (health checks; the test harness).
+        self.received: dict[str, int] = {}
         self._last_health: dict[str, int] = {}
         self.publisher = self.create_publisher(MultiViewSilhouettes, "silhouettes", RELIABLE_QOS)
         self.create_subscription(
@@ -115,7 +117,7 @@ class CameraIngestNode(Node):
             )
             stage.reset()
             self.resets += 1
-        self._received[camera] = self._received.get(camera, 0) + 1
+        self.received[camera] = self.received.get(camera, 0) + 1
         if verdict is StampVerdict.STALE:
             self.problems.report(
                 f"stamp:{camera}",
@@ -150,9 +152,9 @@ class CameraIngestNode(Node):
         period = self.settings.health_period_s
         fraction = self.settings.drop_warning_fraction
         counts = {
-            n: self._received.get(n, 0) - self._last_health.get(n, 0) for n in self.stage.names
+            n: self.received.get(n, 0) - self._last_health.get(n, 0) for n in self.stage.names
         }
-        self._last_health.update({n: self._received.get(n, 0) for n in self.stage.names})
+        self._last_health.update({n: self.received.get(n, 0) for n in self.stage.names})
         busiest = max(counts.values())
         stats = self.stage.sync_stats.streams
         for name, count in counts.items():
