@@ -182,25 +182,30 @@ loose_limbed_model:
     model.confirm_frames: 5
     # a connection whose parts were not seen in contact for this many frames is dropped (10)
     model.contact_window: 10
-    # an ellipsoid left over by the assignment whose centre lies within this multiple of a part's
-    # sub-volume (refined pose) is taken as one more fragment of that part instead of starting a
-    # new part (1.0; 0 disables)
-    model.absorb_region_scale: 1.0
+    # an ellipsoid (not a fragment) left over by the assignment whose centre lies within this
+    # multiple of a part's sub-volume (refined pose) takes that part's id instead of starting a new
+    # part (0.0: never). Off by default: absorbing is a relabelling on one frame's evidence, and on
+    # a decomposition with about one ellipsoid per true part a left-over ellipsoid inside a part's
+    # region is mostly a neighbouring true part (a shank inside a thigh grown by an under-segmented
+    # frame), so absorbing it joins two parts and lowers the model's ARI below the per-frame one
+    model.absorb_region_scale: 0.0
     # two parts overlap when a sub-volume centre of one lies within this multiple of a sub-volume
     # of the other (1.0; 0 disables the overlap merge)
     model.overlap_scale: 1.0
     # consecutive frames of overlap after which two parts are merged: two tracks that keep
-    # occupying the same volume are one rigid part (3)
-    model.overlap_frames: 3
+    # occupying the same volume are one rigid part (10, a third of a second at 30 Hz; with 3,
+    # neighbouring true parts that overlapped for a few frames of under-segmentation were merged)
+    model.overlap_frames: 10
     # an ellipsoid of fewer occupied voxels is a fragment (40, about 1.2 litres at 3.1 cm voxels;
     # 0: none): it is matched to a part only after the larger ellipsoids (second pass, parts not
     # yet seen this frame), is never composed into a part, and is absorbed within
-    # ``fragment_region_scale``. On the synthetic scenes the decomposition's phantom volumes
-    # (visual-hull ghosts) and most slivers it cuts off limbs are that small; they would otherwise
-    # keep short-lived parts alive
+    # ``fragment_region_scale``. Phantom volumes (visual-hull ghosts) and slivers cut off limbs are
+    # that small, but on a tight grid so are hands, feet and heads, so a fragment is not assumed to
+    # belong to a larger part
     model.fragment_voxels: 40
-    # ``absorb_region_scale`` for fragments (2.0)
-    model.fragment_region_scale: 2.0
+    # ``absorb_region_scale`` for fragments (0.5: only a fragment whose centre lies deep inside a
+    # part's sub-volume takes its id; 0.0: never)
+    model.fragment_region_scale: 0.5
     # frames of constant relative pose (and contact) before two parts merge (15)
     model.merge_window: 15
     # largest deviation of the relative translation from its window mean for a merge, metres
@@ -208,9 +213,13 @@ loose_limbed_model:
     model.merge_translation_tolerance: 0.01
     # largest deviation of the relative rotation from its window mean for a merge, radians (0.05)
     model.merge_rotation_tolerance: 0.05
-    # an unmatched ellipsoid belongs to a part's region when its centre lies within this multiple
-    # of the part's ellipsoid (1.0)
-    model.compose_region_scale: 1.0
+    # composition takes the ellipsoids whose centres lie within this multiple of a one-ellipsoid
+    # part's ellipsoid as that part's sub-volumes (0.0: no composition). Off by default: a part
+    # matched to an under-segmented ellipsoid (two true parts in one) would compose the two true
+    # parts when they separate again and keep them one part until criterion D splits them; 1.0
+    # composes (Kakadiaris & Metaxas' parametric composition) for decompositions that do not
+    # under-segment
+    model.compose_region_scale: 0.0
     # relative translation change of two sub-volumes that counts as relative motion (criterion D),
     # metres (0.02)
     model.split_translation_tolerance: 0.02

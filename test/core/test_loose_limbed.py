@@ -143,7 +143,10 @@ def test_a_part_whose_sub_volumes_bend_is_split() -> None:
         ea = ellipsoid(0, ca, np.eye(3), half, rng)
         eb = ellipsoid(1, cb, bend, half, rng)
         frames.append(([ea, eb], [joint(0, 0, 1, hinge, ca, cb)]))
-    states = run(frames)
+    # Composition is opt-in (off by default: it joins the two true parts an under-segmented
+    # ellipsoid covered); without it the two halves are two parts from the first frame on.
+    assert len(run(frames)[8].parts) == 2
+    states = run(frames, compose_region_scale=1.0)
     original = states[0].parts[0].id
     assert [len(s.parts) for s in states[:9]] == [1] * 9  # composed first, not yet split
     last = states[-1]
@@ -223,8 +226,10 @@ def test_published_structure_is_the_spanning_tree_of_most_support() -> None:
 
 
 def body_with_pieces(n_frames: int = 12, seed: int = 8):
-    """One body moving along x; from frame 4 on the decomposition also cuts off a sliver at its
-    tip (inside the body's ellipsoid) and a small phantom blob just outside it."""
+    """One body (semi-axis 0.25 m along x) moving along x; from frame 4 on the decomposition
+    also cuts off a sliver deep inside it (0.1 m from its centre, radius 0.4 of the body's
+    ellipsoid), a sliver at its tip (radius 0.8) and a small phantom blob just outside it
+    (radius 1.2)."""
     rng = np.random.default_rng(seed)
     big = np.array([0.25, 0.06, 0.05])
     frames = []
@@ -232,23 +237,53 @@ def body_with_pieces(n_frames: int = 12, seed: int = 8):
         c = np.array([0.02 * t, 0.0, 1.0])
         es = [ellipsoid(0, c, np.eye(3), big, rng)]
         if t >= 4:
-            es.append(ellipsoid(1, c + np.array([0.2, 0.0, 0.0]), np.eye(3), np.full(3, 0.03)))
-            es.append(ellipsoid(2, c + np.array([-0.3, 0.0, 0.0]), np.eye(3), np.full(3, 0.028)))
+            es.append(ellipsoid(1, c + np.array([0.1, 0.0, 0.0]), np.eye(3), np.full(3, 0.03)))
+            es.append(ellipsoid(2, c + np.array([0.2, 0.0, 0.0]), np.eye(3), np.full(3, 0.03)))
+            es.append(ellipsoid(3, c + np.array([-0.3, 0.0, 0.0]), np.eye(3), np.full(3, 0.028)))
         frames.append((es, []))
     return frames
 
 
-def test_fragments_near_a_part_take_its_id() -> None:
+def test_only_fragments_deep_inside_a_part_take_its_id() -> None:
     frames = body_with_pieces()
-    # 14 and 12 voxels (2 cm voxels): both pieces are fragments.
-    assert [e.n_voxels < 40 for e in frames[-1][0]] == [False, True, True]
+    # 14, 14 and 12 voxels (2 cm voxels): the three pieces are fragments.
+    assert [e.n_voxels < 40 for e in frames[-1][0]] == [False, True, True, True]
     states = run(frames)
-    assert all(len(s.parts) == 1 for s in states)
-    assert all(len(set(s.association)) == 1 for s in states)
-    # The sliver is inside the body's ellipsoid, the blob within twice it; with the ordinary
-    # region (1x) for fragments the blob starts a part of its own, without absorption both do.
-    assert len(run(frames, fragment_region_scale=1.0)[4].parts) == 2
-    assert len(run(frames, absorb_region_scale=0.0)[4].parts) == 3
+    body = states[0].association[0]
+    for state in states[4:]:
+        assert state.association[0] == state.association[1] == body
+        # The tip sliver and the phantom are not assumed to be the body's: own parts.
+        assert len({body, state.association[2], state.association[3]}) == 3
+    # Within twice the body (the previous default) all three take its id; with 0, none.
+    assert all(len(set(s.association)) == 1 for s in run(frames, fragment_region_scale=2.0))
+    assert len(set(run(frames, fragment_region_scale=0.0)[4].association)) == 4
+
+
+def test_a_left_over_part_inside_a_grown_region_keeps_its_own_id() -> None:
+    """A thigh (part 0) is seen for 6 frames as one ellipsoid that also covers the shank (an
+    under-segmented frame sequence), then as thigh and shank: the shank's centre lies just
+    outside the thigh's grown ellipsoid (radius 1.08). Without evidence over frames it must not
+    take the thigh's id, neither by composition nor by absorption."""
+    rng = np.random.default_rng(11)
+    frames = []
+    for t in range(12):
+        if t < 6:
+            whole = ellipsoid(0, np.array([0.0, 0.0, 1.0]), np.eye(3), np.array([0.4, 0.06, 0.06]))
+            frames.append(([whole], []))
+            continue
+        thigh = ellipsoid(
+            0, np.array([-0.2, 0.0, 1.0]), np.eye(3), np.array([0.2, 0.06, 0.06]), rng
+        )
+        shank = ellipsoid(
+            1, np.array([0.2, 0.0, 1.0]), np.eye(3), np.array([0.2, 0.05, 0.05]), rng
+        )
+        frames.append(([thigh, shank], []))
+    states = run(frames)
+    assert all(len(set(s.association)) == 2 for s in states[6:])
+    # Absorption of larger left-over ellipsoids (off by default) joins them.
+    assert len(set(run(frames, absorb_region_scale=1.5)[6].association)) == 1
+    # So does composition (off by default): the grown part's region holds both centres.
+    assert len(set(run(frames, compose_region_scale=1.0)[6].association)) == 1
 
 
 def test_a_small_part_on_its_own_keeps_its_id() -> None:

@@ -20,12 +20,16 @@ One :meth:`LooseLimbedModel.update` per frame runs, in order:
    predicted orientation (sign flips and swaps of nearly equal axes, right-handed). Small
    ellipsoids (fragments, ``fragment_voxels``) are matched in a second pass, to the parts the
    first one left unseen, so they never take a part's place from a larger ellipsoid.
-3. **Composition** (the 3D analogue of Kakadiaris & Metaxas' parametric composition): a part seen
-   as one ellipsoid whose region now holds two becomes a part with two sub-volumes.
-4. **Kalman update** of each part's pose from its matched sub-volumes; an ellipsoid left over
-   whose centre lies inside a part's sub-volume is a fragment of that part (the decomposition
-   over-segments and cuts limbs at different places each frame) and takes its id; the other
+3. **Composition** (the 3D analogue of Kakadiaris & Metaxas' parametric composition, off by
+   default, ``compose_region_scale``): a part seen as one ellipsoid whose region now holds two
+   becomes a part with two sub-volumes.
+4. **Kalman update** of each part's pose from its matched sub-volumes; a left-over fragment whose
+   centre lies deep inside a part's sub-volume takes that part's id (``fragment_region_scale``;
+   larger left-over ellipsoids only with ``absorb_region_scale``, off by default); the other
    left-over ellipsoids start new parts; parts unseen for ``max_missing`` frames are removed.
+   Two ellipsoids of one frame share a part id only on such geometric evidence or after a merge
+   (step 7, evidence over frames): each relabelling joins their voxels, so a wrong one lowers
+   the model's ARI below the per-frame decomposition's.
 5. **Connections**: created from the decomposition's joints; each joint centre is the point
    fixed in both parts' frames, by linear least squares over frames (Kakadiaris & Metaxas §4:
    joints as rotation centres); the connection's probability is a Bayes filter on whether that
@@ -147,27 +151,38 @@ class LooseLimbedParams:
             dropped by its probability instead.
         contact_window: a connection whose parts were not seen in contact for this many frames
             is dropped (10).
-        absorb_region_scale: an ellipsoid left over by the assignment whose centre lies within
-            this multiple of a part's sub-volume (refined pose) is taken as one more fragment
-            of that part instead of starting a new part (1.0; 0 disables).
+        absorb_region_scale: an ellipsoid (not a fragment) left over by the assignment whose
+            centre lies within this multiple of a part's sub-volume (refined pose) takes that
+            part's id instead of starting a new part (0.0: never). Off by default: absorbing
+            is a relabelling on one frame's evidence, and on a decomposition with about one
+            ellipsoid per true part a left-over ellipsoid inside a part's region is mostly a
+            neighbouring true part (a shank inside a thigh grown by an under-segmented frame),
+            so absorbing it joins two parts and lowers the model's ARI below the per-frame one.
         overlap_scale: two parts overlap when a sub-volume centre of one lies within this
             multiple of a sub-volume of the other (1.0; 0 disables the overlap merge).
         overlap_frames: consecutive frames of overlap after which two parts are merged: two
-            tracks that keep occupying the same volume are one rigid part (3).
+            tracks that keep occupying the same volume are one rigid part (10, a third of a
+            second at 30 Hz; with 3, neighbouring true parts that overlapped for a few frames of
+            under-segmentation were merged).
         fragment_voxels: an ellipsoid of fewer occupied voxels is a fragment (40, about 1.2 litres
             at 3.1 cm voxels; 0: none): it is matched to a part only after the larger ellipsoids
             (second pass, parts not yet seen this frame), is never composed into a part, and
-            is absorbed within ``fragment_region_scale``. On the synthetic scenes the
-            decomposition's phantom volumes (visual-hull ghosts) and most slivers it cuts off
-            limbs are that small; they would otherwise keep short-lived parts alive.
-        fragment_region_scale: ``absorb_region_scale`` for fragments (2.0).
+            is absorbed within ``fragment_region_scale``. Phantom volumes (visual-hull ghosts)
+            and slivers cut off limbs are that small, but on a tight grid so are hands, feet
+            and heads, so a fragment is not assumed to belong to a larger part.
+        fragment_region_scale: ``absorb_region_scale`` for fragments (0.5: only a fragment
+            whose centre lies deep inside a part's sub-volume takes its id; 0.0: never).
         merge_window: frames of constant relative pose (and contact) before two parts merge (15).
         merge_translation_tolerance: largest deviation of the relative translation from its
             window mean for a merge, metres (0.01).
         merge_rotation_tolerance: largest deviation of the relative rotation from its window
             mean for a merge, radians (0.05).
-        compose_region_scale: an unmatched ellipsoid belongs to a part's region when its centre
-            lies within this multiple of the part's ellipsoid (1.0).
+        compose_region_scale: composition takes the ellipsoids whose centres lie within this
+            multiple of a one-ellipsoid part's ellipsoid as that part's sub-volumes (0.0: no
+            composition). Off by default: a part matched to an under-segmented ellipsoid (two
+            true parts in one) would compose the two true parts when they separate again and
+            keep them one part until criterion D splits them; 1.0 composes (Kakadiaris &
+            Metaxas' parametric composition) for decompositions that do not under-segment.
         split_translation_tolerance: relative translation change of two sub-volumes that counts
             as relative motion (criterion D), metres (0.02).
         split_rotation_tolerance: relative rotation change of two sub-volumes that counts as
@@ -203,15 +218,15 @@ class LooseLimbedParams:
     drop_probability: float = 0.05
     confirm_frames: int = 5
     contact_window: int = 10
-    absorb_region_scale: float = 1.0
+    absorb_region_scale: float = 0.0
     overlap_scale: float = 1.0
-    overlap_frames: int = 3
+    overlap_frames: int = 10
     fragment_voxels: int = 40
-    fragment_region_scale: float = 2.0
+    fragment_region_scale: float = 0.5
     merge_window: int = 15
     merge_translation_tolerance: float = 0.01
     merge_rotation_tolerance: float = 0.05
-    compose_region_scale: float = 1.0
+    compose_region_scale: float = 0.0
     split_translation_tolerance: float = 0.02
     split_rotation_tolerance: float = 0.15
     split_frames: int = 3
@@ -236,7 +251,6 @@ class LooseLimbedParams:
             "residual_threshold",
             "merge_translation_tolerance",
             "merge_rotation_tolerance",
-            "compose_region_scale",
             "split_translation_tolerance",
             "split_rotation_tolerance",
         )
@@ -268,7 +282,13 @@ class LooseLimbedParams:
             raise ValueError(
                 f"axis_swap_tolerance must be in [0, 1), got {self.axis_swap_tolerance!r}"
             )
-        for name in ("absorb_region_scale", "overlap_scale", "fragment_region_scale"):
+        disabling = (
+            "absorb_region_scale",
+            "overlap_scale",
+            "fragment_region_scale",
+            "compose_region_scale",
+        )
+        for name in disabling:
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be a number >= 0 (0 disables), got {value!r}")
@@ -631,6 +651,8 @@ class LooseLimbedModel:
         sub-volumes are kept rigid in the part frame until criterion D (relative motion, see
         :meth:`_split`) says they are two parts.
         """
+        if self.params.compose_region_scale == 0:
+            return
         taken = {e for m in matches.values() for e in m.values()}
         for pid in sorted(self._parts):
             part = self._parts[pid]
@@ -736,17 +758,19 @@ class LooseLimbedModel:
     ) -> None:
         """Give each left-over ellipsoid to the part whose sub-volume contains its centre.
 
-        The decomposition over-segments (about two ellipsoids per true part) and cuts a limb at
-        different places in every frame, so the fragments of one rigid part slide along it
-        from frame to frame and a one-to-one assignment leaves some of them over. A fragment
-        inside a part's region (a sub-volume scaled by ``absorb_region_scale``, at the refined
-        pose) is that part's: it takes the part's id in the association (its voxels are the
-        part's) without moving the part's pose, and starts no new part. The component index
-        of such an ellipsoid is -1.
+        A decomposition that over-segments cuts a limb at different places in every frame, so
+        the pieces of one rigid part slide along it and a one-to-one assignment leaves some of
+        them over. A left-over ellipsoid inside a part's region (a sub-volume scaled by
+        ``fragment_region_scale`` for a fragment, ``absorb_region_scale`` otherwise; 0: never)
+        at the refined pose is that part's: it takes the part's id in the association (its
+        voxels are the part's) without moving the part's pose, and starts no new part. The
+        component index of such an ellipsoid is -1.
         """
-        scale = self.params.absorb_region_scale
+        p = self.params
         left = [e for e in range(len(obs_c)) if e not in assigned]
-        if not left or not self._parts or scale == 0:
+        if not left or not self._parts:
+            return
+        if p.absorb_region_scale == 0 and p.fragment_region_scale == 0:
             return
         owners, centers, axes, lengths = self._region_slots()
         # Only parts observed this frame: their region is at a refined pose (a part that is not
@@ -761,8 +785,8 @@ class LooseLimbedModel:
         # argmin takes the first of equal radii: slots are in id order, so ties are stable.
         best = np.argmin(radius, axis=1)
         for row, e in enumerate(left):
-            limit = self.params.fragment_region_scale if fragment[e] else scale
-            if radius[row, best[row]] <= limit:
+            limit = p.fragment_region_scale if fragment[e] else p.absorb_region_scale
+            if limit > 0 and radius[row, best[row]] <= limit:
                 assigned[e] = (int(owners[best[row]]), -1)
 
     def _new_part(
