@@ -60,3 +60,26 @@ def test_node_reads_the_params_file_like_the_runner(ros_context, tmp_path):
         assert descriptor.read_only
     finally:
         node.destroy_node()
+
+
+def test_a_continuation_line_that_reads_like_an_entry_stays_in_the_description():
+    import dataclasses
+
+    @dataclasses.dataclass
+    class Example:
+        """Example.
+
+        Attributes:
+            threshold: first line of the description,
+                a tight grid: still the description of threshold.
+            lo, hi: a shared description.
+        """
+
+        threshold: float = 0.5
+        lo: int = 0
+        hi: int = 1
+
+    docs = {name: doc for name, _, doc in flatten_fields(Example)}
+    assert docs["threshold"].endswith("a tight grid: still the description of threshold.")
+    assert docs["lo"] == docs["hi"] == "a shared description."
+    assert set(docs) == {"threshold", "lo", "hi"}

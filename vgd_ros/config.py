@@ -165,7 +165,10 @@ def _attribute_docs(cls: type) -> dict[str, str]:
     docs: dict[str, str] = {}
     names: list[str] = []
     for line in match.group(1).splitlines():
-        entry = re.match(r"^ {4}([\w, ]+?):\s*(.*)$", line)
+        # An entry is "name: text" or "a, b: text" at exactly four spaces; deeper lines continue
+        # it even when they read like "a phrase: more" (they start with spaces, or hold a space
+        # that is not after a comma).
+        entry = re.match(r"^ {4}(\w+(?:, \w+)*):\s*(.*)$", line)
         if entry:
             names = [n.strip() for n in entry.group(1).split(",")]
             for n in names:
