@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from vgd_ros.core.metrics import adjusted_rand_index
 from vgd_ros.core.sequence_metrics import (
-    adjusted_rand_index,
     edge_precision_recall,
     identity_switches,
     joint_centre_errors,
@@ -44,18 +44,6 @@ def test_part_labels_map_ellipsoids_to_parts_and_share_merged_labels() -> None:
     np.testing.assert_array_equal(out, [[-1, 4, 4], [9, 9, -1]])
     with pytest.raises(ValueError, match="ellipsoid_labels"):
         part_labels(np.array([3]), (4, 4, 9))
-
-
-def test_adjusted_rand_index_known_values() -> None:
-    truth = np.array([0, 0, 1, 1])
-    assert adjusted_rand_index(truth, np.array([5, 5, 7, 7])) == pytest.approx(1.0)
-    # Contingency [[1, 1], [1, 1]]: index 0, expected (2·2)/6 = 2/3, max 2 → ARI = -0.5.
-    assert adjusted_rand_index(truth, np.array([0, 1, 0, 1])) == pytest.approx(-0.5)
-    # Truth [0,0,0,1,1,1], pred [0,0,1,1,2,2]: index 2, rows 6, cols 3, expected 18/15,
-    # max 4.5 → (2 - 1.2) / (4.5 - 1.2) = 0.2424...
-    assert adjusted_rand_index([0, 0, 0, 1, 1, 1], [0, 0, 1, 1, 2, 2]) == pytest.approx(0.8 / 3.3)
-    # Ignored true voxels are left out.
-    assert adjusted_rand_index([0, 0, -1, 1, 1], [3, 3, 3, 4, 4]) == pytest.approx(1.0)
 
 
 def test_merged_parts_change_the_ari_through_the_association() -> None:

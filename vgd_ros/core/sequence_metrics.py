@@ -5,7 +5,8 @@ The functions take plain arrays and ids, so they work with any tracker, not only
 
 * :func:`identity_switches` — how often the model part matched to each true part changes;
 * :func:`part_labels` — voxel labels of a frame's decomposition mapped through the association
-  to part ids (parts merged together share a label), so :func:`adjusted_rand_index` can score
+  to part ids (parts merged together share a label), so
+  :func:`vgd_ros.core.metrics.adjusted_rand_index` can score
   the refined model and the per-frame decomposition on the same voxels;
 * :func:`joint_centre_errors` — model joint centres vs true joints, matched one-to-one;
 * :func:`majority_mapping`, :func:`edge_precision_recall`, :func:`tree_edit_distance` — the model
@@ -33,7 +34,6 @@ from scipy.optimize import linear_sum_assignment
 __all__ = [
     "EdgeScores",
     "JointErrors",
-    "adjusted_rand_index",
     "edge_precision_recall",
     "identity_switches",
     "joint_centre_errors",
@@ -141,52 +141,6 @@ def part_labels(
     out = np.full(labels.shape, background, dtype=np.int64)
     out[inside] = table[labels[inside]]
     return out
-
-
-def adjusted_rand_index(
-    labels_true: ArrayLike, labels_pred: ArrayLike, *, ignore_label: int = -1
-) -> float:
-    """Adjusted Rand index (Hubert & Arabie 1985) of two voxel labellings.
-
-    Only voxels whose true label is not ``ignore_label`` are compared; there, a predicted
-    ``ignore_label`` (voxel in no part) is one more cluster.
-
-    Args:
-        labels_true: int array, true part label per voxel.
-        labels_pred: int array of the same shape, predicted label per voxel.
-        ignore_label: true label of voxels left out.
-
-    Returns:
-        ARI in [-1, 1]; 1.0 when both labellings are identical up to renaming (also when there
-        are fewer than two voxels or a single cluster on both sides).
-    """
-    truth = np.asarray(labels_true).ravel()
-    pred = np.asarray(labels_pred).ravel()
-    if truth.shape != pred.shape:
-        raise ValueError(
-            f"labels_pred must have the shape of labels_true {np.shape(labels_true)!r}, "
-            f"got {np.shape(labels_pred)!r}"
-        )
-    keep = truth != ignore_label
-    truth, pred = truth[keep], pred[keep]
-    n = truth.size
-    if n < 2:
-        return 1.0
-    _, ti = np.unique(truth, return_inverse=True)
-    _, pi = np.unique(pred, return_inverse=True)
-    table = np.zeros((ti.max() + 1, pi.max() + 1))
-    np.add.at(table, (ti, pi), 1.0)
-
-    def pairs(x: np.ndarray) -> float:
-        return float(np.sum(x * (x - 1) / 2))
-
-    index = pairs(table)
-    rows, cols = pairs(table.sum(axis=1)), pairs(table.sum(axis=0))
-    expected = rows * cols / (n * (n - 1) / 2)
-    maximum = (rows + cols) / 2
-    if maximum == expected:
-        return 1.0
-    return (index - expected) / (maximum - expected)
 
 
 @dataclass(frozen=True)
