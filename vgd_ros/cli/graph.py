@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import signal
+import threading
 from pathlib import Path
 
 from vgd_ros.config import DEFAULT_CONFIG, load_config
@@ -23,31 +24,48 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     load_config(args.config)  # a bad file fails here with one line, before any node starts
+    stop = threading.Event()
+    # Ctrl-C and SIGTERM (a service manager, `kill`) end the graph the same way: the main
+    # thread only waits for the signal, then stops the nodes in order.
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: stop.set())
     if args.processes:
-        procs = spawn_node_processes(config=args.config, names=args.nodes)
-        try:
-            for proc in procs:
-                proc.wait()
-        except KeyboardInterrupt:
-            for proc in procs:
-                proc.send_signal(signal.SIGINT)
-            for proc in procs:
-                proc.wait()
-        return 0
-    import rclpy
-    from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+        return _run_processes(args, stop)
+    return _run_in_process(args, stop)
 
-    rclpy.init()
+
+def _run_processes(args: argparse.Namespace, stop: threading.Event) -> int:
+    procs = spawn_node_processes(config=args.config, names=args.nodes)
+    while not stop.wait(0.2):
+        if any(proc.poll() is not None for proc in procs):
+            break  # a node died: take the rest down rather than run a broken graph
+    for proc in procs:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+    codes = [proc.wait() for proc in procs]
+    return 0 if stop.is_set() and not any(codes) else 1
+
+
+def _run_in_process(args: argparse.Namespace, stop: threading.Event) -> int:
+    import rclpy
+    from rclpy.executors import MultiThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+
+    # rclpy's own handlers would shut the context down under running callbacks ("publisher's
+    # context is invalid"); here the executor is stopped first, then the nodes, then rclpy.
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     nodes = create_nodes(rclpy.get_default_context(), config=args.config, names=args.nodes)
     executor = MultiThreadedExecutor()
     for node in nodes:
         executor.add_node(node)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
     try:
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        while not stop.wait(0.2) and spinner.is_alive():
+            pass
     finally:
-        executor.shutdown()
+        executor.shutdown(timeout_sec=5.0)
+        spinner.join(timeout=5.0)
         for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown()

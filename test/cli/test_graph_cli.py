@@ -1,0 +1,75 @@
+"""`vgd graph`: the nodes come up on the graph, and SIGTERM takes all of them down cleanly."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from conftest import next_domain_id
+
+NODES = {"camera_ingest", "occupancy_fusion", "decomposition", "loose_limbed_model"}
+
+
+def _node_names(domain_id: int, wanted: set[str], timeout_s: float) -> set[str]:
+    """Node names seen on the domain once ``wanted`` are all up (or at the timeout)."""
+    import rclpy
+    from rclpy.context import Context
+
+    context = Context()
+    rclpy.init(context=context, domain_id=domain_id)
+    probe = rclpy.create_node("graph_probe", context=context)
+    try:
+        deadline = time.monotonic() + timeout_s
+        names: set[str] = set()
+        while time.monotonic() < deadline and not wanted <= names:
+            names = set(probe.get_node_names())
+            time.sleep(0.1)
+        return names
+    finally:
+        probe.destroy_node()
+        context.try_shutdown()
+
+
+def _children(pid: int) -> list[int]:
+    return [
+        int(p.name)
+        for p in Path("/proc").iterdir()
+        if p.name.isdigit() and (p / "stat").exists() and _parent(p) == pid
+    ]
+
+
+def _parent(proc_dir: Path) -> int | None:
+    try:
+        # The command name may hold spaces; the parent pid is the second field after it.
+        return int((proc_dir / "stat").read_text().rsplit(")", 1)[1].split()[1])
+    except (OSError, IndexError, ValueError):
+        return None
+
+
+@pytest.mark.parametrize("processes", [False, True], ids=["one-process", "processes"])
+def test_graph_starts_every_node_and_ends_cleanly_on_sigterm(processes: bool) -> None:
+    domain_id = next_domain_id()
+    env = {**os.environ, "ROS_DOMAIN_ID": str(domain_id)}
+    args = [sys.executable, "-m", "vgd_ros.cli.main", "graph"] + (["--processes"] * processes)
+    graph = subprocess.Popen(args, env=env, stderr=subprocess.PIPE, text=True)
+    try:
+        names = _node_names(domain_id, NODES, timeout_s=60)
+        children = _children(graph.pid)
+        graph.send_signal(signal.SIGTERM)
+        _, err = graph.communicate(timeout=30)
+    finally:
+        graph.kill()
+        graph.communicate()
+    assert names >= NODES
+    assert graph.returncode == 0, err
+    assert "Traceback" not in err
+    assert "never retrieved" not in err
+    if processes:
+        assert len(children) == len(NODES)
+        for child in children:  # every node process was stopped and reaped, none orphaned
+            assert not Path(f"/proc/{child}").exists()
