@@ -4,7 +4,7 @@ Run: ``python bench/bench_live_graph.py [--processes] [--frames N] [--fps HZ] [-
 
 It synthesizes the default scene (``dancer``, 8 cameras, 640×480, 5 background frames + N
 frames at ``--fps``, 10 Hz by default) unless ``--bag`` is given, starts the graph — ``vgd graph``
-(every node in one process, multi-threaded executor) or, with ``--processes``, one process per
+(every node in one process, one executor thread) or, with ``--processes``, one process per
 node as :func:`vgd_ros.graph.spawn_node_processes` starts them — on a ROS domain of its own, and
 plays the bag into it with ``vgd play`` twice: a warm-up pass (compiled kernels, look-up tables),
 then the measured pass. It prints:
@@ -237,7 +237,7 @@ def main() -> None:
         models = {s: t for s, t in probe.models.items() if s >= background_until}
         latency_ms = 1e3 * np.array([models[s] - sets[s] for s in models if s in sets])
         in_rate, out_rate = rate(list(sets.values())), rate(list(models.values()))
-        mode = "one process per node" if args.processes else "one process, multi-threaded"
+        mode = "one process per node" if args.processes else "one process, one executor thread"
         shape = "x".join(map(str, grid.shape))
         print(f"live graph ({mode}), {len(rig.cameras)} cameras at {args.fps:g} Hz, "
               f"grid {shape}, Fast DDS transport {transport}:")  # fmt: skip

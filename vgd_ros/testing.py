@@ -7,7 +7,7 @@ Usage (pytest)::
             outputs = graph.replay(bag_path)
         assert outputs.ellipsoids  # {stamp_ns: EllipsoidArray}
 
-The harness owns an rclpy Context on its own domain id and a multi-threaded executor spinning the
+The harness owns an rclpy Context on its own domain id and a single-threaded executor spinning the
 nodes of :mod:`vgd_ros.graph`. It replays the bag's rig calibration (latched) and its images
 through a publisher node with the recorded (sensor-data) QoS, after the subscriptions have
 matched, one capture instant at a time: it waits until the graph has taken every image of an
@@ -27,7 +27,7 @@ from typing import Any
 
 import rclpy
 from rclpy.context import Context
-from rclpy.executors import MultiThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import Image
 from vgd_msgs.msg import EllipsoidArray, JointArray, LooseLimbedModel, RigCalibration
 
@@ -75,7 +75,7 @@ class GraphHarness:
         ):
             qos = LATCHED_QOS if topic == "loose_limbed_model" else RELIABLE_QOS
             self.probe.create_subscription(cls, topic, lambda m, s=store: self._store(s, m), qos)
-        self.executor = MultiThreadedExecutor(num_threads=4, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
         for node in (*self.nodes, self.player, self.probe):
             self.executor.add_node(node)
         self._spinner = threading.Thread(target=self.executor.spin, daemon=True)

@@ -48,14 +48,18 @@ def _run_processes(args: argparse.Namespace, stop: threading.Event) -> int:
 
 def _run_in_process(args: argparse.Namespace, stop: threading.Event) -> int:
     import rclpy
-    from rclpy.executors import MultiThreadedExecutor
+    from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
 
     # rclpy's own handlers would shut the context down under running callbacks ("publisher's
     # context is invalid"); here the executor is stopped first, then the nodes, then rclpy.
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     nodes = create_nodes(rclpy.get_default_context(), config=args.config, names=args.nodes)
-    executor = MultiThreadedExecutor()
+    # One thread: the nodes' callbacks are Python and hold the interpreter lock anyway, and
+    # rclpy's multi-threaded executor hands them over slowly enough that the graph fell behind
+    # 8 cameras at 10 Hz (0.67x the input rate, 11 of 40 sets lost) where this one keeps up
+    # (1.03x, none lost; bench/bench_live_graph.py, same machine and load).
+    executor = SingleThreadedExecutor()
     for node in nodes:
         executor.add_node(node)
     spinner = threading.Thread(target=executor.spin, daemon=True)
