@@ -144,12 +144,34 @@ loose_limbed_model:
     model.association_position_scale: 0.05
     # difference of log semi-axes (sorted) costing 1 (0.3)
     model.association_shape_scale: 0.3
+    # fraction of a predicted sub-volume's semi-axis added in quadrature to the position scale
+    # along that axis (0.0: isotropic). Where the cut between two parts moves, an ellipsoid's
+    # centre slides along its long axis, not across it; this makes that slide cheaper than a move
+    # sideways (0.6)
+    model.association_extent_scale: 0.6
+    # cost of an observed long axis perpendicular to the predicted one, scaled by how elongated the
+    # rounder of the two is (1 - second / first semi-axis), so near-spherical pieces, whose long
+    # axis is arbitrary, pay nothing (10.0; 0: orientation not used)
+    model.association_axis_weight: 10.0
     # largest association cost of an accepted match (25.0)
     model.gate_cost: 25.0
     # relative length difference under which two axes may come in either order (0.1)
     model.axis_swap_tolerance: 0.1
-    # frames a part may go unobserved before it is removed (5)
+    # frames a part may go unobserved before its track is removed (5)
     model.max_missing: 5
+    # frames in which a new track must be matched before it is confirmed, i.e. published as a part
+    # and in the structure (3); until then it is tentative and only takes part in the association.
+    # A sliver or phantom that the decomposition cuts off for a frame or two then never shows up in
+    # the model
+    model.confirm_part_frames: 3
+    # a confirmed part unseen for more than this many consecutive frames is left out of the
+    # published model (2); its track stays internal, for the association to pick it up again, until
+    # ``max_missing``
+    model.published_missing: 2
+    # association cost added to matching an ellipsoid to a tentative track (1.0), so that of two
+    # tracks on one part the confirmed one continues; a cost, not a separate pass, so a tentative
+    # track still wins a clearly better match
+    model.tentative_cost: 1.0
     # smallest weight of a new observation in the running mean of the semi-axes (0.1; the first
     # 1/0.1 observations are averaged equally)
     model.shape_smoothing: 0.1
@@ -164,6 +186,12 @@ loose_limbed_model:
     # weight of the observed joint positions against the fixed-point residuals in the joint-centre
     # least squares (0.01); it only decides the directions the motion leaves undetermined
     model.joint_prior_weight: 0.01
+    # accumulate the joint-centre least squares only over the frames in which the two parts were
+    # seen in contact (False: over every frame in which both were observed). The rotation centre
+    # stays fixed in both parts whether or not the decomposition sees them touch, so every frame is
+    # evidence; on the synthetic scenes contact-only frames gave no lower joint error (dancer 2.04
+    # against 1.97 voxels)
+    model.joint_contact_only: false
     # joint residual (distance between the joint point seen from the two parts) under which a
     # frame supports a connection, metres (0.03)
     model.residual_threshold: 0.03

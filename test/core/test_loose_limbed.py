@@ -144,11 +144,12 @@ def test_a_part_whose_sub_volumes_bend_is_split() -> None:
         eb = ellipsoid(1, cb, bend, half, rng)
         frames.append(([ea, eb], [joint(0, 0, 1, hinge, ca, cb)]))
     # Composition is opt-in (off by default: it joins the two true parts an under-segmented
-    # ellipsoid covered); without it the two halves are two parts from the first frame on.
-    assert len(run(frames)[8].parts) == 2
+    # ellipsoid covered); without it the two halves are two tracks from the first frame on.
+    assert len(set(run(frames)[8].association)) == 2
     states = run(frames, compose_region_scale=1.0)
-    original = states[0].parts[0].id
-    assert [len(s.parts) for s in states[:9]] == [1] * 9  # composed first, not yet split
+    original = states[0].association[0]
+    # Published from the third frame on (confirm_part_frames); composed first, not yet split.
+    assert [len(s.parts) for s in states[:9]] == [0, 0] + [1] * 7
     last = states[-1]
     assert len(last.parts) == 2
     assert original in {p.id for p in last.parts}
@@ -296,7 +297,8 @@ def test_a_small_part_on_its_own_keeps_its_id() -> None:
     states = run(frames)
     assert frames[0][0][0].n_voxels < 40  # a fragment, matched in the second pass
     assert {s.association[0] for s in states} == {states[0].association[0]}
-    assert all(len(s.parts) == 2 for s in states)
+    # Both published once confirmed (confirm_part_frames = 3), and from then on.
+    assert all(len(s.parts) == 2 for s in states[2:])
 
 
 def test_two_tracks_that_keep_overlapping_are_merged() -> None:
@@ -313,7 +315,8 @@ def test_two_tracks_that_keep_overlapping_are_merged() -> None:
             )
         )
     states = run(frames, overlap_frames=3)
-    assert [len(s.parts) for s in states[:6]] == [2, 2, 2, 2, 2, 2]
+    # Published from the third frame on (confirm_part_frames).
+    assert [len(s.parts) for s in states[:6]] == [0, 0, 2, 2, 2, 2]
     assert len(states[6].parts) == 1
     assert len(states[-1].parts) == 1
     assert len(run(frames, overlap_scale=0.0)[-1].parts) == 2
@@ -364,7 +367,10 @@ def test_axis_sign_flips_and_swaps_keep_identity_and_orientation() -> None:
         frames.append(
             ([ellipsoid(0, np.array([0, 0, 1.0]), r, shape, rng, length_noise=0.002)], [])
         )
-    states = run(frames)
+    # Published from the third frame on (confirm_part_frames); one track all along.
+    states = run(frames)[2:]
+    truths = truths[2:]
+    assert {s.association[0] for s in states} == {0}
     assert {s.parts[0].id for s in states} == {0}
     assert all(len(s.parts) == 1 for s in states)
     r0 = states[0].parts[0].rotation
@@ -401,10 +407,88 @@ def test_bp_keeps_the_hinge_parts_consistent() -> None:
 
 def test_unseen_parts_are_removed_after_max_missing_frames() -> None:
     e = ellipsoid(0, np.zeros(3), np.eye(3), np.array([0.1, 0.05, 0.04]))
-    model = LooseLimbedModel(LooseLimbedParams(max_missing=2))
+    # Published from its first frame and while unseen, so the count shows the track's removal.
+    params = LooseLimbedParams(max_missing=2, confirm_part_frames=1, published_missing=2)
+    model = LooseLimbedModel(params)
     assert len(model.update(1, [e], []).parts) == 1
     counts = [len(model.update(t, [], []).parts) for t in (2, 3, 4)]
     assert counts == [1, 1, 0]
+
+
+def test_a_tentative_part_is_published_only_once_confirmed() -> None:
+    """A body seen every frame; a sliver beside it for two frames only (4 and 5)."""
+    rng = np.random.default_rng(12)
+    frames = []
+    for t in range(10):
+        es = [ellipsoid(0, np.array([0.0, 0.0, 1.0]), np.eye(3), np.array([0.2, 0.06, 0.05]), rng)]
+        if t in (4, 5):
+            es.append(ellipsoid(1, np.array([0.6, 0.0, 1.0]), np.eye(3), np.full(3, 0.05), rng))
+        frames.append((es, []))
+    states = run(frames, confirm_part_frames=3)
+    body = states[0].association[0]
+    assert [len(s.parts) for s in states] == [0, 0] + [1] * 8
+    assert {p.id for s in states for p in s.parts} == {body}
+    # The sliver has a track of its own (association) that never enters the model.
+    sliver = states[4].association[1]
+    assert sliver != body
+    assert states[5].association[1] == sliver
+    # With confirm_part_frames = 2 its two frames confirm it, under the same id.
+    assert [p.id for p in run(frames, confirm_part_frames=2)[5].parts] == [body, sliver]
+
+
+def test_a_vanished_part_leaves_the_published_model_after_its_window() -> None:
+    """A ball seen in frames 0-5, hidden in 6-8, seen again from 9 on at the same place."""
+    rng = np.random.default_rng(13)
+    frames = []
+    for t in range(12):
+        es = [ellipsoid(0, np.array([0.0, 0.0, 1.0]), np.eye(3), np.array([0.2, 0.06, 0.05]), rng)]
+        if not 6 <= t <= 8:
+            es.append(ellipsoid(1, np.array([0.6, 0.0, 1.0]), np.eye(3), np.full(3, 0.08), rng))
+        frames.append((es, []))
+    states = run(frames, published_missing=1, max_missing=5)
+    ball = states[0].association[1]
+    published = [ball in {p.id for p in s.parts} for s in states]
+    # Unseen at 6 (1 frame, within the window), left out at 7 and 8, back under its id at 9.
+    assert published == [
+        False,
+        False,
+        True,
+        True,
+        True,
+        True,
+        True,
+        False,
+        False,
+        True,
+        True,
+        True,
+    ]
+    assert states[9].association[1] == ball
+    # Past max_missing the track itself is gone: the ball comes back as a new, tentative track.
+    late = run(frames, published_missing=1, max_missing=2)
+    assert late[9].association[1] != ball
+    assert ball not in {p.id for p in late[9].parts}
+
+
+def test_a_confirmed_track_is_preferred_to_a_tentative_one() -> None:
+    """A body confirmed over 5 frames; a second piece appears 6 cm beside it for one frame;
+    next frame one ellipsoid lies halfway. The new track's larger position uncertainty (its
+    velocity is unknown) makes it the cheaper match without the tentative cost."""
+    shape = np.array([0.1, 0.08, 0.06])
+    frames = [([ellipsoid(0, np.array([0.0, 0.0, 1.0]), np.eye(3), shape)], []) for _ in range(5)]
+    frames.append(
+        (
+            [
+                ellipsoid(0, np.array([0.0, 0.0, 1.0]), np.eye(3), shape),
+                ellipsoid(1, np.array([0.0, 0.06, 1.0]), np.eye(3), shape),
+            ],
+            [],
+        )
+    )
+    frames.append(([ellipsoid(0, np.array([0.0, 0.03, 1.0]), np.eye(3), shape)], []))
+    body = run(frames)[0].association[0]
+    assert run(frames)[-1].association == (body,)
+    assert run(frames, tentative_cost=0.0)[-1].association != (body,)
 
 
 @pytest.mark.parametrize(
@@ -446,3 +530,20 @@ def test_model_message_quaternions_equal_the_per_rotation_conversion() -> None:
     for pose, rotation in zip(poses, rotations, strict=True):
         q = pose.orientation
         assert np.array_equal([q.x, q.y, q.z, q.w], matrix_to_quaternion(rotation))
+
+
+def test_a_centre_sliding_along_the_long_axis_stays_with_its_part() -> None:
+    """Two parallel limbs (long along x) confirmed over 5 frames; then only one ellipsoid, 10 cm
+    along the first limb's axis (its cut moved) and 7 cm across the second's. Isotropic
+    distance gives it to the second limb; the extent term to the first."""
+    shape = np.array([0.2, 0.05, 0.05])
+    first, second = np.array([0.0, 0.0, 1.0]), np.array([0.1, 0.07, 1.0])
+    frames = [
+        ([ellipsoid(0, first, np.eye(3), shape), ellipsoid(1, second, np.eye(3), shape)], [])
+        for _ in range(5)
+    ]
+    frames.append(([ellipsoid(0, np.array([0.1, 0.0, 1.0]), np.eye(3), shape)], []))
+    states = run(frames)
+    limbs = states[0].association
+    assert states[-1].association == (limbs[0],)
+    assert run(frames, association_extent_scale=0.0)[-1].association == (limbs[1],)

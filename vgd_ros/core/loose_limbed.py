@@ -123,10 +123,28 @@ class LooseLimbedParams:
         association_position_scale: position difference costing 1 in the association, metres,
             added in quadrature to the predicted position std (0.05).
         association_shape_scale: difference of log semi-axes (sorted) costing 1 (0.3).
+        association_extent_scale: fraction of a predicted sub-volume's semi-axis added in
+            quadrature to the position scale along that axis (0.0: isotropic). Where the cut
+            between two parts moves, an ellipsoid's centre slides along its long axis, not
+            across it; this makes that slide cheaper than a move sideways (0.6).
+        association_axis_weight: cost of an observed long axis perpendicular to the predicted
+            one, scaled by how elongated the rounder of the two is (1 - second / first
+            semi-axis), so near-spherical pieces, whose long axis is arbitrary, pay nothing
+            (10.0; 0: orientation not used).
         gate_cost: largest association cost of an accepted match (25.0).
         axis_swap_tolerance: relative length difference under which two axes may come in
             either order (0.1).
-        max_missing: frames a part may go unobserved before it is removed (5).
+        max_missing: frames a part may go unobserved before its track is removed (5).
+        confirm_part_frames: frames in which a new track must be matched before it is
+            confirmed, i.e. published as a part and in the structure (3); until then it is
+            tentative and only takes part in the association. A sliver or phantom that the
+            decomposition cuts off for a frame or two then never shows up in the model.
+        published_missing: a confirmed part unseen for more than this many consecutive frames
+            is left out of the published model (2); its track stays internal, for the
+            association to pick it up again, until ``max_missing``.
+        tentative_cost: association cost added to matching an ellipsoid to a tentative track
+            (1.0), so that of two tracks on one part the confirmed one continues; a cost, not a
+            separate pass, so a tentative track still wins a clearly better match.
         shape_smoothing: smallest weight of a new observation in the running mean of the
             semi-axes (0.1; the first 1/0.1 observations are averaged equally).
         joint_std: std of the joint-coincidence potential, metres (0.01).
@@ -138,6 +156,11 @@ class LooseLimbedParams:
         joint_prior_weight: weight of the observed joint positions against the fixed-point
             residuals in the joint-centre least squares (0.01); it only decides the directions
             the motion leaves undetermined.
+        joint_contact_only: accumulate the joint-centre least squares only over the frames in
+            which the two parts were seen in contact (False: over every frame in which both were
+            observed). The rotation centre stays fixed in both parts whether or not the
+            decomposition sees them touch, so every frame is evidence; on the synthetic scenes
+            contact-only frames gave no lower joint error (dancer 2.04 against 1.97 voxels).
         residual_threshold: joint residual (distance between the joint point seen from the two
             parts) under which a frame supports a connection, metres (0.03).
         hit_rate: P(residual below threshold | connection real) (0.8).
@@ -201,15 +224,21 @@ class LooseLimbedParams:
     initial_velocity_std: float = 0.5
     association_position_scale: float = 0.05
     association_shape_scale: float = 0.3
+    association_extent_scale: float = 0.6
+    association_axis_weight: float = 10.0
     gate_cost: float = 25.0
     axis_swap_tolerance: float = 0.1
     max_missing: int = 5
+    confirm_part_frames: int = 3
+    published_missing: int = 2
+    tentative_cost: float = 1.0
     shape_smoothing: float = 0.1
     joint_std: float = 0.01
     relative_rotation_floor: float = 0.05
     relative_smoothing: float = 0.05
     joint_forgetting: float = 0.98
     joint_prior_weight: float = 0.01
+    joint_contact_only: bool = False
     residual_threshold: float = 0.03
     hit_rate: float = 0.8
     false_hit_rate: float = 0.5
@@ -287,6 +316,9 @@ class LooseLimbedParams:
             "overlap_scale",
             "fragment_region_scale",
             "compose_region_scale",
+            "tentative_cost",
+            "association_extent_scale",
+            "association_axis_weight",
         )
         for name in disabling:
             value = getattr(self, name)
@@ -300,6 +332,8 @@ class LooseLimbedParams:
             "confirm_frames": 1,
             "overlap_frames": 1,
             "contact_window": 1,
+            "confirm_part_frames": 1,
+            "published_missing": 0,
         }
         for name, low in counts.items():
             value = getattr(self, name)
@@ -387,11 +421,13 @@ class ModelState:
     Attributes:
         stamp_ns: stamp of the frame, nanoseconds.
         frame_count: frames processed so far.
-        parts: parts in increasing id order.
-        connections: the published (confirmed, spanning-tree) connections, sorted by
-            ``(part_a, part_b)``.
-        association: part id of each input ellipsoid, indexed like the ``ellipsoids`` argument
-            of the update (parts merged together share an id).
+        parts: the published parts (confirmed and seen within ``published_missing`` frames) in
+            increasing id order.
+        connections: the published (confirmed, spanning-tree) connections between published
+            parts, sorted by ``(part_a, part_b)``.
+        association: track id of each input ellipsoid, indexed like the ``ellipsoids`` argument
+            of the update (parts merged together share an id). A tentative track's id is not
+            among ``parts`` yet; it keeps that id when it is confirmed.
     """
 
     stamp_ns: int
@@ -430,6 +466,7 @@ class _Part:
     components: list[_Component]
     observation_count: int = 1
     frames_missing: int = 0
+    confirmed: bool = False  # matched in confirm_part_frames frames; tentative until then
 
     def semi_axes(self, swap_tolerance: float) -> np.ndarray:
         if len(self.components) == 1:
@@ -519,7 +556,7 @@ class LooseLimbedModel:
             for part in self._parts.values():
                 self._predict(part, dt)
         fragment = weights < self.params.fragment_voxels
-        matches = self._associate(obs_c, obs_sa, ~fragment, set(self._parts))
+        matches = self._associate(obs_c, obs_sa, obs_r, ~fragment, set(self._parts))
         self._compose(matches, obs_c, obs_sa, obs_r, weights, fragment)
         # ellipsoid index → (part id, component index)
         assigned: dict[int, tuple[int, int]] = {}
@@ -530,7 +567,7 @@ class LooseLimbedModel:
         # did not see (a small part, or one whose large ellipsoid was missing this frame).
         left = np.array([e not in assigned for e in range(len(ellipsoids))], dtype=bool)
         unseen = set(self._parts) - set(observed)
-        late = self._associate(obs_c, obs_sa, left, unseen)
+        late = self._associate(obs_c, obs_sa, obs_r, left, unseen)
         self._observe_all(late, assigned, observed, obs_c, obs_sa, obs_r, weights, ellipsoids)
         for e in range(len(ellipsoids)):
             if e not in assigned:
@@ -539,6 +576,7 @@ class LooseLimbedModel:
                 observed[pid] = {0: (obs_c[e], self._parts[pid].rotation)}
         for pid, part in self._parts.items():
             part.frames_missing = 0 if pid in observed else part.frames_missing + 1
+            part.confirmed |= part.observation_count >= self.params.confirm_part_frames
         for pid in [
             p for p, part in self._parts.items() if part.frames_missing > self.params.max_missing
         ]:
@@ -600,6 +638,7 @@ class LooseLimbedModel:
         self,
         obs_c: np.ndarray,
         obs_sa: np.ndarray,
+        obs_r: np.ndarray,
         allowed: np.ndarray,
         part_ids: set[int],
     ) -> dict[int, dict[int, int]]:
@@ -615,20 +654,43 @@ class LooseLimbedModel:
             return matches
         pred_c = np.empty((len(slots), 3))
         pred_sa = np.empty((len(slots), 3))
+        pred_r = np.empty((len(slots), 3, 3))
         scale2 = np.empty(len(slots))
         for s, (pid, k) in enumerate(slots):
             part = self._parts[pid]
             comp = part.components[k]
             pred_c[s] = part.position + part.rotation @ comp.translation
             pred_sa[s] = comp.semi_axes
+            pred_r[s] = part.rotation @ comp.rotation
             scale2[s] = p.association_position_scale**2 + np.trace(part.covariance[:3, :3]) / 3
-        d2 = np.sum((obs_c[:, None, :] - pred_c[None, :, :]) ** 2, axis=2) / scale2[None, :]
+        # Offsets in each predicted sub-volume's axes, scaled per axis (extent term).
+        local = np.einsum("esi,sij->esj", obs_c[:, None, :] - pred_c[None, :, :], pred_r)
+        axis_scale2 = scale2[:, None] + (p.association_extent_scale * pred_sa) ** 2
+        d2 = np.sum(local**2 / axis_scale2[None, :, :], axis=2)
         # Sorted lengths: the shape cost must not depend on the (ambiguous) axis order.
         log_obs = np.log(np.sort(obs_sa, axis=1))
         log_pred = np.log(np.sort(pred_sa, axis=1))
         shape = np.sum((log_obs[:, None, :] - log_pred[None, :, :]) ** 2, axis=2)
         cost = d2 + shape / p.association_shape_scale**2
-        gated = np.where((cost <= p.gate_cost) & allowed[:, None], cost, _FORBIDDEN)
+        if p.association_axis_weight > 0:
+            obs_sorted = np.sort(obs_sa, axis=1)
+            pred_sorted = np.sort(pred_sa, axis=1)
+            obs_long = obs_r[np.arange(len(obs_r)), :, np.argmax(obs_sa, axis=1)]
+            pred_long = pred_r[np.arange(len(slots)), :, np.argmax(pred_sa, axis=1)]
+            elongation = np.minimum(
+                1 - obs_sorted[:, 1, None] / obs_sorted[:, 2, None],
+                (1 - pred_sorted[:, 1] / pred_sorted[:, 2])[None, :],
+            )
+            sin2 = 1 - (obs_long @ pred_long.T) ** 2
+            cost = cost + p.association_axis_weight * elongation * sin2
+        tentative = np.array([not self._parts[pid].confirmed for pid, _ in slots])
+        # The gate applies to the match itself; the preference for confirmed tracks only
+        # decides between matches that pass it.
+        gated = np.where(
+            (cost <= p.gate_cost) & allowed[:, None],
+            cost + p.tentative_cost * tentative[None, :],
+            _FORBIDDEN,
+        )
         rows, cols = linear_sum_assignment(gated)
         for e, s in zip(rows, cols):
             if gated[e, s] < _FORBIDDEN:
@@ -866,17 +928,18 @@ class LooseLimbedModel:
             # toward the observed joint positions for the directions motion leaves free.
             rab = ra.T @ rb
             y = cb - ca
-            normal = np.block([[np.eye(3), -rab], [-rab.T, np.eye(3)]])
-            rhs = np.concatenate([ra.T @ y, -rb.T @ y])
-            conn.normal = p.joint_forgetting * conn.normal + normal
-            conn.rhs = p.joint_forgetting * conn.rhs + rhs
-            if key in contacts:
-                j = contacts[key]
-                lam = p.joint_prior_weight
-                conn.normal += lam * np.eye(6)
-                conn.rhs += lam * np.concatenate([ra.T @ (j - ca), rb.T @ (j - cb)])
-            solution = np.linalg.solve(conn.normal, conn.rhs)
-            conn.joint_in_a, conn.joint_in_b = solution[:3], solution[3:]
+            if key in contacts or not p.joint_contact_only:
+                normal = np.block([[np.eye(3), -rab], [-rab.T, np.eye(3)]])
+                rhs = np.concatenate([ra.T @ y, -rb.T @ y])
+                conn.normal = p.joint_forgetting * conn.normal + normal
+                conn.rhs = p.joint_forgetting * conn.rhs + rhs
+                if key in contacts:
+                    j = contacts[key]
+                    lam = p.joint_prior_weight
+                    conn.normal += lam * np.eye(6)
+                    conn.rhs += lam * np.concatenate([ra.T @ (j - ca), rb.T @ (j - cb)])
+                solution = np.linalg.solve(conn.normal, conn.rhs)
+                conn.joint_in_a, conn.joint_in_b = solution[:3], solution[3:]
             conn.residual = float(
                 np.linalg.norm(ra @ conn.joint_in_a + ca - rb @ conn.joint_in_b - cb)
             )
@@ -931,8 +994,12 @@ class LooseLimbedModel:
         ]:
             del self._connections[key]
 
-    def _tree(self) -> set[tuple[int, int]]:
+    def _tree(self, part_ids: set[int]) -> set[tuple[int, int]]:
         """The confirmed connections of a maximum spanning forest over their support.
+
+        Only connections between two parts of ``part_ids`` take part: the confirmed parts for
+        BP (a part unseen for a few frames still gets its neighbours' messages), the published
+        ones for the output (the tree then spans what is published).
 
         An articulated object's kinematic structure is a tree: every part hangs from one
         parent. The contact graph has cycles (parts touching without being articulated: a hand
@@ -945,10 +1012,14 @@ class LooseLimbedModel:
         """
         p = self.params
         confirmed = sorted(
-            (key for key, c in self._connections.items() if c.support >= p.confirm_frames),
+            (
+                key
+                for key, c in self._connections.items()
+                if c.support >= p.confirm_frames and key[0] in part_ids and key[1] in part_ids
+            ),
             key=lambda k: (-self._connections[k].support, -self._connections[k].probability, k),
         )
-        root = {pid: pid for pid in self._parts}
+        root = {pid: pid for pid in sorted(part_ids)}
 
         def find(pid: int) -> int:
             while root[pid] != pid:
@@ -978,7 +1049,7 @@ class LooseLimbedModel:
         """
         p = self.params
         ids = sorted(self._parts)
-        tree = self._tree()
+        tree = self._tree({pid for pid in ids if self._parts[pid].confirmed})
         usable = [
             c
             for key, c in sorted(self._connections.items())
@@ -1092,6 +1163,8 @@ class LooseLimbedModel:
             new_id = self._new_part(ck, rk, comp.semi_axes, part.group)
             self._parts[new_id].covariance[:6, :6] = part.covariance[:6, :6]
             self._parts[new_id].velocity = part.velocity.copy()
+            # The split-off sub-volume was observed as long as the composed part was.
+            self._parts[new_id].confirmed = part.confirmed
             # Re-point the association: the split sub-volume's ellipsoid → the new part; the
             # remaining components shift down by one index after the pop.
             for e, (qpid, qk) in list(assigned.items()):
@@ -1255,6 +1328,7 @@ class LooseLimbedModel:
         ]
         a.velocity = 0.5 * (a.velocity + b.velocity)
         a.observation_count = max(a.observation_count, b.observation_count)
+        a.confirmed |= b.confirmed
         del self._parts[gone]
         for other, world_point, conn in moved:
             key = (min(keep, other), max(keep, other))
@@ -1275,6 +1349,20 @@ class LooseLimbedModel:
 
     # ------------------------------------------------------------------ output
 
+    def _published(self) -> set[int]:
+        """Ids of the parts in the published model: confirmed, and seen recently.
+
+        Tentative tracks (a piece the decomposition cut off for a frame or two) and tracks
+        unseen for more than ``published_missing`` frames stay internal, for the association;
+        publishing them would count every such track as a part of the object's structure.
+        """
+        limit = self.params.published_missing
+        return {
+            pid
+            for pid, part in self._parts.items()
+            if part.confirmed and part.frames_missing <= limit
+        }
+
     def _state(
         self,
         stamp_ns: int,
@@ -1282,6 +1370,7 @@ class LooseLimbedModel:
         n_ellipsoids: int,
     ) -> ModelState:
         tol = self.params.axis_swap_tolerance
+        published = self._published()
         parts = tuple(
             PartState(
                 id=pid,
@@ -1295,9 +1384,10 @@ class LooseLimbedModel:
                 frames_missing=part.frames_missing,
             )
             for pid, part in sorted(self._parts.items())
+            if pid in published
         )
         connections = []
-        tree = self._tree()
+        tree = self._tree(published)
         for key, c in sorted(self._connections.items()):
             if key not in tree:
                 continue
