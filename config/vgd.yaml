@@ -147,12 +147,14 @@ loose_limbed_model:
     # fraction of a predicted sub-volume's semi-axis added in quadrature to the position scale
     # along that axis (0.0: isotropic). Where the cut between two parts moves, an ellipsoid's
     # centre slides along its long axis, not across it; this makes that slide cheaper than a move
-    # sideways (0.6)
-    model.association_extent_scale: 0.6
+    # sideways (0.0: off by default; with the axis term, 0.3 and 0.6 moved the identity switches by
+    # -10 % to +10 % from scene to scene, no gain overall)
+    model.association_extent_scale: 0.0
     # cost of an observed long axis perpendicular to the predicted one, scaled by how elongated the
     # rounder of the two is (1 - second / first semi-axis), so near-spherical pieces, whose long
-    # axis is arbitrary, pay nothing (10.0; 0: orientation not used)
-    model.association_axis_weight: 10.0
+    # axis is arbitrary, pay nothing (20.0; 0: orientation not used; 5 to 20 lowered the switches
+    # on the three human scenes, 20 most)
+    model.association_axis_weight: 20.0
     # largest association cost of an accepted match (25.0)
     model.gate_cost: 25.0
     # relative length difference under which two axes may come in either order (0.1)

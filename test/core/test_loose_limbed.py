@@ -535,7 +535,7 @@ def test_model_message_quaternions_equal_the_per_rotation_conversion() -> None:
 def test_a_centre_sliding_along_the_long_axis_stays_with_its_part() -> None:
     """Two parallel limbs (long along x) confirmed over 5 frames; then only one ellipsoid, 10 cm
     along the first limb's axis (its cut moved) and 7 cm across the second's. Isotropic
-    distance gives it to the second limb; the extent term to the first."""
+    distance (the default) gives it to the second limb; the extent term to the first."""
     shape = np.array([0.2, 0.05, 0.05])
     first, second = np.array([0.0, 0.0, 1.0]), np.array([0.1, 0.07, 1.0])
     frames = [
@@ -543,7 +543,7 @@ def test_a_centre_sliding_along_the_long_axis_stays_with_its_part() -> None:
         for _ in range(5)
     ]
     frames.append(([ellipsoid(0, np.array([0.1, 0.0, 1.0]), np.eye(3), shape)], []))
-    states = run(frames)
+    states = run(frames, association_extent_scale=0.6)
     limbs = states[0].association
     assert states[-1].association == (limbs[0],)
-    assert run(frames, association_extent_scale=0.0)[-1].association == (limbs[1],)
+    assert run(frames)[-1].association == (limbs[1],)

@@ -126,11 +126,14 @@ class LooseLimbedParams:
         association_extent_scale: fraction of a predicted sub-volume's semi-axis added in
             quadrature to the position scale along that axis (0.0: isotropic). Where the cut
             between two parts moves, an ellipsoid's centre slides along its long axis, not
-            across it; this makes that slide cheaper than a move sideways (0.6).
+            across it; this makes that slide cheaper than a move sideways (0.0: off by default;
+            with the axis term, 0.3 and 0.6 moved the identity switches by -10 % to +10 % from
+            scene to scene, no gain overall).
         association_axis_weight: cost of an observed long axis perpendicular to the predicted
             one, scaled by how elongated the rounder of the two is (1 - second / first
             semi-axis), so near-spherical pieces, whose long axis is arbitrary, pay nothing
-            (10.0; 0: orientation not used).
+            (20.0; 0: orientation not used; 5 to 20 lowered the switches on the three human
+            scenes, 20 most).
         gate_cost: largest association cost of an accepted match (25.0).
         axis_swap_tolerance: relative length difference under which two axes may come in
             either order (0.1).
@@ -224,8 +227,8 @@ class LooseLimbedParams:
     initial_velocity_std: float = 0.5
     association_position_scale: float = 0.05
     association_shape_scale: float = 0.3
-    association_extent_scale: float = 0.6
-    association_axis_weight: float = 10.0
+    association_extent_scale: float = 0.0
+    association_axis_weight: float = 20.0
     gate_cost: float = 25.0
     axis_swap_tolerance: float = 0.1
     max_missing: int = 5
