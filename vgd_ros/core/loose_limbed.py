@@ -163,7 +163,8 @@ class LooseLimbedParams:
             which the two parts were seen in contact (False: over every frame in which both were
             observed). The rotation centre stays fixed in both parts whether or not the
             decomposition sees them touch, so every frame is evidence; on the synthetic scenes
-            contact-only frames gave no lower joint error (dancer 2.04 against 1.97 voxels).
+            contact-only frames gave no consistent gain (mean joint error from frame 10 on:
+            dancer 2.15 against 2.26 voxels, protocol 2.19 against 2.08, dog_man 2.39 / 2.38).
         residual_threshold: joint residual (distance between the joint point seen from the two
             parts) under which a frame supports a connection, metres (0.03).
         hit_rate: P(residual below threshold | connection real) (0.8).
