@@ -103,12 +103,14 @@ def camera_info_to_model(info: CameraInfo, pose: Pose, name: str) -> CameraModel
     """
     K = np.array(info.k, dtype=float).reshape(3, 3)
     if not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0 or K[2, 2] != 1:
-        raise CalibrationError(f"camera {name!r}: k {list(info.k)} is not a calibrated camera")
+        raise CalibrationError(
+            f"camera {name!r}: k {K.ravel().tolist()} is not a calibrated camera"
+        )
     if info.width == 0 or info.height == 0:
         raise CalibrationError(f"camera {name!r}: image size {info.width}x{info.height}")
     D = np.array(info.d, dtype=float)
     if not np.all(np.isfinite(D)):
-        raise CalibrationError(f"camera {name!r}: d {list(info.d)} is not finite")
+        raise CalibrationError(f"camera {name!r}: d {D.tolist()} is not finite")
     q = pose.orientation
     quat = np.array([q.x, q.y, q.z, q.w])
     position = np.array([pose.position.x, pose.position.y, pose.position.z])
