@@ -46,7 +46,11 @@ def create_nodes(
 def spawn_node_processes(
     *, config: Path = DEFAULT_CONFIG, names: Sequence[str] | None = None
 ) -> list[subprocess.Popen]:
-    """Each node as its own process, exactly as ``ros2 run vgd_ros <node>`` would start it."""
+    """Each node as its own process, exactly as ``ros2 run vgd_ros <node>`` would start it.
+
+    The processes get a session of their own, so a Ctrl-C in the terminal reaches only the
+    caller, which stops them once (a second SIGINT during a node's shutdown would interrupt it).
+    """
     return [
         subprocess.Popen(
             [
@@ -56,7 +60,8 @@ def spawn_node_processes(
                 "--ros-args",
                 "--params-file",
                 str(config),
-            ]
+            ],
+            start_new_session=True,
         )
         for name in _check(names or list(NODE_CLASSES))
     ]

@@ -51,16 +51,26 @@ def _parent(proc_dir: Path) -> int | None:
         return None
 
 
-@pytest.mark.parametrize("processes", [False, True], ids=["one-process", "processes"])
-def test_graph_starts_every_node_and_ends_cleanly_on_sigterm(processes: bool) -> None:
+@pytest.mark.parametrize(
+    ("processes", "terminal_ctrl_c"),
+    [(False, False), (True, False), (True, True)],
+    ids=["one-process-sigterm", "processes-sigterm", "processes-ctrl-c"],
+)
+def test_graph_starts_every_node_and_ends_cleanly(processes: bool, terminal_ctrl_c: bool) -> None:
     domain_id = next_domain_id()
     env = {**os.environ, "ROS_DOMAIN_ID": str(domain_id)}
     args = [sys.executable, "-m", "vgd_ros.cli.main", "graph"] + (["--processes"] * processes)
-    graph = subprocess.Popen(args, env=env, stderr=subprocess.PIPE, text=True)
+    # A session of its own, as a shell job has: Ctrl-C signals the whole process group.
+    graph = subprocess.Popen(
+        args, env=env, stderr=subprocess.PIPE, text=True, start_new_session=True
+    )
     try:
         names = _node_names(domain_id, NODES, timeout_s=60)
         children = _children(graph.pid)
-        graph.send_signal(signal.SIGTERM)
+        if terminal_ctrl_c:
+            os.killpg(graph.pid, signal.SIGINT)
+        else:
+            graph.send_signal(signal.SIGTERM)
         _, err = graph.communicate(timeout=30)
     finally:
         graph.kill()

@@ -166,10 +166,27 @@ def test_play_a_missing_bag_gives_one_line_and_exit_2(tmp_path, capsys):
     assert len(err.strip().splitlines()) == 1, err
 
 
+def test_play_from_past_the_end_is_refused(tiny_bag, capsys, monkeypatch):
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(next_domain_id()))
+    assert main(["play", str(tiny_bag), "--start", "100", "--loop", "--quiet"]) == 2
+    assert "--start 100 s is past the end of the bag" in capsys.readouterr().err
+
+
 def test_record_refuses_an_existing_bag(tmp_path, capsys):
     (tmp_path / "out").mkdir()
     assert main(["record", str(tmp_path / "out"), "--topics", "x"]) == 2
     assert "exists" in capsys.readouterr().err
+
+
+def test_record_with_a_bad_queue_touches_no_bag(tmp_path, capsys):
+    old = tmp_path / "old"
+    old.mkdir()
+    (old / "metadata.yaml").write_text("kept")
+    for out, extra in ((tmp_path / "new", []), (old, ["--overwrite"])):
+        assert main(["record", str(out), "--topics", "x", "--queue", "0", *extra]) == 2
+        assert "--queue must be >= 1, got 0" in capsys.readouterr().err
+    assert not (tmp_path / "new").exists()
+    assert (old / "metadata.yaml").read_text() == "kept"  # --overwrite did not delete it
 
 
 def _vgd(*args, env, stderr) -> subprocess.Popen:

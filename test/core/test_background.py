@@ -111,6 +111,15 @@ def test_background_frame_is_mostly_background() -> None:
     assert np.mean(model.foreground_probability(learn[-1]) >= 0.5) < 0.01
 
 
+@pytest.mark.parametrize("gain_compensation", [True, False])
+def test_an_image_of_another_shape_than_the_model_is_refused(gain_compensation: bool) -> None:
+    model = BackgroundModel(BackgroundParams(gain_compensation=gain_compensation))
+    model.learn(np.full((4, 5), 100, np.uint8))
+    for wrong in (np.full((4, 5, 3), 100, np.uint8), np.full((6, 5), 100, np.uint8)):
+        with pytest.raises(ValueError, match="image shape must be"):
+            model.foreground_probability(wrong)
+
+
 def test_silhouette_passes_through() -> None:
     mask = np.array([[0, 255], [51, 128]], np.uint8)
     np.testing.assert_allclose(silhouette_to_probability(mask), mask / 255.0, atol=1e-7)

@@ -4,11 +4,15 @@ from __future__ import annotations
 
 import argparse
 import signal
+import subprocess
 import threading
 from pathlib import Path
 
 from vgd_ros.config import DEFAULT_CONFIG, load_config
 from vgd_ros.graph import NODE_CLASSES, create_nodes, spawn_node_processes
+
+#: How long a node process may take to stop before it is killed.
+SHUTDOWN_TIMEOUT_S = 10.0
 
 HELP = "start the node graph (all nodes in one process, or each in its own)"
 
@@ -42,7 +46,13 @@ def _run_processes(args: argparse.Namespace, stop: threading.Event) -> int:
     for proc in procs:
         if proc.poll() is None:
             proc.send_signal(signal.SIGINT)
-    codes = [proc.wait() for proc in procs]
+    codes = []
+    for proc in procs:
+        try:
+            codes.append(proc.wait(timeout=SHUTDOWN_TIMEOUT_S))
+        except subprocess.TimeoutExpired:
+            proc.kill()  # hung in its shutdown: do not hang the whole graph with it
+            codes.append(proc.wait())
     return 0 if stop.is_set() and not any(codes) else 1
 
 
@@ -73,4 +83,4 @@ def _run_in_process(args: argparse.Namespace, stop: threading.Event) -> int:
         for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown()
-    return 0
+    return 0 if stop.is_set() else 1  # the executor ended by itself: a callback raised

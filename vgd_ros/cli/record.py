@@ -77,6 +77,8 @@ class _Status:
 def run(args: argparse.Namespace) -> int:
     if args.duration is not None and not args.duration > 0:
         raise ConfigError(f"--duration must be > 0 seconds, got {args.duration!r}")
+    if args.queue < 1:  # checked before the output bag is created (or an old one removed)
+        raise ConfigError(f"--queue must be >= 1, got {args.queue!r}")
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions

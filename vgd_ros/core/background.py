@@ -282,6 +282,9 @@ class BackgroundModel:
         if self._n == 0:
             raise ValueError("foreground_probability needs a learned model, got n_learned=0")
         img = as_image(image)
+        if img.shape != self._sum.shape:
+            # The compiled distance indexes the model with the image's shape: check it here.
+            raise ValueError(f"image shape must be {self._sum.shape!r}, got {img.shape!r}")
         p = self._params
         g = self.gain(img) if p.gain_compensation else np.ones(img.shape[2], np.float32)
         if self._subtractor is not None:

@@ -184,6 +184,12 @@ class BagPlayer:
             self.publishers[name] = node.create_publisher(cls, name, qos)
         self.total = sum(available[name].count for name in self.publishers)
         self._origin_ns = bag.start_ns + round(options.start_s * 1e9)
+        if self._origin_ns >= bag.end_ns:
+            # Nothing would be played (and --loop would republish the latched topics forever).
+            raise ConfigError(
+                f"--start {options.start_s:g} s is past the end of the bag "
+                f"({(bag.end_ns - bag.start_ns) / 1e9:.3f} s long)"
+            )
         self.duration_s = max(0.0, (bag.end_ns - 1 - self._origin_ns) / 1e9)
         self._clock = None
         if options.clock_hz > 0:

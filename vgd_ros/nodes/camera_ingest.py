@@ -134,8 +134,11 @@ class CameraIngestNode(Node):
             return
         try:
             sets = stage.add_image(camera, stamp, pixels)
-        except ValueError as err:  # the only one left: a size that differs from the CameraInfo
-            self.problems.report(f"image:{topic}.size", f"image dropped: {topic}: {err}")
+        except ValueError as err:
+            # A size that differs from the CameraInfo, or a channel count that differs from the
+            # images the background was learned from (mono8 after bgr8): one cause each.
+            cause = "size" if "CameraInfo" in str(err) else "channels"
+            self.problems.report(f"image:{topic}.{cause}", f"image dropped: {topic}: {err}")
             return
         frame_id = stage.rig.frame_id
         for silhouettes in sets:
