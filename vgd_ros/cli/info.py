@@ -9,6 +9,7 @@ from pathlib import Path
 import yaml
 
 from vgd_ros.errors import BagError
+from vgd_ros.io.qos import describe_qos
 
 HELP = "summarize a bag: duration, topics with types, counts and QoS, the rig calibration"
 
@@ -30,11 +31,7 @@ def _stamp(ns: int) -> str:
 def _qos(profiles: tuple) -> str:
     if not profiles:
         return "none recorded"
-    q = profiles[0]
-    return (
-        f"{q.reliability.name.lower()}, {q.durability.name.lower()}, "
-        f"{q.history.name.lower()} {q.depth}"
-    )
+    return describe_qos(profiles[0])
 
 
 def _size(path: Path) -> str:

@@ -26,7 +26,14 @@ from rosbags.interfaces import (
     QosTime,
 )
 
-__all__ = ["FALLBACK_QOS", "adapt_qos", "qos_from_rclpy", "qos_to_rclpy", "settle_history"]
+__all__ = [
+    "FALLBACK_QOS",
+    "adapt_qos",
+    "describe_qos",
+    "qos_from_rclpy",
+    "qos_to_rclpy",
+    "settle_history",
+]
 
 #: Published when a bag recorded no QoS for a topic. Reliable + transient local is compatible
 #: with every subscriber (best-effort or reliable, volatile or latched), so nothing is silently
@@ -139,4 +146,12 @@ def adapt_qos(offered: Sequence[QoSProfile], *, min_depth: int = 1) -> QoSProfil
         depth=max(min_depth, *(p.depth for p in offered)),
         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
         durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+    )
+
+
+def describe_qos(qos: Qos | QoSProfile) -> str:
+    """One line such as ``reliable, transient_local, keep_last 1`` (rosbags or rclpy profile)."""
+    return (
+        f"{qos.reliability.name.lower()}, {qos.durability.name.lower()}, "
+        f"{qos.history.name.lower()} {qos.depth}"
     )

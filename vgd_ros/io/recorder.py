@@ -23,7 +23,7 @@ from rosbags.typesys.base import TypesysError
 
 from vgd_ros.errors import BagError
 from vgd_ros.io.bag import BagWriter, message_class
-from vgd_ros.io.qos import adapt_qos, qos_from_rclpy, settle_history
+from vgd_ros.io.qos import adapt_qos, describe_qos, qos_from_rclpy, settle_history
 
 __all__ = ["DEFAULT_QUEUE_DEPTH", "RecordedTopic", "TopicRecorder"]
 
@@ -110,7 +110,7 @@ class TopicRecorder:
                 self._skipped.add(resolved)
                 self.note(f"{name}: cannot record type {msgtype} ({err})")
                 continue
-            topic = RecordedTopic(name, msgtype, _describe(recorded_qos))
+            topic = RecordedTopic(name, msgtype, describe_qos(recorded_qos))
             self.recorded[name] = topic
             self._subscriptions.append(
                 self.node.create_subscription(
@@ -165,10 +165,3 @@ class TopicRecorder:
     def messages(self) -> int:
         """Messages written so far, all topics."""
         return sum(topic.messages for topic in self.recorded.values())
-
-
-def _describe(qos) -> str:
-    return (
-        f"{qos.reliability.name.lower()}, {qos.durability.name.lower()}, "
-        f"{qos.history.name.lower()} {qos.depth}"
-    )
