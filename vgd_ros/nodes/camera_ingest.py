@@ -39,7 +39,8 @@ from vgd_ros.nodes.common import (
     run_node,
 )
 
-#: Fewest images of the busiest camera in a health period that make a drop rate meaningful.
+#: Fewest images that make a drop rate meaningful: of the busiest camera in a health period, or
+#: of a camera since the start (the synchronizer's unmatched count).
 MIN_IMAGES_FOR_DROP_RATE = 10
 
 
