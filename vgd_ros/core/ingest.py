@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
 from vgd_ros.core.background import BackgroundModel, BackgroundParams, silhouette_to_probability
@@ -64,10 +65,25 @@ def quantize_probability(probability: np.ndarray) -> np.ndarray:
     """Probabilities rounded to the 8 bits of a mono8 silhouette image, as float32.
 
     ``MultiViewSilhouettes`` carries P × 255 as mono8, so the stage rounds here: the node graph
-    and the offline runner then fuse bit-identical inputs.
+    and the offline runner then fuse bit-identical inputs. The value is
+    ``rint(clip(P, 0, 1) * 255) / 255`` in float32 (NaN reads as 0), in one compiled pass.
     """
-    levels = np.rint(np.clip(probability, 0.0, 1.0) * 255.0).astype(np.uint8)
-    return levels.astype(np.float32) / np.float32(255.0)
+    probability = np.ascontiguousarray(probability, dtype=np.float32)
+    out = np.empty_like(probability)
+    _quantize(probability.reshape(-1), out.reshape(-1))
+    return out
+
+
+@numba.njit(cache=True)
+def _quantize(probability: np.ndarray, out: np.ndarray) -> None:
+    scale = np.float32(255.0)
+    for i in range(probability.size):
+        q = np.rint(probability[i] * scale)
+        if q > scale:
+            q = scale
+        if not q > 0:  # negative, -0.0 or NaN: +0.0, as clipping first gives
+            q = np.float32(0.0)
+        out[i] = q / scale
 
 
 class IngestStage:
