@@ -656,17 +656,13 @@ class LooseLimbedModel:
         matches: dict[int, dict[int, int]] = {}
         if not slots or not np.any(allowed):
             return matches
-        pred_c = np.empty((len(slots), 3))
-        pred_sa = np.empty((len(slots), 3))
-        pred_r = np.empty((len(slots), 3, 3))
-        scale2 = np.empty(len(slots))
-        for s, (pid, k) in enumerate(slots):
-            part = self._parts[pid]
-            comp = part.components[k]
-            pred_c[s] = part.position + part.rotation @ comp.translation
-            pred_sa[s] = comp.semi_axes
-            pred_r[s] = part.rotation @ comp.rotation
-            scale2[s] = p.association_position_scale**2 + np.trace(part.covariance[:3, :3]) / 3
+        _, pred_c, pred_r, pred_sa = self._region_slots(slots)
+        scale2 = np.array(
+            [
+                p.association_position_scale**2 + np.trace(self._parts[pid].covariance[:3, :3]) / 3
+                for pid, _ in slots
+            ]
+        )
         # Offsets in each predicted sub-volume's axes, scaled per axis (extent term).
         local = np.einsum("esi,sij->esj", obs_c[:, None, :] - pred_c[None, :, :], pred_r)
         axis_scale2 = scale2[:, None] + (p.association_extent_scale * pred_sa) ** 2
@@ -1248,9 +1244,12 @@ class LooseLimbedModel:
             if dev_r <= p.merge_rotation_tolerance:
                 self._merge_pair(key[0], key[1], assigned)
 
-    def _region_slots(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Owner id (S,), world centre (S, 3), axes (S, 3, 3), semi-axes (S, 3) of each slot."""
-        slots = self._slots()
+    def _region_slots(
+        self, slots: list[tuple[int, int]] | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Owner id (S,), world centre (S, 3), axes (S, 3, 3), semi-axes (S, 3) of each slot
+        (``(part, component)`` pairs; default: every sub-volume of every part)."""
+        slots = self._slots() if slots is None else slots
         owners = np.array([pid for pid, _ in slots], dtype=np.int64)
         centers = np.empty((len(slots), 3))
         axes = np.empty((len(slots), 3, 3))
