@@ -35,6 +35,7 @@ from vgd_ros.nodes.common import (
     RELIABLE_QOS,
     SENSOR_QOS,
     ProblemLog,
+    check_stamp,
     declare_settings,
     run_node,
 )
@@ -109,22 +110,15 @@ class CameraIngestNode(Node):
         if stage is None:
             return
         stamp = time_to_ns(msg.header.stamp)
-        newest, last = self.stamps.newest_ns, self.stamps.last_ns(camera)
-        verdict = self.stamps.classify(camera, stamp)
+        verdict = check_stamp(
+            self, self.stamps, self.problems, camera, stamp,
+            label=f"{camera}/image_raw", what="image",
+        )  # fmt: skip
         if verdict is StampVerdict.RESTART:
-            self.get_logger().info(
-                f"{camera}/image_raw: header.stamp {stamp} ns is before the newest {newest} ns "
-                "(the source restarted): state reset"
-            )
             stage.reset()
             self.resets += 1
         self.received[camera] = self.received.get(camera, 0) + 1
         if verdict is StampVerdict.STALE:
-            self.problems.report(
-                f"stamp:{camera}",
-                f"{camera}/image_raw: header.stamp {stamp} ns is not later than the previous "
-                f"image's {last} ns (duplicate or out of order): image dropped",
-            )
             return
         topic = f"{camera}/image_raw"
         try:

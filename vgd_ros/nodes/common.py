@@ -19,12 +19,14 @@ from rclpy.qos import (
 )
 
 from vgd_ros.config import build_settings, flatten_fields
+from vgd_ros.core.stamps import StampOrder, StampVerdict
 
 __all__ = [
     "LATCHED_QOS",
     "RELIABLE_QOS",
     "SENSOR_QOS",
     "ProblemLog",
+    "check_stamp",
     "declare_settings",
     "run_node",
 ]
@@ -90,6 +92,37 @@ class ProblemLog:
     @property
     def total(self) -> int:
         return sum(self.counts.values())
+
+
+def check_stamp(
+    node: Node,
+    stamps: StampOrder,
+    problems: ProblemLog,
+    stream: str,
+    stamp_ns: int,
+    *,
+    label: str,
+    what: str,
+) -> StampVerdict:
+    """Classify ``stamp_ns`` of ``stream`` and say so: a restart is logged (the caller resets its
+    state), a stale stamp is reported once per stream (the caller drops the message).
+
+    ``label`` names the source in the log (a topic), ``what`` the message kind ("image").
+    """
+    newest, last = stamps.newest_ns, stamps.last_ns(stream)
+    verdict = stamps.classify(stream, stamp_ns)
+    if verdict is StampVerdict.RESTART:
+        node.get_logger().info(
+            f"{label}: header.stamp {stamp_ns} ns is before the newest {newest} ns "
+            "(the source restarted): state reset"
+        )
+    elif verdict is StampVerdict.STALE:
+        problems.report(
+            f"stamp:{stream}",
+            f"{label}: header.stamp {stamp_ns} ns is not later than the previous {what}'s "
+            f"{last} ns (duplicate or out of order): {what} dropped",
+        )
+    return verdict
 
 
 def run_node(factory: Callable[..., Node], args: Sequence[str] | None = None) -> int:

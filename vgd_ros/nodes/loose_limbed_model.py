@@ -19,7 +19,14 @@ from vgd_ros.conversions.parts import ellipsoids_from_msg, joints_from_msg
 from vgd_ros.core.loose_limbed import LooseLimbedModel as Model
 from vgd_ros.core.stamps import StampOrder, StampVerdict
 from vgd_ros.errors import MessageError
-from vgd_ros.nodes.common import LATCHED_QOS, RELIABLE_QOS, ProblemLog, declare_settings, run_node
+from vgd_ros.nodes.common import (
+    LATCHED_QOS,
+    RELIABLE_QOS,
+    ProblemLog,
+    check_stamp,
+    declare_settings,
+    run_node,
+)
 
 
 class LooseLimbedModelNode(Node):
@@ -50,18 +57,12 @@ class LooseLimbedModelNode(Node):
             return
         ellipsoid_msg = self._ellipsoids.pop(stamp)
         joint_msg = self._joints.pop(stamp)
-        newest = self.stamps.newest_ns
-        verdict = self.stamps.classify("frames", stamp)
+        verdict = check_stamp(
+            self, self.stamps, self.problems, "frames", stamp, label="frames", what="frame"
+        )
         if verdict is StampVerdict.RESTART:
-            self.get_logger().info(
-                f"frame stamped {stamp} ns is before the newest {newest} ns "
-                "(the source restarted): model reset"
-            )
             self.model = Model(self.settings.model)
         elif verdict is StampVerdict.STALE:
-            self.problems.report(
-                "stamp", f"frame stamped {stamp} ns is not later than {newest} ns: skipped"
-            )
             return
         try:
             _, ellipsoids = ellipsoids_from_msg(ellipsoid_msg)

@@ -30,7 +30,14 @@ from vgd_ros.core.stamps import StampOrder, StampVerdict
 from vgd_ros.core.sync import MultiViewSynchronizer
 from vgd_ros.core.types import Silhouettes
 from vgd_ros.errors import VgdError
-from vgd_ros.nodes.common import LATCHED_QOS, RELIABLE_QOS, ProblemLog, declare_settings, run_node
+from vgd_ros.nodes.common import (
+    LATCHED_QOS,
+    RELIABLE_QOS,
+    ProblemLog,
+    check_stamp,
+    declare_settings,
+    run_node,
+)
 
 
 class OccupancyFusionNode(Node):
@@ -110,21 +117,13 @@ class OccupancyFusionNode(Node):
             self.problems.report(f"silhouettes:{topic}:{str(err).split()[0]}", f"{topic}: {err}")
             return
         stamp = silhouettes.stamp_ns
-        newest, last = self.stamps.newest_ns, self.stamps.last_ns(topic)
-        verdict = self.stamps.classify(topic, stamp)
+        verdict = check_stamp(
+            self, self.stamps, self.problems, topic, stamp, label=topic, what="set"
+        )
         if verdict is StampVerdict.RESTART:
-            self.get_logger().info(
-                f"{topic}: header.stamp {stamp} ns is before the newest {newest} ns "
-                "(the source restarted): state reset"
-            )
             self._sync.reset()
             self.resets += 1
         elif verdict is StampVerdict.STALE:
-            self.problems.report(
-                f"stamp:{topic}",
-                f"{topic}: header.stamp {stamp} ns is not later than the previous set's {last} ns "
-                "(duplicate or out of order): set dropped",
-            )
             return
         if len(self.settings.inputs) == 1:
             self._fuse(silhouettes)
