@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import signal
 import subprocess
 import sys
 from collections.abc import Sequence
@@ -49,19 +50,29 @@ def spawn_node_processes(
     """Each node as its own process, exactly as ``ros2 run vgd_ros <node>`` would start it.
 
     The processes get a session of their own, so a Ctrl-C in the terminal reaches only the
-    caller, which stops them once (a second SIGINT during a node's shutdown would interrupt it).
+    caller, which stops each of them once. They start with SIGINT blocked and unblock it once
+    their handler is in place (``run_nodes``): a stop sent while a node is still importing
+    would otherwise end it with a traceback.
     """
+    blocked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        return _spawn(config, _check(names or list(NODE_CLASSES)))
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
+
+
+def _spawn(config: Path, names: list[str]) -> list[subprocess.Popen]:
     return [
         subprocess.Popen(
             [
                 sys.executable,
                 "-c",
-                f"from vgd_ros.nodes.{name} import main; main()",
+                f"from vgd_ros.nodes.{name} import main; raise SystemExit(main())",
                 "--ros-args",
                 "--params-file",
                 str(config),
             ],
             start_new_session=True,
         )
-        for name in _check(names or list(NODE_CLASSES))
+        for name in names
     ]

@@ -83,3 +83,52 @@ def test_graph_starts_every_node_and_ends_cleanly(processes: bool, terminal_ctrl
         assert len(children) == len(NODES)
         for child in children:  # every node process was stopped and reaped, none orphaned
             assert not Path(f"/proc/{child}").exists()
+
+
+def _start_graph(nodes: list[str]) -> tuple[subprocess.Popen, list[int]]:
+    """``vgd graph --processes --nodes ...`` on a domain of its own, once its processes exist."""
+    env = {**os.environ, "ROS_DOMAIN_ID": str(next_domain_id())}
+    args = [sys.executable, "-m", "vgd_ros.cli.main", "graph", "--processes", "--nodes", *nodes]
+    graph = subprocess.Popen(
+        args, env=env, stderr=subprocess.PIPE, text=True, start_new_session=True
+    )
+    deadline = time.monotonic() + 30
+    children: list[int] = []
+    while time.monotonic() < deadline and len(children) < len(nodes):
+        children = _children(graph.pid)
+        time.sleep(0.01)
+    return graph, children
+
+
+def test_graph_stopped_while_its_nodes_still_import_ends_cleanly() -> None:
+    graph, children = _start_graph(sorted(NODES))
+    try:
+        assert len(children) == len(NODES)
+        graph.send_signal(signal.SIGTERM)  # the node processes are still in their imports
+        _, err = graph.communicate(timeout=40)
+    finally:
+        graph.kill()
+        graph.communicate()
+    assert graph.returncode == 0, err
+    assert "Traceback" not in err
+    for child in children:
+        assert not Path(f"/proc/{child}").exists()
+
+
+def test_graph_names_a_node_that_died_and_stops_the_others() -> None:
+    graph, children = _start_graph(["decomposition", "loose_limbed_model"])
+    try:
+        assert len(children) == 2
+        (victim,) = [
+            c for c in children if b".decomposition" in Path(f"/proc/{c}/cmdline").read_bytes()
+        ]
+        os.kill(victim, signal.SIGKILL)
+        _, err = graph.communicate(timeout=40)
+    finally:
+        graph.kill()
+        graph.communicate()
+    assert graph.returncode == 1
+    assert "decomposition was killed by SIGKILL; stopping the graph" in err
+    assert "loose_limbed_model" not in err  # stopped on request, exit 0: nothing to report
+    for child in children:
+        assert not Path(f"/proc/{child}").exists()

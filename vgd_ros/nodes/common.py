@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import signal
 import sys
+import threading
 from collections.abc import Callable, Sequence
 from typing import Any, TypeVar
 
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import (
@@ -17,6 +21,7 @@ from rclpy.qos import (
     ReliabilityPolicy,
     qos_profile_sensor_data,
 )
+from rclpy.signals import SignalHandlerOptions
 
 from vgd_ros.config import build_settings, flatten_fields
 from vgd_ros.core.stamps import StampOrder, StampVerdict
@@ -29,6 +34,7 @@ __all__ = [
     "check_stamp",
     "declare_settings",
     "run_node",
+    "run_nodes",
 ]
 
 #: Images and other high-rate streams: keep-last 5, best effort, volatile.
@@ -126,18 +132,51 @@ def check_stamp(
 
 
 def run_node(factory: Callable[..., Node], args: Sequence[str] | None = None) -> int:
-    """``main()`` of a node executable: init, spin until Ctrl-C, clean shutdown."""
-    rclpy.init(args=list(sys.argv if args is None else args))
-    node = None
+    """``main()`` of a node executable: one node, spun until SIGINT or SIGTERM."""
+    return run_nodes(lambda context: [factory(context=context)], args)
+
+
+def run_nodes(factory: Callable[[Context], list[Node]], args: Sequence[str] | None = None) -> int:
+    """Init rclpy, build the nodes, spin them until SIGINT or SIGTERM, then stop them in order.
+
+    rclpy's own signal handlers are not used: they shut the context down under running callbacks
+    and raise KeyboardInterrupt wherever the main thread happens to be, half-way through a
+    constructor or ``destroy_node`` included. Here a signal only sets a flag; the main thread
+    then stops the executor, destroys the nodes and shuts rclpy down. Returns 1 when the
+    executor ended by itself (a callback raised), else 0.
+    """
+    stop = threading.Event()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: stop.set())
+    # `vgd graph --processes` starts its nodes with SIGINT blocked so that a stop sent during
+    # the imports waits for the handler above; a pending one lands here.
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+    context = Context()
+    rclpy.init(
+        args=list(sys.argv if args is None else args),
+        context=context,
+        signal_handler_options=SignalHandlerOptions.NO,
+    )
+    nodes: list[Node] = []
+    # One thread: the callbacks are Python and hold the interpreter lock anyway, and rclpy's
+    # multi-threaded executor hands them over slowly enough that the graph fell behind 8 cameras
+    # at 10 Hz (0.67x the input rate, 11 of 40 sets lost) where this one keeps up (1.03x, none
+    # lost; bench/bench_live_graph.py, same machine and load).
+    executor = SingleThreadedExecutor(context=context)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
     try:
-        node = factory()
-        rclpy.spin(node)
-    except KeyboardInterrupt:
-        pass
-    except rclpy.executors.ExternalShutdownException:
-        pass
+        if not stop.is_set():
+            nodes = factory(context)
+        for node in nodes:
+            executor.add_node(node)
+        spinner.start()
+        while not stop.wait(0.2) and spinner.is_alive():
+            pass
     finally:
-        if node is not None:
+        executor.shutdown(timeout_sec=5.0)
+        if spinner.is_alive():
+            spinner.join(timeout=5.0)
+        for node in nodes:
             node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+        context.try_shutdown()
+    return 0 if stop.is_set() else 1
