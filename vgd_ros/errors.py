@@ -7,6 +7,7 @@ __all__ = [
     "CalibrationError",
     "ConfigError",
     "DatasetError",
+    "ImageMismatchError",
     "MessageError",
     "VgdError",
 ]
@@ -34,3 +35,16 @@ class MessageError(VgdError):
 
 class ConfigError(VgdError):
     """A configuration file or parameter value that is not valid."""
+
+
+class ImageMismatchError(MessageError, ValueError):
+    """An image that does not fit what its camera expects.
+
+    ``cause`` is ``"size"`` (width or height differ from the calibration or the learned
+    background) or ``"channels"`` (a channel count that differs from the learned background:
+    mono8 after bgr8), so a caller can count and report each cause once.
+    """
+
+    def __init__(self, message: str, cause: str) -> None:
+        super().__init__(message)
+        self.cause = cause

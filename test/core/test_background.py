@@ -12,6 +12,7 @@ from vgd_ros.core.background import (
     as_image,
     silhouette_to_probability,
 )
+from vgd_ros.errors import ImageMismatchError
 
 H, W = 120, 160
 NOISE = 3.0  # sensor noise, grey levels
@@ -115,9 +116,11 @@ def test_background_frame_is_mostly_background() -> None:
 def test_an_image_of_another_shape_than_the_model_is_refused(gain_compensation: bool) -> None:
     model = BackgroundModel(BackgroundParams(gain_compensation=gain_compensation))
     model.learn(np.full((4, 5), 100, np.uint8))
-    for wrong in (np.full((4, 5, 3), 100, np.uint8), np.full((6, 5), 100, np.uint8)):
-        with pytest.raises(ValueError, match="image shape must be"):
+    for wrong, cause in ((np.full((4, 5, 3), 100, np.uint8), "channels"),
+                         (np.full((6, 5), 100, np.uint8), "size")):  # fmt: skip
+        with pytest.raises(ImageMismatchError, match="image shape must be") as raised:
             model.foreground_probability(wrong)
+        assert raised.value.cause == cause
 
 
 def test_silhouette_passes_through() -> None:

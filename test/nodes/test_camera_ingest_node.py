@@ -107,6 +107,30 @@ def test_bad_image_is_logged_once_counted_and_survived(
     assert published_stamps(node) == [3 * FRAME]
 
 
+def test_frames_of_another_channel_count_than_the_background_are_a_cause_of_their_own(
+    make_node, capfd
+) -> None:
+    from vgd_ros.conversions.camera import array_to_image, rig_to_msg
+
+    def image(pixels, encoding, stamp_ns):
+        return array_to_image(pixels, encoding=encoding, stamp_ns=stamp_ns, frame_id="optical")
+
+    node = make_node()
+    # Camera frames (not silhouettes), the background learned from the frames before 1 s.
+    node._on_calibration(rig_to_msg(small_rig(), stamp_ns=0, background_until_ns=SECOND))
+    grey = np.full((HEIGHT, WIDTH), 90, np.uint8)
+    for i in range(3):
+        for name in ("cam00", "cam01", "cam02"):
+            node._on_image(name, image(grey, "mono8", i * FRAME))
+    colour = np.full((HEIGHT, WIDTH, 3), 90, np.uint8)
+    for i in range(12, 14):
+        node._on_image("cam01", image(colour, "bgr8", i * FRAME))
+    assert node.problems.counts == {"image:cam01/image_raw.channels": 2}
+    (line,) = warnings_about(capfd.readouterr().err, "image dropped")
+    assert f"({HEIGHT}, {WIDTH}, 1)" in line
+    assert f"({HEIGHT}, {WIDTH}, 3)" in line
+
+
 def test_different_causes_of_one_camera_are_each_logged(make_node, capfd) -> None:
     node = make_node()
     node._on_calibration(calibration(small_rig()))

@@ -37,6 +37,8 @@ import cv2
 import numba
 import numpy as np
 
+from vgd_ros.errors import ImageMismatchError
+
 __all__ = ["BackgroundModel", "BackgroundParams", "as_image", "silhouette_to_probability"]
 
 _METHODS = ("gaussian", "mog2", "knn")
@@ -216,7 +218,7 @@ class BackgroundModel:
             self._sum = np.zeros(img.shape, dtype=np.float64)
             self._sumsq = np.zeros(img.shape, dtype=np.float64)
         elif img.shape != self._sum.shape:
-            raise ValueError(f"image shape must be {self._sum.shape!r}, got {img.shape!r}")
+            raise _shape_mismatch(self._sum.shape, img.shape)
         x = img.astype(np.float64)
         self._sum += x
         assert self._sumsq is not None
@@ -241,7 +243,7 @@ class BackgroundModel:
         if self._sum is None:
             raise ValueError("gain is undefined before learn() has seen a frame (n_learned=0)")
         if img.shape != self._sum.shape:
-            raise ValueError(f"image shape must be {self._sum.shape!r}, got {img.shape!r}")
+            raise _shape_mismatch(self._sum.shape, img.shape)
         s = _GAIN_STRIDE
         g = np.ones(img.shape[2], dtype=np.float32)
         for c, (where, ref) in enumerate(self._gain_reference()):
@@ -284,7 +286,7 @@ class BackgroundModel:
         img = as_image(image)
         if img.shape != self._sum.shape:
             # The compiled distance indexes the model with the image's shape: check it here.
-            raise ValueError(f"image shape must be {self._sum.shape!r}, got {img.shape!r}")
+            raise _shape_mismatch(self._sum.shape, img.shape)
         p = self._params
         g = self.gain(img) if p.gain_compensation else np.ones(img.shape[2], np.float32)
         if self._subtractor is not None:
@@ -306,3 +308,8 @@ class BackgroundModel:
         z *= np.float32(0.5)
         z += np.float32(0.5)
         return z
+
+
+def _shape_mismatch(learned: tuple[int, ...], got: tuple[int, ...]) -> ImageMismatchError:
+    cause = "size" if got[:2] != learned[:2] else "channels"
+    return ImageMismatchError(f"image shape must be {learned!r}, got {got!r}", cause)

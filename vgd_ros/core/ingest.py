@@ -15,6 +15,7 @@ import numpy as np
 from vgd_ros.core.background import BackgroundModel, BackgroundParams, silhouette_to_probability
 from vgd_ros.core.sync import MultiViewSynchronizer, SyncStats
 from vgd_ros.core.types import Rig, Silhouettes
+from vgd_ros.errors import ImageMismatchError
 
 __all__ = [
     "IMAGE_KIND_FRAMES",
@@ -142,15 +143,18 @@ class IngestStage:
                 size.
 
         Raises:
-            ValueError: an unknown camera or an image of the wrong size.
+            ValueError: an unknown camera.
+            ImageMismatchError: an image of the wrong size, or of another channel count than
+                the background was learned from.
         """
         if camera not in self._models:
             raise ValueError(f"camera {camera!r} is not served here (serving {self.names!r})")
         if pixels.shape[:2] != self._sizes[camera]:
             h, w = self._sizes[camera]
-            raise ValueError(
+            raise ImageMismatchError(
                 f"camera {camera!r}: image width x height {pixels.shape[1]}x{pixels.shape[0]} "
-                f"differs from its CameraInfo's {w}x{h}"
+                f"differs from its CameraInfo's {w}x{h}",
+                "size",
             )
         if self.image_kind == IMAGE_KIND_SILHOUETTES:
             probability = silhouette_to_probability(pixels)

@@ -29,7 +29,7 @@ from vgd_ros.conversions.camera import (
 )
 from vgd_ros.core.ingest import IngestStage
 from vgd_ros.core.stamps import StampOrder, StampVerdict
-from vgd_ros.errors import VgdError
+from vgd_ros.errors import ImageMismatchError, VgdError
 from vgd_ros.nodes.common import (
     LATCHED_QOS,
     RELIABLE_QOS,
@@ -129,11 +129,8 @@ class CameraIngestNode(Node):
             return
         try:
             sets = stage.add_image(camera, stamp, pixels)
-        except ValueError as err:
-            # A size that differs from the CameraInfo, or a channel count that differs from the
-            # images the background was learned from (mono8 after bgr8): one cause each.
-            cause = "size" if "CameraInfo" in str(err) else "channels"
-            self.problems.report(f"image:{topic}.{cause}", f"image dropped: {topic}: {err}")
+        except ImageMismatchError as err:
+            self.problems.report(f"image:{topic}.{err.cause}", f"image dropped: {topic}: {err}")
             return
         frame_id = stage.rig.frame_id
         for silhouettes in sets:
