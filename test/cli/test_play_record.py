@@ -246,3 +246,41 @@ def test_a_reader_that_goes_away_ends_the_command_quietly(tiny_bag):
         err = info.stderr.read()
     assert info.wait(timeout=30) == 141
     assert err == ""
+
+
+@pytest.mark.parametrize("start_s", [0.0, 0.1])
+def test_progress_ends_each_pass_full_with_its_count(tiny_bag, start_s, capsys):
+    from vgd_ros.cli.play import _ProgressBar
+
+    source = _messages(tiny_bag)
+    origin = min(t for messages in source.values() for t, _ in messages) + round(start_s * 1e9)
+    after_start = sum(t >= origin for messages in source.values() for t, _ in messages)
+    reports, bar = [], _ProgressBar()
+
+    def report(progress) -> None:
+        reports.append(progress)
+        bar(progress)
+
+    import rclpy
+    from rclpy.context import Context
+
+    context = Context()
+    rclpy.init(context=context, domain_id=next_domain_id())
+    node = rclpy.create_node("test_player", context=context)
+    try:
+        with BagPlayer(tiny_bag, node, PlayOptions(rate=20.0, start_s=start_s)) as player:
+            summary = player.play(report)
+    finally:
+        node.destroy_node()
+        context.try_shutdown()
+    assert [r.pass_done for r in reports] == [False] * (len(reports) - 1) + [True]
+    last = reports[-1]
+    if start_s == 0:
+        assert last.total == last.published == summary.messages == after_start
+        count = f"{after_start}/{after_start} messages"
+    else:  # the calibration, latched, is published from before the start as well
+        assert last.total is None
+        assert last.published == summary.messages == after_start + 1
+        count = f"{after_start + 1} messages"
+    final = capsys.readouterr().err.splitlines()[-1]
+    assert final.endswith(f"[{'#' * 30}] {last.duration_s:6.1f}/{last.duration_s:.1f} s, {count}")

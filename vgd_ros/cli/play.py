@@ -89,25 +89,28 @@ class _ProgressBar:
         self._tenth = -1
 
     def __call__(self, p: PlayProgress) -> None:
-        done = p.published >= p.total
+        # The bar follows bag time: the message count of a pass is not known after a --start.
+        fraction = 1.0 if p.pass_done or p.duration_s <= 0 else min(1.0, p.bag_s / p.duration_s)
         if self.tty:
             now = time.monotonic()
-            if now < self._next_draw and not done:
+            if now < self._next_draw and not p.pass_done:
                 return
             self._next_draw = now + 0.2
         else:
-            tenth = 10 * p.published // max(p.total, 1)
-            if tenth == self._tenth:
+            # 100 % is drawn once, by the pass's last report: messages that share the last
+            # stamp come after the bag time has reached the end.
+            tenth = 10 if p.pass_done else min(9, int(10 * fraction))
+            drawn, self._tenth = self._tenth, -1 if p.pass_done else tenth
+            if tenth == drawn:
                 return
-            self._tenth = tenth
         width = 30
-        filled = width * p.published // max(p.total, 1)
+        filled = int(width * fraction)
         bar = "#" * filled + "-" * (width - filled)
+        count = f"{p.published}" if p.total is None else f"{p.published}/{p.total}"
         loop = f", loop {p.loop + 1}" if p.loop else ""
         print(
-            f"\rvgd play [{bar}] {p.bag_s:6.1f}/{p.duration_s:.1f} s, "
-            f"{p.published}/{p.total} messages{loop}",
-            end="\n" if done or not self.tty else "",
+            f"\rvgd play [{bar}] {p.bag_s:6.1f}/{p.duration_s:.1f} s, {count} messages{loop}",
+            end="\n" if p.pass_done or not self.tty else "",
             file=sys.stderr,
             flush=True,
         )

@@ -91,13 +91,19 @@ class PlayOptions:
 
 @dataclass(frozen=True)
 class PlayProgress:
-    """Where a playback is: messages of this pass, its bag seconds, the pass (0 = first)."""
+    """Where a playback is: messages of this pass, its bag seconds, the pass (0 = first).
+
+    ``total`` is the number of messages a pass publishes, or None after a ``--start`` (the bag's
+    index counts per topic, not per time; counting would read the bag twice). ``pass_done``
+    marks the one report sent when a pass has published its last message.
+    """
 
     published: int
-    total: int
+    total: int | None
     bag_s: float
     duration_s: float
     loop: int
+    pass_done: bool = False
 
 
 @dataclass
@@ -182,7 +188,8 @@ class BagPlayer:
             if qos.durability == DurabilityPolicy.TRANSIENT_LOCAL:
                 self.latched.add(name)
             self.publishers[name] = node.create_publisher(cls, name, qos)
-        self.total = sum(available[name].count for name in self.publishers)
+        counts = [available[name].count for name in self.publishers]
+        self.total = sum(counts) if options.start_s == 0 else None
         self._origin_ns = bag.start_ns + round(options.start_s * 1e9)
         if self._origin_ns >= bag.end_ns:
             # Nothing would be played (and --loop would republish the latched topics forever).
@@ -306,15 +313,17 @@ class BagPlayer:
             summary.messages += 1
             summary.max_late_s = max(summary.max_late_s, time.monotonic() - due)
             if progress is not None:
+                bag_s = (message.log_time_ns - self._origin_ns) / 1e9
                 progress(
-                    PlayProgress(
-                        published,
-                        self.total,
-                        (message.log_time_ns - self._origin_ns) / 1e9,
-                        self.duration_s,
-                        summary.passes,
-                    )
+                    PlayProgress(published, self.total, bag_s, self.duration_s, summary.passes)
                 )
+        if progress is not None:
+            progress(
+                PlayProgress(
+                    published, self.total, self.duration_s, self.duration_s, summary.passes,
+                    pass_done=True,
+                )
+            )  # fmt: skip
 
     def _sleep_until(self, due: float, due_ns: int) -> None:
         """Sleep until ``due`` (monotonic s), publishing ``/clock`` ticks on the way.
