@@ -34,10 +34,18 @@ def _check(names: Sequence[str]) -> list[str]:
 
 
 def create_nodes(
-    context, *, config: Path = DEFAULT_CONFIG, names: Sequence[str] | None = None
+    context,
+    *,
+    config: Path = DEFAULT_CONFIG,
+    names: Sequence[str] | None = None,
+    ros_args: Sequence[str] = (),
 ) -> list[Node]:
-    """The graph's nodes in this process, parameters from a ``--params-file``."""
-    args = ["--ros-args", "--params-file", str(config)]
+    """The graph's nodes in this process, parameters from a ``--params-file``.
+
+    ``ros_args`` (``--ros-args ...``: remaps, a namespace, ``-p`` overrides) follow the params
+    file on each node's command line, so they override it.
+    """
+    args = ["--ros-args", "--params-file", str(config), *ros_args]
     return [
         NODE_CLASSES[name](context=context, cli_args=args)
         for name in _check(names or list(NODE_CLASSES))
@@ -45,9 +53,14 @@ def create_nodes(
 
 
 def spawn_node_processes(
-    *, config: Path = DEFAULT_CONFIG, names: Sequence[str] | None = None
+    *,
+    config: Path = DEFAULT_CONFIG,
+    names: Sequence[str] | None = None,
+    ros_args: Sequence[str] = (),
 ) -> list[subprocess.Popen]:
     """Each node as its own process, exactly as ``ros2 run vgd_ros <node>`` would start it.
+
+    ``ros_args`` follow the params file on each command line, as in :func:`create_nodes`.
 
     The processes get a session of their own, so a Ctrl-C in the terminal reaches only the
     caller, which stops each of them once. They start with SIGINT blocked and unblock it once
@@ -56,12 +69,12 @@ def spawn_node_processes(
     """
     blocked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     try:
-        return _spawn(config, _check(names or list(NODE_CLASSES)))
+        return _spawn(config, _check(names or list(NODE_CLASSES)), ros_args)
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
 
 
-def _spawn(config: Path, names: list[str]) -> list[subprocess.Popen]:
+def _spawn(config: Path, names: list[str], ros_args: Sequence[str]) -> list[subprocess.Popen]:
     return [
         subprocess.Popen(
             [
@@ -71,6 +84,7 @@ def _spawn(config: Path, names: list[str]) -> list[subprocess.Popen]:
                 "--ros-args",
                 "--params-file",
                 str(config),
+                *ros_args,
             ],
             start_new_session=True,
         )

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 from conftest import next_domain_id
+from rcl_interfaces.srv import GetParameters
 
 NODES = {"camera_ingest", "occupancy_fusion", "decomposition", "loose_limbed_model"}
 
@@ -132,3 +133,53 @@ def test_graph_names_a_node_that_died_and_stops_the_others() -> None:
     assert "loose_limbed_model" not in err  # stopped on request, exit 0: nothing to report
     for child in children:
         assert not Path(f"/proc/{child}").exists()
+
+
+@pytest.mark.parametrize("processes", [False, True], ids=["one-process", "processes"])
+def test_ros_args_move_the_graph_into_a_namespace_and_override_parameters(processes) -> None:
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+
+    domain_id = next_domain_id()
+    env = {**os.environ, "ROS_DOMAIN_ID": str(domain_id)}
+    args = [sys.executable, "-m", "vgd_ros.cli.main", "graph", "--nodes", "decomposition"]
+    args += ["--processes"] * processes
+    args += ["--ros-args", "-r", "__ns:=/lab", "-p", "decomposition.min_voxels:=7"]
+    graph = subprocess.Popen(
+        args, env=env, stderr=subprocess.PIPE, text=True, start_new_session=True
+    )
+    context = Context()
+    rclpy.init(context=context, domain_id=domain_id)
+    probe = rclpy.create_node("graph_probe", context=context)
+    try:
+        deadline = time.monotonic() + 60
+        while ("decomposition", "/lab") not in probe.get_node_names_and_namespaces():
+            assert time.monotonic() < deadline, "the node never appeared in /lab"
+            time.sleep(0.1)
+        client = probe.create_client(GetParameters, "/lab/decomposition/get_parameters")
+        assert client.wait_for_service(timeout_sec=30)
+        future = client.call_async(GetParameters.Request(names=["decomposition.min_voxels"]))
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(probe)
+        executor.spin_until_future_complete(future, timeout_sec=30)
+        executor.shutdown()
+        (value,) = future.result().values
+        assert value.integer_value == 7  # the config says 10: the command line wins
+        topics = dict(probe.get_topic_names_and_types())
+        assert "/lab/ellipsoids" in topics
+    finally:
+        probe.destroy_node()
+        context.try_shutdown()
+        graph.send_signal(signal.SIGTERM)
+        _, err = graph.communicate(timeout=30)
+    assert graph.returncode == 0, err
+
+
+def test_ros_args_are_refused_by_a_command_that_does_not_start_ros(capsys) -> None:
+    from vgd_ros.cli.main import main
+
+    with pytest.raises(SystemExit) as exit_info:
+        main(["info", "some_bag", "--ros-args", "-r", "__ns:=/lab"])
+    assert exit_info.value.code == 2
+    assert "--ros-args is for the commands that start ROS" in capsys.readouterr().err

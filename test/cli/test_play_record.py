@@ -284,3 +284,27 @@ def test_progress_ends_each_pass_full_with_its_count(tiny_bag, start_s, capsys):
         count = f"{after_start + 1} messages"
     final = capsys.readouterr().err.splitlines()[-1]
     assert final.endswith(f"[{'#' * 30}] {last.duration_s:6.1f}/{last.duration_s:.1f} s, {count}")
+
+
+def test_play_into_a_namespace_with_ros_args(tiny_bag, tmp_path):
+    env = {**os.environ, "ROS_DOMAIN_ID": str(next_domain_id())}
+    out = tmp_path / "recorded"
+    record = _vgd("record", str(out), "--topics", "/rig/cam00/image_raw", env=env,
+                  stderr=subprocess.PIPE)  # fmt: skip
+    try:
+        play = _vgd(
+            "play", str(tiny_bag), "--quiet", "--topics", "cam00/image_raw", "--wait-for", "1",
+            "--ros-args", "-r", "__ns:=/rig",
+            env=env, stderr=subprocess.PIPE,
+        )  # fmt: skip
+        _, play_err = play.communicate(timeout=60)
+        assert play.returncode == 0, play_err
+        time.sleep(0.5)  # the last reliable samples reach the recorder
+        record.send_signal(signal.SIGTERM)
+        _, record_err = record.communicate(timeout=20)
+    finally:
+        record.kill()
+        record.communicate()
+    assert record.returncode == 0, record_err
+    source = [raw for _, raw in _messages(tiny_bag)["cam00/image_raw"]]
+    assert [raw for _, raw in _messages(out)["/rig/cam00/image_raw"]] == source

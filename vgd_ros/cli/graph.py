@@ -35,7 +35,10 @@ def run(args: argparse.Namespace) -> int:
     # Ctrl-C and SIGTERM (a service manager, `kill`) end the graph the same way in both modes:
     # the main thread only waits for the signal, then stops the nodes in order.
     return run_nodes(
-        lambda context: create_nodes(context, config=args.config, names=args.nodes), args=[]
+        lambda context: create_nodes(
+            context, config=args.config, names=args.nodes, ros_args=args.ros_args
+        ),
+        args=[],
     )
 
 
@@ -43,7 +46,12 @@ def _run_processes(args: argparse.Namespace) -> int:
     stop = threading.Event()
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, lambda *_: stop.set())
-    procs = dict(zip(args.nodes, spawn_node_processes(config=args.config, names=args.nodes)))
+    procs = dict(
+        zip(
+            args.nodes,
+            spawn_node_processes(config=args.config, names=args.nodes, ros_args=args.ros_args),
+        )
+    )
     dead: dict[str, int] = {}
     while not stop.wait(0.2):
         dead = {name: proc.returncode for name, proc in procs.items() if proc.poll() is not None}

@@ -16,6 +16,15 @@ from collections.abc import Sequence
 from vgd_ros import __version__
 from vgd_ros.errors import VgdError
 
+#: Subcommands that start ROS: they take ``--ros-args ...`` (remaps, a namespace, parameters,
+#: log levels) at the end of their command line, as ``ros2 run`` does.
+ROS_COMMANDS = ("graph", "play", "record")
+ROS_ARGS_HELP = (
+    "Arguments after --ros-args go to ROS, as with ros2 run: -r FROM:=TO remaps a topic, "
+    "-r __ns:=/NS moves every topic into a namespace, -p NAME:=VALUE overrides a parameter "
+    "(graph), --log-level LEVEL."
+)
+
 #: Subcommand name → module under vgd_ros.cli, in the order ``--help`` lists them.
 COMMANDS: dict[str, str] = {
     "synth": "synth",
@@ -43,14 +52,25 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name, module_name in COMMANDS.items():
         module = importlib.import_module(f"vgd_ros.cli.{module_name}")
-        command = sub.add_parser(name, help=module.HELP, description=module.HELP)
+        epilog = ROS_ARGS_HELP if name in ROS_COMMANDS else None
+        command = sub.add_parser(name, help=module.HELP, description=module.HELP, epilog=epilog)
         module.add_arguments(command)
         command.set_defaults(handler=module.run)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    # Everything from --ros-args on is rcl's, not ours (argparse would refuse `-r a:=b`).
+    split = argv.index("--ros-args") if "--ros-args" in argv else len(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv[:split])
+    args.ros_args = argv[split:]
+    if args.ros_args and args.command not in ROS_COMMANDS:
+        parser.error(
+            f"--ros-args is for the commands that start ROS ({', '.join(ROS_COMMANDS)}), "
+            f"not {args.command}"
+        )
     try:
         code = int(args.handler(args) or 0)
         sys.stdout.flush()  # a reader that went away shows up here, not at interpreter exit

@@ -141,7 +141,7 @@ def run(args: argparse.Namespace) -> int:
     # Our own handlers: SIGTERM ends the playback like Ctrl-C (exit 0), and rclpy's handlers
     # (which shut the context down under a running publisher) stay out of the way.
     previous = signal.signal(signal.SIGTERM, _interrupt)
-    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    rclpy.init(args=args.ros_args, signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node("vgd_play", start_parameter_services=False)
     try:
         with BagPlayer(args.bag, node, options) as player:

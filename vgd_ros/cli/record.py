@@ -96,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
     previous = {s: signal.signal(s, request_stop) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         with BagWriter(args.out, overwrite=args.overwrite) as writer:
-            rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+            rclpy.init(args=args.ros_args, signal_handler_options=SignalHandlerOptions.NO)
             node = rclpy.create_node("vgd_record", start_parameter_services=False)
             executor = SingleThreadedExecutor()
             executor.add_node(node)
