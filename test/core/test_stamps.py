@@ -45,6 +45,16 @@ def test_a_short_loop_is_a_restart_after_a_run_of_stale_stamps() -> None:
     assert _verdicts(order, [("a", 500)]) == [NEW]
 
 
+def test_a_message_of_the_pass_before_a_restart_is_stale_not_a_second_restart() -> None:
+    order = StampOrder(jump_ns=1000 * MS)
+    first_pass = [(cam, t) for t in range(0, 3000, 100) for cam in ("cam0", "cam1")][:-1]
+    # cam0 loops to the start; cam1's last image of the first pass arrives after that.
+    events = [*first_pass, ("cam0", 0), ("cam1", 2900), ("cam1", 0), ("cam0", 100)]
+    assert _verdicts(order, events) == [NEW] * 59 + [RESTART, STALE, NEW, NEW]
+    # A stream's own forward jump in the new pass is new, and so is the other's after it.
+    assert _verdicts(order, [("cam0", 1500), ("cam1", 1500)]) == [NEW, NEW]
+
+
 def test_repeated_duplicates_of_the_last_stamp_never_restart() -> None:
     order = StampOrder(stale_run=2)
     assert _verdicts(order, [("a", 100)] * 5) == [NEW] + [STALE] * 4

@@ -122,11 +122,17 @@ def check_stamp(
             f"{label}: header.stamp {stamp_ns} ns is before the newest {newest} ns "
             "(the source restarted): state reset"
         )
-    elif verdict is StampVerdict.STALE:
+    elif verdict is StampVerdict.STALE and last is not None and stamp_ns <= last:
         problems.report(
             f"stamp:{stream}",
             f"{label}: header.stamp {stamp_ns} ns is not later than the previous {what}'s "
             f"{last} ns (duplicate or out of order): {what} dropped",
+        )
+    elif verdict is StampVerdict.STALE:
+        problems.report(
+            f"stamp-late:{stream}",
+            f"{label}: header.stamp {stamp_ns} ns is from before the source restarted (newest "
+            f"since then {newest} ns): {what} dropped",
         )
     return verdict
 
