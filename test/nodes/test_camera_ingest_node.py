@@ -262,6 +262,24 @@ def test_time_jumping_backwards_resets_the_state(make_node) -> None:
     assert node.problems.counts == {}
 
 
+def test_an_image_of_the_pass_before_a_loop_is_dropped_without_a_second_reset(
+    make_node, capfd
+) -> None:
+    node = make_node()
+    node._on_calibration(calibration(small_rig()))
+    for i in range(30, 33):
+        feed(node, i * FRAME)
+    node._on_image("cam00", mask_image(2 * FRAME))  # the bag looped on cam00 first
+    node._on_image("cam01", mask_image(33 * FRAME))  # still in flight from the first pass
+    node._on_image("cam01", mask_image(2 * FRAME))
+    node._on_image("cam02", mask_image(2 * FRAME))
+    assert node.resets == 1
+    assert published_stamps(node)[-1] == 2 * FRAME  # the loop's first set is kept
+    assert node.problems.counts == {"stamp-late:cam01": 1}
+    (line,) = warnings_about(capfd.readouterr().err, "before the source restarted")
+    assert f"cam01/image_raw: header.stamp {33 * FRAME} ns" in line
+
+
 def test_end_to_end_through_dds(ros_context, spin_until) -> None:
     """Calibration and images published over DDS: a bad one is counted, the good ones fused."""
     from rclpy.node import Node

@@ -10,12 +10,13 @@ everything until time catches up. Two signs of a restart are used:
   on the way (best-effort images, a busy graph) comes back less than ``jump_ns`` behind, and
   would otherwise be dropped for a whole pass. Single duplicates or reorderings stay drops.
 
-After a restart, the first stamp of a stream that is more than ``jump_ns`` after the newest of the
-new pass but no later than the newest of the pass before is a message of that pass still on its
-way (another camera's last image of the loop, sent before the restart and delivered after it). It
-is stale, not the next restart: taking it as new would make the stream's first stamp of the new
-pass look like a second jump back, and the reset would drop the first sets of the pass. Once a
-stream has a stamp in the new pass, its gaps are its own (a forward jump is new).
+After a restart, the first stamp of a stream that is more than ``jump_ns`` after the newest of
+the new pass but at most ``jump_ns`` after the newest of the pass before is a message of that
+pass still on its way (another camera's last image of the loop, sent before the restart and
+delivered after it). It is stale, not the next restart: taking it as new would make the
+stream's first stamp of the new pass look like a second jump back, and the reset would drop the
+first sets of the pass. Once a stream has a stamp in the new pass, its gaps are its own (a
+forward jump is new).
 """
 
 from __future__ import annotations
@@ -47,7 +48,7 @@ class StampOrder:
         self._last: dict[str, int] = {}
         self._stale: dict[str, int] = {}
         self._newest = -1
-        self._newest_before_restart = -1
+        self._late_until = -1
 
     @property
     def newest_ns(self) -> int:
@@ -63,7 +64,7 @@ class StampOrder:
         last = self._last.get(stream)
         if stamp_ns + self.jump_ns < self._newest:
             return self._restart(stream, stamp_ns)
-        if last is None and self._newest + self.jump_ns < stamp_ns <= self._newest_before_restart:
+        if last is None and self._newest + self.jump_ns < stamp_ns <= self._late_until:
             return StampVerdict.STALE  # still in flight from the pass before the restart
         if last is not None and stamp_ns <= last:
             self._stale[stream] = self._stale.get(stream, 0) + 1
@@ -76,7 +77,7 @@ class StampOrder:
         return StampVerdict.NEW
 
     def _restart(self, stream: str, stamp_ns: int) -> StampVerdict:
-        self._newest_before_restart = self._newest
+        self._late_until = self._newest + self.jump_ns
         self._last = {stream: stamp_ns}
         self._stale = {}
         self._newest = stamp_ns
