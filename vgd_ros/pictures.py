@@ -11,9 +11,13 @@ import cv2
 import numpy as np
 
 from vgd_ros.conversions.parts import PALETTE
+from vgd_ros.core.loose_limbed import ModelState
 from vgd_ros.core.types import CameraModel, Ellipsoid, Joint, OccupancyGrid
 
-__all__ = ["contact_sheet", "draw_overlay", "draw_volume"]
+__all__ = ["caption", "contact_sheet", "draw_model", "draw_overlay", "draw_volume"]
+
+#: Space left around the occupied voxels in the 3D views, metres.
+VIEW_MARGIN_M = 0.25
 
 
 def _bgr(index: int) -> tuple[int, int, int]:
@@ -68,16 +72,26 @@ def draw_volume(
     size: int = 480,
     azimuth_deg: float = 35.0,
     elevation_deg: float = 20.0,
+    links: bool = False,
 ) -> np.ndarray:
-    """An orthographic 3D view: occupied voxels (grey, shaded by depth) and ellipsoid outlines."""
+    """An orthographic 3D view: occupied voxels (grey, shaded by depth) and ellipsoid outlines.
+
+    Joints are white dots; with ``links``, each is also drawn as lines to the centres of its two
+    ellipsoids (a kinematic tree; the decomposition's many contacts would clutter the view).
+    """
     az, el = np.radians(azimuth_deg), np.radians(elevation_deg)
     # View rotation: world z up → image up; looking from azimuth / elevation.
     right = np.array([np.cos(az), np.sin(az), 0.0])
     forward = np.array([-np.sin(az) * np.cos(el), np.cos(az) * np.cos(el), -np.sin(el)])
     up = np.cross(right, forward)
     g = grid.geometry
-    lo = g.origin - g.resolution / 2
-    hi = lo + g.resolution * np.array(g.shape)
+    idx = np.argwhere(grid.occupied)
+    if idx.size:  # frame what is there: a person fills a fifth of a 2 m grid's view
+        occupied = g.centers(idx)
+        lo, hi = occupied.min(axis=0) - VIEW_MARGIN_M, occupied.max(axis=0) + VIEW_MARGIN_M
+    else:
+        lo = g.origin - g.resolution / 2
+        hi = lo + g.resolution * np.array(g.shape)
     centre = (lo + hi) / 2
     scale = 0.9 * size / np.linalg.norm(hi - lo)
 
@@ -87,9 +101,8 @@ def draw_volume(
         return xy, rel @ forward
 
     canvas = np.full((size, size, 3), 30, np.uint8)
-    idx = np.argwhere(grid.occupied)
     if idx.size:
-        xy, depth = to_px(g.centers(idx))
+        xy, depth = to_px(occupied)
         order = np.argsort(-depth)  # far first, so near voxels paint over them
         shade = np.interp(depth[order], (depth.min(), depth.max() + 1e-9), (230, 90))
         radius = max(1, round(0.5 * g.resolution * scale))
@@ -102,30 +115,72 @@ def draw_volume(
         cv2.fillConvexPoly(fill, hull, _bgr(e.id), lineType=cv2.LINE_AA)
         cv2.polylines(canvas, [hull], True, _bgr(e.id), 1, cv2.LINE_AA)
     canvas = cv2.addWeighted(fill, 0.45, canvas, 0.55, 0)
-    if joints:
-        xy, _ = to_px(np.array([j.position for j in joints]))
-        for x, y in np.round(xy).astype(int).tolist():
-            cv2.circle(canvas, (x, y), 3, (255, 255, 255), -1)
+    centers = {e.id: e.center for e in ellipsoids}
+    for j in joints:
+        ends = [centers[j.ellipsoid_a], centers[j.ellipsoid_b]] if links else []
+        xy, _ = to_px(np.array([j.position, *ends]))
+        joint, *others = [tuple(q) for q in np.round(xy).astype(int).tolist()]
+        for q in others:
+            cv2.line(canvas, joint, q, (255, 255, 255), 1, cv2.LINE_AA)
+        cv2.circle(canvas, joint, 3, (255, 255, 255), -1)
     return canvas
 
 
+def draw_model(grid: OccupancyGrid, state: ModelState, **view: float) -> np.ndarray:
+    """The Loose-Limbed model in the 3D view of :func:`draw_volume`: each part's ellipsoid in
+    the colour of its id (stable over frames, as in the RViz markers) and the connections as
+    joint → part centre lines, over the frame's occupied voxels."""
+    parts = [
+        Ellipsoid(
+            id=p.id, center=p.position, axes=(p.rotation * p.semi_axes).T, n_voxels=0,
+            empty_ratio=0.0, group=p.group,
+        )
+        for p in state.parts
+    ]  # fmt: skip
+    connections = [
+        Joint(
+            id=i, ellipsoid_a=c.part_a, ellipsoid_b=c.part_b, position=c.joint_world,
+            v1=np.zeros(3), v2=np.zeros(3), n_contacts=0,
+        )
+        for i, c in enumerate(state.connections)
+    ]  # fmt: skip
+    return draw_volume(grid, parts, connections, links=True, **view)
+
+
+def caption(image: np.ndarray, text: str) -> np.ndarray:
+    """``image`` with ``text`` in white on a dark band along its top edge."""
+    out = image.copy()
+    scale = max(0.4, image.shape[1] / 800)
+    (w, h), base = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, 1)
+    band = h + base + 8
+    out[:band, : min(out.shape[1], w + 10)] //= 3
+    cv2.putText(
+        out, text, (5, h + 4), cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255), 1, cv2.LINE_AA
+    )
+    return out
+
+
 def contact_sheet(
-    images: Sequence[np.ndarray], *, columns: int = 4, width: int = 320
+    images: Sequence[np.ndarray | None], *, columns: int = 4, width: int = 320
 ) -> np.ndarray:
-    """Images scaled to ``width`` and tiled ``columns`` per row on a dark background."""
-    if not images:
+    """Images scaled to ``width`` and tiled ``columns`` per row on a dark background; a None
+    leaves its tile empty (to start a new row)."""
+    if not any(img is not None for img in images):
         raise ValueError("contact_sheet needs at least one image, got none")
-    tiles = []
-    for img in images:
-        h = round(img.shape[0] * width / img.shape[1])
-        tiles.append(cv2.resize(img, (width, h), interpolation=cv2.INTER_AREA))
-    height = max(t.shape[0] for t in tiles)
+    tiles = [
+        None if img is None
+        else cv2.resize(img, (width, round(img.shape[0] * width / img.shape[1])),
+                        interpolation=cv2.INTER_AREA)
+        for img in images
+    ]  # fmt: skip
+    height = max(t.shape[0] for t in tiles if t is not None)
+    blank = np.zeros((height, width, 3), np.uint8)
     rows = []
     for start in range(0, len(tiles), columns):
         row = [
-            np.pad(t, ((0, height - t.shape[0]), (0, 0), (0, 0)))
+            blank if t is None else np.pad(t, ((0, height - t.shape[0]), (0, 0), (0, 0)))
             for t in tiles[start : start + columns]
         ]
-        row += [np.zeros((height, width, 3), np.uint8)] * (columns - len(row))
+        row += [blank] * (columns - len(row))
         rows.append(np.hstack(row))
     return np.vstack(rows)

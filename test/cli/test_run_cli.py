@@ -47,7 +47,12 @@ def test_run_eval_render(balls_bag, tmp_path, capsys):
     pictures = tmp_path / "pictures"
     assert main(["render", str(out), "--input", str(balls_bag), "--out", str(pictures)]) == 0
     assert (pictures / "contact_sheet.png").stat().st_size > 1000
-    assert len(list(pictures.glob("overlay_*.png"))) == 3 * 4
+    assert len(list(pictures.glob("overlay_*.png"))) == 4 * 4  # 4 frames, 4 cameras
+    assert len(list(pictures.glob("volume_*.png"))) == 4
+    assert len(list(pictures.glob("model_*.png"))) == 4
+    assert main(["render", str(out), "--input", str(balls_bag), "--out", str(pictures),
+                 "--frames", "0"]) == 2  # fmt: skip
+    assert "--frames must be >= 1, got 0" in capsys.readouterr().err
 
 
 def test_existing_output_is_refused_without_overwrite(balls_bag, tmp_path, capsys):

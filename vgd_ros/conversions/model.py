@@ -7,12 +7,12 @@ from geometry_msgs.msg import Point, PoseWithCovariance
 from vgd_msgs.msg import LimbConnection, LimbPart, LooseLimbedModel
 from visualization_msgs.msg import MarkerArray
 
-from vgd_ros.conversions.camera import ns_to_time
+from vgd_ros.conversions.camera import ns_to_time, time_to_ns
 from vgd_ros.conversions.parts import part_markers
-from vgd_ros.core.loose_limbed import ModelState
-from vgd_ros.core.rotations import matrix_to_quaternion
+from vgd_ros.core.loose_limbed import ConnectionState, ModelState, PartState
+from vgd_ros.core.rotations import matrix_to_quaternion, quaternion_to_matrix
 
-__all__ = ["model_markers", "model_to_msg"]
+__all__ = ["model_from_msg", "model_markers", "model_to_msg"]
 
 
 def _point(v: np.ndarray) -> Point:
@@ -62,6 +62,61 @@ def model_to_msg(state: ModelState, *, frame_id: str) -> LooseLimbedModel:
         conn.observation_count = int(c.observation_count)
         msg.connections.append(conn)
     return msg
+
+
+def _vector(v) -> np.ndarray:
+    return np.array([v.x, v.y, v.z], dtype=float)
+
+
+def _quaternion(pose: PoseWithCovariance) -> np.ndarray:
+    q = pose.pose.orientation
+    return np.array([q.x, q.y, q.z, q.w], dtype=float)
+
+
+def model_from_msg(msg: LooseLimbedModel) -> ModelState:
+    """The model state a message carries, for pictures and offline tools.
+
+    What the message does not carry is left empty: ``association`` (the input ellipsoids are
+    not in the message) and each connection's ``support`` (0).
+    """
+    parts = tuple(
+        PartState(
+            id=int(p.id),
+            group=int(p.group),
+            semi_axes=_vector(p.semi_axes),
+            position=_vector(p.pose.pose.position),
+            rotation=quaternion_to_matrix(_quaternion(p.pose)),
+            covariance=np.reshape(p.pose.covariance, (6, 6)).astype(float),
+            velocity=_vector(p.velocity),
+            observation_count=int(p.observation_count),
+            frames_missing=int(p.frames_missing),
+        )
+        for p in msg.parts
+    )
+    connections = tuple(
+        ConnectionState(
+            part_a=int(c.part_a),
+            part_b=int(c.part_b),
+            joint_in_a=_vector(c.joint_in_a),
+            joint_in_b=_vector(c.joint_in_b),
+            joint_world=_vector(c.joint_world),
+            joint_residual=float(c.joint_residual),
+            relative_rotation=quaternion_to_matrix(_quaternion(c.relative_pose)),
+            relative_translation=_vector(c.relative_pose.pose.position),
+            relative_covariance=np.reshape(c.relative_pose.covariance, (6, 6)).astype(float),
+            probability=float(c.probability),
+            observation_count=int(c.observation_count),
+            support=0,
+        )
+        for c in msg.connections
+    )
+    return ModelState(
+        stamp_ns=time_to_ns(msg.header.stamp),
+        frame_count=int(msg.frame_count),
+        parts=parts,
+        connections=connections,
+        association=(),
+    )
 
 
 def model_markers(state: ModelState, *, frame_id: str, voxel_size: float) -> MarkerArray:
