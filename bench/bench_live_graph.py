@@ -1,6 +1,7 @@
 """Benchmark of the live node graph fed by ``vgd play``, next to ``vgd run`` on the same bag.
 
-Run: ``python bench/bench_live_graph.py [--processes] [--frames N] [--fps HZ] [--bag BAG]``.
+Run: ``python bench/bench_live_graph.py [--processes | --threads N] [--frames N] [--fps HZ]
+[--bag BAG]``.
 
 It synthesizes the default scene (``dancer``, 8 cameras, 640×480, 5 background frames + N
 frames at ``--fps``, 10 Hz by default) unless ``--bag`` is given, starts the graph — ``vgd graph``
@@ -152,6 +153,7 @@ def main() -> None:
     parser.add_argument("--fps", type=float, default=10.0, help="capture rate of the bag, Hz")
     parser.add_argument("--cameras", type=int, default=8, help="cameras of the synthesized bag")
     parser.add_argument("--processes", action="store_true", help="one process per node")
+    parser.add_argument("--threads", type=int, default=1, help="executor threads (one process)")
     parser.add_argument("--domain-id", type=int, default=87, help="ROS domain of the run")
     args = parser.parse_args()
     os.environ["ROS_DOMAIN_ID"] = str(args.domain_id)
@@ -199,7 +201,7 @@ def main() -> None:
             graph = spawn_node_processes()
             names = list(NODE_CLASSES)
         else:
-            graph = [subprocess.Popen(vgd("graph"))]
+            graph = [subprocess.Popen(vgd("graph", "--threads", str(args.threads)))]
             names = ["graph (all nodes)"]
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)  # Ctrl-C: clean up below
         probe = Probe(f"{rig.cameras[-1].name}/camera_info")
@@ -237,7 +239,11 @@ def main() -> None:
         models = {s: t for s, t in probe.models.items() if s >= background_until}
         latency_ms = 1e3 * np.array([models[s] - sets[s] for s in models if s in sets])
         in_rate, out_rate = rate(list(sets.values())), rate(list(models.values()))
-        mode = "one process per node" if args.processes else "one process, one executor thread"
+        mode = (
+            "one process per node"
+            if args.processes
+            else f"one process, {args.threads} executor thread(s)"
+        )
         shape = "x".join(map(str, grid.shape))
         print(f"live graph ({mode}), {len(rig.cameras)} cameras at {args.fps:g} Hz, "
               f"grid {shape}, Fast DDS transport {transport}:")  # fmt: skip

@@ -53,14 +53,15 @@ def _parent(proc_dir: Path) -> int | None:
 
 
 @pytest.mark.parametrize(
-    ("processes", "terminal_ctrl_c"),
-    [(False, False), (True, False), (True, True)],
-    ids=["one-process-sigterm", "processes-sigterm", "processes-ctrl-c"],
+    ("mode", "terminal_ctrl_c"),
+    [([], False), (["--threads", "2"], False), (["--processes"], False), (["--processes"], True)],
+    ids=["one-process-sigterm", "two-threads-sigterm", "processes-sigterm", "processes-ctrl-c"],
 )
-def test_graph_starts_every_node_and_ends_cleanly(processes: bool, terminal_ctrl_c: bool) -> None:
+def test_graph_starts_every_node_and_ends_cleanly(mode: list[str], terminal_ctrl_c: bool) -> None:
+    processes = "--processes" in mode
     domain_id = next_domain_id()
     env = {**os.environ, "ROS_DOMAIN_ID": str(domain_id)}
-    args = [sys.executable, "-m", "vgd_ros.cli.main", "graph"] + (["--processes"] * processes)
+    args = [sys.executable, "-m", "vgd_ros.cli.main", "graph", *mode]
     # A session of its own, as a shell job has: Ctrl-C signals the whole process group.
     graph = subprocess.Popen(
         args, env=env, stderr=subprocess.PIPE, text=True, start_new_session=True
@@ -183,3 +184,15 @@ def test_ros_args_are_refused_by_a_command_that_does_not_start_ros(capsys) -> No
         main(["info", "some_bag", "--ros-args", "-r", "__ns:=/lab"])
     assert exit_info.value.code == 2
     assert "--ros-args is for the commands that start ROS" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [(["--threads", "0"], "--threads must be >= 1, got 0"),
+     (["--processes", "--threads", "2"], "--threads is for the one-process graph")],
+)  # fmt: skip
+def test_bad_executor_options_are_refused_before_any_node_starts(extra, message, capsys):
+    from vgd_ros.cli.main import main
+
+    assert main(["graph", *extra]) == 2
+    assert message in capsys.readouterr().err

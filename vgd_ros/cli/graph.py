@@ -10,6 +10,7 @@ import threading
 from pathlib import Path
 
 from vgd_ros.config import DEFAULT_CONFIG, load_config
+from vgd_ros.errors import ConfigError
 from vgd_ros.graph import NODE_CLASSES, create_nodes, spawn_node_processes
 from vgd_ros.nodes.common import run_nodes
 
@@ -26,10 +27,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="nodes to start (default: all)",
     )  # fmt: skip
     parser.add_argument("--processes", action="store_true", help="one process per node")
+    parser.add_argument(
+        "--threads", type=int, default=1, metavar="N",
+        help="executor threads of the one-process graph (default 1: rclpy's multi-threaded "
+        "executor fell behind 8 cameras at 10 Hz where one thread keeps up; see the README)",
+    )  # fmt: skip
 
 
 def run(args: argparse.Namespace) -> int:
     load_config(args.config)  # a bad file fails here with one line, before any node starts
+    if args.threads < 1:
+        raise ConfigError(f"--threads must be >= 1, got {args.threads}")
+    if args.processes and args.threads != 1:
+        raise ConfigError("--threads is for the one-process graph; --processes runs one per node")
     if args.processes:
         return _run_processes(args)
     # Ctrl-C and SIGTERM (a service manager, `kill`) end the graph the same way in both modes:
@@ -39,6 +49,7 @@ def run(args: argparse.Namespace) -> int:
             context, config=args.config, names=args.nodes, ros_args=args.ros_args
         ),
         args=[],
+        threads=args.threads,
     )
 
 

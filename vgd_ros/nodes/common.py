@@ -11,7 +11,7 @@ from typing import Any, TypeVar
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import (
@@ -142,8 +142,15 @@ def run_node(factory: Callable[..., Node], args: Sequence[str] | None = None) ->
     return run_nodes(lambda context: [factory(context=context)], args)
 
 
-def run_nodes(factory: Callable[[Context], list[Node]], args: Sequence[str] | None = None) -> int:
+def run_nodes(
+    factory: Callable[[Context], list[Node]],
+    args: Sequence[str] | None = None,
+    *,
+    threads: int = 1,
+) -> int:
     """Init rclpy, build the nodes, spin them until SIGINT or SIGTERM, then stop them in order.
+
+    ``threads`` > 1 spins them on rclpy's multi-threaded executor with that many threads.
 
     rclpy's own signal handlers are not used: they shut the context down under running callbacks
     and raise KeyboardInterrupt wherever the main thread happens to be, half-way through a
@@ -164,11 +171,15 @@ def run_nodes(factory: Callable[[Context], list[Node]], args: Sequence[str] | No
         signal_handler_options=SignalHandlerOptions.NO,
     )
     nodes: list[Node] = []
-    # One thread: the callbacks are Python and hold the interpreter lock anyway, and rclpy's
-    # multi-threaded executor hands them over slowly enough that the graph fell behind 8 cameras
-    # at 10 Hz (0.67x the input rate, 11 of 40 sets lost) where this one keeps up (1.03x, none
-    # lost; bench/bench_live_graph.py, same machine and load).
-    executor = SingleThreadedExecutor(context=context)
+    # One thread by default: the callbacks are Python and hold the interpreter lock anyway, and
+    # rclpy's multi-threaded executor hands them over slowly enough that the graph fell behind
+    # 8 cameras at 10 Hz (0.67x the input rate, 11 of 40 sets lost) where one thread keeps up
+    # (1.03x, none lost; bench/bench_live_graph.py, same machine and load).
+    executor = (
+        SingleThreadedExecutor(context=context)
+        if threads == 1
+        else MultiThreadedExecutor(num_threads=threads, context=context)
+    )
     spinner = threading.Thread(target=executor.spin, daemon=True)
     try:
         if not stop.is_set():
