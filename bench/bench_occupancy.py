@@ -6,9 +6,9 @@ bound measured in the same run, then the foreground extraction time per 640x480 
 background method. The quality of the grid (behind the defaults of ``FusionParams``) is
 ``bench/quality_occupancy.py``.
 
-The bound is the bytes a frame must touch — the int32 look-up tables (4 B per voxel and camera),
-the float32 output (4 B per voxel), the float32 probability images read and their uint16 level
-images written and read back (4 + 2 + 2 B per pixel and camera) — divided by the copy bandwidth
+The bound is the bytes a frame must touch — the uint32 look-up tables (4 B per voxel and camera),
+the float32 output (4 B per voxel), the float32 probability images read and their uint8 level
+images written and read back (4 + 1 + 1 B per pixel and camera) — divided by the copy bandwidth
 of ``np.copyto`` on a 256 MiB array, counted as bytes read + bytes written.
 """
 
@@ -96,7 +96,7 @@ def bench_fusion(bandwidth: float) -> None:
             slow = best_of(lambda f=numpy_path, s=sil: f.update(s))
             fast = best_of(lambda f=compiled, s=sil: f.update(s), repeat=15)
             voxels = n**3
-            nbytes = 4 * voxels * n_cams + 4 * voxels + (4 + 2 + 2) * H * W * n_cams
+            nbytes = 4 * voxels * n_cams + 4 * voxels + (4 + 1 + 1) * H * W * n_cams
             bound = nbytes / bandwidth
             print(
                 f"{n:>5}^3 {n_cams:>5} {slow * 1e3:>7.2f} {fast * 1e3:>9.2f} {bound * 1e3:>6.2f} "

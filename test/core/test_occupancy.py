@@ -320,6 +320,40 @@ def test_compiled_kernel_is_bit_identical_to_numpy(n_cameras: int, outside_view:
     )
 
 
+@pytest.mark.parametrize("chunk_voxels", [777, 2049, 1 << 20])
+def test_compiled_kernel_is_bit_identical_on_odd_grids_and_chunks(chunk_voxels: int) -> None:
+    # The kernel reads the entries of two voxels at once: odd voxel counts and odd chunk starts
+    # take its single-voxel path; five cameras take its one-camera pass after a group of four.
+    rig = ring(8, aside=0.6)
+    geometry = grid_from_bounds([-1.6, -1.5, -1.45], [1.7, 1.6, 1.45], 0.1)
+    assert geometry.shape == (33, 31, 29)
+    rng = np.random.default_rng(11)
+    images = tuple(
+        cv2.GaussianBlur(rng.random((HEIGHT, WIDTH), dtype=np.float32), (0, 0), 3)
+        for _ in range(5)
+    )
+    sil = Silhouettes(0, rig.names[:5], images)
+    base = FusionParams(min_views=3, chunk_voxels=chunk_voxels)
+    numpy_path = OccupancyFusion(rig, geometry, dataclasses.replace(base, compiled=False))
+    compiled = OccupancyFusion(rig, geometry, base)
+    assert 0 < (compiled.view_count < 3).sum() < compiled.view_count.size / 2
+    assert np.any(compiled.view_count < 8)  # some voxels outside some view
+    np.testing.assert_array_equal(
+        compiled.log_odds(sil).view(np.uint32), numpy_path.log_odds(sil).view(np.uint32)
+    )
+    np.testing.assert_array_equal(
+        compiled.update(sil).probability.view(np.uint32),
+        numpy_path.update(sil).probability.view(np.uint32),
+    )
+
+
+def test_images_beyond_the_table_entry_pixel_range_raise() -> None:
+    cam = ring(1).cameras[0]
+    big = dataclasses.replace(cam, width=4096, height=2048)  # 2^23 pixels
+    with pytest.raises(ValueError, match="at most 8388607 pixels"):
+        OccupancyFusion(Rig("world", (big,)), GEOMETRY)
+
+
 def test_wrong_image_shape_raises(fusion: OccupancyFusion, sphere: Silhouettes) -> None:
     bad = (np.zeros((10, 10), np.float32), *sphere.probabilities[1:])
     with pytest.raises(ValueError, match="shape"):

@@ -15,10 +15,14 @@ costs no logarithm per pixel. A frame is then, per camera, one level image and o
 through the camera's index table, summed in float32; voxels are processed in cache-sized
 chunks, and the sigmoid is applied while a chunk is in cache.
 
-Two extra levels make the tables branch-free: level 256 holds what a camera that does not see
-the voxel contributes (0 with ``outside_view="ignore"``, a background pixel's term with
-``"empty"``), level 257 a large negative value, written for the voxels seen by fewer than
-``min_views`` cameras so that they come out empty.
+Level images are uint8 (the 256 levels, half the bytes of uint16: the four images a kernel pass
+reads at once fit in L2). Two extra LUT entries make the tables branch-free: entry 256 holds
+what a camera that does not see the voxel contributes (0 with ``outside_view="ignore"``, a
+background pixel's term with ``"empty"``), entry 257 a large negative value, for the voxels seen
+by fewer than ``min_views`` cameras so that they come out empty. As they do not fit a uint8
+level, a table entry carries an offset above its pixel index (``pixel | offset << 23``) and the
+LUT index is the pixel's level + the offset; the sentinel entries point at a pixel kept at level
+0 after each image.
 
 The gather and sum run in a compiled kernel (:mod:`vgd_ros.core.occupancy_kernels`) or, with
 ``compiled=False``, in numpy; both do the same float32 operations in the same order and give
@@ -46,6 +50,11 @@ _OUTSIDE_VIEW = ("ignore", "empty")
 _TOP_LEVEL = 255
 _OUTSIDE_LEVEL = _TOP_LEVEL + 1
 _FORCED_EMPTY_LEVEL = _TOP_LEVEL + 2
+# A table entry is pixel | offset << _PIXEL_BITS; the LUT index is the pixel's level + offset.
+_PIXEL_BITS = int(occupancy_kernels.PIXEL_BITS)
+_PIXEL_MASK = int(occupancy_kernels.PIXEL_MASK)
+# The largest image: its pixels and the sentinels' pixel after them fit the mask.
+_MAX_PIXELS = _PIXEL_MASK
 # Term of a voxel with too few views, per camera: tanh saturates to exactly -1, so P == 0.
 _FORCED_EMPTY = np.float32(-5e3)
 # Points are projected in batches of this many voxels while the tables are built.
@@ -226,22 +235,38 @@ class OccupancyFusion:
         p = self._params
         self._index = {cam.name: i for i, cam in enumerate(rig.cameras)}
         n = int(np.prod(geometry.shape))
-        self._tables = np.empty((len(rig.cameras), n), dtype=np.int32)
-        self._view_count = np.zeros(n, dtype=np.int32)
-        for i, cam in enumerate(rig.cameras):
-            seen = _pixel_table(cam, geometry, self._tables[i])
-            self._view_count += seen
-        # The sentinels sit in every camera's level image, right after its pixels.
         hw = np.array([c.width * c.height for c in rig.cameras])
-        self._levels = np.zeros((len(rig.cameras), int(hw.max()) + 2), dtype=np.uint16)
-        for i, pixels in enumerate(hw):
-            self._levels[i, pixels] = _OUTSIDE_LEVEL
-            self._levels[i, pixels + 1] = _FORCED_EMPTY_LEVEL
+        if hw.max() > _MAX_PIXELS:
+            raise ValueError(
+                f"camera images must have at most {_MAX_PIXELS} pixels, got {int(hw.max())} "
+                f"({rig.cameras[int(hw.argmax())].name!r})"
+            )
+        # Even length: the kernel reads the entries of two voxels at once (the pad is not used).
+        self._tables = np.empty((len(rig.cameras), n + n % 2), dtype=np.uint32)
+        self._view_count = np.zeros(n, dtype=np.int32)
+        pixels = np.empty(n, dtype=np.int32)
+        for i, cam in enumerate(rig.cameras):
+            seen = _pixel_table(cam, geometry, pixels)
+            self._view_count += seen
+            table = self._tables[i]
+            table[:n] = pixels
+            table[n:] = hw[i]
+            table[:n][~seen] = hw[i] | _OUTSIDE_LEVEL << _PIXEL_BITS
         weak = self._view_count < p.min_views
-        self._tables[:, weak] = (hw + 1)[:, None]
+        self._tables[:, :n][:, weak] = (hw | _FORCED_EMPTY_LEVEL << _PIXEL_BITS)[:, None]
+        # Whether each block of the kernel's SUB_CHUNK voxels has an entry with an offset.
+        blocks = -(-self._tables.shape[1] // occupancy_kernels.SUB_CHUNK)
+        padded = np.zeros((len(rig.cameras), blocks * occupancy_kernels.SUB_CHUNK), np.uint32)
+        padded[:, : self._tables.shape[1]] = self._tables >> _PIXEL_BITS
+        self._offsets = padded.reshape(len(rig.cameras), blocks, -1).any(axis=2)
+        # The sentinels' pixel sits in every camera's level image, right after its pixels, and
+        # stays at level 0 (written once, here).
+        self._levels = np.zeros((len(rig.cameras), int(hw.max()) + 1), dtype=np.uint8)
         self._lut = self._level_terms()
         # Scratch of the numpy path, reused so no frame pays for fresh pages.
-        self._chunk_levels = np.empty(p.chunk_voxels, dtype=np.uint16)
+        self._chunk_pixels = np.empty(p.chunk_voxels, dtype=np.uint32)
+        self._chunk_index = np.empty(p.chunk_voxels, dtype=np.uint32)
+        self._chunk_levels = np.empty(p.chunk_voxels, dtype=np.uint8)
         self._chunk_terms = np.empty(p.chunk_voxels, dtype=np.float32)
         self._scratch = np.empty(int(hw.max()), dtype=np.float32)
 
@@ -326,7 +351,7 @@ class OccupancyFusion:
             acc = out[s : s + step]
             if self._params.compiled:
                 occupancy_kernels.gather_sum(
-                    self._tables.view(np.uint32), self._levels, self._lut, cameras, acc,
+                    self._tables, self._levels, self._lut, self._offsets, cameras, acc,
                     s, s + len(acc),
                 )  # fmt: skip
             else:
@@ -346,16 +371,18 @@ class OccupancyFusion:
 
     def _gather_sum_numpy(self, cameras: np.ndarray, acc: np.ndarray, start: int) -> None:
         """The reference of :func:`occupancy_kernels.gather_sum`: one camera at a time."""
-        levels = self._chunk_levels[: len(acc)]
-        terms = self._chunk_terms[: len(acc)]
+        m = len(acc)
+        pixels, index = self._chunk_pixels[:m], self._chunk_index[:m]
+        levels, terms = self._chunk_levels[:m], self._chunk_terms[:m]
         for k, c in enumerate(cameras):
+            entries = self._tables[c, start : start + m]
+            np.bitwise_and(entries, _PIXEL_MASK, out=pixels)
             # mode="clip" skips numpy's per-index error path; the tables are in range anyway.
-            np.take(self._levels[c], self._tables[c, start : start + len(acc)], out=levels,
-                    mode="clip")  # fmt: skip
-            if k == 0:
-                np.take(self._lut, levels, out=acc, mode="clip")
-            else:
-                np.take(self._lut, levels, out=terms, mode="clip")
+            np.take(self._levels[c], pixels, out=levels, mode="clip")
+            np.right_shift(entries, _PIXEL_BITS, out=index)
+            np.add(index, levels, out=index)
+            np.take(self._lut, index, out=acc if k == 0 else terms, mode="clip")
+            if k > 0:
                 acc += terms
 
     def log_odds(self, silhouettes: Silhouettes) -> np.ndarray:
