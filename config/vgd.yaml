@@ -93,7 +93,7 @@ occupancy_fusion:
     # voxels fused per chunk; sized so the chunk's buffers stay in L2 cache
     fusion.chunk_voxels: 32768
     # gather and sum with the compiled kernel; false runs the numpy reference path (bit-identical
-    # output, 2 to 4 times slower)
+    # output, 4 to 5 times slower)
     fusion.compiled: true
 
 decomposition:

@@ -90,7 +90,7 @@ class FusionParams:
             not localise anything in depth. Counted on the rig, not per frame.
         chunk_voxels: voxels fused per chunk; sized so the chunk's buffers stay in L2 cache.
         compiled: gather and sum with the compiled kernel; false runs the numpy reference path
-            (bit-identical output, 2 to 4 times slower).
+            (bit-identical output, 4 to 5 times slower).
     """
 
     p_detection: float = 0.99
