@@ -94,6 +94,30 @@ def test_good_set_gives_the_core_grid_at_the_capture_stamp(make_node) -> None:
     assert node.problems.counts == {}
 
 
+def test_mono8_levels_fuse_as_their_probabilities_without_the_float_round_trip() -> None:
+    from vgd_ros.conversions.camera import array_to_image, silhouettes_from_msg
+
+    msg = silhouettes_msg(0)
+    levels = np.arange(HEIGHT * WIDTH, dtype=np.int64).reshape(HEIGHT, WIDTH) % 256
+    msg.silhouettes = [
+        array_to_image(np.roll(levels, 37 * k).astype(np.uint8), encoding="mono8", stamp_ns=0,
+                       frame_id="optical")
+        for k in range(3)
+    ]  # fmt: skip
+    as_levels = silhouettes_from_msg(msg, levels=True)
+    as_floats = silhouettes_from_msg(msg)
+    assert all(p.dtype == np.uint8 for p in as_levels.probabilities)
+    assert all(p.dtype == np.float32 for p in as_floats.probabilities)
+    np.testing.assert_array_equal(as_levels.probabilities[1], np.roll(levels, 37))
+    settings = FusionSettings(
+        grid_min=tuple(GRID["grid_min"]), grid_max=tuple(GRID["grid_max"]), resolution=0.25
+    )
+    fusion = OccupancyFusion(small_rig(), settings.geometry())
+    np.testing.assert_array_equal(
+        fusion.update(as_levels).probability, fusion.update(as_floats).probability
+    )
+
+
 def test_image_size_differing_from_camera_info_leaves_that_camera_out(make_node, capfd):
     node = make_node()
     node._on_calibration(calibration(small_rig()))

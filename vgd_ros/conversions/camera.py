@@ -222,8 +222,16 @@ def silhouettes_to_msg(
     return msg
 
 
-def silhouettes_from_msg(msg: MultiViewSilhouettes) -> Silhouettes:
-    """Foreground probabilities (float32 in [0, 1]) of a silhouette message."""
+def silhouettes_from_msg(msg: MultiViewSilhouettes, *, levels: bool = False) -> Silhouettes:
+    """Foreground probabilities (float32 in [0, 1]) of a silhouette message.
+
+    Args:
+        msg: the message.
+        levels: keep mono8 images as their uint8 levels (P × 255) instead of dividing them by
+            255: :class:`~vgd_ros.core.occupancy.OccupancyFusion` reads both to the same grid
+            (bit for bit), the levels without a float32 round trip (about 0.2 ms per 640×480
+            image). 32FC1 images are float32 either way.
+    """
     if len(msg.silhouettes) != len(msg.camera_names):
         raise MessageError(
             f"silhouettes has {len(msg.silhouettes)} images for {len(msg.camera_names)} cameras"
@@ -231,7 +239,9 @@ def silhouettes_from_msg(msg: MultiViewSilhouettes) -> Silhouettes:
     probabilities = []
     for name, image in zip(msg.camera_names, msg.silhouettes):
         pixels = image_to_array(image, field=f"silhouettes[{name!r}]")
-        if image.encoding == "mono8":
+        if image.encoding == "mono8" and levels:
+            probabilities.append(pixels)
+        elif image.encoding == "mono8":
             probabilities.append(pixels.astype(np.float32) / np.float32(255.0))
         elif image.encoding == "32FC1":
             probabilities.append(np.clip(pixels, 0.0, 1.0).astype(np.float32))

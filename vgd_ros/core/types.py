@@ -106,7 +106,9 @@ class Silhouettes:
     Attributes:
         stamp_ns: capture stamp shared by the set, nanoseconds.
         names: camera names, in the same order as ``probabilities``.
-        probabilities: one (H, W) float32 image per camera, values in [0, 1].
+        probabilities: one (H, W) float32 image per camera, values in [0, 1]; or uint8 levels
+            (P × 255, as mono8 carries them) where a producer keeps them, which
+            :class:`~vgd_ros.core.occupancy.OccupancyFusion` reads without a float round trip.
     """
 
     stamp_ns: int

@@ -111,7 +111,7 @@ class OccupancyFusionNode(Node):
             return
         self._received[topic] += 1
         try:
-            silhouettes = silhouettes_from_msg(msg)
+            silhouettes = silhouettes_from_msg(msg, levels=True)
         except VgdError as err:
             # Messages start with "silhouettes[<camera>].<field>": one cause per topic and field.
             self.problems.report(f"silhouettes:{topic}:{str(err).split()[0]}", f"{topic}: {err}")
