@@ -255,10 +255,10 @@ class OccupancyFusion:
         weak = self._view_count < p.min_views
         self._tables[:, :n][:, weak] = (hw | _FORCED_EMPTY_LEVEL << _PIXEL_BITS)[:, None]
         # Whether each block of the kernel's SUB_CHUNK voxels has an entry with an offset.
-        blocks = -(-self._tables.shape[1] // occupancy_kernels.SUB_CHUNK)
-        padded = np.zeros((len(rig.cameras), blocks * occupancy_kernels.SUB_CHUNK), np.uint32)
-        padded[:, : self._tables.shape[1]] = self._tables >> _PIXEL_BITS
-        self._offsets = padded.reshape(len(rig.cameras), blocks, -1).any(axis=2)
+        sub = occupancy_kernels.SUB_CHUNK
+        self._offsets = np.zeros((len(rig.cameras), -(-self._tables.shape[1] // sub)), bool)
+        for i, table in enumerate(self._tables):
+            self._offsets[i, np.flatnonzero(table >> _PIXEL_BITS) // sub] = True
         # The sentinels' pixel sits in every camera's level image, right after its pixels, and
         # stays at level 0 (written once, here).
         self._levels = np.zeros((len(rig.cameras), int(hw.max()) + 1), dtype=np.uint8)
