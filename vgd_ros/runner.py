@@ -23,7 +23,7 @@ from vgd_ros.core.ingest import IngestStage
 from vgd_ros.core.loose_limbed import LooseLimbedModel, ModelState
 from vgd_ros.core.occupancy import OccupancyFusion
 from vgd_ros.core.types import DecompositionResult, OccupancyGrid, Rig, Silhouettes
-from vgd_ros.errors import BagError, VgdError
+from vgd_ros.errors import BagError, CalibrationError, VgdError
 from vgd_ros.io.bag import QOS_LATCHED, QOS_RELIABLE, BagReader, BagWriter
 
 __all__ = ["OUTPUT_TOPICS", "FrameResult", "Pipeline", "RunSummary", "run_bag"]
@@ -127,6 +127,17 @@ def _progress_printer(total: int) -> Callable[[int, int], None]:
     return show
 
 
+def _check_not_the_input(bag_path: Path, out_path: Path) -> None:
+    """Refuse an output that is the input bag, holds it or lies inside it (``--overwrite``
+    would delete the recording)."""
+    source, target = bag_path.resolve(), out_path.resolve()
+    if target == source or target in source.parents or source in target.parents:
+        raise BagError(
+            f"output {str(out_path)!r} would overwrite the input bag {str(bag_path)!r}: "
+            "choose another --out"
+        )
+
+
 def run_bag(
     bag_path: str | Path,
     out_path: str | Path,
@@ -143,22 +154,25 @@ def run_bag(
         BagError: a missing or damaged bag, no rig calibration, a camera without images, or an
             existing output without ``overwrite``.
     """
+    _check_not_the_input(Path(bag_path), Path(out_path))
     summary = RunSummary()
     start = time.perf_counter()
     with BagReader(bag_path) as bag:
         topics = bag.topics()
-        bag.require_topics(["rig_calibration"])
-        calibration = next(msg for _, msg in bag.read(["rig_calibration"]))
-        rig, image_kind, background_until = rig_from_msg(calibration)
+        calibration_topic = bag.topic_name("rig_calibration") or "rig_calibration"
+        bag.require_topics([calibration_topic])
+        calibration = next(msg for _, msg in bag.read([calibration_topic]))
+        try:
+            rig, image_kind, background_until = rig_from_msg(calibration)
+        except CalibrationError as err:
+            raise BagError(f"{calibration_topic}: {err}") from None
         pipeline = Pipeline(
             rig, config, image_kind=image_kind, background_until_ns=background_until
         )
-        cameras = pipeline.ingest.names
-        image_topics = {f"{name}/image_raw": name for name in cameras}
-        for name in cameras:
-            if topics.get(f"{name}/image_raw") is None and topics.get(f"/{name}/image_raw"):
-                image_topics.pop(f"{name}/image_raw")
-                image_topics[f"/{name}/image_raw"] = name
+        image_topics = {
+            bag.topic_name(f"{name}/image_raw") or f"{name}/image_raw": name
+            for name in pipeline.ingest.names
+        }
         bag.require_topics(image_topics)
         total = sum(topics[t].count for t in image_topics)
         show = _progress_printer(total) if progress else None
@@ -168,9 +182,10 @@ def run_bag(
                 out.add_topic(topic, msgtype, QOS_LATCHED if topic in _LATCHED else QOS_RELIABLE)
             if write_silhouettes:
                 out.add_topic("silhouettes", "vgd_msgs/msg/MultiViewSilhouettes", QOS_RELIABLE)
-            if "ground_truth" in topics:
-                out.add_topic("ground_truth", topics["ground_truth"].msgtype, QOS_RELIABLE)
-                for message in bag.messages(["ground_truth"]):
+            truth_topic = bag.topic_name("ground_truth")
+            if truth_topic is not None:
+                out.add_topic("ground_truth", topics[truth_topic].msgtype, QOS_RELIABLE)
+                for message in bag.messages([truth_topic]):
                     out.write_raw("ground_truth", message.log_time_ns, message.raw)
             out.write("rig_calibration", bag.start_ns, calibration)
             previous_markers = 0

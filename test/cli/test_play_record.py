@@ -289,22 +289,22 @@ def test_progress_ends_each_pass_full_with_its_count(tiny_bag, start_s, capsys):
 def test_play_into_a_namespace_with_ros_args(tiny_bag, tmp_path):
     env = {**os.environ, "ROS_DOMAIN_ID": str(next_domain_id())}
     out = tmp_path / "recorded"
-    record = _vgd("record", str(out), "--topics", "/rig/cam00/image_raw", env=env,
+    record = _vgd("record", str(out), "--topics", "/rig/ground_truth", env=env,
                   stderr=subprocess.PIPE)  # fmt: skip
     try:
         play = _vgd(
-            "play", str(tiny_bag), "--quiet", "--topics", "cam00/image_raw", "--wait-for", "1",
+            "play", str(tiny_bag), "--quiet", "--topics", "ground_truth", "--wait-for", "1",
             "--ros-args", "-r", "__ns:=/rig",
             env=env, stderr=subprocess.PIPE,
         )  # fmt: skip
         _, play_err = play.communicate(timeout=60)
         assert play.returncode == 0, play_err
-        time.sleep(0.5)  # the last reliable samples reach the recorder
         record.send_signal(signal.SIGTERM)
         _, record_err = record.communicate(timeout=20)
     finally:
         record.kill()
         record.communicate()
     assert record.returncode == 0, record_err
-    source = [raw for _, raw in _messages(tiny_bag)["cam00/image_raw"]]
-    assert [raw for _, raw in _messages(out)["/rig/cam00/image_raw"]] == source
+    # A reliable topic: the player waits for its acknowledgements, so every message is there.
+    source = [raw for _, raw in _messages(tiny_bag)["ground_truth"]]
+    assert [raw for _, raw in _messages(out)["/rig/ground_truth"]] == source

@@ -83,3 +83,67 @@ def test_bad_bags_give_one_line_and_exit_2(balls_bag, tmp_path, capsys, damage):
     assert err.startswith("vgd run: error:"), err
     assert len(err.strip().splitlines()) == 1, err
     assert "Traceback" not in err
+
+
+def _files(folder) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in sorted(folder.iterdir())}
+
+
+@pytest.mark.parametrize("where", ["itself", "inside", "around"])
+def test_run_never_writes_over_its_input(balls_bag, tmp_path, capsys, where):
+    bag = tmp_path / "outer" / "bag"
+    shutil.copytree(balls_bag, bag)
+    before = _files(bag)
+    out = {"itself": bag, "inside": bag / "out", "around": bag.parent}[where]
+    assert main(["run", str(bag), "--out", str(out), "--overwrite", "--quiet"]) == 2
+    assert "would overwrite the input bag" in capsys.readouterr().err
+    assert _files(bag) == before
+
+
+def test_overwrite_replaces_a_bag_but_never_a_folder_of_other_files(balls_bag, tmp_path, capsys):
+    dataset = tmp_path / "dataset"
+    dataset.mkdir()
+    (dataset / "cam00_0001.png").write_bytes(b"precious")
+    assert main(["run", str(balls_bag), "--out", str(dataset), "--overwrite", "--quiet"]) == 2
+    assert "is not a bag (it holds 'cam00_0001.png'): not replacing it" in capsys.readouterr().err
+    assert (dataset / "cam00_0001.png").read_bytes() == b"precious"
+    out = tmp_path / "out"
+    assert main(["run", str(balls_bag), "--out", str(out), "--quiet"]) == 0
+    capsys.readouterr()
+    (out / "metadata.yaml").unlink()  # a run killed before its writer finished
+    assert main(["run", str(balls_bag), "--out", str(out), "--overwrite", "--quiet"]) == 0
+    assert (out / "metadata.yaml").is_file()
+
+
+def test_a_bag_recorded_with_absolute_topic_names_runs_the_same(balls_bag, tmp_path, capsys):
+    from vgd_ros.io.bag import BagWriter
+
+    absolute = tmp_path / "absolute"
+    with BagReader(balls_bag) as source, BagWriter(absolute) as target:
+        topics = source.topics()
+        for name, summary in topics.items():
+            target.add_topic("/" + name, summary.msgtype)
+        for message in source.messages():
+            target.write_raw("/" + message.topic, message.log_time_ns, message.raw)
+    for bag, out in ((balls_bag, tmp_path / "a"), (absolute, tmp_path / "b")):
+        assert main(["run", str(bag), "--out", str(out), "--quiet"]) == 0
+    capsys.readouterr()
+    with BagReader(tmp_path / "a") as a, BagReader(tmp_path / "b") as b:
+        assert a.topics().keys() == b.topics().keys()
+        for topic in ("ellipsoids", "loose_limbed_model", "ground_truth"):
+            assert [m.raw for m in a.messages([topic])] == [m.raw for m in b.messages([topic])]
+
+
+def test_a_calibration_without_cameras_is_one_line(balls_bag, tmp_path, capsys):
+    from vgd_ros.io.bag import BagWriter
+
+    empty_rig = tmp_path / "empty_rig"
+    with BagReader(balls_bag) as source, BagWriter(empty_rig) as target:
+        calibration = next(msg for _, msg in source.read(["rig_calibration"]))
+        calibration.camera_names, calibration.camera_infos, calibration.camera_poses = [], [], []
+        target.add_topic("rig_calibration", source.topics()["rig_calibration"].msgtype)
+        target.write("rig_calibration", source.start_ns, calibration)
+    assert main(["run", str(empty_rig), "--out", str(tmp_path / "o"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "rig_calibration: rig calibration lists no camera" in err
+    assert len(err.strip().splitlines()) == 1

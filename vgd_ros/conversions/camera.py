@@ -138,9 +138,12 @@ def rig_from_msg(msg: RigCalibration) -> tuple[Rig, int, int]:
     """The rig of a calibration message, with its ``image_kind`` and ``background_until`` (ns).
 
     Raises:
-        CalibrationError: array lengths that differ, duplicate names or an invalid camera.
+        CalibrationError: no camera, array lengths that differ, duplicate names or an invalid
+            camera.
     """
     n = len(msg.camera_names)
+    if n == 0:
+        raise CalibrationError("rig calibration lists no camera (camera_names is empty)")
     if len(msg.camera_infos) != n or len(msg.camera_poses) != n:
         raise CalibrationError(
             f"rig calibration lists {n} camera_names, {len(msg.camera_infos)} camera_infos and "

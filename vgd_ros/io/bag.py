@@ -39,6 +39,7 @@ __all__ = [
     "BagReader",
     "BagWriter",
     "TopicSummary",
+    "find_topic",
     "message_class",
 ]
 
@@ -103,7 +104,8 @@ class BagWriter:
         if self.path.exists():
             if not overwrite:
                 raise BagError(f"output bag {str(self.path)!r} exists (use --overwrite)")
-            shutil.rmtree(self.path) if self.path.is_dir() else self.path.unlink()
+            _check_replaceable(self.path)
+            shutil.rmtree(self.path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._typestore = vgd_typestore()
         self._writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
@@ -169,6 +171,34 @@ class BagWriter:
             raise BagError(f"topic {topic!r} was not added to bag {str(self.path)!r}") from None
 
 
+def find_topic(wanted: str, names: Iterable[str]) -> str | None:
+    """The one of ``names`` that is topic ``wanted``, given with or without the leading slash."""
+    names = set(names)
+    for name in (wanted, wanted.lstrip("/"), "/" + wanted.lstrip("/")):
+        if name in names:
+            return name
+    return None
+
+
+def _check_replaceable(path: Path) -> None:
+    """Raise :class:`BagError` unless ``path`` is a bag folder (or an empty one).
+
+    ``--overwrite`` replaces an earlier output, never a folder of other files (a dataset being
+    imported, a results folder given by mistake). A bag folder holds ``metadata.yaml`` and
+    ``.mcap`` files; one without the metadata is a bag whose writer was killed.
+    """
+    if not path.is_dir():
+        raise BagError(f"{str(path)!r} is a file, not a bag: not replacing it")
+    foreign = sorted(
+        p.name for p in path.iterdir() if p.name != "metadata.yaml" and p.suffix != ".mcap"
+    )
+    if foreign:
+        more = f" and {len(foreign) - 1} more" if len(foreign) > 1 else ""
+        raise BagError(
+            f"{str(path)!r} is not a bag (it holds {foreign[0]!r}{more}): not replacing it"
+        )
+
+
 class BagReader:
     """Reads a rosbag2 bag (MCAP or SQLite 3), deserializing with the vgd_ros typestore.
 
@@ -222,6 +252,14 @@ class BagReader:
             count = conn.msgcount + (previous.count if previous else 0)
             summaries[conn.topic] = TopicSummary(conn.topic, conn.msgtype, count, qos)
         return summaries
+
+    def topic_name(self, wanted: str) -> str | None:
+        """The bag's name of a topic given with or without the leading slash, None if absent.
+
+        Our bags record relative names (``cam00/image_raw``); ``ros2 bag record`` stores them
+        resolved (``/cam00/image_raw``).
+        """
+        return find_topic(wanted, self.topics())
 
     def require_topics(self, topics: Iterable[str]) -> None:
         """Raise :class:`BagError` naming the first of ``topics`` the bag lacks."""

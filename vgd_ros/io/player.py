@@ -24,7 +24,7 @@ from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from vgd_ros.errors import BagError, ConfigError
-from vgd_ros.io.bag import BagMessage, BagReader, TopicSummary, message_class
+from vgd_ros.io.bag import BagMessage, BagReader, find_topic, message_class
 from vgd_ros.io.qos import FALLBACK_QOS, adapt_qos, qos_to_rclpy
 
 __all__ = ["BagPlayer", "PlayOptions", "PlayProgress", "PlaySummary"]
@@ -121,14 +121,6 @@ class PlaySummary:
     unmatched: list[str] = field(default_factory=list)
 
 
-def _bag_name(wanted: str, topics: dict[str, TopicSummary]) -> str | None:
-    """The bag's name of a topic given with or without the leading slash."""
-    for name in (wanted, wanted.lstrip("/"), "/" + wanted.lstrip("/")):
-        if name in topics:
-            return name
-    return None
-
-
 class BagPlayer:
     """Publishes a bag's messages live from ``node``; see the module docstring.
 
@@ -160,7 +152,7 @@ class BagPlayer:
         else:
             chosen = []
             for wanted in options.topics:
-                name = _bag_name(wanted, available)
+                name = find_topic(wanted, available)
                 if name is None:
                     raise BagError(f"bag {str(bag.path)!r} has no topic {wanted!r}")
                 chosen.append(name)
@@ -207,7 +199,7 @@ class BagPlayer:
         wait_topics = options.wait_topics if options.wait_topics is not None else chosen
         self.wait_topics: tuple[str, ...] = ()
         for wanted in wait_topics:
-            name = _bag_name(wanted, {n: available[n] for n in self.publishers})
+            name = find_topic(wanted, {n: available[n] for n in self.publishers})
             if name is None:
                 raise ConfigError(f"wait topic {wanted!r} is not one of the played topics")
             self.wait_topics += (name,)
