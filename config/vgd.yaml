@@ -3,8 +3,10 @@
 # Nodes: `ros2 run vgd_ros <node> --ros-args --params-file config/vgd.yaml`.
 # Every parameter is documented where it is defined (the settings dataclasses); the comments
 # below repeat that documentation, shortened.
+# Keys are `/**/<node>`, so the parameters reach each node in whatever namespace it runs
+# (`vgd graph --ros-args -r __ns:=/lab`); a plain `<node>:` matches only the root namespace.
 
-camera_ingest:
+/**/camera_ingest:
   ros__parameters:
     # world frame expected in the rig calibration
     frame_id: world
@@ -53,7 +55,7 @@ camera_ingest:
     # is, -1 lets OpenCV adapt
     ingest.background.learning_rate: 0.0
 
-occupancy_fusion:
+/**/occupancy_fusion:
   ros__parameters:
     # silhouette topics to fuse; with several (one camera_ingest per camera host) their sets are
     # synchronized by stamp first
@@ -96,7 +98,7 @@ occupancy_fusion:
     # output, 4 to 5 times slower)
     fusion.compiled: true
 
-decomposition:
+/**/decomposition:
   ros__parameters:
     # neighbourhood of the BFS searches (connected components, ellipsoid expansion) and of the
     # joint contacts: 6, 18 or 26
@@ -125,7 +127,7 @@ decomposition:
     # along each principal axis) or `"mean"` (the voxels' mean, step c.1)
     decomposition.center: mean
 
-loose_limbed_model:
+/**/loose_limbed_model:
   ros__parameters:
     # an ellipsoid array waits this long (stamp time) for its joint array
     pair_timeout_s: 1.0

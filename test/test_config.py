@@ -18,9 +18,11 @@ def test_bundled_config_loads_and_covers_every_parameter():
             assert f"{name}:" in text, f"{name} missing from {DEFAULT_CONFIG.name}"
 
 
-def test_config_value_is_used(tmp_path):
+@pytest.mark.parametrize("key", ["decomposition", "/decomposition", "/**/decomposition",
+                                 "/lab/decomposition"])  # fmt: skip
+def test_config_value_is_used(tmp_path, key):
     path = tmp_path / "c.yaml"
-    path.write_text("decomposition:\n  ros__parameters:\n    decomposition.min_voxels: 40\n")
+    path.write_text(f"{key}:\n  ros__parameters:\n    decomposition.min_voxels: 40\n")
     assert load_config(path).decomposition.decomposition.min_voxels == 40
 
 
@@ -32,6 +34,10 @@ def test_config_value_is_used(tmp_path):
         ("occupancy_fusion:\n  ros__parameters:\n    resolution: fine\n", "resolution"),
         ("decompositon:\n  ros__parameters: {}\n", "decompositon"),
         ("decomposition:\n  min_voxels: 3\n", "ros__parameters"),
+        (
+            "decomposition:\n  ros__parameters: {}\n/**/decomposition:\n  ros__parameters: {}\n",
+            "'decomposition' is given twice",
+        ),
     ],
 )
 def test_bad_config_names_the_field(tmp_path, body, needle):

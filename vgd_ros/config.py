@@ -258,11 +258,16 @@ def load_config(path: str | Path | None = None) -> PipelineConfig:
         raise ConfigError(f"config {str(path)!r}: expected a mapping of node names")
     sections: dict[str, Mapping[str, Any]] = {}
     for node, body in document.items():
-        node_name = str(node).lstrip("/")
+        # A key may carry a namespace or the params file's wildcard (`/**/decomposition`, the
+        # form of the bundled file, matches the node in any namespace); one process runs one
+        # graph here, so the offline runner reads every such key by its node name.
+        node_name = str(node).rsplit("/", 1)[-1]
         if node_name not in NODE_SETTINGS:
             raise ConfigError(
                 f"config {str(path)!r}: unknown node {node!r} (known: {sorted(NODE_SETTINGS)})"
             )
+        if node_name in sections:
+            raise ConfigError(f"config {str(path)!r}: node {node_name!r} is given twice")
         if not isinstance(body, dict) or not isinstance(body.get("ros__parameters"), dict):
             raise ConfigError(f"config {str(path)!r}: {node!r} needs a 'ros__parameters' mapping")
         sections[node_name] = _flatten_yaml(body["ros__parameters"])

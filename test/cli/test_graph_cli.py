@@ -137,15 +137,23 @@ def test_graph_names_a_node_that_died_and_stops_the_others() -> None:
 
 
 @pytest.mark.parametrize("processes", [False, True], ids=["one-process", "processes"])
-def test_ros_args_move_the_graph_into_a_namespace_and_override_parameters(processes) -> None:
+def test_ros_args_move_the_graph_into_a_namespace_and_override_parameters(
+    processes, tmp_path
+) -> None:
     import rclpy
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
 
+    from vgd_ros.config import DEFAULT_CONFIG
+
+    config = tmp_path / "lab.yaml"
+    text = DEFAULT_CONFIG.read_text()
+    assert "decomposition.max_empty_ratio: 0.3\n" in text
+    config.write_text(text.replace("max_empty_ratio: 0.3\n", "max_empty_ratio: 0.25\n"))
     domain_id = next_domain_id()
     env = {**os.environ, "ROS_DOMAIN_ID": str(domain_id)}
     args = [sys.executable, "-m", "vgd_ros.cli.main", "graph", "--nodes", "decomposition"]
-    args += ["--processes"] * processes
+    args += ["--config", str(config), *["--processes"] * processes]
     args += ["--ros-args", "-r", "__ns:=/lab", "-p", "decomposition.min_voxels:=7"]
     graph = subprocess.Popen(
         args, env=env, stderr=subprocess.PIPE, text=True, start_new_session=True
@@ -160,13 +168,15 @@ def test_ros_args_move_the_graph_into_a_namespace_and_override_parameters(proces
             time.sleep(0.1)
         client = probe.create_client(GetParameters, "/lab/decomposition/get_parameters")
         assert client.wait_for_service(timeout_sec=30)
-        future = client.call_async(GetParameters.Request(names=["decomposition.min_voxels"]))
+        names = ["decomposition.min_voxels", "decomposition.max_empty_ratio"]
+        future = client.call_async(GetParameters.Request(names=names))
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(probe)
         executor.spin_until_future_complete(future, timeout_sec=30)
         executor.shutdown()
-        (value,) = future.result().values
-        assert value.integer_value == 7  # the config says 10: the command line wins
+        min_voxels, max_empty_ratio = future.result().values
+        assert min_voxels.integer_value == 7  # the config says 10: the command line wins
+        assert max_empty_ratio.double_value == 0.25  # the file reaches the node in /lab
         topics = dict(probe.get_topic_names_and_types())
         assert "/lab/ellipsoids" in topics
     finally:
