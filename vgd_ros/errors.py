@@ -41,8 +41,9 @@ class ImageMismatchError(MessageError, ValueError):
     """An image that does not fit what its camera expects.
 
     ``cause`` is ``"size"`` (width or height differ from the calibration or the learned
-    background) or ``"channels"`` (a channel count that differs from the learned background:
-    mono8 after bgr8), so a caller can count and report each cause once.
+    background), ``"channels"`` (a channel count that differs from the learned background:
+    mono8 after bgr8) or ``"encoding"`` (pixels of a type the consumer cannot read: float
+    camera frames, colour silhouettes), so a caller can count and report each cause once.
     """
 
     def __init__(self, message: str, cause: str) -> None:

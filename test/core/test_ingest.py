@@ -1,10 +1,19 @@
-"""The ingest stage's 8-bit rounding of foreground probabilities."""
+"""The ingest stage: 8-bit rounding of foreground probabilities, pixels it cannot read."""
 
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
-from vgd_ros.core.ingest import quantize_probability
+from vgd_ros.core.ingest import (
+    IMAGE_KIND_FRAMES,
+    IMAGE_KIND_SILHOUETTES,
+    IngestParams,
+    IngestStage,
+    quantize_probability,
+)
+from vgd_ros.core.synthetic.rig import camera_ring
+from vgd_ros.errors import ImageMismatchError
 
 
 def _reference(probability: np.ndarray) -> np.ndarray:
@@ -30,3 +39,24 @@ def test_quantized_values_are_the_256_levels_and_nan_reads_as_background() -> No
     levels = out * np.float32(255.0)
     np.testing.assert_array_equal(levels, np.rint(levels))
     assert quantize_probability(np.array([[np.nan, 0.5]], np.float32))[0, 0] == 0.0
+
+
+def _stage(image_kind: int) -> IngestStage:
+    rig = camera_ring(2, size=(8, 6), center=np.zeros(3), radius=1.0)
+    return IngestStage(rig, IngestParams(), image_kind=image_kind)
+
+
+@pytest.mark.parametrize(
+    ("image_kind", "pixels", "needle"),
+    [
+        (IMAGE_KIND_FRAMES, np.zeros((6, 8), np.float32), "bgr8, rgb8, mono8"),
+        (IMAGE_KIND_SILHOUETTES, np.zeros((6, 8, 3), np.uint8), "mono8, 32FC1"),
+    ],
+    ids=["float_frames", "colour_silhouettes"],
+)
+def test_pixels_the_image_kind_cannot_read_raise_a_typed_error(image_kind, pixels, needle):
+    stage = _stage(image_kind)
+    with pytest.raises(ImageMismatchError, match=needle) as caught:
+        stage.add_image("cam00", 0, pixels)
+    assert caught.value.cause == "encoding"
+    assert "'cam00'" in str(caught.value)

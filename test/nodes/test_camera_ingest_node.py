@@ -317,3 +317,59 @@ def test_end_to_end_through_dds(ros_context, spin_until) -> None:
     finally:
         source.destroy_node()
         ingest.destroy_node()
+
+
+def _frames_calibration():
+    """Camera frames (not silhouettes), the background learned from the frames before 1 s."""
+    from vgd_ros.conversions.camera import rig_to_msg
+
+    return rig_to_msg(small_rig(), stamp_ns=0, background_until_ns=SECOND)
+
+
+def _silhouettes_calibration():
+    return calibration(small_rig())
+
+
+@pytest.mark.parametrize(
+    ("make_calibration", "good", "bad", "needles"),
+    [
+        (
+            _frames_calibration,
+            (np.full((HEIGHT, WIDTH), 90, np.uint8), "mono8"),
+            (np.full((HEIGHT, WIDTH), 0.5, np.float32), "32FC1"),
+            ["encoding '32FC1'", "camera frames", "bgr8, rgb8, mono8"],
+        ),
+        (
+            _silhouettes_calibration,
+            (np.full((HEIGHT, WIDTH), 200, np.uint8), "mono8"),
+            (np.full((HEIGHT, WIDTH, 3), 200, np.uint8), "bgr8"),
+            ["encoding 'bgr8'", "silhouettes", "mono8, 32FC1"],
+        ),
+    ],
+    ids=["32FC1_frames", "bgr8_silhouettes"],
+)
+def test_an_encoding_the_image_kind_cannot_read_is_dropped_and_survived(
+    make_node, capfd, make_calibration, good, bad, needles
+) -> None:
+    from vgd_ros.conversions.camera import array_to_image
+
+    def image(pixels_encoding, stamp_ns):
+        pixels, encoding = pixels_encoding
+        return array_to_image(pixels, encoding=encoding, stamp_ns=stamp_ns, frame_id="optical")
+
+    node = make_node()
+    node._on_calibration(make_calibration())
+    for name in ("cam00", "cam01", "cam02"):
+        node._on_image(name, image(good, 0))
+    for i in (1, 2, 12, 13):  # learning (frames before 1 s), then segmenting
+        node._on_image("cam00", image(good, i * FRAME))
+        node._on_image("cam01", image(bad, i * FRAME))
+        node._on_image("cam02", image(good, i * FRAME))
+    assert node.problems.counts == {"image:cam01/image_raw.encoding": 4}
+    (line,) = warnings_about(capfd.readouterr().err, "image dropped")
+    assert "cam01/image_raw.encoding" in line
+    for needle in needles:
+        assert needle in line
+    for name in ("cam00", "cam01", "cam02"):
+        node._on_image(name, image(good, 14 * FRAME))
+    assert published_stamps(node)[-1] == 14 * FRAME

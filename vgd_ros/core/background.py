@@ -135,32 +135,44 @@ def as_image(image: np.ndarray) -> np.ndarray:
     """Check a bgr8 / rgb8 / mono8 image: (H, W, 3), (H, W, 1) or (H, W) uint8 → (H, W, C).
 
     The channel order does not matter to the models (it only has to stay the same).
+
+    Raises:
+        ImageMismatchError: (cause ``"encoding"``) another dtype or shape.
     """
     a = np.asarray(image)
     if a.dtype != np.uint8:
-        raise ValueError(f"image must be uint8 (bgr8, rgb8 or mono8), got dtype {a.dtype}")
+        raise ImageMismatchError(
+            f"image must be uint8 (bgr8, rgb8 or mono8), got dtype {a.dtype}", "encoding"
+        )
     if a.ndim == 2:
         return a[:, :, None]
     if a.ndim == 3 and a.shape[2] in (1, 3):
         return a
-    raise ValueError(f"image must have shape (H, W), (H, W, 1) or (H, W, 3), got {a.shape!r}")
+    raise ImageMismatchError(
+        f"image must have shape (H, W), (H, W, 1) or (H, W, 3), got {a.shape!r}", "encoding"
+    )
 
 
 def silhouette_to_probability(mask: np.ndarray) -> np.ndarray:
     """A silhouette (mono8 mask or grey probability × 255) as P(foreground), float32 (H, W).
 
     uint8 values are divided by 255; float input is taken as a probability and clipped to [0, 1].
+
+    Raises:
+        ImageMismatchError: (cause ``"encoding"``) more than one channel, or another dtype.
     """
     a = np.asarray(mask)
     if a.ndim == 3 and a.shape[2] == 1:
         a = a[:, :, 0]
     if a.ndim != 2:
-        raise ValueError(f"mask must have shape (H, W) or (H, W, 1), got {a.shape!r}")
+        raise ImageMismatchError(
+            f"mask must have shape (H, W) or (H, W, 1), got {a.shape!r}", "encoding"
+        )
     if a.dtype == np.uint8:
         return a.astype(np.float32) * np.float32(1 / 255)
     if np.issubdtype(a.dtype, np.floating):
         return np.clip(a, 0.0, 1.0).astype(np.float32)
-    raise ValueError(f"mask must be uint8 or float, got dtype {a.dtype}")
+    raise ImageMismatchError(f"mask must be uint8 or float, got dtype {a.dtype}", "encoding")
 
 
 class BackgroundModel:

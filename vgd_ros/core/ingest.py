@@ -18,6 +18,7 @@ from vgd_ros.core.types import Rig, Silhouettes
 from vgd_ros.errors import ImageMismatchError
 
 __all__ = [
+    "IMAGE_KIND_ENCODINGS",
     "IMAGE_KIND_FRAMES",
     "IMAGE_KIND_SILHOUETTES",
     "IngestParams",
@@ -28,6 +29,14 @@ __all__ = [
 #: Values of ``RigCalibration.image_kind``.
 IMAGE_KIND_FRAMES = 0
 IMAGE_KIND_SILHOUETTES = 1
+
+#: What each image kind is called and the ``sensor_msgs/Image`` encodings it reads: camera frames
+#: go to the background model, which learns uint8 grey levels; silhouettes are uint8 masks or
+#: float probabilities of one channel.
+IMAGE_KIND_ENCODINGS: dict[int, tuple[str, tuple[str, ...]]] = {
+    IMAGE_KIND_FRAMES: ("camera frames", ("bgr8", "rgb8", "mono8")),
+    IMAGE_KIND_SILHOUETTES: ("silhouettes", ("mono8", "32FC1")),
+}
 
 
 @dataclass(frozen=True)
@@ -144,11 +153,13 @@ class IngestStage:
 
         Raises:
             ValueError: an unknown camera.
-            ImageMismatchError: an image of the wrong size, or of another channel count than
-                the background was learned from.
+            ImageMismatchError: cause ``"encoding"``: pixels this image kind cannot read (float
+                camera frames, colour silhouettes); ``"size"``: an image of the wrong size;
+                ``"channels"``: another channel count than the background was learned from.
         """
         if camera not in self._models:
             raise ValueError(f"camera {camera!r} is not served here (serving {self.names!r})")
+        self._check_pixel_type(camera, pixels)
         if pixels.shape[:2] != self._sizes[camera]:
             h, w = self._sizes[camera]
             raise ImageMismatchError(
@@ -177,6 +188,23 @@ class IngestStage:
             )
             for s in self._sync.add(camera, stamp_ns, quantize_probability(probability))
         ]
+
+    def _check_pixel_type(self, camera: str, pixels: np.ndarray) -> None:
+        """Raise unless the pixels are of a type the image kind reads (see ``add_image``)."""
+        channels = pixels.shape[2] if pixels.ndim == 3 else 1
+        if self.image_kind == IMAGE_KIND_SILHOUETTES:
+            usable = channels == 1 and (
+                pixels.dtype == np.uint8 or np.issubdtype(pixels.dtype, np.floating)
+            )
+        else:
+            usable = pixels.dtype == np.uint8 and channels in (1, 3)
+        if not usable or pixels.ndim not in (2, 3):
+            kind, encodings = IMAGE_KIND_ENCODINGS[self.image_kind]
+            raise ImageMismatchError(
+                f"camera {camera!r}: {pixels.dtype} pixels of shape {pixels.shape!r} are not "
+                f"usable for {kind}: supported encodings {', '.join(encodings)}",
+                "encoding",
+            )
 
     def reset(self) -> None:
         """Forget queued images (after time jumped backwards); the background stays learned."""

@@ -6,9 +6,10 @@ stamp. Several instances may each serve a subset of the cameras (parameter ``ing
 Runs :class:`vgd_ros.core.ingest.IngestStage`.
 
 Bad input is logged once per cause (the field and its value), counted in ``problems.counts``, and
-skipped: an image whose size, encoding or data length is wrong, an image stamped no later than
-the camera's previous one, a calibration that is not valid (the whole message is rejected; the
-previous calibration, if any, stays in use). Every ``health_period_s`` the node warns while no
+skipped: an image whose size, encoding or data length is wrong (an encoding the calibration's
+image kind cannot read too: 32FC1 camera frames, bgr8 silhouettes), an image stamped no later
+than the camera's previous one, a calibration that is not valid (the whole message is rejected;
+the previous calibration, if any, stays in use). Every ``health_period_s`` the node warns while no
 valid calibration has arrived, and reports silent cameras and cameras that drop frames.
 """
 
@@ -130,7 +131,9 @@ class CameraIngestNode(Node):
         try:
             sets = stage.add_image(camera, stamp, pixels)
         except ImageMismatchError as err:
-            self.problems.report(f"image:{topic}.{err.cause}", f"image dropped: {topic}: {err}")
+            # The stage sees pixels, not the message: name the encoding that gave them here.
+            field = f"{topic}.encoding {msg.encoding!r}" if err.cause == "encoding" else topic
+            self.problems.report(f"image:{topic}.{err.cause}", f"image dropped: {field}: {err}")
             return
         frame_id = stage.rig.frame_id
         for silhouettes in sets:
