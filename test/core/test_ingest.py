@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -60,3 +62,52 @@ def test_pixels_the_image_kind_cannot_read_raise_a_typed_error(image_kind, pixel
         stage.add_image("cam00", 0, pixels)
     assert caught.value.cause == "encoding"
     assert "'cam00'" in str(caught.value)
+
+
+def _subject(value: int, size=(8, 6)) -> np.ndarray:
+    """A grey frame (value 90) with a bright square of ``value`` in the middle."""
+    w, h = size
+    pixels = np.full((h, w), 90, np.uint8)
+    pixels[h // 4 : 3 * h // 4, w // 4 : 3 * w // 4] = value
+    return pixels
+
+
+def _learned_stage() -> IngestStage:
+    """Two cameras in frame mode whose background was learned from the frames before 100 ns."""
+    rig = camera_ring(2, size=(8, 6), center=np.zeros(3), radius=1.0)
+    stage = IngestStage(rig, IngestParams(), background_until_ns=100)
+    for stamp in (0, 50):
+        for name in rig.names:
+            assert stage.add_image(name, stamp, _subject(90)) == []
+    return stage
+
+
+def test_a_stage_built_on_its_predecessor_keeps_the_background_and_the_queued_images() -> None:
+    old = _learned_stage()
+    assert old.add_image("cam00", 200, _subject(250)) == []  # waits for cam01 at 200
+    new = IngestStage(old.rig, old.params, background_until_ns=100, previous=old)
+    assert new.changed == ()
+    (silhouettes,) = new.add_image("cam01", 200, _subject(250))
+    for p in silhouettes.probabilities:
+        assert p[2:4, 2:6].min() > 0.9  # the subject is foreground, not learned as background
+        assert p[0].max() < 0.1
+    fresh = IngestStage(old.rig, old.params, background_until_ns=100)
+    assert fresh.add_image("cam00", 300, _subject(250)) == []  # learning again: the defect
+    assert "next 20 frames" in fresh.background_source(newest_stamp_ns=300)
+
+
+def test_a_camera_of_another_size_or_image_kind_starts_afresh() -> None:
+    old = _learned_stage()
+    cam0, cam1 = old.rig.cameras
+    bigger = dataclasses.replace(cam1, width=16, height=12)
+    rig = dataclasses.replace(old.rig, cameras=(cam0, bigger))
+    resized = IngestStage(rig, old.params, background_until_ns=100, previous=old)
+    assert resized.changed == ("cam01",)
+    assert resized._models["cam00"] is old._models["cam00"]
+    assert resized._models["cam01"].n_learned == 0
+    assert resized.add_image("cam01", 200, _subject(250, size=(16, 12))) == []  # learning
+    text = resized.background_source(newest_stamp_ns=200)
+    assert text.startswith("background_until is past, so its background is learned from its")
+    assert "stamped before" in resized.background_source(newest_stamp_ns=50)
+    silhouettes = IngestStage(old.rig, old.params, image_kind=IMAGE_KIND_SILHOUETTES, previous=old)
+    assert silhouettes.changed == ("cam00", "cam01")

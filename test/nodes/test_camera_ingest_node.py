@@ -373,3 +373,85 @@ def test_an_encoding_the_image_kind_cannot_read_is_dropped_and_survived(
     for name in ("cam00", "cam01", "cam02"):
         node._on_image(name, image(good, 14 * FRAME))
     assert published_stamps(node)[-1] == 14 * FRAME
+
+
+def _frame(stamp_ns: int, *, subject: bool, size: tuple[int, int] = (WIDTH, HEIGHT)):
+    """A mono8 camera frame: grey background, with the subject a bright square in the middle."""
+    from vgd_ros.conversions.camera import array_to_image
+
+    w, h = size
+    pixels = np.full((h, w), 90, np.uint8)
+    if subject:
+        pixels[h // 4 : 3 * h // 4, w // 4 : 3 * w // 4] = 250
+    return array_to_image(pixels, encoding="mono8", stamp_ns=stamp_ns, frame_id="optical")
+
+
+def _subject_is_foreground(msg) -> bool:
+    """Whether every silhouette of a published set shows the subject's square, and only it."""
+    for image in msg.silhouettes:
+        p = np.frombuffer(image.data, np.uint8).reshape(image.height, image.width)
+        h, w = p.shape
+        inside = p[h // 4 : 3 * h // 4, w // 4 : 3 * w // 4]
+        if not (inside.min() > 200 and p[0].max() < 50):
+            return False
+    return True
+
+
+def test_a_resent_calibration_keeps_the_learned_background(make_node, capfd) -> None:
+    from vgd_ros.conversions.camera import rig_to_msg
+
+    node = make_node()
+    node._on_calibration(rig_to_msg(small_rig(), stamp_ns=0, background_until_ns=SECOND))
+    for i in range(3):
+        for name in ("cam00", "cam01", "cam02"):
+            node._on_image(name, _frame(i * FRAME, subject=False))
+    for name in ("cam00", "cam01", "cam02"):
+        node._on_image(name, _frame(12 * FRAME, subject=True))
+    stage = node.stage
+    # The calibration publisher restarted: the same rig, re-latched with a later stamp.
+    node._on_calibration(rig_to_msg(small_rig(), stamp_ns=5 * SECOND, background_until_ns=SECOND))
+    assert node.stage is not stage
+    for name in ("cam00", "cam01", "cam02"):
+        node._on_image(name, _frame(13 * FRAME, subject=True))
+    assert published_stamps(node) == [12 * FRAME, 13 * FRAME]
+    assert all(_subject_is_foreground(m) for m in node.publisher.messages)
+    assert node.stage.changed == ()
+    assert warnings_about(capfd.readouterr().err, "changed camera") == []
+    assert node.problems.counts == {}
+
+
+def test_a_camera_whose_image_size_changed_starts_afresh_with_a_warning(make_node, capfd) -> None:
+    import dataclasses
+
+    from vgd_ros.conversions.camera import rig_to_msg
+
+    node = make_node()
+    rig = small_rig()
+    node._on_calibration(rig_to_msg(rig, stamp_ns=0, background_until_ns=SECOND))
+    for i in range(3):
+        for name in ("cam00", "cam01", "cam02"):
+            node._on_image(name, _frame(i * FRAME, subject=False))
+    for name in ("cam00", "cam01", "cam02"):
+        node._on_image(name, _frame(12 * FRAME, subject=True))
+    bigger = dataclasses.replace(rig.cameras[1], width=2 * WIDTH, height=2 * HEIGHT)
+    moved = dataclasses.replace(rig, cameras=(rig.cameras[0], bigger, rig.cameras[2]))
+    node._on_calibration(rig_to_msg(moved, stamp_ns=5 * SECOND, background_until_ns=SECOND))
+    assert node.stage.changed == ("cam01",)
+    (line,) = warnings_about(capfd.readouterr().err, "changed camera")
+    assert "'cam01'" in line
+    assert f"{WIDTH}x{HEIGHT} camera frames -> {2 * WIDTH}x{2 * HEIGHT} camera frames" in line
+    assert "background_until is past" in line
+    assert "next 20 frames (ingest.background.learn_frames)" in line
+    # cam01 learns its new background from its next 20 frames; the others go on segmenting.
+    for i in range(13, 34):
+        node._on_image("cam00", _frame(i * FRAME, subject=True))
+        node._on_image("cam01", _frame(i * FRAME, subject=False, size=(2 * WIDTH, 2 * HEIGHT)))
+        node._on_image("cam02", _frame(i * FRAME, subject=True))
+    node._on_image("cam01", _frame(34 * FRAME, subject=True, size=(2 * WIDTH, 2 * HEIGHT)))
+    for name in ("cam00", "cam02"):
+        node._on_image(name, _frame(34 * FRAME, subject=True))
+    last = node.publisher.messages[-1]
+    assert published_stamps(node)[-1] == 34 * FRAME
+    assert list(last.camera_names) == ["cam00", "cam01", "cam02"]
+    assert _subject_is_foreground(last)
+    assert node.problems.counts == {}

@@ -106,6 +106,13 @@ class IngestStage:
             ``IMAGE_KIND_SILHOUETTES`` (images already are masks / probabilities × 255).
         background_until_ns: frames stamped before this instant show only the background and
             are learned; 0 = learn the first ``background.learn_frames`` frames of each camera.
+        previous: the stage of the calibration this one replaces. A camera it served keeps its
+            background model when its image size, the image kind and the background parameters
+            are unchanged: a re-sent calibration (a restarted publisher re-latching it) must not
+            make the model learn the subject in the live frames as background. Its
+            synchronizer (queued images, statistics) is kept too when every served camera is
+            kept and the parameters are the same. The other cameras start afresh
+            (:attr:`changed`).
 
     Raises:
         ValueError: a camera of ``params.cameras`` that the rig lacks.
@@ -118,6 +125,7 @@ class IngestStage:
         *,
         image_kind: int = IMAGE_KIND_FRAMES,
         background_until_ns: int = 0,
+        previous: IngestStage | None = None,
     ) -> None:
         names = params.cameras or rig.names
         missing = [n for n in names if n not in rig.names]
@@ -129,13 +137,76 @@ class IngestStage:
         self.image_kind = image_kind
         self.background_until_ns = background_until_ns
         self._sizes = {c.name: (c.height, c.width) for c in rig.cameras}
-        self._models = {name: BackgroundModel(params.background) for name in self.names}
-        self._sync = MultiViewSynchronizer(
-            self.names,
-            queue_size=params.queue_size,
-            max_interval_ns=round(params.max_interval_s * 1e9) or None,
-            silent_timeout_ns=round(params.silent_timeout_s * 1e9) or None,
-            min_streams=min(params.min_cameras, len(self.names)),
+        self._models: dict[str, BackgroundModel] = {}
+        changed = []
+        for name in self.names:
+            if previous is not None and previous._can_hand_over(name, self):
+                self._models[name] = previous._models[name]
+            else:
+                self._models[name] = BackgroundModel(params.background)
+                if previous is not None and name in previous._models:
+                    changed.append(name)
+        #: Cameras the previous stage served that start with a fresh background model.
+        self.changed: tuple[str, ...] = tuple(changed)
+        if (
+            previous is not None
+            and not changed
+            and (previous.names, previous.params)
+            == (
+                self.names,
+                params,
+            )
+        ):
+            self._sync = previous._sync
+        else:
+            self._sync = MultiViewSynchronizer(
+                self.names,
+                queue_size=params.queue_size,
+                max_interval_ns=round(params.max_interval_s * 1e9) or None,
+                silent_timeout_ns=round(params.silent_timeout_s * 1e9) or None,
+                min_streams=min(params.min_cameras, len(self.names)),
+            )
+
+    def _can_hand_over(self, camera: str, successor: IngestStage) -> bool:
+        """Whether ``successor`` may go on with this stage's background model of ``camera``."""
+        return (
+            camera in self._models
+            and self._sizes[camera] == successor._sizes[camera]
+            and self.image_kind == successor.image_kind
+            and self.params.background == successor.params.background
+        )
+
+    @property
+    def kind_encodings(self) -> tuple[str, tuple[str, ...]]:
+        """The image kind's entry of :data:`IMAGE_KIND_ENCODINGS`."""
+        # add_image segments every kind but silhouettes as camera frames: name them so too.
+        return IMAGE_KIND_ENCODINGS.get(self.image_kind, IMAGE_KIND_ENCODINGS[IMAGE_KIND_FRAMES])
+
+    def image_size(self, camera: str) -> tuple[int, int]:
+        """Calibrated image width and height of a camera of the rig."""
+        h, w = self._sizes[camera]
+        return w, h
+
+    def background_source(self, newest_stamp_ns: int) -> str:
+        """Which frames a fresh background model learns from, as a log line says it.
+
+        Args:
+            newest_stamp_ns: the newest image stamp seen so far (-1 before any).
+        """
+        if self.image_kind == IMAGE_KIND_SILHOUETTES:
+            return "its images are silhouettes: no background is learned"
+        if newest_stamp_ns < self.background_until_ns:
+            return (
+                f"its background is learned from its frames stamped before background_until "
+                f"({self.background_until_ns} ns)"
+            )
+        # add_image falls back to learning the first learn_frames frames when the learning
+        # interval is over, or when there is none (background_until = 0).
+        over = "background_until is past, so " if self.background_until_ns > 0 else ""
+        return (
+            f"{over}its background is learned from its next "
+            f"{self.params.background.learn_frames} frames (ingest.background.learn_frames), "
+            "which should show no subject"
         )
 
     @property
@@ -199,7 +270,7 @@ class IngestStage:
         else:
             usable = pixels.dtype == np.uint8 and channels in (1, 3)
         if not usable or pixels.ndim not in (2, 3):
-            kind, encodings = IMAGE_KIND_ENCODINGS[self.image_kind]
+            kind, encodings = self.kind_encodings
             raise ImageMismatchError(
                 f"camera {camera!r}: {pixels.dtype} pixels of shape {pixels.shape!r} are not "
                 f"usable for {kind}: supported encodings {', '.join(encodings)}",

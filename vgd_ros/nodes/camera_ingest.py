@@ -9,8 +9,11 @@ Bad input is logged once per cause (the field and its value), counted in ``probl
 skipped: an image whose size, encoding or data length is wrong (an encoding the calibration's
 image kind cannot read too: 32FC1 camera frames, bgr8 silhouettes), an image stamped no later
 than the camera's previous one, a calibration that is not valid (the whole message is rejected;
-the previous calibration, if any, stays in use). Every ``health_period_s`` the node warns while no
-valid calibration has arrived, and reports silent cameras and cameras that drop frames.
+the previous calibration, if any, stays in use). A new calibration keeps each served camera's
+learned background (and the queued images) unless that camera's image size or the image kind
+changed: then the camera starts afresh, with a warning that says which frames it learns from.
+Every ``health_period_s`` the node warns while no valid calibration has arrived, and reports
+silent cameras and cameras that drop frames.
 """
 
 from __future__ import annotations
@@ -91,11 +94,29 @@ class CameraIngestNode(Node):
         if not served:
             return
         params = dataclasses.replace(self.settings.ingest, cameras=served)
+        previous = self.stage
+        # A re-sent calibration (even one differing only in header.stamp) keeps each unchanged
+        # camera's learned background: a fresh model would learn the subject as background.
         stage = IngestStage(
-            rig, params, image_kind=image_kind, background_until_ns=background_until
+            rig,
+            params,
+            image_kind=image_kind,
+            background_until_ns=background_until,
+            previous=previous,
         )
         self._calibration = msg
         self.stage = stage
+        if previous is not None:
+            for name in stage.changed:
+                (w0, h0), (w, h) = previous.image_size(name), stage.image_size(name)
+                self.get_logger().warning(
+                    f"rig_calibration changed camera {name!r} (image {w0}x{h0} "
+                    f"{previous.kind_encodings[0]} -> {w}x{h} {stage.kind_encodings[0]}): its "
+                    "background model starts afresh; "
+                    f"{stage.background_source(self.stamps.newest_ns)}"
+                )
+            if previous.names == stage.names:
+                return  # the image subscriptions stay as they are
         for sub in self._image_subs:
             self.destroy_subscription(sub)
         self._image_subs = [
