@@ -6,7 +6,9 @@
 
 camera_ingest:
   ros__parameters:
-    # world frame expected in the rig calibration
+    # world frame expected in the rig calibration: a calibration whose header.frame_id is empty or
+    # another frame is rejected (logged once per frame); empty = accept the calibration's frame,
+    # whatever it is. The default is the frame that `vgd synth` and `vgd import` write.
     frame_id: world
     # seconds between health checks: a warning while no valid rig calibration has arrived, and the
     # check for silent cameras and cameras that drop frames

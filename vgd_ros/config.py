@@ -51,7 +51,10 @@ class IngestSettings:
     """Settings of the ``camera_ingest`` node.
 
     Attributes:
-        frame_id: world frame expected in the rig calibration.
+        frame_id: world frame expected in the rig calibration: a calibration whose
+            header.frame_id is empty or another frame is rejected (logged once per frame); empty =
+            accept the calibration's frame, whatever it is. The default is the frame that
+            ``vgd synth`` and ``vgd import`` write.
         health_period_s: seconds between health checks: a warning while no valid rig calibration
             has arrived, and the check for silent cameras and cameras that drop frames.
         drop_warning_fraction: a camera that delivers this fraction fewer images than the

@@ -9,6 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
+from vgd_ros.config import IngestSettings
 from vgd_ros.conversions.camera import image_to_array, rig_from_msg
 from vgd_ros.errors import CalibrationError, DatasetError
 from vgd_ros.io.bag import BagReader
@@ -60,6 +61,8 @@ def test_round_trip_projection_matrices(synth_bag: Path, tmp_path: Path) -> None
     rig0, kind0, until0, images0, stamps0 = _read_bag(synth_bag)
     rig1, kind1, until1, images1, stamps1 = _read_bag(out)
     assert rig1.names == rig0.names
+    # camera_ingest rejects a calibration in another frame than its frame_id parameter.
+    assert rig1.frame_id == rig0.frame_id == IngestSettings().frame_id
     for a, b in zip(rig0.cameras, rig1.cameras):
         assert (a.width, a.height) == (b.width, b.height)
         np.testing.assert_allclose(b.K, a.K, atol=1e-6)

@@ -455,3 +455,31 @@ def test_a_camera_whose_image_size_changed_starts_afresh_with_a_warning(make_nod
     assert list(last.camera_names) == ["cam00", "cam01", "cam02"]
     assert _subject_is_foreground(last)
     assert node.problems.counts == {}
+
+
+@pytest.mark.parametrize("frame", ["", "map"])
+def test_a_calibration_in_another_frame_is_rejected(make_node, capfd, frame) -> None:
+    node = make_node()
+    msg = calibration(small_rig())
+    msg.header.frame_id = frame
+    node._on_calibration(msg)
+    node._on_calibration(msg)  # re-latched: counted, not logged again
+    assert node.stage is None
+    assert node.problems.counts == {f"calibration:frame_id:{frame}": 2}
+    (line,) = warnings_about(capfd.readouterr().err, "rig_calibration rejected")
+    assert f"header.frame_id {frame!r}" in line
+    assert "'world'" in line
+    node._on_calibration(calibration(small_rig()))  # in 'world': accepted
+    feed(node, FRAME)
+    assert published_stamps(node) == [FRAME]
+    assert node.publisher.messages[0].header.frame_id == "world"
+
+
+def test_an_empty_frame_id_parameter_accepts_the_calibrations_frame(make_node) -> None:
+    node = make_node(frame_id="")
+    msg = calibration(small_rig())
+    msg.header.frame_id = "map"
+    node._on_calibration(msg)
+    feed(node, FRAME)
+    assert node.publisher.messages[0].header.frame_id == "map"
+    assert node.problems.counts == {}

@@ -8,8 +8,9 @@ Runs :class:`vgd_ros.core.ingest.IngestStage`.
 Bad input is logged once per cause (the field and its value), counted in ``problems.counts``, and
 skipped: an image whose size, encoding or data length is wrong (an encoding the calibration's
 image kind cannot read too: 32FC1 camera frames, bgr8 silhouettes), an image stamped no later
-than the camera's previous one, a calibration that is not valid (the whole message is rejected;
-the previous calibration, if any, stays in use). A new calibration keeps each served camera's
+than the camera's previous one, a calibration that is not valid or whose header.frame_id is not
+the parameter ``frame_id`` (the whole message is rejected; the previous calibration, if any,
+stays in use). A new calibration keeps each served camera's
 learned background (and the queued images) unless that camera's image size or the image kind
 changed: then the camera starts afresh, with a warning that says which frames it learns from.
 Every ``health_period_s`` the node warns while no valid calibration has arrived, and reports
@@ -75,6 +76,14 @@ class CameraIngestNode(Node):
     def _on_calibration(self, msg: RigCalibration) -> None:
         # Field-wise equality: serialized bytes differ in their uninitialised CDR padding.
         if msg == self._calibration:
+            return
+        expected, frame = self.settings.frame_id, msg.header.frame_id
+        if expected and frame != expected:
+            self.problems.report(
+                f"calibration:frame_id:{frame}",
+                f"rig_calibration rejected: header.frame_id {frame!r} is not the world frame "
+                f"{expected!r} of parameter frame_id (an empty frame_id accepts any frame)",
+            )
             return
         try:
             rig, image_kind, background_until = rig_from_msg(msg)
