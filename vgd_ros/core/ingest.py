@@ -151,11 +151,8 @@ class IngestStage:
         if (
             previous is not None
             and not changed
-            and (previous.names, previous.params)
-            == (
-                self.names,
-                params,
-            )
+            and previous.names == self.names
+            and previous.params == params
         ):
             self._sync = previous._sync
         else:

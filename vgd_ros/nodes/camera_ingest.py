@@ -10,11 +10,11 @@ skipped: an image whose size, encoding or data length is wrong (an encoding the 
 image kind cannot read too: 32FC1 camera frames, bgr8 silhouettes), an image stamped no later
 than the camera's previous one, a calibration that is not valid or whose header.frame_id is not
 the parameter ``frame_id`` (the whole message is rejected; the previous calibration, if any,
-stays in use). A new calibration keeps each served camera's
-learned background (and the queued images) unless that camera's image size or the image kind
-changed: then the camera starts afresh, with a warning that says which frames it learns from.
-Every ``health_period_s`` the node warns while no valid calibration has arrived, and reports
-silent cameras and cameras that drop frames.
+stays in use). A new calibration keeps each served camera's learned background (and the queued
+images) unless that camera's image size or the image kind changed: then the camera starts
+afresh, with a warning that says which frames it learns from. Every ``health_period_s`` the
+node warns while no valid calibration has arrived, and reports silent cameras and cameras that
+drop frames.
 """
 
 from __future__ import annotations
