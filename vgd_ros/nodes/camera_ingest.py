@@ -6,10 +6,15 @@ stamp. Several instances may each serve a subset of the cameras (parameter ``ing
 Runs :class:`vgd_ros.core.ingest.IngestStage`.
 
 Bad input is logged once per cause (the field and its value), counted in ``problems.counts``, and
-skipped: an image whose size, encoding or data length is wrong, an image stamped no later than
-the camera's previous one, a calibration that is not valid (the whole message is rejected; the
-previous calibration, if any, stays in use). Every ``health_period_s`` the node warns while no
-valid calibration has arrived, and reports silent cameras and cameras that drop frames.
+skipped: an image whose size, encoding or data length is wrong (an encoding the calibration's
+image kind cannot read too: 32FC1 camera frames, bgr8 silhouettes), an image stamped no later
+than the camera's previous one, a calibration that is not valid or whose header.frame_id is not
+the parameter ``frame_id`` (the whole message is rejected; the previous calibration, if any,
+stays in use). A new calibration keeps each served camera's learned background (and the queued
+images) unless that camera's image size or the image kind changed: then the camera starts
+afresh, with a warning that says which frames it learns from. Every ``health_period_s`` the
+node warns while no valid calibration has arrived, and reports silent cameras and cameras that
+drop frames.
 """
 
 from __future__ import annotations
@@ -72,6 +77,14 @@ class CameraIngestNode(Node):
         # Field-wise equality: serialized bytes differ in their uninitialised CDR padding.
         if msg == self._calibration:
             return
+        expected, frame = self.settings.frame_id, msg.header.frame_id
+        if expected and frame != expected:
+            self.problems.report(
+                f"calibration:frame_id:{frame}",
+                f"rig_calibration rejected: header.frame_id {frame!r} is not the world frame "
+                f"{expected!r} of parameter frame_id (an empty frame_id accepts any frame)",
+            )
+            return
         try:
             rig, image_kind, background_until = rig_from_msg(msg)
         except (VgdError, ValueError) as err:
@@ -90,11 +103,29 @@ class CameraIngestNode(Node):
         if not served:
             return
         params = dataclasses.replace(self.settings.ingest, cameras=served)
+        previous = self.stage
+        # A re-sent calibration (even one differing only in header.stamp) keeps each unchanged
+        # camera's learned background: a fresh model would learn the subject as background.
         stage = IngestStage(
-            rig, params, image_kind=image_kind, background_until_ns=background_until
+            rig,
+            params,
+            image_kind=image_kind,
+            background_until_ns=background_until,
+            previous=previous,
         )
         self._calibration = msg
         self.stage = stage
+        if previous is not None:
+            for name in stage.changed:
+                (w0, h0), (w, h) = previous.image_size(name), stage.image_size(name)
+                self.get_logger().warning(
+                    f"rig_calibration changed camera {name!r} (image {w0}x{h0} "
+                    f"{previous.kind_encodings[0]} -> {w}x{h} {stage.kind_encodings[0]}): its "
+                    "background model starts afresh; "
+                    f"{stage.background_source(self.stamps.newest_ns)}"
+                )
+            if previous.names == stage.names:
+                return  # the image subscriptions stay as they are
         for sub in self._image_subs:
             self.destroy_subscription(sub)
         self._image_subs = [
@@ -130,7 +161,9 @@ class CameraIngestNode(Node):
         try:
             sets = stage.add_image(camera, stamp, pixels)
         except ImageMismatchError as err:
-            self.problems.report(f"image:{topic}.{err.cause}", f"image dropped: {topic}: {err}")
+            # The stage sees pixels, not the message: name the encoding that gave them here.
+            field = f"{topic}.encoding {msg.encoding!r}" if err.cause == "encoding" else topic
+            self.problems.report(f"image:{topic}.{err.cause}", f"image dropped: {field}: {err}")
             return
         frame_id = stage.rig.frame_id
         for silhouettes in sets:
