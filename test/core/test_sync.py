@@ -72,6 +72,32 @@ def test_a_dropped_frame_skips_that_capture_in_the_others() -> None:
     assert st_["cam1"].dropped == 0
 
 
+def test_flush_emits_the_last_jittered_capture() -> None:
+    rng = np.random.default_rng(3)
+    jitter = PERIOD // 4
+    stamps = {
+        n: [k * PERIOD + int(rng.integers(-jitter, jitter)) for k in range(20)] for n in NAMES
+    }
+    sync = MultiViewSynchronizer(NAMES)
+    sets = feed(sync, round_robin(stamps))
+    assert frames(sets[-1]) != (19, 19, 19)  # the last set waits for a proof that never comes
+    flushed = sync.flush()
+    assert [frames(s) for s in sets + flushed] == [(k, k, k) for k in range(20)]
+    assert sync.flush() == []
+    assert all(v.queued == 0 for v in sync.stats.streams.values())
+
+
+def test_flush_forms_no_set_without_every_stream() -> None:
+    sync = MultiViewSynchronizer(NAMES)
+    feed(sync, [("cam0", 0, 0), ("cam1", 10, 1)])
+    assert sync.flush() == []
+    assert sync.stats.streams["cam0"].queued == 1
+    # The input may go on after a flush. This set waits: a later cam0 could make it tighter.
+    assert sync.add("cam2", 5, 2) == []
+    (s,) = sync.flush()
+    assert frames(s) == (0, 1, 2)
+
+
 def test_out_of_order_within_a_stream_is_rejected_and_counted() -> None:
     sync = MultiViewSynchronizer(("a", "b"))
     assert sync.add("a", 200) == []
@@ -198,6 +224,9 @@ def test_sets_are_disjoint_do_not_cross_and_ignore_interleaving(
     names = tuple(stamps)
     sync = MultiViewSynchronizer(names, queue_size=16)
     sets = feed(sync, interleave(stamps, order))
+    sets += sync.flush()
+    # A flush leaves no set behind: some stream has nothing queued.
+    assert min(v.queued for v in sync.stats.streams.values()) == 0
     used = [m.payload for s in sets for m in s.messages]
     assert len(used) == len(set(used))
     for a, b in itertools.pairwise(sets):
@@ -211,6 +240,7 @@ def test_sets_are_disjoint_do_not_cross_and_ignore_interleaving(
     for n in names:
         v = stats.streams[n]
         assert v.received == v.used + v.dropped + v.rejected + v.queued == len(stamps[n])
-    reference = feed(MultiViewSynchronizer(names, queue_size=16), round_robin(stamps))
+    reference_sync = MultiViewSynchronizer(names, queue_size=16)
+    reference = feed(reference_sync, round_robin(stamps)) + reference_sync.flush()
     key = [[(m.stream, m.stamp_ns) for m in s.messages] for s in sets]
     assert key == [[(m.stream, m.stamp_ns) for m in s.messages] for s in reference]

@@ -20,7 +20,7 @@ reimplementation of the same algorithm, with no ROS import, fed by ``add(stream,
 * the output depends only on the stamps, not on how the streams' arrivals interleave, as long as
   no queue overflows and the partial-set mode is off.
 
-Two things are added to the policy:
+Three things are added to the policy:
 
 * stamps within a stream must be strictly increasing: a message whose stamp is not later than
   the last one accepted on its stream (queued or emitted) is rejected and counted, never
@@ -33,6 +33,9 @@ Two things are added to the policy:
   late stream is declared silent while its messages are in flight. When a set is emitted without
   a stream, that stream's later messages stamped no later than the set's stamp are rejected as
   late (they belong to a capture instant already emitted), so sets do not cross either way.
+* ``flush()`` ends the input: the policy's last set usually waits for messages that would
+  prove it optimal, and at the end of a bag none will come, so the flush emits it (and any
+  other set the queued messages still form).
 
 References:
     ROS ``message_filters``, ``include/message_filters/sync_policies/approximate_time.h`` and
@@ -205,6 +208,7 @@ class MultiViewSynchronizer:
         self._first: int | None = None  # first stamp seen (clock origin of unseen streams)
         self._sets = 0
         self._partial = 0
+        self._flushing = False  # inside flush(): no stream sends another message
 
     @property
     def stats(self) -> SyncStats:
@@ -258,6 +262,25 @@ class MultiViewSynchronizer:
             # The policy restarts its search when a queue overflows: the pivot may be gone.
             self._pivot = None
         return self._process()
+
+    def flush(self) -> list[SyncedSet]:
+        """End of input: emit the sets the policy would form if no message came any more.
+
+        A candidate set waits only while a stream's next message could still give a window of
+        smaller spread; with no next message, the best window found so far is optimal and is
+        emitted, and the search goes on over what remains, with the policy's other rules
+        unchanged (``max_interval_ns``, one message per set, no crossing). Partial sets are
+        not formed by a flush: the silent timeout runs on stamp time, which no longer
+        advances. Messages left over (a stream whose queue ran out) stay queued.
+
+        Returns:
+            The sets emitted, oldest first.
+        """
+        self._flushing = True
+        try:
+            return self._process()
+        finally:
+            self._flushing = False
 
     # -- the policy ------------------------------------------------------------------------
 
@@ -335,7 +358,8 @@ class MultiViewSynchronizer:
                 # Later windows end no earlier than end_time and start no later than the pivot.
                 return best
             if pos[start] == len(queues[start]):
-                if self._proved(queues, pos, pivot_time, best_spread):
+                # At the end of input no later window exists: start has no next message.
+                if self._flushing or self._proved(queues, pos, pivot_time, best_spread):
                     return best
                 self._drop_before(best)
                 return None
