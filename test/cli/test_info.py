@@ -25,7 +25,7 @@ def test_info_prints_topics_counts_and_rig(tmp_path: Path, capsys) -> None:
     assert "transient_local" in " ".join(rows["rig_calibration"])
     assert "best_effort" in " ".join(rows["cam00/camera_info"])
     assert "2 cameras in 'world', image_kind frames" in out
-    assert "Background until:  Nov 14 2023 22:13:20.033333333 UTC" in out
+    assert "Background until:  Nov 14 2023 22:13:20.016666666 UTC" in out  # frame 1 - P/2
     assert rows["cam00"][1] == "48x32"
 
 

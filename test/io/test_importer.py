@@ -66,7 +66,10 @@ def test_round_trip_projection_matrices(synth_bag: Path, tmp_path: Path) -> None
         np.testing.assert_allclose(b.R, a.R, atol=1e-6)
         np.testing.assert_allclose(b.t, a.t, atol=1e-6)
     assert kind1 == kind0 == 0
-    assert until1 == until0
+    # The same frames are background: the importer's images are at their nominal stamps, so its
+    # background_until may be the first object frame's stamp, not half a period before it.
+    for name in rig0.names:
+        assert [s < until1 for s in stamps1[name]] == [s < until0 for s in stamps0[name]]
     for name in rig0.names:
         assert len(images1[name]) == len(images0[name]) == 3
         for x, y in zip(images0[name], images1[name]):

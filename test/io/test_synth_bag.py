@@ -102,7 +102,7 @@ def test_stamps_background_until_and_ground_truth(dancer_bag: Path) -> None:
     assert items[0][0].log_time_ns == EPOCH_NS
     rig, kind, until = rig_from_msg(items[0][1])
     assert kind == 0
-    assert until == frame_stamp_ns(2, 30.0)
+    assert until == frame_stamp_ns(2, 30.0) - round(1e9 / 30 / 2)
     assert rig.names == ("cam00", "cam01", "cam02", "cam03")
     for cam in rig.cameras:  # REP 103 optical frames on a ring looking at the centre
         assert 1.5 <= cam.center[2] <= 2.5
@@ -203,6 +203,25 @@ def test_realism_options(tmp_path: Path) -> None:
         assert published.D[0] == pytest.approx(-0.1)
         assert 0 < np.abs(published.R - actual.R).max() < 0.1
         assert 0 < np.linalg.norm(published.center - actual.center) < 0.1
+
+
+def test_background_until_separates_jittered_background_and_object_images(
+    tmp_path: Path,
+) -> None:
+    path = write_scene_bag(
+        "balls", tmp_path / "j", cameras=4, frames=2, size=(32, 24), background_frames=2,
+        jitter_ms=20.0,
+    )  # fmt: skip
+    with BagReader(path) as bag:
+        items = list(bag.read())
+    _, _, until = rig_from_msg(items[0][1])
+    first_object = frame_stamp_ns(2, 30.0)
+    stamps = [m.log_time_ns for m, _ in items if m.topic.endswith("/image_raw")]
+    objects = [s for s in stamps if s > (frame_stamp_ns(1, 30.0) + first_object) // 2]
+    background = [s for s in stamps if s not in objects]
+    assert len(objects) == len(background) == 8
+    assert min(objects) < first_object  # jitter put a camera's object frame before its slot
+    assert max(background) < until < min(objects)
 
 
 def test_bad_options_raise(tmp_path: Path) -> None:

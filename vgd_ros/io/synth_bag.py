@@ -6,7 +6,8 @@ bytes):
 
 * ``rig_calibration`` (``vgd_msgs/RigCalibration``, latched QoS), written once at the first
   stamp: the published calibration — the true one unless a calibration error is requested.
-  ``image_kind`` = frames. ``background_until`` = stamp of the first frame showing the objects.
+  ``image_kind`` = frames. ``background_until`` = half a frame period before the nominal stamp
+  of the first frame showing the objects (between the jittered stamps of the two kinds).
 * ``<cam>/image_raw`` (``sensor_msgs/Image``, bgr8, sensor QoS) and ``<cam>/camera_info``
   (``sensor_msgs/CameraInfo``, sensor QoS) for every camera ``cam00``, ``cam01``, ... and frame
   (a camera's dropped frames have neither). Header frame_id ``<cam>_optical``.
@@ -131,7 +132,12 @@ def write_scene_bag(
     # Jitter may stamp a first image up to a quarter period early: the calibration, written
     # first, must not come after it.
     start_ns = frame_stamp_ns(0, fps) - (round(1e9 / fps / 4) if options.jitter_ms > 0 else 0)
-    background_until = frame_stamp_ns(background_frames, fps) if background_frames else 0
+    # Half a period before the first object frame: jitter moves a camera's image by at most a
+    # quarter period, so every background image is before it and every object image after it
+    # (at the nominal stamp itself, some cameras' object frames would be learned as background).
+    background_until = (
+        frame_stamp_ns(background_frames, fps) - round(1e9 / fps / 2) if background_frames else 0
+    )
     total = frames + background_frames
     path = Path(out)
     with BagWriter(path, overwrite=overwrite) as bag:
