@@ -317,3 +317,25 @@ def test_end_to_end_through_dds(ros_context, spin_until) -> None:
     finally:
         source.destroy_node()
         ingest.destroy_node()
+
+
+def test_silhouettes_carry_each_camera_s_stamp_and_optical_frame(make_node) -> None:
+    node = make_node()
+    msg = calibration(small_rig())
+    msg.camera_infos[1].header.frame_id = "middle_optical_frame"
+    node._on_calibration(msg)
+    jitter = {"cam00": 2_000_000, "cam01": -3_000_000, "cam02": 0}
+    for k in (1, 2, 3):
+        for name, offset in jitter.items():
+            node._on_image(name, mask_image(k * FRAME + offset))
+    assert published_stamps(node)[:2] == [FRAME + 2_000_000, 2 * FRAME + 2_000_000]
+    for k, out in enumerate(node.publisher.messages[:2], start=1):
+        expected = [k * FRAME + offset for offset in jitter.values()]
+        assert [t.sec * SECOND + t.nanosec for t in out.source_stamps] == expected
+        stamps = [i.header.stamp.sec * SECOND + i.header.stamp.nanosec for i in out.silhouettes]
+        assert stamps == expected
+        assert [i.header.frame_id for i in out.silhouettes] == [
+            "cam00_optical",
+            "middle_optical_frame",
+            "cam02_optical",
+        ]

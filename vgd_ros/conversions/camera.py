@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-
 import numpy as np
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Pose
@@ -97,6 +95,8 @@ def array_to_image(pixels: np.ndarray, *, encoding: str, stamp_ns: int, frame_id
 def camera_info_to_model(info: CameraInfo, pose: Pose, name: str) -> CameraModel:
     """A camera model from its CameraInfo and the pose of its optical frame in the world.
 
+    The model's ``frame_id`` is the CameraInfo's ``header.frame_id``: the optical frame.
+
     Raises:
         CalibrationError: zero, NaN or infinite intrinsics, a zero image size, or a pose with a
             non-unit quaternion.
@@ -131,6 +131,7 @@ def camera_info_to_model(info: CameraInfo, pose: Pose, name: str) -> CameraModel
         distortion_model=info.distortion_model if D.size else "",
         R=R,
         t=-R @ position,
+        frame_id=info.header.frame_id,
     )
 
 
@@ -163,7 +164,7 @@ def rig_to_msg(
     image_kind: int = RigCalibration.IMAGE_KIND_FRAMES,
     background_until_ns: int = 0,
 ) -> RigCalibration:
-    """The calibration message of a rig (camera optical frames are named ``<name>_optical``)."""
+    """The calibration message of a rig (optical frames: each camera's ``optical_frame_id``)."""
     msg = RigCalibration()
     msg.header.stamp = ns_to_time(stamp_ns)
     msg.header.frame_id = rig.frame_id
@@ -179,7 +180,7 @@ def camera_info(cam: CameraModel, *, stamp_ns: int) -> CameraInfo:
     """The CameraInfo of a camera model (``p`` = [K | 0], as for a monocular camera)."""
     info = CameraInfo()
     info.header.stamp = ns_to_time(stamp_ns)
-    info.header.frame_id = f"{cam.name}_optical"
+    info.header.frame_id = cam.optical_frame_id
     info.width, info.height = int(cam.width), int(cam.height)
     info.distortion_model = cam.distortion_model or "plumb_bob"
     info.d = [float(v) for v in cam.D] if len(cam.D) else [0.0] * 5
@@ -200,24 +201,35 @@ def camera_pose(cam: CameraModel) -> Pose:
     return pose
 
 
-def silhouettes_to_msg(
-    silhouettes: Silhouettes, *, frame_id: str, source_stamps_ns: Sequence[int] | None = None
-) -> MultiViewSilhouettes:
-    """A silhouette set as mono8 images (P × 255, rounded)."""
+def silhouettes_to_msg(silhouettes: Silhouettes, *, frame_id: str) -> MultiViewSilhouettes:
+    """A silhouette set as mono8 images (P × 255, rounded).
+
+    The header carries the set stamp and ``frame_id`` (the world frame); each image carries its
+    camera's source stamp and optical frame id, which ``silhouettes`` must therefore know.
+
+    Raises:
+        MessageError: ``silhouettes`` without source stamps or optical frame ids.
+    """
+    for name in ("source_stamps_ns", "frame_ids"):
+        if not getattr(silhouettes, name):
+            raise MessageError(
+                f"silhouettes.{name} is empty: each camera's image needs its own value"
+            )
     msg = MultiViewSilhouettes()
     msg.header.stamp = ns_to_time(silhouettes.stamp_ns)
     msg.header.frame_id = frame_id
     msg.camera_names = list(silhouettes.names)
-    stamps = source_stamps_ns or [silhouettes.stamp_ns] * len(silhouettes.names)
-    msg.source_stamps = [ns_to_time(s) for s in stamps]
+    msg.source_stamps = [ns_to_time(s) for s in silhouettes.source_stamps_ns]
     msg.silhouettes = [
         array_to_image(
             np.rint(np.clip(p, 0.0, 1.0) * 255.0).astype(np.uint8),
             encoding="mono8",
             stamp_ns=stamp,
-            frame_id=f"{name}_optical",
+            frame_id=optical,
         )
-        for name, p, stamp in zip(silhouettes.names, silhouettes.probabilities, stamps)
+        for p, stamp, optical in zip(
+            silhouettes.probabilities, silhouettes.source_stamps_ns, silhouettes.frame_ids
+        )
     ]
     return msg
 
@@ -236,6 +248,11 @@ def silhouettes_from_msg(msg: MultiViewSilhouettes, *, levels: bool = False) -> 
         raise MessageError(
             f"silhouettes has {len(msg.silhouettes)} images for {len(msg.camera_names)} cameras"
         )
+    if len(msg.source_stamps) != len(msg.camera_names):
+        raise MessageError(
+            f"source_stamps has {len(msg.source_stamps)} stamps for "
+            f"{len(msg.camera_names)} cameras"
+        )
     probabilities = []
     for name, image in zip(msg.camera_names, msg.silhouettes):
         pixels = image_to_array(image, field=f"silhouettes[{name!r}]")
@@ -253,4 +270,6 @@ def silhouettes_from_msg(msg: MultiViewSilhouettes, *, levels: bool = False) -> 
         stamp_ns=time_to_ns(msg.header.stamp),
         names=tuple(msg.camera_names),
         probabilities=tuple(probabilities),
+        source_stamps_ns=tuple(time_to_ns(t) for t in msg.source_stamps),
+        frame_ids=tuple(image.header.frame_id for image in msg.silhouettes),
     )

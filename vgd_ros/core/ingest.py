@@ -13,7 +13,7 @@ import numba
 import numpy as np
 
 from vgd_ros.core.background import BackgroundModel, BackgroundParams, silhouette_to_probability
-from vgd_ros.core.sync import MultiViewSynchronizer, SyncStats
+from vgd_ros.core.sync import MultiViewSynchronizer, SyncedSet, SyncStats
 from vgd_ros.core.types import Rig, Silhouettes
 from vgd_ros.errors import ImageMismatchError
 
@@ -120,6 +120,7 @@ class IngestStage:
         self.image_kind = image_kind
         self.background_until_ns = background_until_ns
         self._sizes = {c.name: (c.height, c.width) for c in rig.cameras}
+        self._frame_ids = {c.name: c.optical_frame_id for c in rig.cameras}
         self._models = {name: BackgroundModel(params.background) for name in self.names}
         self._sync = MultiViewSynchronizer(
             self.names,
@@ -169,13 +170,20 @@ class IngestStage:
                 probability = model.update(pixels)
                 if probability is None:
                     return []
+        return self._silhouettes(
+            self._sync.add(camera, stamp_ns, quantize_probability(probability))
+        )
+
+    def _silhouettes(self, sets: list[SyncedSet]) -> list[Silhouettes]:
         return [
             Silhouettes(
                 stamp_ns=s.stamp_ns,
                 names=s.streams,
                 probabilities=tuple(m.payload for m in s.messages),
+                source_stamps_ns=tuple(m.stamp_ns for m in s.messages),
+                frame_ids=tuple(self._frame_ids[m.stream] for m in s.messages),
             )
-            for s in self._sync.add(camera, stamp_ns, quantize_probability(probability))
+            for s in sets
         ]
 
     def reset(self) -> None:

@@ -40,6 +40,9 @@ class CameraModel:
         distortion_model: ``"plumb_bob"``, ``"rational_polynomial"`` or ``""`` (none).
         R: (3, 3) rotation world → optical frame.
         t: (3,) translation world → optical frame, metres.
+        frame_id: the optical frame's id, as ``CameraInfo.header.frame_id`` names it; empty for
+            a camera built in memory (a synthetic rig), whose optical frame is then
+            ``<name>_optical`` (see :attr:`optical_frame_id`).
     """
 
     name: str
@@ -50,6 +53,12 @@ class CameraModel:
     distortion_model: str
     R: np.ndarray
     t: np.ndarray
+    frame_id: str = ""
+
+    @property
+    def optical_frame_id(self) -> str:
+        """The id of the optical frame: ``frame_id``, or ``<name>_optical`` when that is empty."""
+        return self.frame_id or f"{self.name}_optical"
 
     @property
     def center(self) -> np.ndarray:
@@ -104,16 +113,35 @@ class Silhouettes:
     """One synchronized set of foreground-probability images.
 
     Attributes:
-        stamp_ns: capture stamp shared by the set, nanoseconds.
+        stamp_ns: capture stamp of the set, nanoseconds: the latest of its source images' stamps
+            (the synchronizer's set stamp); the fused grid and everything after it carry it.
         names: camera names, in the same order as ``probabilities``.
         probabilities: one (H, W) float32 image per camera, values in [0, 1]; or uint8 levels
             (P × 255, as mono8 carries them) where a producer keeps them, which
             :class:`~vgd_ros.core.occupancy.OccupancyFusion` reads without a float round trip.
+        source_stamps_ns: capture stamp of each camera's source image, nanoseconds, same order
+            (they differ from ``stamp_ns`` by up to the synchronizer's tolerance); empty where
+            the producer does not know them (the fusion does not need them).
+        frame_ids: each camera's optical frame id, same order; empty where unknown.
+
+    Raises:
+        ValueError: ``source_stamps_ns`` or ``frame_ids`` neither empty nor one per camera.
     """
 
     stamp_ns: int
     names: tuple[str, ...]
     probabilities: tuple[np.ndarray, ...]
+    source_stamps_ns: tuple[int, ...] = ()
+    frame_ids: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        for name in ("source_stamps_ns", "frame_ids"):
+            value = getattr(self, name)
+            if value and len(value) != len(self.names):
+                raise ValueError(
+                    f"{name} must be empty or have one entry per camera of {self.names!r}, "
+                    f"got {value!r}"
+                )
 
 
 @dataclass(frozen=True)

@@ -135,6 +135,8 @@ class OccupancyFusionNode(Node):
                     stamp_ns=synced.stamp_ns,
                     names=tuple(n for p in parts for n in p.names),
                     probabilities=tuple(x for p in parts for x in p.probabilities),
+                    source_stamps_ns=tuple(t for p in parts for t in p.source_stamps_ns),
+                    frame_ids=tuple(f for p in parts for f in p.frame_ids),
                 )
             )
 

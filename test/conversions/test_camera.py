@@ -1,0 +1,75 @@
+"""Camera conversions: per-camera stamps and optical frames survive the round trips."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from vgd_ros.conversions.camera import (
+    rig_from_msg,
+    rig_to_msg,
+    silhouettes_from_msg,
+    silhouettes_to_msg,
+    time_to_ns,
+)
+from vgd_ros.core.synthetic.rig import camera_ring
+from vgd_ros.core.types import Silhouettes
+from vgd_ros.errors import MessageError
+
+pytestmark = pytest.mark.ros
+
+
+def test_the_calibration_s_optical_frame_ids_are_kept() -> None:
+    rig = camera_ring(2, size=(32, 24), center=np.array([0.0, 0.0, 1.0]), radius=1.0)
+    msg = rig_to_msg(rig, stamp_ns=0)
+    assert [i.header.frame_id for i in msg.camera_infos] == ["cam00_optical", "cam01_optical"]
+    msg.camera_infos[1].header.frame_id = "left_camera_optical_frame"
+    back, _, _ = rig_from_msg(msg)
+    assert [c.frame_id for c in back.cameras] == ["cam00_optical", "left_camera_optical_frame"]
+    again = rig_to_msg(back, stamp_ns=0)
+    assert again.camera_infos[1].header.frame_id == "left_camera_optical_frame"
+
+
+def _silhouettes(**fields) -> Silhouettes:
+    rng = np.random.default_rng(0)
+    images = tuple(np.float32(rng.integers(0, 256, (6, 8))) / np.float32(255) for _ in range(2))
+    return Silhouettes(stamp_ns=1_000_300, names=("a", "b"), probabilities=images, **fields)
+
+
+def test_silhouettes_keep_each_camera_s_source_stamp_and_optical_frame() -> None:
+    silhouettes = _silhouettes(source_stamps_ns=(999_000, 1_000_300), frame_ids=("a_opt", "b_opt"))
+    msg = silhouettes_to_msg(silhouettes, frame_id="world")
+    assert time_to_ns(msg.header.stamp) == 1_000_300
+    assert msg.header.frame_id == "world"
+    assert [time_to_ns(t) for t in msg.source_stamps] == [999_000, 1_000_300]
+    assert [time_to_ns(i.header.stamp) for i in msg.silhouettes] == [999_000, 1_000_300]
+    assert [i.header.frame_id for i in msg.silhouettes] == ["a_opt", "b_opt"]
+    back = silhouettes_from_msg(msg)
+    assert back.stamp_ns == 1_000_300
+    assert back.source_stamps_ns == (999_000, 1_000_300)
+    assert back.frame_ids == ("a_opt", "b_opt")
+    for got, sent in zip(back.probabilities, silhouettes.probabilities, strict=True):
+        np.testing.assert_array_equal(got, sent)
+
+
+@pytest.mark.parametrize("missing", ["source_stamps_ns", "frame_ids"])
+def test_silhouettes_without_source_stamps_or_frames_are_not_invented(missing: str) -> None:
+    full = _silhouettes(source_stamps_ns=(1, 2), frame_ids=("a_opt", "b_opt"))
+    with pytest.raises(MessageError, match=missing):
+        silhouettes_to_msg(dataclasses.replace(full, **{missing: ()}), frame_id="world")
+
+
+def test_a_message_whose_source_stamps_do_not_match_its_cameras_is_refused() -> None:
+    msg = silhouettes_to_msg(
+        _silhouettes(source_stamps_ns=(1, 2), frame_ids=("a_opt", "b_opt")), frame_id="world"
+    )
+    msg.source_stamps = msg.source_stamps[:1]
+    with pytest.raises(MessageError, match="source_stamps has 1 stamps for 2 cameras"):
+        silhouettes_from_msg(msg)
+
+
+def test_silhouettes_with_one_stamp_too_many_raise() -> None:
+    with pytest.raises(ValueError, match="source_stamps_ns"):
+        _silhouettes(source_stamps_ns=(1, 2, 3))
