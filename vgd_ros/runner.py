@@ -77,6 +77,13 @@ class Pipeline:
         self.seconds["ingest"] += time.perf_counter() - t0
         return [self.process(s) for s in sets]
 
+    def flush(self) -> list[FrameResult]:
+        """End of input: the results of the sets the synchronizer still holds."""
+        t0 = time.perf_counter()
+        sets = self.ingest.flush()
+        self.seconds["ingest"] += time.perf_counter() - t0
+        return [self.process(s) for s in sets]
+
     def process(self, silhouettes: Silhouettes) -> FrameResult:
         t0 = time.perf_counter()
         grid = self.fusion.update(silhouettes)
@@ -192,6 +199,13 @@ def run_bag(
                         show(summary.images, summary.frames)
                     if max_frames is not None and summary.frames >= max_frames:
                         break
+                else:
+                    # The bag is over: the last set waits for images that will never come.
+                    left = None if max_frames is None else max_frames - summary.frames
+                    for r in pipeline.flush()[:left]:
+                        _write_frame(out, r, frame_id, previous_markers, write_silhouettes)
+                        previous_markers = len(r.decomposition.ellipsoids)
+                        summary.frames += 1
             except KeyboardInterrupt:
                 summary.interrupted = True
     summary.wall_s = time.perf_counter() - start

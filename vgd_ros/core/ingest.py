@@ -174,6 +174,14 @@ class IngestStage:
             self._sync.add(camera, stamp_ns, quantize_probability(probability))
         )
 
+    def flush(self) -> list[Silhouettes]:
+        """End of input: the silhouette sets still queued that no later image could change.
+
+        See :meth:`~vgd_ros.core.sync.MultiViewSynchronizer.flush`; ``vgd run`` calls it at the
+        end of the bag so that the last capture instant is not lost.
+        """
+        return self._silhouettes(self._sync.flush())
+
     def _silhouettes(self, sets: list[SyncedSet]) -> list[Silhouettes]:
         return [
             Silhouettes(
