@@ -9,9 +9,11 @@ for the part associations the sequence metrics need.
 
 from __future__ import annotations
 
+import bisect
 import math
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -56,6 +58,27 @@ def _majority_truth(labels: np.ndarray, truth: np.ndarray, n: int) -> np.ndarray
     return out
 
 
+def _nearest_truth(stamps: list[int]) -> Callable[[int], int | None]:
+    """The ground-truth stamp of a frame: ``frame stamp → ground-truth stamp`` (None: none).
+
+    Ground truth is stamped at the nominal capture instant of each frame, a frame at the latest
+    of its set's camera stamps, which jitter moves off the nominal instant (by up to a quarter
+    period in ``vgd synth``). So a frame takes the nearest ground truth within half a frame
+    period (the median gap between ground-truth stamps): a neighbouring frame's ground truth is
+    at least that far, so the match is that capture's or none. With fewer than two ground-truth
+    messages the period is unknown and only an equal stamp matches.
+    """
+    gaps = np.diff(stamps)
+    tolerance = int(np.median(gaps)) // 2 if len(gaps) else 0
+
+    def nearest(stamp: int) -> int | None:
+        i = bisect.bisect_left(stamps, stamp)
+        near = [s for s in stamps[max(i - 1, 0) : i + 1] if abs(s - stamp) <= tolerance]
+        return min(near, key=lambda s: abs(s - stamp)) if near else None
+
+    return nearest
+
+
 def evaluate(
     path: str | Path,
     config: PipelineConfig,
@@ -88,6 +111,7 @@ def _evaluate_output(
     last_state = last_truth = last_gt = last_labels = None
     with BagReader(path) as bag:
         truth_by_stamp = {m.log_time_ns: msg for m, msg in bag.read(["ground_truth"])}
+        truth_of = _nearest_truth(sorted(truth_by_stamp))
         recorded = {m.log_time_ns: len(msg.ellipsoids) for m, msg in bag.read(["ellipsoids"])}
         for index, (message, grid_msg) in enumerate(bag.read(["occupancy"])):
             grid = occupancy_from_msg(grid_msg)
@@ -98,7 +122,8 @@ def _evaluate_output(
             state = model.update(result.stamp_ns, result.ellipsoids, result.joints)
             if index % every:
                 continue
-            gt_msg = truth_by_stamp.get(grid.stamp_ns)
+            truth_stamp = truth_of(grid.stamp_ns)
+            gt_msg = truth_by_stamp[truth_stamp] if truth_stamp is not None else None
             gt = ground_truth_from_msg(gt_msg) if gt_msg is not None else None
             truth = ground_truth_labels(gt, grid.geometry) if gt is not None else None
             true_joints = (

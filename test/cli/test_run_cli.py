@@ -55,6 +55,34 @@ def test_run_eval_render(balls_bag, tmp_path, capsys):
     assert "--frames must be >= 1, got 0" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("silhouettes", [False, True], ids=["nearest", "source-stamps"])
+def test_a_jittered_bag_is_run_evaluated_and_rendered_whole(tmp_path, capsys, silhouettes):
+    bag = write_scene_bag(
+        "balls", tmp_path / "jittered", cameras=4, frames=4, size=(160, 120),
+        background_frames=3, jitter_ms=3.0,
+    )  # fmt: skip
+    with BagReader(bag) as reader:
+        truth = [m.log_time_ns for m in reader.messages(["ground_truth"])]
+    out = tmp_path / "out"
+    args = ["run", str(bag), "--out", str(out), "--quiet"] + ["--silhouettes"] * silhouettes
+    assert main(args) == 0
+    assert json.loads(capsys.readouterr().out)["frames"] == 4  # the last set too
+    with BagReader(out) as reader:
+        stamps = [m.log_time_ns for m in reader.messages(["ellipsoids"])]
+    assert not set(stamps) & set(truth)  # jitter: no frame is at its nominal instant
+    assert max(stamps) > truth[-1] - 1e9 / 30 / 2  # the last frame is the last capture's
+
+    assert main(["eval", str(out), "--json", "--no-baselines"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["frames"] == 4
+    assert summary["ari"] is not None
+    assert summary["coverage"] > 0.8
+
+    pictures = tmp_path / "pictures"
+    assert main(["render", str(out), "--input", str(bag), "--out", str(pictures)]) == 0
+    assert len(list(pictures.glob("overlay_*.png"))) == 4 * 4  # 4 frames, 4 cameras
+
+
 def test_existing_output_is_refused_without_overwrite(balls_bag, tmp_path, capsys):
     out = tmp_path / "out"
     out.mkdir()

@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import bisect
+from collections.abc import Callable
 from pathlib import Path
 
 import cv2
 import numpy as np
 
+from vgd_ros.config import DEFAULT_CONFIG, load_config
 from vgd_ros.conversions.camera import image_to_array, rig_from_msg, time_to_ns
 from vgd_ros.conversions.grid import occupancy_from_msg
 from vgd_ros.conversions.model import model_from_msg
@@ -27,6 +30,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--input", type=Path, required=True, help="the bag `vgd run` read")
     parser.add_argument("--out", type=Path, required=True, help="folder for the PNG files")
     parser.add_argument("--frames", type=int, default=4, help="frames to draw, evenly spaced")
+    parser.add_argument(
+        "--config", type=Path, default=DEFAULT_CONFIG, help="params file of the run"
+    )
 
 
 def _write(path: Path, image: np.ndarray) -> None:
@@ -39,8 +45,54 @@ def _row_aligned(tiles: list[np.ndarray], columns: int) -> list[np.ndarray | Non
     return [*tiles, *[None] * (-len(tiles) % columns)]
 
 
-def render(run_bag: Path, input_bag: Path, out: Path, *, frames: int = 4) -> list[Path]:
-    """Write the pictures; returns the files written, contact sheet last."""
+def _image_stamps(
+    bag: BagReader, chosen: list[int], stamps: list[int], max_interval_ns: int | None
+) -> Callable[[str, int], int | None]:
+    """Which source image of a camera belongs to a frame: ``(camera, stamp) → frame stamp``.
+
+    ``chosen`` are the frames drawn (sorted), ``stamps`` every frame of the run.
+
+    A frame's stamp is the latest of its set's source images, so the cameras' images are not
+    found by equality with it. A run written with its silhouettes knows each camera's source
+    stamp exactly. Otherwise the set's image of a camera is taken to be the camera's image
+    nearest the frame stamp, not after it (no image of the set is later), and within the
+    synchronizer's max interval; with no max interval set, within half the median gap between
+    the run's frames (about a frame period: a nearer image can only be of that capture).
+    """
+    if "silhouettes" in bag.topics():
+        exact: dict[tuple[str, int], int] = {}
+        for _, msg in bag.read(["silhouettes"]):
+            frame = time_to_ns(msg.header.stamp)
+            if frame in chosen:
+                for name, source in zip(msg.camera_names, msg.source_stamps, strict=True):
+                    exact[(name, time_to_ns(source))] = frame
+        return lambda camera, stamp: exact.get((camera, stamp))
+    if max_interval_ns is None:
+        gaps = np.diff(stamps)
+        max_interval_ns = int(np.median(gaps)) // 2 if len(gaps) else 0
+
+    def frame_of(camera: str, stamp: int) -> int | None:
+        i = bisect.bisect_left(chosen, stamp)  # the first frame stamped at or after the image
+        if i < len(chosen) and chosen[i] - stamp <= max_interval_ns:
+            return chosen[i]
+        return None
+
+    return frame_of
+
+
+def render(
+    run_bag: Path,
+    input_bag: Path,
+    out: Path,
+    *,
+    frames: int = 4,
+    max_interval_ns: int | None = None,
+) -> list[Path]:
+    """Write the pictures; returns the files written, contact sheet last.
+
+    ``max_interval_ns`` is the ingest synchronizer's (``ingest.max_interval_s``; None: no
+    limit), used to find each camera's image of a frame (see :func:`_image_stamps`).
+    """
     if frames < 1:
         raise ConfigError(f"--frames must be >= 1, got {frames}")
     with BagReader(run_bag) as bag:
@@ -65,16 +117,21 @@ def render(run_bag: Path, input_bag: Path, out: Path, *, frames: int = 4) -> lis
                     joints[m.log_time_ns] = joints_from_msg(msg)[1]
                 else:
                     models[m.log_time_ns] = model_from_msg(msg)
+        frame_of = _image_stamps(bag, chosen, stamps, max_interval_ns)
     cameras = {c.name: c for c in rig.cameras}
     images: dict[tuple[int, str], np.ndarray] = {}
+    # Distance of each kept image to its frame stamp: a nearer image of the camera replaces it.
+    distance: dict[tuple[int, str], int] = {}
     with BagReader(input_bag) as bag:
         for m, msg in bag.read([f"{name}/image_raw" for name in cameras]):
             stamp = time_to_ns(msg.header.stamp)
-            if stamp in chosen:
-                pixels = image_to_array(msg)
-                images[(stamp, m.topic.split("/")[0])] = (
-                    pixels[:, :, ::-1] if msg.encoding == "rgb8" else pixels
-                )
+            name = m.topic.split("/")[0]
+            frame = frame_of(name, stamp)
+            if frame is None or distance.get((frame, name), frame - stamp + 1) <= frame - stamp:
+                continue
+            pixels = image_to_array(msg)
+            images[(frame, name)] = pixels[:, :, ::-1] if msg.encoding == "rgb8" else pixels
+            distance[(frame, name)] = frame - stamp
     out.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
     volumes, model_views, overlays = [], [], []
@@ -112,6 +169,13 @@ def render(run_bag: Path, input_bag: Path, out: Path, *, frames: int = 4) -> lis
 
 
 def run(args: argparse.Namespace) -> int:
-    written = render(args.run, args.input, args.out, frames=args.frames)
+    max_interval_s = load_config(args.config).ingest.ingest.max_interval_s
+    written = render(
+        args.run,
+        args.input,
+        args.out,
+        frames=args.frames,
+        max_interval_ns=round(max_interval_s * 1e9) or None,
+    )
     print(f"{len(written)} pictures in {args.out}; overview: {written[-1]}")
     return 0
