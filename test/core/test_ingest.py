@@ -1,4 +1,5 @@
-"""The ingest stage: 8-bit rounding of foreground probabilities, pixels it cannot read."""
+"""The ingest stage: 8-bit rounding of foreground probabilities, pixels it cannot read,
+the stamps of its sets."""
 
 from __future__ import annotations
 
@@ -111,3 +112,27 @@ def test_a_camera_of_another_size_or_image_kind_starts_afresh() -> None:
     assert "stamped before" in resized.background_source(newest_stamp_ns=50)
     silhouettes = IngestStage(old.rig, old.params, image_kind=IMAGE_KIND_SILHOUETTES, previous=old)
     assert silhouettes.changed == ("cam00", "cam01")
+
+
+def test_sets_carry_each_camera_s_source_stamp_and_optical_frame() -> None:
+    rig = camera_ring(3, size=(32, 24), center=np.array([0.0, 0.0, 1.0]), radius=1.0)
+    cameras = list(rig.cameras)
+    cameras[1] = dataclasses.replace(cameras[1], frame_id="middle_optical_frame")
+    stage = IngestStage(
+        dataclasses.replace(rig, cameras=tuple(cameras)),
+        IngestParams(),
+        image_kind=IMAGE_KIND_SILHOUETTES,
+    )
+    mask = np.zeros((24, 32), np.uint8)
+    period = 100_000_000
+    jitter = {"cam00": 2_000_000, "cam01": -3_000_000, "cam02": 0}
+    sets = []
+    for k in (1, 2):
+        for name, offset in jitter.items():
+            sets += stage.add_image(name, k * period + offset, mask)
+    sets += stage.flush()
+    assert [s.stamp_ns for s in sets] == [period + 2_000_000, 2 * period + 2_000_000]
+    for k, s in enumerate(sets, start=1):
+        assert s.names == ("cam00", "cam01", "cam02")
+        assert s.source_stamps_ns == tuple(k * period + offset for offset in jitter.values())
+        assert s.frame_ids == ("cam00_optical", "middle_optical_frame", "cam02_optical")

@@ -13,7 +13,7 @@ import numba
 import numpy as np
 
 from vgd_ros.core.background import BackgroundModel, BackgroundParams, silhouette_to_probability
-from vgd_ros.core.sync import MultiViewSynchronizer, SyncStats
+from vgd_ros.core.sync import MultiViewSynchronizer, SyncedSet, SyncStats
 from vgd_ros.core.types import Rig, Silhouettes
 from vgd_ros.errors import ImageMismatchError
 
@@ -137,6 +137,7 @@ class IngestStage:
         self.image_kind = image_kind
         self.background_until_ns = background_until_ns
         self._sizes = {c.name: (c.height, c.width) for c in rig.cameras}
+        self._frame_ids = {c.name: c.optical_frame_id for c in rig.cameras}
         self._models: dict[str, BackgroundModel] = {}
         changed = []
         for name in self.names:
@@ -248,13 +249,28 @@ class IngestStage:
                 probability = model.update(pixels)
                 if probability is None:
                     return []
+        return self._silhouettes(
+            self._sync.add(camera, stamp_ns, quantize_probability(probability))
+        )
+
+    def flush(self) -> list[Silhouettes]:
+        """End of input: the silhouette sets still queued that no later image could change.
+
+        See :meth:`~vgd_ros.core.sync.MultiViewSynchronizer.flush`; ``vgd run`` calls it at the
+        end of the bag so that the last capture instant is not lost.
+        """
+        return self._silhouettes(self._sync.flush())
+
+    def _silhouettes(self, sets: list[SyncedSet]) -> list[Silhouettes]:
         return [
             Silhouettes(
                 stamp_ns=s.stamp_ns,
                 names=s.streams,
                 probabilities=tuple(m.payload for m in s.messages),
+                source_stamps_ns=tuple(m.stamp_ns for m in s.messages),
+                frame_ids=tuple(self._frame_ids[m.stream] for m in s.messages),
             )
-            for s in self._sync.add(camera, stamp_ns, quantize_probability(probability))
+            for s in sets
         ]
 
     def _check_pixel_type(self, camera: str, pixels: np.ndarray) -> None:
