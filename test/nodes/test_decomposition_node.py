@@ -67,8 +67,12 @@ class Probe:
 
 @pytest.fixture
 def graph(ros_context, spin_until):
+    from vgd_ros.core.decomposition import decompose
     from vgd_ros.nodes.decomposition import DecompositionNode
 
+    # Compile the kernels here: with a cold numba cache that takes longer than a spin's timeout.
+    geometry = GridGeometry(origin=np.zeros(3), resolution=RES, shape=(32, 20, 20))
+    decompose(OccupancyGrid(0, geometry, two_balls().astype(np.float32), 0.5))
     node = DecompositionNode(context=ros_context)
     probe = Probe(ros_context)
     warnings: list[str] = []
