@@ -126,6 +126,15 @@
     # centre of the adjusted ellipsoid of eq. (1)-(2): `"extent"` (midpoint of the voxels' extent
     # along each principal axis) or `"mean"` (the voxels' mean, step c.1)
     decomposition.center: mean
+    # after the decomposition, move the boundary between every two touching ellipsoids to the
+    # narrowest cross-section between their centres, then refit both
+    decomposition.move_cuts: true
+    # radius of the tube in which move_cuts counts a slice's voxels, times the middle semi-axis
+    # of the thinner of the two ellipsoids
+    decomposition.cut_radius_scale: 1.0
+    # how much narrower than the widest slice on either side the narrowest must be (fraction)
+    # for move_cuts to move a cut there
+    decomposition.cut_min_depth: 0.1
 
 /**/loose_limbed_model:
   ros__parameters:

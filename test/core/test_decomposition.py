@@ -63,11 +63,13 @@ def check_invariants(result, grid, params: DecompositionParams) -> None:
     counts = np.bincount(labels[labels >= 0], minlength=len(result.ellipsoids))
     for e in result.ellipsoids:
         assert e.n_voxels == counts[e.id] >= params.min_voxels
-        assert e.empty_ratio <= params.max_empty_ratio + 1e-12
         # The stored ratio is the one the world geometry gives.
         assert ellipsoid_empty_ratio(e, occ, grid.geometry) == pytest.approx(e.empty_ratio)
-        # An ellipsoid's voxels are the ones it encloses.
-        assert np.all(ellipsoid_mask(e, grid.geometry)[labels == e.id])
+        if not params.move_cuts:
+            # An ellipsoid's voxels are the ones it encloses, within the stop rule's ratio
+            # (an ellipsoid refitted after a moved cut need not keep either).
+            assert e.empty_ratio <= params.max_empty_ratio + 1e-12
+            assert np.all(ellipsoid_mask(e, grid.geometry)[labels == e.id])
         assert np.linalg.det(e.rotation) == pytest.approx(1.0)
         assert np.all(np.diff(e.semi_axes) <= 1e-12), "semi-axes not longest first"
     for j in result.joints:
@@ -126,6 +128,48 @@ def test_two_touching_ellipsoids_give_two_parts_and_one_joint() -> None:
     assert {e.group for e in result.ellipsoids} == {0}
 
 
+def neck_mask() -> np.ndarray:
+    """Two thick cylinders (radius 5, x 4..18 and 24..43) joined by a neck of radius 2."""
+    shape = (48, 24, 24)
+    return (
+        capsule(shape, (4, 12, 12), (18, 12, 12), 5.0)
+        | capsule(shape, (18, 12, 12), (24, 12, 12), 2.0)
+        | capsule(shape, (24, 12, 12), (43, 12, 12), 5.0)
+    )
+
+
+def axis_labels(result) -> np.ndarray:
+    """The labels along the cylinders' axis (y = z = 12)."""
+    return result.labels[:, 12, 12]
+
+
+def test_expansion_alone_runs_through_the_neck() -> None:
+    # The premise of the next test: the first ellipsoid, seeded in the middle, takes both
+    # sides of the neck; its cuts lie at the cylinders' rounded ends.
+    result = decompose(make_grid(neck_mask()), DecompositionParams(move_cuts=False))
+    line = axis_labels(result)
+    assert line[10] == line[21] == line[30] >= 0
+
+
+@pytest.mark.parametrize("connectivity", [26, 18])
+def test_moved_cut_splits_two_cylinders_at_their_neck(connectivity: int) -> None:
+    grid = make_grid(neck_mask())
+    params = DecompositionParams(connectivity=connectivity)
+    result = decompose(grid, params)
+    check_invariants(result, grid, params)
+    line = axis_labels(result)
+    left, right = line[8], line[30]
+    assert min(left, right) >= 0
+    assert left != right
+    # Along the axis the left cylinder is one ellipsoid up to the neck (x 18..24), the right
+    # one after it: the end caps' ellipsoids are the ones the moved cuts grew.
+    switch = 8 + np.flatnonzero(line[8:] == right)[0]
+    assert 19 <= switch <= 23
+    assert np.all(line[8:switch] == left)
+    assert np.all(line[switch:31] == right)
+    assert any({j.ellipsoid_a, j.ellipsoid_b} == {left, right} for j in result.joints)
+
+
 def test_two_separate_balls_are_two_groups_without_joint() -> None:
     shape = (48, 24, 24)
     eye = np.eye(3)
@@ -167,7 +211,8 @@ def test_empty_grid_gives_empty_result() -> None:
 
 def test_full_grid_is_decomposed_from_its_centre() -> None:
     grid = make_grid(np.ones((13, 13, 13), dtype=bool))
-    params = DecompositionParams()
+    # The expansion's stop at the grid's border; a moved cut refits the ellipsoid to its voxels.
+    params = DecompositionParams(move_cuts=False)
     result = decompose(grid, params)
     check_invariants(result, grid, params)
     # Flat histograms: the "middle" tie-break seeds the first ellipsoid at the centre, and cells
@@ -345,10 +390,11 @@ def test_fused_dancer_grid_is_covered() -> None:
     assert adjusted_rand_index(truth[inside], result.labels[inside]) >= 0.6
 
 
+@pytest.mark.parametrize("move_cuts", [False, True])
 @pytest.mark.parametrize("connectivity", [6, 18])
-def test_other_connectivities_keep_the_invariants(connectivity: int) -> None:
+def test_other_connectivities_keep_the_invariants(connectivity: int, move_cuts: bool) -> None:
     grid = make_grid(human_mask((48, 32, 64)))
-    params = DecompositionParams(connectivity=connectivity)
+    params = DecompositionParams(connectivity=connectivity, move_cuts=move_cuts)
     result = decompose(grid, params)
     check_invariants(result, grid, params)
     assert len(result.ellipsoids) >= 6
@@ -370,10 +416,11 @@ def blobs(draw):
 @settings(
     max_examples=12, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow]
 )
+@pytest.mark.parametrize("move_cuts", [False, True])
 @given(mask=blobs())
-def test_random_blobs_keep_the_invariants(mask: np.ndarray) -> None:
+def test_random_blobs_keep_the_invariants(mask: np.ndarray, move_cuts: bool) -> None:
     grid = make_grid(mask)
-    params = DecompositionParams()
+    params = DecompositionParams(move_cuts=move_cuts)
     check_invariants(decompose(grid, params), grid, params)
 
 
@@ -389,6 +436,8 @@ def test_random_blobs_keep_the_invariants(mask: np.ndarray) -> None:
         ("extent_padding", -0.1, "extent_padding must be >= 0, got -0.1"),
         ("mode_tie_break", "first", "mode_tie_break must be"),
         ("center", "median", "center must be 'extent' or 'mean', got 'median'"),
+        ("cut_radius_scale", 0.0, "cut_radius_scale must be > 0, got 0.0"),
+        ("cut_min_depth", 1.0, "cut_min_depth must be >= 0 and < 1, got 1.0"),
     ],
 )
 def test_params_reject_bad_values(field: str, value: object, message: str) -> None:

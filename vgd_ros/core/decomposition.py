@@ -30,6 +30,10 @@ Readings of the paper where it is silent or ambiguous (besides the parameters):
   1e-9 voxel² of the nearest are ties, taken by the lowest index. Centres often lie exactly
   between voxels, and without the tolerance the last bit of the computed centre would decide.
 
+After step d, by default, the cut between every two touching ellipsoids is moved to the
+narrowest cross-section between them and both are refitted (``DecompositionParams.move_cuts``,
+not in the paper).
+
 Implementation notes:
 
 * The working arrays are cropped to the occupied bounding box, padded with empty voxels on every
@@ -55,6 +59,7 @@ References:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Literal
 
@@ -127,6 +132,40 @@ class DecompositionParams:
             further along it with every step. On the fused grids of the five synthetic scenes
             ``"mean"`` raises the mean ARI from 0.68 to 0.70 (``"extent"`` was chosen on the
             older, fatter grids).
+        move_cuts: after the decomposition, move the boundary between every two touching
+            ellipsoids to the narrowest cross-section between their centres, then refit both.
+            Default True. Not in the paper: body joints sit at narrowings (neck, wrists,
+            elbows, knees, crotch) while the greedy expansion stops wherever the empty ratio
+            first exceeds ``max_empty_ratio``, e.g. with the tops of both thighs in the pelvis.
+            The voxels of the pair within ``cut_radius_scale`` of the axis between the centres
+            of their voxels are counted per slice one voxel thick; if the fewest lie in a slice
+            with wider ones on both sides (see ``cut_min_depth``), the voxels of the tube on the
+            first centre's side of it go to the first ellipsoid, on the other side to the
+            second (the slice's own voxels stay as they were), unless either would keep fewer
+            than ``min_voxels``. Pairs go in order of their ids, one pass, over the contacts of
+            the decomposition. The search spans the whole segment between the centres: a
+            window of 5 or 8 slices around the current cut gave mean ARI 0.648 / 0.656 against
+            0.659 over the four human scenes. A refitted ellipsoid is the fit of step c to its
+            voxels, scaled up until it encloses them all or up to the largest scale (bisection,
+            1/64 of the range) that keeps its empty ratio within ``max_empty_ratio``, so a moved
+            cut does not lower the coverage; its empty ratio is that of the final shape and may
+            exceed ``max_empty_ratio`` where the unscaled fit already does (3 % of the
+            ellipsoids on the synthetic scenes). Measured on the fused grids of the five
+            synthetic scenes (36 frames, every 4th): mean ARI 0.700 -> 0.726 (dancer 0.689 ->
+            0.716, protocol 0.559 -> 0.623, child_ball 0.690 -> 0.696, dog_man 0.571 -> 0.603,
+            balls unchanged), coverage up on every scene; on the frames in between (every 4th
+            from the 3rd) 0.654 -> 0.684 over the four human scenes.
+        cut_radius_scale: radius of the tube around the axis between two centres in which
+            ``move_cuts`` counts the voxels of a slice, times the middle semi-axis of the
+            thinner of the two ellipsoids. Default 1.0. Our choice: about the thinner part's
+            own radius, so that the count sees that part's cross-section and not a third limb
+            beside it; 0.9 and 1.1 give mean ARI 0.716 and 0.722 on the scenes above, a fixed
+            2.5-3 voxels about the same as 1.0.
+        cut_min_depth: how much narrower the narrowest slice must be than the widest slice
+            on either side of it (the smaller of the two maxima), as a fraction of that, for
+            ``move_cuts`` to move a cut there. Default 0.1. Our choice: 0 also moves cuts to
+            insignificant dips along a limb (mean ARI 0.717 on the scenes above),
+            0.2 misses shallow narrowings (0.722).
     """
 
     connectivity: int = 26
@@ -138,6 +177,9 @@ class DecompositionParams:
     extent_padding: float = 0.5
     mode_tie_break: Literal["lowest", "middle", "highest"] = "middle"
     center: Literal["extent", "mean"] = "mean"
+    move_cuts: bool = True
+    cut_radius_scale: float = 1.0
+    cut_min_depth: float = 0.1
 
     def __post_init__(self) -> None:
         if self.connectivity not in (6, 18, 26):
@@ -161,6 +203,10 @@ class DecompositionParams:
             )
         if self.center not in ("extent", "mean"):
             raise ValueError(f"center must be 'extent' or 'mean', got {self.center!r}")
+        if not self.cut_radius_scale > 0:
+            raise ValueError(f"cut_radius_scale must be > 0, got {self.cut_radius_scale!r}")
+        if not 0.0 <= self.cut_min_depth < 1.0:
+            raise ValueError(f"cut_min_depth must be >= 0 and < 1, got {self.cut_min_depth!r}")
 
 
 def _offsets(connectivity: int) -> np.ndarray:
@@ -370,6 +416,36 @@ def find_joints(
     )
 
 
+def _contacts(
+    flat_labels: np.ndarray, idx: np.ndarray, shape: tuple[int, ...], connectivity: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The pairs of labels whose voxels are neighbours, on C-order flat labels of an array of
+    ``shape`` whose border is unlabelled (``idx`` = flat indices of the labelled voxels).
+
+    Returns ``(pairs, counts, midpoints)``: (K, 2) label pairs ``a < b`` in lexicographic
+    order, (K,) neighbouring voxel pairs of each, (K, 3) mean of their midpoints in the array's
+    voxel indices."""
+    strides = np.array([shape[1] * shape[2], shape[2], 1], dtype=np.int64)
+    offs = _offsets(connectivity)
+    # Half of the neighbourhood (lexicographically positive offsets) visits each pair once.
+    offs = offs[[tuple(o) > (0, 0, 0) for o in offs]]
+    # One gather over the labelled voxels.
+    la = flat_labels[idx][:, None]
+    lb = flat_labels[idx[:, None] + (offs @ strides)[None, :]]
+    hit_v, hit_o = np.nonzero((lb >= 0) & (lb != la))
+    if hit_v.size == 0:
+        return np.zeros((0, 2), np.int64), np.zeros(0, np.int64), np.zeros((0, 3))
+    la, lb = la[hit_v, 0].astype(np.int64), lb[hit_v, hit_o].astype(np.int64)
+    n = int(max(la.max(), lb.max())) + 1
+    key = np.minimum(la, lb) * n + np.maximum(la, lb)
+    mid = np.array(np.unravel_index(idx[hit_v], shape)).T + offs[hit_o] / 2.0
+    uniq, inv, counts = np.unique(key, return_inverse=True, return_counts=True)
+    sums = np.zeros((len(uniq), 3))
+    np.add.at(sums, inv, mid)
+    pairs = np.stack([uniq // n, uniq % n], axis=1)
+    return pairs, counts, sums / counts[:, None]
+
+
 def _joints(
     flat_labels: np.ndarray,
     idx: np.ndarray,
@@ -382,33 +458,15 @@ def _joints(
     """:func:`find_joints` on C-order flat labels of an array of ``shape`` whose border is
     unlabelled; ``idx`` = flat indices of the labelled voxels, ``offset`` = grid index of the
     array's voxel (0, 0, 0)."""
-    n = len(ellipsoids)
-    strides = np.array([shape[1] * shape[2], shape[2], 1], dtype=np.int64)
-    offs = _offsets(connectivity)
-    # Half of the neighbourhood (lexicographically positive offsets) visits each pair once.
-    offs = offs[[tuple(o) > (0, 0, 0) for o in offs]]
-    # One gather over the labelled voxels.
-    la = flat_labels[idx][:, None]
-    lb = flat_labels[idx[:, None] + (offs @ strides)[None, :]]
-    hit_v, hit_o = np.nonzero((lb >= 0) & (lb != la))
-    if hit_v.size == 0:
-        return ()
-    la, lb = la[hit_v, 0].astype(np.int64), lb[hit_v, hit_o].astype(np.int64)
-    key = np.minimum(la, lb) * n + np.maximum(la, lb)
-    xyz = np.array(np.unravel_index(idx[hit_v], shape)).T + offset
-    mid = xyz + offs[hit_o] / 2.0
-    uniq, inv, counts = np.unique(key, return_inverse=True, return_counts=True)
-    sums = np.zeros((len(uniq), 3))
-    np.add.at(sums, inv, mid)
+    pairs, counts, midpoints = _contacts(flat_labels, idx, shape, connectivity)
     joints = []
-    for j, (k, cnt) in enumerate(zip(uniq, counts, strict=True)):
-        ea, eb = divmod(int(k), n)
-        pos = geometry.centers((sums[j] / cnt)[None])[0]
+    for j, ((ea, eb), cnt, mid) in enumerate(zip(pairs, counts, midpoints, strict=True)):
+        pos = geometry.centers((mid + offset)[None])[0]
         joints.append(
             Joint(
                 id=j,
-                ellipsoid_a=ea,
-                ellipsoid_b=eb,
+                ellipsoid_a=int(ea),
+                ellipsoid_b=int(eb),
                 position=pos,
                 v1=np.asarray(ellipsoids[ea].center) - pos,
                 v2=np.asarray(ellipsoids[eb].center) - pos,
@@ -504,6 +562,18 @@ class _Decomposer:
         )
         return support, enclosed, (center, dirs, semi), ratio
 
+    def empty_ratio(self, center: np.ndarray, dirs: np.ndarray, semi: np.ndarray) -> float:
+        """Empty ratio of an ellipsoid in padded voxel coordinates (cells outside the array
+        count as empty)."""
+        lo, inside = _inside_box_of(center, dirs, semi)
+        n_inside = int(np.count_nonzero(inside))
+        clipped = _clipped(lo, lo + np.array(inside.shape) - 1, self.shape)
+        if n_inside == 0 or clipped is None:
+            return 1.0
+        sub, box = clipped
+        occ = self.state.reshape(self.shape)[box] != kernels.EMPTY
+        return (n_inside - int(np.count_nonzero(inside[sub] & occ))) / n_inside
+
     # -- the whole loop --------------------------------------------------------------------
 
     def run(self) -> list[tuple[int, tuple[np.ndarray, ...], int, float]]:
@@ -535,6 +605,99 @@ class _Decomposer:
                 out.append((int(group), fit, len(voxels), ratio))
             else:
                 self.seed_mark[support] = kernels.NOT_FREE
+
+
+def _move_cuts(
+    dec: _Decomposer, found: list[tuple[int, tuple[np.ndarray, ...], int, float]]
+) -> list[tuple[int, tuple[np.ndarray, ...], int, float]]:
+    """Move the boundary of every pair of touching ellipsoids to the narrowest cross-section
+    between their centres (see ``DecompositionParams.move_cuts``).
+
+    Relabels ``dec.labels`` and returns ``found`` with each ellipsoid whose voxels changed
+    refitted to them."""
+    p = dec.p
+    labels = dec.labels
+    idx = np.flatnonzero(labels >= 0)
+    pairs, _, _ = _contacts(labels, idx, dec.shape, p.connectivity)
+    if len(pairs) == 0:
+        return found
+    xyz = np.array(np.unravel_index(idx, dec.shape), dtype=float).T
+    lab = labels[idx].astype(np.int64)
+    count_of = np.bincount(lab, minlength=len(found))
+    changed = np.zeros(len(found), dtype=bool)
+    for a, b in pairs:
+        in_a, in_b = lab == a, lab == b
+        ca, cb = xyz[in_a].mean(axis=0), xyz[in_b].mean(axis=0)
+        d = cb - ca
+        length = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+        n_slices = math.floor(length)
+        if n_slices < 3:
+            continue
+        axis = d / length
+        sel = np.flatnonzero(in_a | in_b)
+        rel = xyz[sel] - ca
+        # Written out rather than as a matrix product, so that the rounding (and which slice
+        # a voxel falls in) does not depend on the BLAS.
+        t = rel[:, 0] * axis[0] + rel[:, 1] * axis[1] + rel[:, 2] * axis[2]
+        off = rel - t[:, None] * axis
+        radial2 = off[:, 0] * off[:, 0] + off[:, 1] * off[:, 1] + off[:, 2] * off[:, 2]
+        radius = p.cut_radius_scale * min(found[a][1][2][1], found[b][1][2][1])
+        near = (radial2 <= radius * radius) & (t >= 0.0) & (t < n_slices)
+        tube = sel[near]
+        k = np.floor(t[near]).astype(np.int64)  # slice k holds t in [k, k + 1)
+        count = np.bincount(k, minlength=n_slices)
+        m = int(np.argmin(count))  # the narrowest slice, the first on ties
+        # Only a narrowing moves the cut: wider slices on both sides of it.
+        if m == 0 or m == n_slices - 1:
+            continue
+        wide = min(count[:m].max(), count[m + 1 :].max())
+        if count[m] > (1.0 - p.cut_min_depth) * wide:
+            continue
+        old = lab[tube]
+        # The narrowest slice's own voxels keep their ellipsoid: the cut runs through it.
+        new = np.where(k < m, a, np.where(k > m, b, old))
+        gain_a = int(np.count_nonzero(new == a)) - int(np.count_nonzero(old == a))
+        if min(count_of[a] + gain_a, count_of[b] - gain_a) < p.min_voxels:
+            continue
+        if np.any(new != old):
+            lab[tube] = new
+            count_of[a] += gain_a
+            count_of[b] -= gain_a
+            changed[[a, b]] = True
+    labels[idx] = lab
+    out = list(found)
+    for e in np.flatnonzero(changed):
+        pts = xyz[lab == e]
+        ref = pts[0]
+        rel = np.ascontiguousarray((pts - ref).T)
+        center, dirs, semi = _fit(rel, len(pts), rel.sum(axis=1), rel @ rel.T, p)
+        # The fit need not enclose its voxels (the mean-centred half extents leave the far
+        # side of a lopsided set out); scaled until it does, every voxel of an ellipsoid still
+        # lies inside it and the moved cut cannot lower the coverage.
+        x = rel - center[:, None]
+        q = 0.0
+        for i in range(3):
+            along = (dirs[i, 0] * x[0] + dirs[i, 1] * x[1] + dirs[i, 2] * x[2]) / semi[i]
+            q = q + along * along
+        q = float(q.max())
+        center = center + ref
+        ratio = dec.empty_ratio(center, dirs, semi)
+        if q > 1.0:
+            lo, hi = 1.0, math.sqrt(q)
+            hi_ratio = dec.empty_ratio(center, dirs, semi * hi)
+            if hi_ratio <= p.max_empty_ratio:
+                lo, ratio = hi, hi_ratio
+            else:
+                for _ in range(6):
+                    mid = 0.5 * (lo + hi)
+                    mid_ratio = dec.empty_ratio(center, dirs, semi * mid)
+                    if mid_ratio <= p.max_empty_ratio:
+                        lo, ratio = mid, mid_ratio
+                    else:
+                        hi = mid
+            semi = semi * lo
+        out[e] = (found[e][0], (center, dirs, semi), len(pts), ratio)
+    return out
 
 
 def decompose(
@@ -578,6 +741,8 @@ def decompose(
     box = tuple(slice(a, b + 1) for a, b in zip(lo, hi, strict=True))
     dec = _Decomposer(occupied[box], params)
     found = dec.run()
+    if params.move_cuts:
+        found = _move_cuts(dec, found)
     inner = tuple(slice(dec.pad, n - dec.pad) for n in dec.shape)
     labels[box] = dec.labels.reshape(dec.shape)[inner]
     res = float(geometry.resolution)
