@@ -356,7 +356,8 @@ def test_dancer_scene_is_covered(time_s: float) -> None:
     assert coverage(result, grid) >= 0.95
     # 15 true parts. Mean-centred ellipsoids leave the tail of a lopsided voxel set free, and
     # it seeds slivers of 10-20 voxels (22-36 ellipsoids over these frames): the bound guards
-    # against wholesale fragmentation, the ARI (0.67-0.75 here) against slivers that cut parts.
+    # against wholesale fragmentation, the ARI (0.71-0.81 here, 0.67-0.75 without move_cuts)
+    # against slivers that cut parts.
     assert 15 <= len(result.ellipsoids) <= 40
     occ = grid.occupied
     assert adjusted_rand_index(truth[occ], result.labels[occ]) >= 0.6

@@ -147,14 +147,15 @@ class DecompositionParams:
             window of 5 or 8 slices around the current cut gave mean ARI 0.648 / 0.656 against
             0.659 over the four human scenes. A refitted ellipsoid is the fit of step c to its
             voxels, scaled up until it encloses them all or up to the largest scale (bisection,
-            1/64 of the range) that keeps its empty ratio within ``max_empty_ratio``, so a moved
-            cut does not lower the coverage; its empty ratio is that of the final shape and may
+            1/64 of the range) that keeps its empty ratio within ``max_empty_ratio``, so that
+            moved cuts keep the coverage; its empty ratio is that of the final shape and may
             exceed ``max_empty_ratio`` where the unscaled fit already does (3 % of the
             ellipsoids on the synthetic scenes). Measured on the fused grids of the five
             synthetic scenes (36 frames, every 4th): mean ARI 0.700 -> 0.726 (dancer 0.689 ->
             0.716, protocol 0.559 -> 0.623, child_ball 0.690 -> 0.696, dog_man 0.571 -> 0.603,
             balls unchanged), coverage up on every scene; on the frames in between (every 4th
-            from the 3rd) 0.654 -> 0.684 over the four human scenes.
+            from the 3rd) 0.654 -> 0.684 over the four human scenes; every 6th (the README's
+            table) 0.704 -> 0.732. Up to twice the decomposition's time at 64³ (+0.2-5 ms).
         cut_radius_scale: radius of the tube around the axis between two centres in which
             ``move_cuts`` counts the voxels of a slice, times the middle semi-axis of the
             thinner of the two ellipsoids. Default 1.0. Our choice: about the thinner part's
@@ -165,7 +166,7 @@ class DecompositionParams:
             on either side of it (the smaller of the two maxima), as a fraction of that, for
             ``move_cuts`` to move a cut there. Default 0.1. Our choice: 0 also moves cuts to
             insignificant dips along a limb (mean ARI 0.717 on the scenes above),
-            0.2 misses shallow narrowings (0.722).
+            0.2 misses shallow narrowings (0.721).
     """
 
     connectivity: int = 26
@@ -607,6 +608,31 @@ class _Decomposer:
                 self.seed_mark[support] = kernels.NOT_FREE
 
 
+def _enclosing_scale(
+    dec: _Decomposer, center: np.ndarray, dirs: np.ndarray, semi: np.ndarray, full: float
+) -> tuple[float, float]:
+    """``(scale, empty_ratio)``: the factor in [1, ``full``] applied to the semi-axes of an
+    ellipsoid (padded voxel coordinates) that encloses its voxels at ``full``: ``full`` if the
+    empty ratio stays within ``max_empty_ratio`` there, else the largest passing factor a
+    6-step bisection finds (1 if none), with the ellipsoid's empty ratio at that factor."""
+    limit = dec.p.max_empty_ratio
+    ratio = dec.empty_ratio(center, dirs, semi)
+    if full <= 1.0:
+        return 1.0, ratio
+    full_ratio = dec.empty_ratio(center, dirs, semi * full)
+    if full_ratio <= limit:
+        return full, full_ratio
+    lo, hi = 1.0, full
+    for _ in range(6):
+        mid = 0.5 * (lo + hi)
+        mid_ratio = dec.empty_ratio(center, dirs, semi * mid)
+        if mid_ratio <= limit:
+            lo, ratio = mid, mid_ratio
+        else:
+            hi = mid
+    return lo, ratio
+
+
 def _move_cuts(
     dec: _Decomposer, found: list[tuple[int, tuple[np.ndarray, ...], int, float]]
 ) -> list[tuple[int, tuple[np.ndarray, ...], int, float]]:
@@ -623,18 +649,20 @@ def _move_cuts(
         return found
     xyz = np.array(np.unravel_index(idx, dec.shape), dtype=float).T
     lab = labels[idx].astype(np.int64)
-    count_of = np.bincount(lab, minlength=len(found))
+    # The voxels of each ellipsoid (positions in idx, ascending), kept up to date as voxels
+    # move, so that a pair costs its own voxels rather than a pass over all of them.
+    order = np.argsort(lab, kind="stable")
+    members = np.split(order, np.cumsum(np.bincount(lab, minlength=len(found)))[:-1])
     changed = np.zeros(len(found), dtype=bool)
     for a, b in pairs:
-        in_a, in_b = lab == a, lab == b
-        ca, cb = xyz[in_a].mean(axis=0), xyz[in_b].mean(axis=0)
+        ca, cb = xyz[members[a]].mean(axis=0), xyz[members[b]].mean(axis=0)
         d = cb - ca
         length = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
         n_slices = math.floor(length)
         if n_slices < 3:
             continue
         axis = d / length
-        sel = np.flatnonzero(in_a | in_b)
+        sel = np.sort(np.concatenate([members[a], members[b]]))
         rel = xyz[sel] - ca
         # Written out rather than as a matrix product, so that the rounding (and which slice
         # a voxel falls in) does not depend on the BLAS.
@@ -656,46 +684,32 @@ def _move_cuts(
         old = lab[tube]
         # The narrowest slice's own voxels keep their ellipsoid: the cut runs through it.
         new = np.where(k < m, a, np.where(k > m, b, old))
-        gain_a = int(np.count_nonzero(new == a)) - int(np.count_nonzero(old == a))
-        if min(count_of[a] + gain_a, count_of[b] - gain_a) < p.min_voxels:
+        if not np.any(new != old):
             continue
-        if np.any(new != old):
-            lab[tube] = new
-            count_of[a] += gain_a
-            count_of[b] -= gain_a
-            changed[[a, b]] = True
+        gain_a = int(np.count_nonzero(new == a)) - int(np.count_nonzero(old == a))
+        if min(len(members[a]) + gain_a, len(members[b]) - gain_a) < p.min_voxels:
+            continue
+        lab[tube] = new
+        members[a], members[b] = sel[lab[sel] == a], sel[lab[sel] == b]
+        changed[[a, b]] = True
     labels[idx] = lab
     out = list(found)
     for e in np.flatnonzero(changed):
-        pts = xyz[lab == e]
+        pts = xyz[members[e]]
         ref = pts[0]
         rel = np.ascontiguousarray((pts - ref).T)
         center, dirs, semi = _fit(rel, len(pts), rel.sum(axis=1), rel @ rel.T, p)
         # The fit need not enclose its voxels (the mean-centred half extents leave the far
-        # side of a lopsided set out); scaled until it does, every voxel of an ellipsoid still
-        # lies inside it and the moved cut cannot lower the coverage.
+        # side of a lopsided set out), and voxels left outside every ellipsoid lower the
+        # coverage: scale it up towards enclosing them, as far as the empty ratio allows.
         x = rel - center[:, None]
         q = 0.0
         for i in range(3):
             along = (dirs[i, 0] * x[0] + dirs[i, 1] * x[1] + dirs[i, 2] * x[2]) / semi[i]
             q = q + along * along
-        q = float(q.max())
         center = center + ref
-        ratio = dec.empty_ratio(center, dirs, semi)
-        if q > 1.0:
-            lo, hi = 1.0, math.sqrt(q)
-            hi_ratio = dec.empty_ratio(center, dirs, semi * hi)
-            if hi_ratio <= p.max_empty_ratio:
-                lo, ratio = hi, hi_ratio
-            else:
-                for _ in range(6):
-                    mid = 0.5 * (lo + hi)
-                    mid_ratio = dec.empty_ratio(center, dirs, semi * mid)
-                    if mid_ratio <= p.max_empty_ratio:
-                        lo, ratio = mid, mid_ratio
-                    else:
-                        hi = mid
-            semi = semi * lo
+        scale, ratio = _enclosing_scale(dec, center, dirs, semi, math.sqrt(float(q.max())))
+        semi = semi * scale
         out[e] = (found[e][0], (center, dirs, semi), len(pts), ratio)
     return out
 
