@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -9,8 +11,10 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from vgd_ros.config import load_config
+from vgd_ros.core import decomposition_kernels as kernels
 from vgd_ros.core.decomposition import (
     DecompositionParams,
+    _contacts,
     _Decomposer,
     correct_axes,
     decompose,
@@ -423,6 +427,79 @@ def test_random_blobs_keep_the_invariants(mask: np.ndarray, move_cuts: bool) -> 
     grid = make_grid(mask)
     params = DecompositionParams(move_cuts=move_cuts)
     check_invariants(decompose(grid, params), grid, params)
+
+
+def numpy_pair_loop(xyz, lab, pairs, middle_semi, params):
+    """The numpy pair loop of move_cuts that the kernel replaced, kept as the reference."""
+    lab = lab.copy()
+    order = np.argsort(lab, kind="stable")
+    members = np.split(order, np.cumsum(np.bincount(lab, minlength=len(middle_semi)))[:-1])
+    changed = np.zeros(len(middle_semi), dtype=bool)
+    for a, b in pairs:
+        ca, cb = xyz[members[a]].mean(axis=0), xyz[members[b]].mean(axis=0)
+        d = cb - ca
+        length = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+        n_slices = math.floor(length)
+        if n_slices < 3:
+            continue
+        axis = d / length
+        sel = np.sort(np.concatenate([members[a], members[b]]))
+        rel = xyz[sel] - ca
+        t = rel[:, 0] * axis[0] + rel[:, 1] * axis[1] + rel[:, 2] * axis[2]
+        off = rel - t[:, None] * axis
+        radial2 = off[:, 0] * off[:, 0] + off[:, 1] * off[:, 1] + off[:, 2] * off[:, 2]
+        radius = params.cut_radius_scale * min(middle_semi[a], middle_semi[b])
+        near = (radial2 <= radius * radius) & (t >= 0.0) & (t < n_slices)
+        tube = sel[near]
+        k = np.floor(t[near]).astype(np.int64)
+        count = np.bincount(k, minlength=n_slices)
+        m = int(np.argmin(count))
+        if m == 0 or m == n_slices - 1:
+            continue
+        wide = min(count[:m].max(), count[m + 1 :].max())
+        if count[m] > (1.0 - params.cut_min_depth) * wide:
+            continue
+        old = lab[tube]
+        new = np.where(k < m, a, np.where(k > m, b, old))
+        if not np.any(new != old):
+            continue
+        gain_a = int(np.count_nonzero(new == a)) - int(np.count_nonzero(old == a))
+        if min(len(members[a]) + gain_a, len(members[b]) - gain_a) < params.min_voxels:
+            continue
+        lab[tube] = new
+        members[a], members[b] = sel[lab[sel] == a], sel[lab[sel] == b]
+        changed[[a, b]] = True
+    return lab, changed
+
+
+@pytest.mark.parametrize("connectivity", [6, 26])
+def test_move_cuts_kernel_matches_the_numpy_loop(connectivity: int) -> None:
+    # The compiled pair loop must relabel exactly as the numpy loop (same float expressions in
+    # the same order), on random blobs whose decompositions have many touching pairs.
+    params = DecompositionParams(connectivity=connectivity)
+    n_moved = 0
+    for seed in range(8):
+        rng = np.random.default_rng(seed)
+        shape = (32, 32, 32)
+        mask = np.zeros(shape, dtype=bool)
+        for _ in range(int(rng.integers(2, 6))):
+            rot = Rotation.random(random_state=int(rng.integers(2**31))).as_matrix()
+            mask |= solid_ellipsoid(shape, rng.uniform(6, 26, 3), rng.uniform(1.5, 10.0, 3), rot)
+        dec = _Decomposer(mask, params)
+        found = dec.run()
+        idx = np.flatnonzero(dec.labels >= 0)
+        pairs, _, _ = _contacts(dec.labels, idx, dec.shape, connectivity)
+        xyz = np.array(np.unravel_index(idx, dec.shape), dtype=float).T
+        lab = dec.labels[idx].astype(np.int64)
+        middle_semi = np.array([fit[2][1] for _, fit, _, _ in found])
+        expected_lab, expected_changed = numpy_pair_loop(xyz, lab, pairs, middle_semi, params)
+        changed = kernels.move_cuts(
+            xyz, lab, pairs, middle_semi, params.cut_radius_scale, params.cut_min_depth, 10
+        )
+        np.testing.assert_array_equal(lab, expected_lab)
+        np.testing.assert_array_equal(changed, expected_changed)
+        n_moved += int(changed.sum())
+    assert n_moved > 0  # the comparison saw moved cuts, not only untouched labels
 
 
 @pytest.mark.parametrize(

@@ -649,49 +649,23 @@ def _move_cuts(
         return found
     xyz = np.array(np.unravel_index(idx, dec.shape), dtype=float).T
     lab = labels[idx].astype(np.int64)
-    # The voxels of each ellipsoid (positions in idx, ascending), kept up to date as voxels
-    # move, so that a pair costs its own voxels rather than a pass over all of them.
+    # The pair loop is sequential (a moved cut changes the next pair's voxels) and costs a few
+    # dozen small array calls per pair in numpy: compiled, with the same float expressions.
+    middle_semi = np.array([fit[2][1] for _, fit, _, _ in found])
+    changed = kernels.move_cuts(
+        np.ascontiguousarray(xyz),
+        lab,
+        np.ascontiguousarray(pairs, dtype=np.int64),
+        middle_semi,
+        p.cut_radius_scale,
+        p.cut_min_depth,
+        p.min_voxels,
+    )
+    if not changed.any():
+        return found
+    # The voxels of each ellipsoid (positions in idx, ascending), for the refits.
     order = np.argsort(lab, kind="stable")
     members = np.split(order, np.cumsum(np.bincount(lab, minlength=len(found)))[:-1])
-    changed = np.zeros(len(found), dtype=bool)
-    for a, b in pairs:
-        ca, cb = xyz[members[a]].mean(axis=0), xyz[members[b]].mean(axis=0)
-        d = cb - ca
-        length = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
-        n_slices = math.floor(length)
-        if n_slices < 3:
-            continue
-        axis = d / length
-        sel = np.sort(np.concatenate([members[a], members[b]]))
-        rel = xyz[sel] - ca
-        # Written out rather than as a matrix product, so that the rounding (and which slice
-        # a voxel falls in) does not depend on the BLAS.
-        t = rel[:, 0] * axis[0] + rel[:, 1] * axis[1] + rel[:, 2] * axis[2]
-        off = rel - t[:, None] * axis
-        radial2 = off[:, 0] * off[:, 0] + off[:, 1] * off[:, 1] + off[:, 2] * off[:, 2]
-        radius = p.cut_radius_scale * min(found[a][1][2][1], found[b][1][2][1])
-        near = (radial2 <= radius * radius) & (t >= 0.0) & (t < n_slices)
-        tube = sel[near]
-        k = np.floor(t[near]).astype(np.int64)  # slice k holds t in [k, k + 1)
-        count = np.bincount(k, minlength=n_slices)
-        m = int(np.argmin(count))  # the narrowest slice, the first on ties
-        # Only a narrowing moves the cut: wider slices on both sides of it.
-        if m == 0 or m == n_slices - 1:
-            continue
-        wide = min(count[:m].max(), count[m + 1 :].max())
-        if count[m] > (1.0 - p.cut_min_depth) * wide:
-            continue
-        old = lab[tube]
-        # The narrowest slice's own voxels keep their ellipsoid: the cut runs through it.
-        new = np.where(k < m, a, np.where(k > m, b, old))
-        if not np.any(new != old):
-            continue
-        gain_a = int(np.count_nonzero(new == a)) - int(np.count_nonzero(old == a))
-        if min(len(members[a]) + gain_a, len(members[b]) - gain_a) < p.min_voxels:
-            continue
-        lab[tube] = new
-        members[a], members[b] = sel[lab[sel] == a], sel[lab[sel] == b]
-        changed[[a, b]] = True
     labels[idx] = lab
     out = list(found)
     for e in np.flatnonzero(changed):

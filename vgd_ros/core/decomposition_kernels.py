@@ -588,3 +588,139 @@ def _append(
     s2[2, 2] += z * z
     s2[1, 0], s2[2, 0], s2[2, 1] = s2[0, 1], s2[0, 2], s2[1, 2]
     return n + 1
+
+
+@numba.njit(cache=True)
+def move_cuts(
+    xyz: np.ndarray,
+    lab: np.ndarray,
+    pairs: np.ndarray,
+    middle_semi: np.ndarray,
+    radius_scale: float,
+    min_depth: float,
+    min_voxels: int,
+) -> np.ndarray:
+    """The pair loop of ``DecompositionParams.move_cuts``: for each pair ``(a, b)`` of touching
+    ellipsoids in order, move the voxels of the tube between their centres to the side of the
+    narrowest slice they lie on (see :func:`vgd_ros.core.decomposition._move_cuts`).
+
+    ``xyz`` (N, 3) are the coordinates of the labelled voxels, ``lab`` (N,) int64 their
+    ellipsoid ids, relabelled in place; ``pairs`` (K, 2) the touching ids ``a < b``;
+    ``middle_semi`` the middle semi-axis of each ellipsoid. Returns which ellipsoids changed.
+    Each ellipsoid's voxels are kept as a list (ascending positions) updated as voxels move, so
+    a pair costs its own voxels rather than a pass over all of them.
+    """
+    n_ell = middle_semi.shape[0]
+    # Counting sort of the positions by label: each list ascending.
+    start = np.zeros(n_ell + 1, dtype=np.int64)
+    for j in range(lab.shape[0]):
+        start[lab[np.uint64(j)] + 1] += 1
+    for e in range(n_ell):
+        start[e + 1] += start[e]
+    order = np.empty(lab.shape[0], dtype=np.int64)
+    fill = start[:-1].copy()
+    for j in range(lab.shape[0]):
+        e = lab[np.uint64(j)]
+        order[fill[e]] = j
+        fill[e] += 1
+    members = [order[start[e] : start[e + 1]] for e in range(n_ell)]
+    changed = np.zeros(n_ell, dtype=np.bool_)
+    tube = np.empty(lab.shape[0], dtype=np.int64)
+    slice_of = np.empty(lab.shape[0], dtype=np.int64)
+    for i in range(pairs.shape[0]):
+        a, b = pairs[i, 0], pairs[i, 1]
+        ma, mb = members[a], members[b]
+        ca = _mean_of(xyz, ma)
+        cb = _mean_of(xyz, mb)
+        d0, d1, d2 = cb[0] - ca[0], cb[1] - ca[1], cb[2] - ca[2]
+        length = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        n_slices = math.floor(length)
+        if n_slices < 3:
+            continue
+        ax0, ax1, ax2 = d0 / length, d1 / length, d2 / length
+        sel = _merged(ma, mb)
+        radius = radius_scale * min(middle_semi[a], middle_semi[b])
+        r2 = radius * radius
+        count = np.zeros(n_slices, dtype=np.int64)
+        n_tube = 0
+        for j in range(sel.shape[0]):
+            p = np.uint64(sel[j])
+            rel0, rel1, rel2 = xyz[p, 0] - ca[0], xyz[p, 1] - ca[1], xyz[p, 2] - ca[2]
+            t = rel0 * ax0 + rel1 * ax1 + rel2 * ax2
+            off0, off1, off2 = rel0 - t * ax0, rel1 - t * ax1, rel2 - t * ax2
+            radial2 = off0 * off0 + off1 * off1 + off2 * off2
+            if radial2 <= r2 and t >= 0.0 and t < n_slices:
+                k = math.floor(t)  # slice k holds t in [k, k + 1)
+                tube[n_tube] = sel[j]
+                slice_of[n_tube] = k
+                n_tube += 1
+                count[k] += 1
+        m = np.argmin(count)  # the narrowest slice, the first on ties
+        # Only a narrowing moves the cut: wider slices on both sides of it.
+        if m == 0 or m == n_slices - 1:
+            continue
+        wide = min(count[:m].max(), count[m + 1 :].max())
+        if count[m] > (1.0 - min_depth) * wide:
+            continue
+        # The narrowest slice's own voxels keep their ellipsoid: the cut runs through it.
+        gain_a, moved = 0, False
+        for j in range(n_tube):
+            k = slice_of[j]
+            old = lab[np.uint64(tube[j])]
+            new = a if k < m else (b if k > m else old)
+            if new != old:
+                moved = True
+                gain_a += 1 if new == a else -1
+        if not moved:
+            continue
+        if min(ma.shape[0] + gain_a, mb.shape[0] - gain_a) < min_voxels:
+            continue
+        for j in range(n_tube):
+            k = slice_of[j]
+            if k < m:
+                lab[np.uint64(tube[j])] = a
+            elif k > m:
+                lab[np.uint64(tube[j])] = b
+        new_a = np.empty(ma.shape[0] + gain_a, dtype=np.int64)
+        new_b = np.empty(mb.shape[0] - gain_a, dtype=np.int64)
+        n_a, n_b = 0, 0
+        for j in range(sel.shape[0]):
+            if lab[np.uint64(sel[j])] == a:
+                new_a[n_a] = sel[j]
+                n_a += 1
+            else:
+                new_b[n_b] = sel[j]
+                n_b += 1
+        members[a], members[b] = new_a, new_b
+        changed[a] = True
+        changed[b] = True
+    return changed
+
+
+@numba.njit(cache=True)
+def _mean_of(xyz: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """Mean of the rows ``rows`` of ``xyz`` (N, 3), summed in order then divided (exact for
+    integer coordinates, as numpy's ``mean``)."""
+    s0, s1, s2 = 0.0, 0.0, 0.0
+    for j in range(rows.shape[0]):
+        p = np.uint64(rows[j])
+        s0 += xyz[p, 0]
+        s1 += xyz[p, 1]
+        s2 += xyz[p, 2]
+    n = rows.shape[0]
+    return np.array([s0 / n, s1 / n, s2 / n])
+
+
+@numba.njit(cache=True)
+def _merged(first: np.ndarray, second: np.ndarray) -> np.ndarray:
+    """The ascending union of two disjoint ascending int arrays."""
+    out = np.empty(first.shape[0] + second.shape[0], dtype=np.int64)
+    i, j = 0, 0
+    for k in range(out.shape[0]):
+        if j == second.shape[0] or (i < first.shape[0] and first[i] < second[j]):
+            out[k] = first[i]
+            i += 1
+        else:
+            out[k] = second[j]
+            j += 1
+    return out
