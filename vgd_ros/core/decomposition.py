@@ -40,8 +40,9 @@ Implementation notes:
   side and flattened in C order, so a voxel's neighbours are ``flat + offset`` with no bounds
   checks.
 * The per-voxel loops (the component search, the seed, the expansion with its refits and inside
-  tests) are compiled with numba in :mod:`vgd_ros.core.decomposition_kernels`; this module keeps
-  the loop over components, the acceptance and the joints. The kernels evaluate every float
+  tests, the pair loop of ``move_cuts`` and the scaling of its refits) are compiled with numba
+  in :mod:`vgd_ros.core.decomposition_kernels`; this module keeps the loop over components, the
+  acceptance, the refits' fits and the joints. The kernels evaluate every float
   expression in the order written (no fastmath): results are bit-reproducible.
 * Step a's scan for "the first occupied voxel neither analyzed nor assigned" keeps a position in
   the raster-ordered list of occupied voxels: a voxel never becomes seedable again, so the
@@ -563,18 +564,6 @@ class _Decomposer:
         )
         return support, enclosed, (center, dirs, semi), ratio
 
-    def empty_ratio(self, center: np.ndarray, dirs: np.ndarray, semi: np.ndarray) -> float:
-        """Empty ratio of an ellipsoid in padded voxel coordinates (cells outside the array
-        count as empty)."""
-        lo, inside = _inside_box_of(center, dirs, semi)
-        n_inside = int(np.count_nonzero(inside))
-        clipped = _clipped(lo, lo + np.array(inside.shape) - 1, self.shape)
-        if n_inside == 0 or clipped is None:
-            return 1.0
-        sub, box = clipped
-        occ = self.state.reshape(self.shape)[box] != kernels.EMPTY
-        return (n_inside - int(np.count_nonzero(inside[sub] & occ))) / n_inside
-
     # -- the whole loop --------------------------------------------------------------------
 
     def run(self) -> list[tuple[int, tuple[np.ndarray, ...], int, float]]:
@@ -606,31 +595,6 @@ class _Decomposer:
                 out.append((int(group), fit, len(voxels), ratio))
             else:
                 self.seed_mark[support] = kernels.NOT_FREE
-
-
-def _enclosing_scale(
-    dec: _Decomposer, center: np.ndarray, dirs: np.ndarray, semi: np.ndarray, full: float
-) -> tuple[float, float]:
-    """``(scale, empty_ratio)``: the factor in [1, ``full``] applied to the semi-axes of an
-    ellipsoid (padded voxel coordinates) that encloses its voxels at ``full``: ``full`` if the
-    empty ratio stays within ``max_empty_ratio`` there, else the largest passing factor a
-    6-step bisection finds (1 if none), with the ellipsoid's empty ratio at that factor."""
-    limit = dec.p.max_empty_ratio
-    ratio = dec.empty_ratio(center, dirs, semi)
-    if full <= 1.0:
-        return 1.0, ratio
-    full_ratio = dec.empty_ratio(center, dirs, semi * full)
-    if full_ratio <= limit:
-        return full, full_ratio
-    lo, hi = 1.0, full
-    for _ in range(6):
-        mid = 0.5 * (lo + hi)
-        mid_ratio = dec.empty_ratio(center, dirs, semi * mid)
-        if mid_ratio <= limit:
-            lo, ratio = mid, mid_ratio
-        else:
-            hi = mid
-    return lo, ratio
 
 
 def _move_cuts(
@@ -682,7 +646,15 @@ def _move_cuts(
             along = (dirs[i, 0] * x[0] + dirs[i, 1] * x[1] + dirs[i, 2] * x[2]) / semi[i]
             q = q + along * along
         center = center + ref
-        scale, ratio = _enclosing_scale(dec, center, dirs, semi, math.sqrt(float(q.max())))
+        scale, ratio = kernels.enclosing_scale(
+            center,
+            dirs,
+            semi,
+            math.sqrt(float(q.max())),
+            dec.state,
+            dec.shape_arr,
+            p.max_empty_ratio,
+        )
         semi = semi * scale
         out[e] = (found[e][0], (center, dirs, semi), len(pts), ratio)
     return out

@@ -3,9 +3,10 @@
 :mod:`vgd_ros.core.decomposition` keeps the algorithm's outer structure (cropping, the loop over
 components, acceptance, joints) in numpy; the sequential loops that run per voxel or per BFS level
 live here: the component search (step a), the seed (step b), the expansion with its refits,
-inside tests and stop rules (step c), and the geometry they share with the public helpers
-(the fit of c.1, c.2 and eq. (1)-(2), an ellipsoid's bounding box and quadratic form). In numpy
-these loops cost a dozen small array calls per BFS level, and per-call overhead dominated the
+inside tests and stop rules (step c), the pair loop of ``move_cuts`` and the scaling of its
+refits, and the geometry they share with the public helpers (the fit of c.1, c.2 and
+eq. (1)-(2), an ellipsoid's bounding box and quadratic form). In numpy these loops cost a dozen
+small array calls per BFS level or per pair, and per-call overhead dominated the
 decomposition; compiled, the cost follows the voxels.
 
 The grids the kernels work on are the decomposer's: cropped to the occupied box, padded with
@@ -39,10 +40,13 @@ __all__ = [
     "box_quadratic",
     "component",
     "correct_axes",
+    "empty_ratio",
+    "enclosing_scale",
     "first_seedable",
     "fit",
     "grow",
     "inside_box",
+    "move_cuts",
     "seed_voxel",
 ]
 
@@ -724,3 +728,62 @@ def _merged(first: np.ndarray, second: np.ndarray) -> np.ndarray:
             out[k] = second[j]
             j += 1
     return out
+
+
+@numba.njit(cache=True)
+def empty_ratio(
+    center: np.ndarray, dirs: np.ndarray, semi: np.ndarray, state: np.ndarray, shape: np.ndarray
+) -> float:
+    """Fraction of the lattice points inside an ellipsoid (the array's voxel coordinates) that
+    are empty cells of ``state`` (flat, C order, of ``shape``); points outside the array count
+    as empty, and an ellipsoid with no lattice point inside has ratio 1."""
+    lo, hi, m = box_quadratic(center, dirs, semi)
+    n_inside = 0
+    n_occupied = 0
+    for x in range(lo[0], hi[0] + 1):
+        dx = float(x) - center[0]
+        for y in range(lo[1], hi[1] + 1):
+            dy = float(y) - center[1]
+            q_xy = _q_xy(m, dx, dy)
+            row_in = 0 <= x < shape[0] and 0 <= y < shape[1]
+            for z in range(lo[2], hi[2] + 1):
+                if not _inside_z(m, q_xy, dx, dy, float(z) - center[2]):
+                    continue
+                n_inside += 1
+                flat = (x * shape[1] + y) * shape[2] + z
+                if row_in and 0 <= z < shape[2] and state[np.uint64(flat)] != EMPTY:
+                    n_occupied += 1
+    if n_inside == 0:
+        return 1.0
+    return (n_inside - n_occupied) / n_inside
+
+
+@numba.njit(cache=True)
+def enclosing_scale(
+    center: np.ndarray,
+    dirs: np.ndarray,
+    semi: np.ndarray,
+    full: float,
+    state: np.ndarray,
+    shape: np.ndarray,
+    max_empty_ratio: float,
+) -> tuple[float, float]:
+    """``(scale, empty_ratio)``: the factor in [1, ``full``] applied to the semi-axes of an
+    ellipsoid that encloses its voxels at ``full``: ``full`` if the :func:`empty_ratio` stays
+    within ``max_empty_ratio`` there, else the largest passing factor a 6-step bisection finds
+    (1 if none), with the ellipsoid's empty ratio at that factor."""
+    ratio = empty_ratio(center, dirs, semi, state, shape)
+    if full <= 1.0:
+        return 1.0, ratio
+    full_ratio = empty_ratio(center, dirs, semi * full, state, shape)
+    if full_ratio <= max_empty_ratio:
+        return full, full_ratio
+    lo, hi = 1.0, full
+    for _ in range(6):
+        mid = 0.5 * (lo + hi)
+        mid_ratio = empty_ratio(center, dirs, semi * mid, state, shape)
+        if mid_ratio <= max_empty_ratio:
+            lo, ratio = mid, mid_ratio
+        else:
+            hi = mid
+    return lo, ratio
