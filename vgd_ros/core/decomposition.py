@@ -156,7 +156,8 @@ class DecompositionParams:
             0.716, protocol 0.559 -> 0.623, child_ball 0.690 -> 0.696, dog_man 0.571 -> 0.603,
             balls unchanged), coverage up on every scene; on the frames in between (every 4th
             from the 3rd) 0.654 -> 0.684 over the four human scenes; every 6th (the README's
-            table) 0.704 -> 0.732. Up to twice the decomposition's time at 64³ (+0.2-5 ms).
+            table) 0.704 -> 0.732. Costs a third more decomposition time on the demo's 64³
+            dancer grids (4.3 -> 5.8 ms per frame; the numpy pair loop took 8.2).
         cut_radius_scale: radius of the tube around the axis between two centres in which
             ``move_cuts`` counts the voxels of a slice, times the middle semi-axis of the
             thinner of the two ellipsoids. Default 1.0. Our choice: about the thinner part's
