@@ -30,6 +30,10 @@ def _check(names: Sequence[str]) -> list[str]:
     unknown = [n for n in names if n not in NODE_CLASSES]
     if unknown:
         raise ValueError(f"unknown node {unknown[0]!r} (nodes: {list(NODE_CLASSES)})")
+    twice = sorted({n for n in names if list(names).count(n) > 1})
+    if twice:
+        # Two nodes of one name would share every topic and parameter: never what is meant.
+        raise ValueError(f"node {twice[0]!r} is named twice")
     return list(names)
 
 

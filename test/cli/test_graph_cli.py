@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -44,6 +45,17 @@ def _children(pid: int) -> list[int]:
     ]
 
 
+def _reap(graph: subprocess.Popen) -> None:
+    """Kill the graph and its node processes (sessions of their own: the graph's kill does not
+    reach them, and they hold its stderr pipe open) if a test left them running."""
+    children = _children(graph.pid)
+    graph.kill()
+    for child in children:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(child, signal.SIGKILL)
+    graph.communicate(timeout=10)
+
+
 def _parent(proc_dir: Path) -> int | None:
     try:
         # The command name may hold spaces; the parent pid is the second field after it.
@@ -75,8 +87,7 @@ def test_graph_starts_every_node_and_ends_cleanly(mode: list[str], terminal_ctrl
             graph.send_signal(signal.SIGTERM)
         _, err = graph.communicate(timeout=30)
     finally:
-        graph.kill()
-        graph.communicate()
+        _reap(graph)
     assert names >= NODES
     assert graph.returncode == 0, err
     assert "Traceback" not in err
@@ -109,8 +120,7 @@ def test_graph_stopped_while_its_nodes_still_import_ends_cleanly() -> None:
         graph.send_signal(signal.SIGTERM)  # the node processes are still in their imports
         _, err = graph.communicate(timeout=40)
     finally:
-        graph.kill()
-        graph.communicate()
+        _reap(graph)
     assert graph.returncode == 0, err
     assert "Traceback" not in err
     for child in children:
@@ -127,8 +137,7 @@ def test_graph_names_a_node_that_died_and_stops_the_others() -> None:
         os.kill(victim, signal.SIGKILL)
         _, err = graph.communicate(timeout=40)
     finally:
-        graph.kill()
-        graph.communicate()
+        _reap(graph)
     assert graph.returncode == 1
     assert "decomposition was killed by SIGKILL; stopping the graph" in err
     assert "loose_limbed_model" not in err  # stopped on request, exit 0: nothing to report
@@ -183,7 +192,10 @@ def test_ros_args_move_the_graph_into_a_namespace_and_override_parameters(
         probe.destroy_node()
         context.try_shutdown()
         graph.send_signal(signal.SIGTERM)
-        _, err = graph.communicate(timeout=30)
+        try:
+            _, err = graph.communicate(timeout=30)
+        finally:
+            _reap(graph)
     assert graph.returncode == 0, err
 
 
@@ -199,10 +211,30 @@ def test_ros_args_are_refused_by_a_command_that_does_not_start_ros(capsys) -> No
 @pytest.mark.parametrize(
     ("extra", "message"),
     [(["--threads", "0"], "--threads must be >= 1, got 0"),
-     (["--processes", "--threads", "2"], "--threads is for the one-process graph")],
+     (["--processes", "--threads", "2"], "--threads is for the one-process graph"),
+     (["--processes", "--nodes", "decomposition", "decomposition"],
+      "--nodes names 'decomposition' twice")],
 )  # fmt: skip
-def test_bad_executor_options_are_refused_before_any_node_starts(extra, message, capsys):
+def test_bad_graph_options_are_refused_before_any_node_starts(extra, message, capsys):
     from vgd_ros.cli.main import main
 
     assert main(["graph", *extra]) == 2
     assert message in capsys.readouterr().err
+
+
+def test_a_log_level_in_ros_args_reaches_the_nodes_of_the_one_process_graph() -> None:
+    domain_id = next_domain_id()
+    env = {**os.environ, "ROS_DOMAIN_ID": str(domain_id)}
+    args = [sys.executable, "-m", "vgd_ros.cli.main", "graph", "--nodes", "decomposition"]
+    args += ["--ros-args", "--log-level", "debug"]
+    graph = subprocess.Popen(
+        args, env=env, stderr=subprocess.PIPE, text=True, start_new_session=True
+    )
+    try:
+        assert "decomposition" in _node_names(domain_id, {"decomposition"}, timeout_s=60)
+        graph.send_signal(signal.SIGTERM)
+        _, err = graph.communicate(timeout=30)
+    finally:
+        _reap(graph)
+    assert graph.returncode == 0, err
+    assert "[DEBUG]" in err  # rcl and rclpy log at debug level while the node starts

@@ -160,6 +160,10 @@ def test_a_bag_recorded_with_absolute_topic_names_runs_the_same(balls_bag, tmp_p
         assert a.topics().keys() == b.topics().keys()
         for topic in ("ellipsoids", "loose_limbed_model", "ground_truth"):
             assert [m.raw for m in a.messages([topic])] == [m.raw for m in b.messages([topic])]
+    pictures = tmp_path / "pictures"
+    args = ["render", str(tmp_path / "b"), "--input", str(absolute), "--out", str(pictures)]
+    assert main(args) == 0
+    assert len(list(pictures.glob("overlay_*.png"))) == 4 * 4  # every camera found
 
 
 def test_a_calibration_without_cameras_is_one_line(balls_bag, tmp_path, capsys):

@@ -73,3 +73,13 @@ def test_a_message_whose_source_stamps_do_not_match_its_cameras_is_refused() -> 
 def test_silhouettes_with_one_stamp_too_many_raise() -> None:
     with pytest.raises(ValueError, match="source_stamps_ns"):
         _silhouettes(source_stamps_ns=(1, 2, 3))
+
+
+def test_a_message_from_a_producer_without_source_stamps_is_read_with_none() -> None:
+    msg = silhouettes_to_msg(
+        _silhouettes(source_stamps_ns=(1, 2), frame_ids=("a_opt", "b_opt")), frame_id="world"
+    )
+    msg.source_stamps = []
+    back = silhouettes_from_msg(msg)
+    assert back.source_stamps_ns == ()
+    assert back.names == tuple(msg.camera_names)

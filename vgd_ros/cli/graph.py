@@ -36,6 +36,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     load_config(args.config)  # a bad file fails here with one line, before any node starts
+    twice = sorted({n for n in args.nodes if args.nodes.count(n) > 1})
+    if twice:
+        raise ConfigError(f"--nodes names {twice[0]!r} twice")
     if args.threads < 1:
         raise ConfigError(f"--threads must be >= 1, got {args.threads}")
     if args.processes and args.threads != 1:
@@ -48,7 +51,8 @@ def run(args: argparse.Namespace) -> int:
         lambda context: create_nodes(
             context, config=args.config, names=args.nodes, ros_args=args.ros_args
         ),
-        args=[],
+        # Also global: rcl reads the log level (and --enclave etc.) from the context's arguments.
+        args=args.ros_args,
         threads=args.threads,
     )
 

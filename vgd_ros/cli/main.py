@@ -63,7 +63,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     # Everything from --ros-args on is rcl's, not ours (argparse would refuse `-r a:=b`).
     split = argv.index("--ros-args") if "--ros-args" in argv else len(argv)
-    parser = build_parser()
+    try:
+        parser = build_parser()  # imports every command's module: rclpy, numba, OpenCV
+    except KeyboardInterrupt:
+        print("vgd: interrupted", file=sys.stderr)
+        return 130
     args = parser.parse_args(argv[:split])
     args.ros_args = argv[split:]
     if args.ros_args and args.command not in ROS_COMMANDS:

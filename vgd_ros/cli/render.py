@@ -123,9 +123,13 @@ def render(
     # Distance of each kept image to its frame stamp: a nearer image of the camera replaces it.
     distance: dict[tuple[int, str], int] = {}
     with BagReader(input_bag) as bag:
-        for m, msg in bag.read([f"{name}/image_raw" for name in cameras]):
+        # The bag's own topic names: `ros2 bag record` stores them absolute (/cam00/image_raw).
+        camera_of = {
+            bag.topic_name(f"{name}/image_raw") or f"{name}/image_raw": name for name in cameras
+        }
+        for m, msg in bag.read(camera_of):
             stamp = time_to_ns(msg.header.stamp)
-            name = m.topic.split("/")[0]
+            name = camera_of[m.topic]
             frame = frame_of(name, stamp)
             if frame is None or distance.get((frame, name), frame - stamp + 1) <= frame - stamp:
                 continue

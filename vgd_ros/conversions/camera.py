@@ -251,7 +251,8 @@ def silhouettes_from_msg(msg: MultiViewSilhouettes, *, levels: bool = False) -> 
         raise MessageError(
             f"silhouettes has {len(msg.silhouettes)} images for {len(msg.camera_names)} cameras"
         )
-    if len(msg.source_stamps) != len(msg.camera_names):
+    # Empty source_stamps: a producer that does not know them (the fusion does not need them).
+    if msg.source_stamps and len(msg.source_stamps) != len(msg.camera_names):
         raise MessageError(
             f"source_stamps has {len(msg.source_stamps)} stamps for "
             f"{len(msg.camera_names)} cameras"
