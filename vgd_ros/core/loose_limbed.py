@@ -157,8 +157,13 @@ class LooseLimbedParams:
             (0.05).
         joint_forgetting: per-frame decay of the joint-centre least-squares sums (0.98).
         joint_prior_weight: weight of the observed joint positions against the fixed-point
-            residuals in the joint-centre least squares (0.01); it only decides the directions
-            the motion leaves undetermined.
+            residuals in the joint-centre least squares, per frame of contact (0.3). Not only
+            for the directions the motion leaves undetermined: the parts' orientations are
+            noisy (small pieces are near-spherical and their axes flip), so the fixed point
+            alone drifts, while the decomposition's contact points stay near the joint. 0.3
+            against 0.01 lowered the mean joint-centre error from frame 10 on by 0.3 to 0.4
+            voxels on each human scene (0.0 to 0.3 on a second seed; 0.1 to 1 all lowered it)
+            at a cost of 0.03 to 0.09 edge recall, which ``confirm_frames`` 3 wins back.
         joint_contact_only: accumulate the joint-centre least squares only over the frames in
             which the two parts were seen in contact (False: over every frame in which both were
             observed). The rotation centre stays fixed in both parts whether or not the
@@ -174,8 +179,10 @@ class LooseLimbedParams:
             change them (0.02).
         drop_probability: a connection whose probability falls below this is dropped (0.05).
         confirm_frames: frames with an observed contact before a connection is confirmed, i.e.
-            published and used by BP (5); a connection the joint residuals contradict is
-            dropped by its probability instead.
+            published and used by BP (3); a connection the joint residuals contradict is
+            dropped by its probability instead. 3 against 5 raised the mean edge recall from
+            frame 10 on by 0.09 to 0.18 on each human scene and lowered the tree-edit distance,
+            for 0.02 to 0.10 of edge precision (2 gained a little more recall, 4 half).
         contact_window: a connection whose parts were not seen in contact for this many frames
             is dropped (10).
         absorb_region_scale: an ellipsoid (not a fragment) left over by the assignment whose
@@ -241,7 +248,7 @@ class LooseLimbedParams:
     relative_rotation_floor: float = 0.05
     relative_smoothing: float = 0.05
     joint_forgetting: float = 0.98
-    joint_prior_weight: float = 0.01
+    joint_prior_weight: float = 0.3
     joint_contact_only: bool = False
     residual_threshold: float = 0.03
     hit_rate: float = 0.8
@@ -249,7 +256,7 @@ class LooseLimbedParams:
     initial_probability: float = 0.5
     probability_clip: float = 0.02
     drop_probability: float = 0.05
-    confirm_frames: int = 5
+    confirm_frames: int = 3
     contact_window: int = 10
     absorb_region_scale: float = 0.0
     overlap_scale: float = 1.0
@@ -924,8 +931,9 @@ class LooseLimbedModel:
             a, b = self._parts[key[0]], self._parts[key[1]]
             ra, rb, ca, cb = a.rotation, b.rotation, a.position, b.position
             # Joint centre (Kakadiaris & Metaxas §4): min Σ_t ||R_a p_a + c_a - R_b p_b - c_b||²
-            # over (p_a, p_b), normal equations accumulated with forgetting, plus a weak pull
-            # toward the observed joint positions for the directions motion leaves free.
+            # over (p_a, p_b), normal equations accumulated with forgetting, plus a pull toward
+            # the observed joint positions (see ``joint_prior_weight``: the orientations are
+            # noisy, so the fixed point alone drifts).
             rab = ra.T @ rb
             y = cb - ca
             if key in contacts or not p.joint_contact_only:
