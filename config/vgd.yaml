@@ -183,6 +183,15 @@
     # published model (2); its track stays internal, for the association to pick it up again, until
     # ``max_missing``
     model.published_missing: 2
+    # publish a part unseen this frame at its pose of the last frame it was seen (after that
+    # frame's refinement), not at its prediction (true). The track itself still predicts with its
+    # velocity, for the association. Why: a velocity estimated from a frame or two of jumping
+    # ellipsoid centres (a part picked up again after frames unseen, or a fragment taking its
+    # place) reaches several m/s, and the prediction carries the published part tens of
+    # centimetres off the body within ``published_missing`` frames; holding the pose keeps the
+    # association (switches, ARI) as it was. The published covariance and velocity stay the
+    # track's
+    model.hold_unseen_pose: true
     # association cost added to matching an ellipsoid to a tentative track (1.0), so that of two
     # tracks on one part the confirmed one continues; a cost, not a separate pass, so a tentative
     # track still wins a clearly better match

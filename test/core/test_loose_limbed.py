@@ -547,3 +547,32 @@ def test_a_centre_sliding_along_the_long_axis_stays_with_its_part() -> None:
     limbs = states[0].association
     assert states[-1].association == (limbs[0],)
     assert run(frames)[-1].association == (limbs[1],)
+
+
+def test_an_unseen_part_is_published_where_it_was_last_seen() -> None:
+    """Two jointed bodies moving at 1.5 m/s; body b goes unseen for ``published_missing`` frames
+    while a, its neighbour, keeps moving."""
+    rng = np.random.default_rng(21)
+    step = np.array([1.5, 0.0, 0.0]) / 30.0
+    frames = []
+    for t in range(34):
+        j = np.array([0.0, 0.0, 1.0]) + t * step
+        rb = rot([0.0, 0.0, 0.4 * np.sin(t / 5.0)])
+        ca = j - np.array([0.22, 0.0, 0.0])
+        cb = j + rb @ np.array([0.19, 0.0, 0.0])
+        es = [ellipsoid(0, ca, np.eye(3), np.array([0.2, 0.05, 0.035]), rng)]
+        js = []
+        if t < 32:
+            es.append(ellipsoid(1, cb, rb, np.array([0.17, 0.045, 0.03]), rng))
+            js.append(joint(0, 0, 1, j, ca, cb))
+        frames.append((es, js))
+
+    def drift(**params: object) -> list[float]:
+        states = run(frames, published_missing=2, **params)
+        b = states[31].association[1]
+        seen = states[31].part(b).position
+        return [float(np.linalg.norm(states[t].part(b).position - seen)) for t in (32, 33)]
+
+    assert max(drift()) < 0.02
+    # At its prediction instead, the velocity carries it off by several centimetres a frame.
+    assert max(drift(hold_unseen_pose=False)) > 0.05

@@ -145,6 +145,14 @@ class LooseLimbedParams:
         published_missing: a confirmed part unseen for more than this many consecutive frames
             is left out of the published model (2); its track stays internal, for the
             association to pick it up again, until ``max_missing``.
+        hold_unseen_pose: publish a part unseen this frame at its pose of the last frame it was
+            seen (after that frame's refinement), not at its prediction (True). The track itself
+            still predicts with its velocity, for the association. Why: a velocity estimated
+            from a frame or two of jumping ellipsoid centres (a part picked up again after
+            frames unseen, or a fragment taking its place) reaches several m/s, and the
+            prediction carries the published part tens of centimetres off the body within
+            ``published_missing`` frames; holding the pose keeps the association (switches,
+            ARI) as it was. The published covariance and velocity stay the track's.
         tentative_cost: association cost added to matching an ellipsoid to a tentative track
             (1.0), so that of two tracks on one part the confirmed one continues; a cost, not a
             separate pass, so a tentative track still wins a clearly better match.
@@ -242,6 +250,7 @@ class LooseLimbedParams:
     max_missing: int = 5
     confirm_part_frames: int = 3
     published_missing: int = 2
+    hold_unseen_pose: bool = True
     tentative_cost: float = 1.0
     shape_smoothing: float = 0.1
     joint_std: float = 0.01
@@ -478,6 +487,14 @@ class _Part:
     observation_count: int = 1
     frames_missing: int = 0
     confirmed: bool = False  # matched in confirm_part_frames frames; tentative until then
+    # Pose at the end of the last frame the part was seen (hold_unseen_pose); a part is seen
+    # in the frame that creates it.
+    seen_position: np.ndarray = field(init=False)
+    seen_rotation: np.ndarray = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.seen_position = self.position.copy()
+        self.seen_rotation = self.rotation.copy()
 
     def semi_axes(self, swap_tolerance: float) -> np.ndarray:
         if len(self.components) == 1:
@@ -601,6 +618,10 @@ class LooseLimbedModel:
         self._drop_connections()
         self._merge(assigned)
         self._merge_overlapping(assigned, set(observed))
+        for part in self._parts.values():
+            if part.frames_missing == 0:
+                part.seen_position = part.position.copy()
+                part.seen_rotation = part.rotation.copy()
         self._frame += 1
         return self._state(stamp_ns, assigned, len(ellipsoids))
 
@@ -1374,6 +1395,11 @@ class LooseLimbedModel:
             if part.confirmed and part.frames_missing <= limit
         }
 
+    def _published_pose(self, part: _Part) -> tuple[np.ndarray, np.ndarray]:
+        if self.params.hold_unseen_pose and part.frames_missing > 0:
+            return part.seen_position, part.seen_rotation
+        return part.position, part.rotation
+
     def _state(
         self,
         stamp_ns: int,
@@ -1382,13 +1408,14 @@ class LooseLimbedModel:
     ) -> ModelState:
         tol = self.params.axis_swap_tolerance
         published = self._published()
+        pose = {pid: self._published_pose(self._parts[pid]) for pid in published}
         parts = tuple(
             PartState(
                 id=pid,
                 group=part.group,
                 semi_axes=_frozen(part.semi_axes(tol)),
-                position=_frozen(part.position),
-                rotation=_frozen(part.rotation),
+                position=_frozen(pose[pid][0]),
+                rotation=_frozen(pose[pid][1]),
                 covariance=_frozen(part.covariance[:6, :6]),
                 velocity=_frozen(part.velocity),
                 observation_count=part.observation_count,
@@ -1402,10 +1429,8 @@ class LooseLimbedModel:
         for key, c in sorted(self._connections.items()):
             if key not in tree:
                 continue
-            a, b = self._parts[key[0]], self._parts[key[1]]
-            world = 0.5 * (
-                a.rotation @ c.joint_in_a + a.position + b.rotation @ c.joint_in_b + b.position
-            )
+            (pos_a, rot_a), (pos_b, rot_b) = pose[key[0]], pose[key[1]]
+            world = 0.5 * (rot_a @ c.joint_in_a + pos_a + rot_b @ c.joint_in_b + pos_b)
             connections.append(
                 ConnectionState(
                     part_a=key[0],
