@@ -16,7 +16,7 @@ from vgd_ros.nodes.decomposition import DecompositionNode
 from vgd_ros.nodes.loose_limbed_model import LooseLimbedModelNode
 from vgd_ros.nodes.occupancy_fusion import OccupancyFusionNode
 
-__all__ = ["NODE_CLASSES", "create_nodes", "spawn_node_processes"]
+__all__ = ["NODE_CLASSES", "create_nodes", "named_twice", "spawn_node_processes"]
 
 NODE_CLASSES: dict[str, type[Node]] = {
     "camera_ingest": CameraIngestNode,
@@ -26,11 +26,16 @@ NODE_CLASSES: dict[str, type[Node]] = {
 }
 
 
+def named_twice(names: Sequence[str]) -> list[str]:
+    """The node names that ``names`` lists more than once, sorted."""
+    return sorted({n for n in names if list(names).count(n) > 1})
+
+
 def _check(names: Sequence[str]) -> list[str]:
     unknown = [n for n in names if n not in NODE_CLASSES]
     if unknown:
         raise ValueError(f"unknown node {unknown[0]!r} (nodes: {list(NODE_CLASSES)})")
-    twice = sorted({n for n in names if list(names).count(n) > 1})
+    twice = named_twice(names)
     if twice:
         # Two nodes of one name would share every topic and parameter: never what is meant.
         raise ValueError(f"node {twice[0]!r} is named twice")

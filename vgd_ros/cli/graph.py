@@ -6,13 +6,12 @@ import argparse
 import signal
 import subprocess
 import sys
-import threading
 from pathlib import Path
 
 from vgd_ros.config import DEFAULT_CONFIG, load_config
 from vgd_ros.errors import ConfigError
-from vgd_ros.graph import NODE_CLASSES, create_nodes, spawn_node_processes
-from vgd_ros.nodes.common import run_nodes
+from vgd_ros.graph import NODE_CLASSES, create_nodes, named_twice, spawn_node_processes
+from vgd_ros.nodes.common import run_nodes, stop_on_signals
 
 #: How long a node process may take to stop before it is killed.
 SHUTDOWN_TIMEOUT_S = 10.0
@@ -36,7 +35,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     load_config(args.config)  # a bad file fails here with one line, before any node starts
-    twice = sorted({n for n in args.nodes if args.nodes.count(n) > 1})
+    twice = named_twice(args.nodes)
     if twice:
         raise ConfigError(f"--nodes names {twice[0]!r} twice")
     if args.threads < 1:
@@ -58,9 +57,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run_processes(args: argparse.Namespace) -> int:
-    stop = threading.Event()
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda *_: stop.set())
+    stop = stop_on_signals()
     procs = dict(
         zip(
             args.nodes,

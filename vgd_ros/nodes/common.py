@@ -35,6 +35,7 @@ __all__ = [
     "declare_settings",
     "run_node",
     "run_nodes",
+    "stop_on_signals",
 ]
 
 #: Images and other high-rate streams: keep-last 5, best effort, volatile.
@@ -137,6 +138,16 @@ def check_stamp(
     return verdict
 
 
+def stop_on_signals() -> threading.Event:
+    """An event that SIGINT and SIGTERM set (call from the main thread), so that the main
+    thread, not a signal handler, stops whatever runs: a service manager's SIGTERM and a Ctrl-C
+    end a node or a graph the same way."""
+    stop = threading.Event()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: stop.set())
+    return stop
+
+
 def run_node(factory: Callable[..., Node], args: Sequence[str] | None = None) -> int:
     """``main()`` of a node executable: one node, spun until SIGINT or SIGTERM."""
     return run_nodes(lambda context: [factory(context=context)], args)
@@ -158,9 +169,7 @@ def run_nodes(
     then stops the executor, destroys the nodes and shuts rclpy down. Returns 1 when the
     executor ended by itself (a callback raised), else 0.
     """
-    stop = threading.Event()
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda *_: stop.set())
+    stop = stop_on_signals()
     # `vgd graph --processes` starts its nodes with SIGINT blocked so that a stop sent during
     # the imports waits for the handler above; a pending one lands here.
     signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
