@@ -183,6 +183,12 @@
     # published model (2); its track stays internal, for the association to pick it up again, until
     # ``max_missing``
     model.published_missing: 2
+    # a confirmed part unseen this frame is also left out of the published model while a confirmed
+    # part seen this frame occupies its last seen place: a sub-volume centre of either within this
+    # multiple of a sub-volume of the other (1.0; 0: off). Such a part is mostly the same piece
+    # under a second id (its track lost the piece and another took it over). The association is
+    # unchanged
+    model.replaced_region_scale: 1.0
     # publish a part unseen this frame at its pose of the last frame it was seen (after that
     # frame's refinement), not at its prediction (true). The track itself still predicts with its
     # velocity, for the association. Why: a velocity estimated from a frame or two of jumping

@@ -108,7 +108,8 @@ def _evaluate_output(
     reproduced = True
     seq_true, seq_model, seq_weights = [], [], []
     ari_frame, ari_model = [], []
-    last_state = last_truth = last_gt = last_labels = None
+    last_state = last_mapping = last_gt = None
+    part_mapping = sequence_metrics.PartMapping()
     with BagReader(path) as bag:
         truth_by_stamp = {m.log_time_ns: msg for m, msg in bag.read(["ground_truth"])}
         truth_of = _nearest_truth(sorted(truth_by_stamp))
@@ -144,7 +145,10 @@ def _evaluate_output(
                 ari_model.append(
                     metrics.adjusted_rand_index(truth[occupied], model_labels[occupied])
                 )
-                last_state, last_truth, last_gt, last_labels = state, truth, gt, model_labels
+                last_mapping = part_mapping.update(
+                    model_labels, truth, [p.id for p in state.parts]
+                )
+                last_state, last_gt = state, gt
                 if baselines and n > 0:
                     for name, fn in (
                         ("kmeans", metrics.kmeans_baseline),
@@ -161,16 +165,16 @@ def _evaluate_output(
             "identity_switches": int(sum(switches.values())),
             "ari_refined": _mean(ari_model),
             "ari_per_frame": _mean(ari_frame),
-            **_structure_scores(
-                last_state, last_truth, last_gt, last_labels, grid.geometry.resolution
-            ),
+            **_structure_scores(last_state, last_mapping, last_gt, grid.geometry.resolution),
         }
     return Evaluation(rows, summary)
 
 
-def _structure_scores(state, truth, gt, model_labels, voxel_size: float) -> dict:
-    """Joint-centre error, edge precision/recall and tree-edit distance at the last frame."""
-    mapping = sequence_metrics.majority_mapping(model_labels, truth)
+def _structure_scores(state, mapping: dict[int, int], gt, voxel_size: float) -> dict:
+    """Joint-centre error, edge precision/recall and tree-edit distance at the last frame.
+
+    ``mapping``: model part → true part (:class:`sequence_metrics.PartMapping`).
+    """
     model_edges = [(c.part_a, c.part_b) for c in state.connections]
     true_edges = [(parent, child) for parent, child, _ in gt.joints]
     edges = sequence_metrics.edge_precision_recall(model_edges, true_edges, mapping)

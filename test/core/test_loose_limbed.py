@@ -470,6 +470,34 @@ def test_a_vanished_part_leaves_the_published_model_after_its_window() -> None:
     assert ball not in {p.id for p in late[9].parts}
 
 
+def test_an_unseen_part_whose_place_another_part_took_is_not_published() -> None:
+    """A rod tracked in frames 0-5; from frame 6 on the decomposition gives, at the same place,
+    a ball too unlike the rod for its track, so a second track starts there; a second rod 0.6 m
+    away goes unseen in frames 6-7 with its place empty."""
+    rod = np.array([0.2, 0.06, 0.05])
+    frames = []
+    for t in range(9):
+        here = np.array([0.0, 0.0, 1.0])
+        es = [ellipsoid(0, here, np.eye(3), rod if t < 6 else np.full(3, 0.25))]
+        if not 6 <= t <= 7:
+            es.append(ellipsoid(1, np.array([0.8, 0.0, 1.0]), np.eye(3), rod))
+        frames.append((es, []))
+    params = dict(confirm_part_frames=2, published_missing=3, overlap_scale=0.0)
+    states = run(frames, **params)
+    first, other = states[5].association
+    second = states[6].association[0]
+    assert second != first
+    # Frame 7: the new track is confirmed and seen where the first one was last seen, which is
+    # left out; the other rod, unseen too but with nothing in its place, stays.
+    assert {p.id for p in states[7].parts} == {second, other}
+    # Without the rule the first track is published beside the second.
+    assert {p.id for p in run(frames, replaced_region_scale=0.0, **params)[7].parts} == {
+        first,
+        second,
+        other,
+    }
+
+
 def test_a_confirmed_track_is_preferred_to_a_tentative_one() -> None:
     """A body confirmed over 5 frames; a second piece appears 6 cm beside it for one frame;
     next frame one ellipsoid lies halfway. The new track's larger position uncertainty (its
@@ -500,6 +528,7 @@ def test_a_confirmed_track_is_preferred_to_a_tentative_one() -> None:
         ("joint_forgetting", 1.5),
         ("merge_window", 1),
         ("position_std", float("nan")),
+        ("replaced_region_scale", -1.0),
     ],
 )
 def test_invalid_params_name_the_field(name: str, value: object) -> None:

@@ -7,6 +7,7 @@ import pytest
 
 from vgd_ros.core.metrics import adjusted_rand_index
 from vgd_ros.core.sequence_metrics import (
+    PartMapping,
     edge_precision_recall,
     identity_switches,
     joint_centre_errors,
@@ -72,6 +73,18 @@ def test_majority_mapping() -> None:
     truth = np.array([0, 0, 1, 1, 2, 1, -1])
     # 7: {0: 2, 1: 1} → 0; 8: {1: 1, 2: 1} tie → 1; 9 only on ignored truth → absent.
     assert majority_mapping(pred, truth) == {7: 0, 8: 1}
+
+
+def test_part_mapping_carries_an_unseen_part_at_its_last_mapping() -> None:
+    mapping = PartMapping()
+    # Frame 1: parts 7 and 8 seen on true parts 0 and 1.
+    assert mapping.update(np.array([7, 7, 8]), np.array([0, 0, 1]), [7, 8]) == {7: 0, 8: 1}
+    # Frame 2: 8 unseen but published → its last mapping; 9 was never seen → absent.
+    assert mapping.update(np.array([7, 7]), np.array([0, 0]), [7, 8, 9]) == {7: 0, 8: 1}
+    # Frame 3: 8 seen on true part 2 → the frame's majority wins.
+    assert mapping.update(np.array([8, 8]), np.array([2, 2]), [7, 8]) == {7: 0, 8: 2}
+    # A part no longer published is not carried.
+    assert mapping.update(np.array([7]), np.array([0]), [7]) == {7: 0}
 
 
 def test_edge_precision_recall() -> None:

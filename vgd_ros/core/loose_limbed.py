@@ -145,6 +145,17 @@ class LooseLimbedParams:
         published_missing: a confirmed part unseen for more than this many consecutive frames
             is left out of the published model (2); its track stays internal, for the
             association to pick it up again, until ``max_missing``.
+        replaced_region_scale: a confirmed part unseen this frame is also left out of the
+            published model while a confirmed part seen this frame occupies its last seen
+            place: a sub-volume centre of either within this multiple of a sub-volume of the
+            other (1.0; 0: off). Such a part is mostly the same piece under a second id (its
+            track lost the piece and another took it over), published next to it. The
+            association is unchanged; means over frames 10 on (``vgd eval``), dancer /
+            protocol / dog_man: tree-edit distance 16.4 / 20.4 / 45.7 → 13.7 / 18.6 / 41.0,
+            edge precision 0.61 / 0.48 / 0.43 → 0.66 / 0.53 / 0.49, edge recall 0.64 / 0.51 /
+            0.35 → 0.59 / 0.44 / 0.33 (0.5: half the gain; 1.5: as 1.0 with less recall;
+            ``published_missing`` 0 instead, publishing no unseen part: 13.5 / 18.6 / 41.3,
+            recall 0.55 / 0.42 / 0.29).
         hold_unseen_pose: publish a part unseen this frame at its pose of the last frame it was
             seen (after that frame's refinement), not at its prediction (True). The track itself
             still predicts with its velocity, for the association. Why: a velocity estimated
@@ -250,6 +261,7 @@ class LooseLimbedParams:
     max_missing: int = 5
     confirm_part_frames: int = 3
     published_missing: int = 2
+    replaced_region_scale: float = 1.0
     hold_unseen_pose: bool = True
     tentative_cost: float = 1.0
     shape_smoothing: float = 0.1
@@ -339,6 +351,7 @@ class LooseLimbedParams:
             "tentative_cost",
             "association_extent_scale",
             "association_axis_weight",
+            "replaced_region_scale",
         )
         for name in disabling:
             value = getattr(self, name)
@@ -1389,11 +1402,49 @@ class LooseLimbedModel:
         publishing them would count every such track as a part of the object's structure.
         """
         limit = self.params.published_missing
-        return {
+        published = {
             pid
             for pid, part in self._parts.items()
             if part.confirmed and part.frames_missing <= limit
         }
+        return published - self._replaced(published)
+
+    def _replaced(self, published: set[int]) -> set[int]:
+        """The unseen parts among ``published`` whose place a confirmed part seen this frame
+        occupies.
+
+        Held at its last seen pose, such a part is where another track now is: the same piece
+        under a second id (its track lost it and another took it over), so publishing both
+        would show that piece twice. Its place is occupied when a sub-volume centre of either
+        lies within ``replaced_region_scale`` of a sub-volume of the other. Tentative tracks do
+        not count: a sliver cut off for a frame would hide a part that is not published again.
+        """
+        scale = self.params.replaced_region_scale
+        held = sorted(pid for pid in published if self._parts[pid].frames_missing > 0)
+        seen_slots = [
+            slot
+            for slot in self._slots()
+            if self._parts[slot[0]].frames_missing == 0 and self._parts[slot[0]].confirmed
+        ]
+        if scale == 0 or not held or not seen_slots:
+            return set()
+        _, centers, axes, lengths = self._region_slots(seen_slots)
+        replaced = set()
+        for pid in held:
+            part = self._parts[pid]
+            for comp in part.components:
+                center = part.seen_position + part.seen_rotation @ comp.translation
+                rotation = part.seen_rotation @ comp.rotation
+                # This sub-volume's centre in each seen one's axes, and theirs in its axes.
+                into_seen = np.einsum("sk,skl->sl", center - centers, axes) / lengths
+                into_held = (centers - center) @ rotation / comp.semi_axes
+                inside = np.minimum(
+                    np.linalg.norm(into_seen, axis=1), np.linalg.norm(into_held, axis=1)
+                )
+                if np.any(inside <= scale):
+                    replaced.add(pid)
+                    break
+        return replaced
 
     def _published_pose(self, part: _Part) -> tuple[np.ndarray, np.ndarray]:
         if self.params.hold_unseen_pose and part.frames_missing > 0:

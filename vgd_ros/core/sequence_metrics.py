@@ -34,6 +34,7 @@ from scipy.optimize import linear_sum_assignment
 __all__ = [
     "EdgeScores",
     "JointErrors",
+    "PartMapping",
     "edge_precision_recall",
     "identity_switches",
     "joint_centre_errors",
@@ -231,6 +232,44 @@ def majority_mapping(
         )
     keep = (pred != ignore_label) & (truth != ignore_label)
     return _majority(pred[keep], truth[keep], np.ones(int(keep.sum())))
+
+
+class PartMapping:
+    """The true part of each model part over a sequence, remembered while the part is unseen.
+
+    A model may keep publishing a part that no ellipsoid of the current frame is associated
+    with (held where it was last seen, for a frame or two): the frame's voxels then say
+    nothing about it, and :func:`majority_mapping` alone leaves it out, so the structure
+    metrics would count a correctly held part as an extra node and drop its edges. This maps
+    every model part seen in a frame by that frame's majority and any other part as it was
+    mapped the last frame it was seen.
+    """
+
+    def __init__(self) -> None:
+        self._last: dict[int, int] = {}
+
+    def update(
+        self,
+        pred_labels: ArrayLike,
+        true_labels: ArrayLike,
+        part_ids: Iterable[int],
+        *,
+        ignore_label: int = -1,
+    ) -> dict[int, int]:
+        """Fold in one frame; return the mapping of the frame's parts and of ``part_ids``.
+
+        Args:
+            pred_labels, true_labels, ignore_label: as for :func:`majority_mapping`.
+            part_ids: the parts the model publishes this frame (seen or not).
+
+        Returns:
+            ``{model part id: true part id}``: the frame's majority mapping, plus each of
+            ``part_ids`` absent from it but mapped in an earlier frame, at its last mapping.
+        """
+        current = majority_mapping(pred_labels, true_labels, ignore_label=ignore_label)
+        self._last.update(current)
+        carried = {pid: self._last[pid] for pid in part_ids if pid in self._last}
+        return {**carried, **current}
 
 
 @dataclass(frozen=True)
