@@ -19,6 +19,11 @@
     # period (or whose images the synchronizer cannot match at this rate) is reported as dropping
     # frames
     drop_warning_fraction: 0.3
+    # seconds (wall clock) without any image after which the synchronizer emits the sets it still
+    # holds that no later image could change, as `vgd run` does at the end of a bag (0: never).
+    # With jittered stamps the last set waits for images that could still give it a smaller
+    # spread; without the flush the last capture instant before a source stops never comes out
+    idle_flush_s: 1.0
     # names of the cameras this stage serves; empty = every camera of the rig
     # ingest.cameras: [cam00, cam01]
     # messages kept per camera while waiting for a set (synchronizer queue)
@@ -59,6 +64,11 @@
 
 /**/occupancy_fusion:
   ros__parameters:
+    # world frame of the grid bounds, expected in the rig calibration: a calibration whose
+    # header.frame_id is empty or another frame is rejected (logged once per frame), since the grid
+    # would be laid out in the wrong frame; empty = accept the calibration's frame, whatever it is.
+    # As camera_ingest's frame_id
+    frame_id: world
     # silhouette topics to fuse; with several (one camera_ingest per camera host) their sets are
     # synchronized by stamp first
     inputs: [silhouettes]

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import inspect
+import math
 import re
 import typing
 from collections.abc import Mapping
@@ -60,17 +61,25 @@ class IngestSettings:
         drop_warning_fraction: a camera that delivers this fraction fewer images than the
             busiest camera over a health period (or whose images the synchronizer cannot match
             at this rate) is reported as dropping frames.
+        idle_flush_s: seconds (wall clock) without any image after which the synchronizer
+            emits the sets it still holds that no later image could change, as ``vgd run`` does
+            at the end of a bag (0: never). With jittered stamps the last set of a stream waits
+            for images that could still give it a smaller spread; without the flush the last
+            capture instant before a source stops (a bag ends, cameras pause) never comes out.
         ingest: cameras served, synchronization and background model.
     """
 
     frame_id: str = "world"
     health_period_s: float = 5.0
     drop_warning_fraction: float = 0.3
+    idle_flush_s: float = 1.0
     ingest: IngestParams = field(default_factory=IngestParams)
 
     def __post_init__(self) -> None:
         if not self.health_period_s > 0:
             raise ValueError(f"health_period_s must be > 0, got {self.health_period_s!r}")
+        if not (math.isfinite(self.idle_flush_s) and self.idle_flush_s >= 0):
+            raise ValueError(f"idle_flush_s must be >= 0 (0: never), got {self.idle_flush_s!r}")
         if not 0 < self.drop_warning_fraction < 1:
             raise ValueError(
                 f"drop_warning_fraction must be in (0, 1), got {self.drop_warning_fraction!r}"
@@ -82,6 +91,10 @@ class FusionSettings:
     """Settings of the ``occupancy_fusion`` node.
 
     Attributes:
+        frame_id: world frame of the grid bounds, expected in the rig calibration: a calibration
+            whose header.frame_id is empty or another frame is rejected (logged once per frame),
+            since the grid would be laid out in the wrong frame; empty = accept the calibration's
+            frame, whatever it is. As ``camera_ingest``'s ``frame_id``.
         inputs: silhouette topics to fuse; with several (one camera_ingest per camera host) their
             sets are synchronized by stamp first.
         grid_min: lower corner of the capture volume in the world frame, metres (x, y, z).
@@ -96,6 +109,7 @@ class FusionSettings:
         fusion: the Franco-Boyer fusion.
     """
 
+    frame_id: str = "world"
     inputs: tuple[str, ...] = ("silhouettes",)
     grid_min: tuple[float, float, float] = (-1.0, -1.0, 0.0)
     grid_max: tuple[float, float, float] = (1.0, 1.0, 2.0)

@@ -505,3 +505,33 @@ def test_silhouettes_carry_each_camera_s_stamp_and_optical_frame(make_node) -> N
             "middle_optical_frame",
             "cam02_optical",
         ]
+
+
+def jittered_frames(node, frames=(1, 2, 3)) -> None:
+    jitter = {"cam00": 2_000_000, "cam01": -3_000_000, "cam02": 0}
+    for k in frames:
+        for name, offset in jitter.items():
+            node._on_image(name, mask_image(k * FRAME + offset))
+
+
+def test_the_last_set_comes_out_once_the_images_stop(make_node, spin_until) -> None:
+    node = make_node(idle_flush_s=0.1)
+    node._on_calibration(calibration(small_rig()))
+    jittered_frames(node)
+    # The third set waits: a later image could still give it a smaller spread.
+    assert len(node.publisher.messages) == 2
+    assert spin_until([node], lambda: len(node.publisher.messages) == 3, timeout_s=5.0)
+    assert published_stamps(node)[2] == 3 * FRAME + 2_000_000
+    # Flushed once: idle on, nothing more comes out; new images go on as before.
+    spin_until([node], lambda: False, timeout_s=0.3)
+    assert len(node.publisher.messages) == 3
+    jittered_frames(node, frames=(4, 5))
+    assert published_stamps(node)[3:] == [4 * FRAME + 2_000_000]
+
+
+def test_idle_flush_zero_never_flushes(make_node, spin_until) -> None:
+    node = make_node(idle_flush_s=0.0)
+    node._on_calibration(calibration(small_rig()))
+    jittered_frames(node)
+    spin_until([node], lambda: False, timeout_s=0.3)
+    assert len(node.publisher.messages) == 2

@@ -258,3 +258,31 @@ def test_silent_input_is_reported_and_the_others_fused(make_node, capfd) -> None
     assert "input 'right'" in line
     assert len(grid_stamps(node)) >= 6  # once "right" lags by more than the timeout
     np.testing.assert_array_equal(last_grid(node), expected_grid(("cam00", "cam01")))
+
+
+@pytest.mark.parametrize("frame", ["", "map"])
+def test_a_calibration_in_another_frame_is_rejected(make_node, capfd, frame) -> None:
+    node = make_node()
+    msg = calibration(small_rig())
+    msg.header.frame_id = frame
+    node._on_calibration(msg)
+    node._on_calibration(msg)  # re-latched: counted, not logged again
+    assert node.fusion is None
+    assert node.problems.counts == {f"calibration:frame_id:{frame}": 2}
+    (line,) = warnings_about(capfd.readouterr().err, "rig_calibration rejected")
+    assert f"header.frame_id {frame!r}" in line
+    assert "'world'" in line
+    node._on_calibration(calibration(small_rig()))  # in 'world': accepted
+    node._on_silhouettes("silhouettes", silhouettes_msg(FRAME))
+    assert grid_stamps(node) == [FRAME]
+    assert node.grid_pub.messages[0].header.frame_id == "world"
+
+
+def test_an_empty_frame_id_parameter_accepts_the_calibrations_frame(make_node) -> None:
+    node = make_node(frame_id="")
+    msg = calibration(small_rig())
+    msg.header.frame_id = "map"
+    node._on_calibration(msg)
+    node._on_silhouettes("silhouettes", silhouettes_msg(FRAME))
+    assert node.grid_pub.messages[0].header.frame_id == "map"
+    assert node.problems.counts == {}

@@ -14,12 +14,14 @@ stays in use). A new calibration keeps each served camera's learned background (
 images) unless that camera's image size or the image kind changed: then the camera starts
 afresh, with a warning that says which frames it learns from. Every ``health_period_s`` the
 node warns while no valid calibration has arrived, and reports silent cameras and cameras that
-drop frames.
+drop frames. After ``idle_flush_s`` without images the synchronizer is flushed, so the last
+capture instant before a source stops comes out (``vgd run`` flushes at the end of the bag).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import time
 
 from rclpy.node import Node
 from sensor_msgs.msg import Image
@@ -72,6 +74,10 @@ class CameraIngestNode(Node):
             RigCalibration, "rig_calibration", self._on_calibration, LATCHED_QOS
         )
         self.create_timer(self.settings.health_period_s, self._check_health)
+        #: Wall-clock time of the last image taken, while the synchronizer may hold a set.
+        self._idle_since: float | None = None
+        if self.settings.idle_flush_s > 0:
+            self.create_timer(self.settings.idle_flush_s / 4, self._flush_when_idle)
 
     def _on_calibration(self, msg: RigCalibration) -> None:
         # Field-wise equality: serialized bytes differ in their uninitialised CDR padding.
@@ -165,9 +171,22 @@ class CameraIngestNode(Node):
             field = f"{topic}.encoding {msg.encoding!r}" if err.cause == "encoding" else topic
             self.problems.report(f"image:{topic}.{err.cause}", f"image dropped: {field}: {err}")
             return
+        self._idle_since = time.monotonic()
+        self._publish(stage, sets)
+
+    def _publish(self, stage: IngestStage, sets: list) -> None:
         frame_id = stage.rig.frame_id
         for silhouettes in sets:
             self.publisher.publish(silhouettes_to_msg(silhouettes, frame_id=frame_id))
+
+    def _flush_when_idle(self) -> None:
+        """No image for ``idle_flush_s``: emit the sets no later image could change."""
+        idle = self._idle_since
+        if self.stage is None or idle is None:
+            return
+        if time.monotonic() - idle >= self.settings.idle_flush_s:
+            self._idle_since = None
+            self._publish(self.stage, self.stage.flush())
 
     def _check_health(self) -> None:
         if self.stage is None:

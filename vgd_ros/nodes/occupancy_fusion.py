@@ -8,8 +8,9 @@ stamp. Runs :class:`vgd_ros.core.occupancy.OccupancyFusion`.
 Bad input is logged once per cause (the field and its value), counted in ``problems.counts``, and
 skipped: a silhouette message that cannot be decoded, a set stamped no later than the previous
 one of its topic, a camera missing from the calibration or whose image size differs from its
-CameraInfo (that camera is left out, the others are fused), a calibration that is not valid
-(the previous one, if any, stays in use). A restart of the source (time jumping backwards by
+CameraInfo (that camera is left out, the others are fused), a calibration that is not valid or
+whose header.frame_id is not the parameter ``frame_id`` (the previous one, if any, stays in
+use). A restart of the source (time jumping backwards by
 more than a second, or three stale sets in a row: :mod:`vgd_ros.core.stamps`) resets the
 synchronizer; an input silent for ``silent_timeout_s`` is left out of the sets. Every
 ``health_period_s`` the node warns while no valid calibration has arrived and reports silent
@@ -77,6 +78,15 @@ class OccupancyFusionNode(Node):
         # Field-wise equality: serialized bytes differ in their uninitialised CDR padding.
         if msg == self._calibration:
             return  # a latched message received again: the tables are built already
+        expected, frame = self.settings.frame_id, msg.header.frame_id
+        if expected and frame != expected:
+            self.problems.report(
+                f"calibration:frame_id:{frame}",
+                f"rig_calibration rejected: header.frame_id {frame!r} is not the world frame "
+                f"{expected!r} of parameter frame_id, in which the grid bounds are given (an "
+                "empty frame_id accepts any frame)",
+            )
+            return
         try:
             rig, _, _ = rig_from_msg(msg)
             self.fusion = OccupancyFusion(rig, self.settings.geometry(), self.settings.fusion)
