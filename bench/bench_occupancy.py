@@ -9,7 +9,9 @@ background method. The quality of the grid (behind the defaults of ``FusionParam
 The bound is the bytes a frame must touch — the uint32 look-up tables (4 B per voxel and camera),
 the float32 output (4 B per voxel), the float32 probability images read and their uint8 level
 images written and read back (4 + 1 + 1 B per pixel and camera) — divided by the copy bandwidth
-of ``np.copyto`` on a 256 MiB array, counted as bytes read + bytes written.
+of ``np.copyto`` on a 256 MiB array, counted as bytes read + bytes written. The mono8 columns
+time the same images as uint8 levels, what ``occupancy_fusion`` passes on (the messages are
+mono8), against their own bound (1 + 1 + 1 B per pixel and camera).
 """
 
 from __future__ import annotations
@@ -74,7 +76,7 @@ def bench_fusion(bandwidth: float) -> None:
     print("ms/frame of the numpy path and of the compiled kernel; ratios to the bound")
     print(
         f"{'grid':>6} {'cams':>5} {'numpy':>7} {'compiled':>9} {'bound':>6} "
-        f"{'numpy/b':>8} {'comp/b':>7} {'MB':>6}"
+        f"{'numpy/b':>8} {'comp/b':>7} {'MB':>6} {'mono8':>6} {'bound':>6} {'mono8/b':>8}"
     )
     rng = np.random.default_rng(0)
     for n in (64, 128):
@@ -93,14 +95,21 @@ def bench_fusion(bandwidth: float) -> None:
                 numpy_path.update(sil).probability, compiled.update(sil).probability
             ):
                 raise SystemExit("the compiled kernel and the numpy path disagree")
+            levels = Silhouettes(
+                0, rig.names, tuple(np.rint(i * 255).astype(np.uint8) for i in images)
+            )
             slow = best_of(lambda f=numpy_path, s=sil: f.update(s))
             fast = best_of(lambda f=compiled, s=sil: f.update(s), repeat=15)
+            mono8 = best_of(lambda f=compiled, s=levels: f.update(s), repeat=15)
             voxels = n**3
-            nbytes = 4 * voxels * n_cams + 4 * voxels + (4 + 1 + 1) * H * W * n_cams
+            tables_and_output = 4 * voxels * n_cams + 4 * voxels
+            nbytes = tables_and_output + (4 + 1 + 1) * H * W * n_cams
             bound = nbytes / bandwidth
+            bound8 = (tables_and_output + 3 * H * W * n_cams) / bandwidth
             print(
                 f"{n:>5}^3 {n_cams:>5} {slow * 1e3:>7.2f} {fast * 1e3:>9.2f} {bound * 1e3:>6.2f} "
-                f"{slow / bound:>8.1f} {fast / bound:>7.1f} {nbytes / 1e6:>6.1f}"
+                f"{slow / bound:>8.1f} {fast / bound:>7.1f} {nbytes / 1e6:>6.1f} "
+                f"{mono8 * 1e3:>6.2f} {bound8 * 1e3:>6.2f} {mono8 / bound8:>8.1f}"
             )
 
 
