@@ -19,10 +19,13 @@
     # period (or whose images the synchronizer cannot match at this rate) is reported as dropping
     # frames
     drop_warning_fraction: 0.3
-    # seconds (wall clock) without any image after which the synchronizer emits the sets it still
-    # holds that no later image could change, as `vgd run` does at the end of a bag (0: never).
-    # With jittered stamps the last set waits for images that could still give it a smaller
-    # spread; without the flush the last capture instant before a source stops never comes out
+    # seconds without any image (steady clock, also under sim time) after which the synchronizer
+    # emits the sets it would form if no image came any more, as `vgd run` does at the end of a bag
+    # (0: never; else at least 0.05). With jittered stamps the newest set waits for images that
+    # could still give it a smaller spread: without the flush the last capture instant before the
+    # cameras stop (a bag ends, a pause) never comes out. A stall of the images this long in
+    # mid-stream flushes too; an image arriving after it that would have made a better set is
+    # then dropped as late
     idle_flush_s: 1.0
     # names of the cameras this stage serves; empty = every camera of the rig
     # ingest.cameras: [cam00, cam01]

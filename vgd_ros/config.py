@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import dataclasses
 import inspect
-import math
 import re
 import typing
 from collections.abc import Mapping
@@ -47,6 +46,10 @@ DEFAULT_CONFIG = Path(__file__).resolve().parents[1] / "config" / "vgd.yaml"
 T = TypeVar("T")
 
 
+#: Shortest ``idle_flush_s``: its timer ticks four times as often, in the image callbacks' thread.
+MIN_IDLE_FLUSH_S = 0.05
+
+
 @dataclass(frozen=True)
 class IngestSettings:
     """Settings of the ``camera_ingest`` node.
@@ -61,11 +64,13 @@ class IngestSettings:
         drop_warning_fraction: a camera that delivers this fraction fewer images than the
             busiest camera over a health period (or whose images the synchronizer cannot match
             at this rate) is reported as dropping frames.
-        idle_flush_s: seconds (wall clock) without any image after which the synchronizer
-            emits the sets it still holds that no later image could change, as ``vgd run`` does
-            at the end of a bag (0: never). With jittered stamps the last set of a stream waits
-            for images that could still give it a smaller spread; without the flush the last
-            capture instant before a source stops (a bag ends, cameras pause) never comes out.
+        idle_flush_s: seconds without any image (steady clock, also under sim time) after which
+            the synchronizer emits the sets it would form if no image came any more, as ``vgd
+            run`` does at the end of a bag (0: never; else at least 0.05). With jittered stamps
+            the newest set waits for images that could still give it a smaller spread: without
+            the flush the last capture instant before the cameras stop (a bag ends, a pause)
+            never comes out. A stall of the images this long in mid-stream flushes too; an
+            image arriving after it that would have made a better set is then dropped as late.
         ingest: cameras served, synchronization and background model.
     """
 
@@ -78,8 +83,11 @@ class IngestSettings:
     def __post_init__(self) -> None:
         if not self.health_period_s > 0:
             raise ValueError(f"health_period_s must be > 0, got {self.health_period_s!r}")
-        if not (math.isfinite(self.idle_flush_s) and self.idle_flush_s >= 0):
-            raise ValueError(f"idle_flush_s must be >= 0 (0: never), got {self.idle_flush_s!r}")
+        if not (self.idle_flush_s == 0 or self.idle_flush_s >= MIN_IDLE_FLUSH_S):
+            raise ValueError(
+                f"idle_flush_s must be 0 (never) or >= {MIN_IDLE_FLUSH_S}, "
+                f"got {self.idle_flush_s!r}"
+            )
         if not 0 < self.drop_warning_fraction < 1:
             raise ValueError(
                 f"drop_warning_fraction must be in (0, 1), got {self.drop_warning_fraction!r}"

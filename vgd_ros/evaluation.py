@@ -87,6 +87,8 @@ def evaluate(
     every: int = 1,
 ) -> Evaluation:
     """Metrics of every ``every``-th frame of a run output (or of an input bag, run first)."""
+    if every < 1:
+        raise ValueError(f"every must be >= 1, got {every!r}")
     path = Path(path)
     with BagReader(path) as bag:
         topics = bag.topics()

@@ -173,6 +173,17 @@ def run_bag(
             rig, image_kind, background_until = rig_from_msg(calibration)
         except CalibrationError as err:
             raise BagError(f"{calibration_topic}: {err}") from None
+        for node, expected in (
+            ("camera_ingest", config.ingest.frame_id),
+            ("occupancy_fusion", config.fusion.frame_id),
+        ):
+            # The nodes reject such a calibration; so does the run, with the same parameter.
+            if expected and rig.frame_id != expected:
+                raise BagError(
+                    f"{calibration_topic}: header.frame_id {rig.frame_id!r} is not the world "
+                    f"frame {expected!r} of {node}.frame_id in the config (an empty frame_id "
+                    "accepts any frame)"
+                )
         pipeline = Pipeline(
             rig, config, image_kind=image_kind, background_until_ns=background_until
         )

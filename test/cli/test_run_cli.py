@@ -179,3 +179,23 @@ def test_a_calibration_without_cameras_is_one_line(balls_bag, tmp_path, capsys):
     err = capsys.readouterr().err
     assert "rig_calibration: rig calibration lists no camera" in err
     assert len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("node", ["camera_ingest", "occupancy_fusion"])
+def test_a_calibration_in_another_frame_than_the_config_s_is_one_line(
+    balls_bag, tmp_path, capsys, node
+):
+    config = tmp_path / "map.yaml"
+    config.write_text(f"{node}:\n  ros__parameters:\n    frame_id: map\n")
+    out = tmp_path / "o"
+    args = ["run", str(balls_bag), "--out", str(out), "--config", str(config), "--quiet"]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1
+    assert f"header.frame_id 'world' is not the world frame 'map' of {node}.frame_id" in err[0]
+    assert not out.exists()
+
+
+def test_eval_every_below_one_is_one_line(balls_bag, capsys):
+    assert main(["eval", str(balls_bag), "--every", "0"]) == 2
+    assert capsys.readouterr().err.strip() == "vgd eval: error: --every must be >= 1, got 0"

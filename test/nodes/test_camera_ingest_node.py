@@ -514,8 +514,10 @@ def jittered_frames(node, frames=(1, 2, 3)) -> None:
             node._on_image(name, mask_image(k * FRAME + offset))
 
 
-def test_the_last_set_comes_out_once_the_images_stop(make_node, spin_until) -> None:
-    node = make_node(idle_flush_s=0.1)
+@pytest.mark.parametrize("sim_time", [False, True])
+def test_the_last_set_comes_out_once_the_images_stop(make_node, spin_until, sim_time) -> None:
+    # Under sim time with no /clock (a bag that ended) the node's clock stands still.
+    node = make_node(idle_flush_s=0.1, use_sim_time=sim_time)
     node._on_calibration(calibration(small_rig()))
     jittered_frames(node)
     # The third set waits: a later image could still give it a smaller spread.
@@ -535,3 +537,18 @@ def test_idle_flush_zero_never_flushes(make_node, spin_until) -> None:
     jittered_frames(node)
     spin_until([node], lambda: False, timeout_s=0.3)
     assert len(node.publisher.messages) == 2
+
+
+def test_whole_numbers_for_float_parameters_are_taken(make_node) -> None:
+    # A params file's `idle_flush_s: 2` arrives as an INTEGER parameter.
+    node = make_node(idle_flush_s=2, health_period_s=5)
+    assert node.settings.idle_flush_s == 2.0
+    assert node.settings.health_period_s == 5.0
+
+
+def test_a_bad_parameter_value_ends_the_executable_with_one_line(capfd) -> None:
+    from vgd_ros.nodes.camera_ingest import main
+
+    assert main(["camera_ingest", "--ros-args", "-p", "idle_flush_s:=0.01"]) == 2
+    err = capfd.readouterr().err.strip().splitlines()
+    assert err == ["error: camera_ingest: idle_flush_s must be 0 (never) or >= 0.05, got 0.01"]

@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 
 from vgd_ros.config import DEFAULT_CONFIG, load_config
+from vgd_ros.errors import ConfigError
 from vgd_ros.evaluation import evaluate
 
 HELP = "quality metrics of a run (or of a bag, run first) against the synthetic ground truth"
@@ -43,6 +44,8 @@ def _cell(row: dict, key: str) -> object:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.every < 1:
+        raise ConfigError(f"--every must be >= 1, got {args.every}")
     result = evaluate(
         args.path, load_config(args.config), baselines=not args.no_baselines, every=args.every
     )

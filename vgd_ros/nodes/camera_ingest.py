@@ -23,6 +23,7 @@ from __future__ import annotations
 import dataclasses
 import time
 
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import Image
 from vgd_msgs.msg import MultiViewSilhouettes, RigCalibration
@@ -77,7 +78,13 @@ class CameraIngestNode(Node):
         #: Wall-clock time of the last image taken, while the synchronizer may hold a set.
         self._idle_since: float | None = None
         if self.settings.idle_flush_s > 0:
-            self.create_timer(self.settings.idle_flush_s / 4, self._flush_when_idle)
+            # A steady clock: under sim time the node's clock stops with the bag's /clock, and
+            # the end of a bag is when the flush is needed.
+            self.create_timer(
+                self.settings.idle_flush_s / 4,
+                self._flush_when_idle,
+                clock=Clock(clock_type=ClockType.STEADY_TIME),
+            )
 
     def _on_calibration(self, msg: RigCalibration) -> None:
         # Field-wise equality: serialized bytes differ in their uninitialised CDR padding.
@@ -180,7 +187,7 @@ class CameraIngestNode(Node):
             self.publisher.publish(silhouettes_to_msg(silhouettes, frame_id=frame_id))
 
     def _flush_when_idle(self) -> None:
-        """No image for ``idle_flush_s``: emit the sets no later image could change."""
+        """No image for ``idle_flush_s``: emit the sets the policy forms if none comes any more."""
         idle = self._idle_since
         if self.stage is None or idle is None:
             return

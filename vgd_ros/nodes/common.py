@@ -25,6 +25,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from vgd_ros.config import build_settings, flatten_fields
 from vgd_ros.core.stamps import StampOrder, StampVerdict
+from vgd_ros.errors import ConfigError
 
 __all__ = [
     "LATCHED_QOS",
@@ -67,7 +68,15 @@ def declare_settings(node: Node, cls: type[T]) -> T:
     """
     values: dict[str, Any] = {}
     for name, default, doc in flatten_fields(cls):
-        descriptor = ParameterDescriptor(name=name, description=doc, read_only=True)
+        # A params file may write a float as a whole number (`idle_flush_s: 2`, `grid_min:
+        # [-1, -1, 0]`), which rclpy would refuse for a DOUBLE parameter with a traceback; the
+        # dataclass takes such values (as `vgd run` does) and rejects anything else by name.
+        floats = isinstance(default, float) or (
+            isinstance(default, tuple) and bool(default) and isinstance(default[0], float)
+        )
+        descriptor = ParameterDescriptor(
+            name=name, description=doc, read_only=True, dynamic_typing=floats
+        )
         if isinstance(default, tuple) and not default:
             # An empty list has no ROS type: declare the type, unset means "the default".
             value = node.declare_parameter(name, Parameter.Type.STRING_ARRAY, descriptor).value
@@ -167,7 +176,8 @@ def run_nodes(
     and raise KeyboardInterrupt wherever the main thread happens to be, half-way through a
     constructor or ``destroy_node`` included. Here a signal only sets a flag; the main thread
     then stops the executor, destroys the nodes and shuts rclpy down. Returns 1 when the
-    executor ended by itself (a callback raised), else 0.
+    executor ended by itself (a callback raised), 2 when a parameter value is bad (one line on
+    stderr names it), else 0.
     """
     stop = stop_on_signals()
     # `vgd graph --processes` starts its nodes with SIGINT blocked so that a stop sent during
@@ -192,7 +202,12 @@ def run_nodes(
     spinner = threading.Thread(target=executor.spin, daemon=True)
     try:
         if not stop.is_set():
-            nodes = factory(context)
+            try:
+                nodes = factory(context)
+            except ConfigError as err:
+                # A bad parameter value: one line naming it, as `vgd run` gives, no traceback.
+                print(f"error: {err}", file=sys.stderr)
+                return 2
         for node in nodes:
             executor.add_node(node)
         spinner.start()
