@@ -153,8 +153,22 @@
 
 /**/loose_limbed_model:
   ros__parameters:
-    # an ellipsoid array waits this long (stamp time) for its joint array
+    # an ellipsoid array waits this long (stamp time) for the joint array and labelled voxels of its
+    # frame
     pair_timeout_s: 1.0
+    # also subscribe to the decomposition's `labelled_voxels` (paired by stamp with the ellipsoids
+    # and joints) and publish `part_voxels`, the part of every occupied voxel refined by the parts'
+    # motion (`voxel_labels`); false: the model runs on ellipsoids and joints alone (a
+    # decomposition that publishes no voxels)
+    part_voxels: true
+    # earlier frames whose labels vote (4; 0: the labels pass through unchanged)
+    voxel_labels.history_frames: 4
+    # a voxel may take a part that labels a voxel within this many steps of the 6-neighbourhood
+    # (1: only across the cut it lies on)
+    voxel_labels.reach_voxels: 1
+    # votes a part needs above the voxel's current label to take it (1); a voxel in no ellipsoid
+    # (or in a tentative track, which has no pose) has 0 votes for its label
+    voxel_labels.min_vote_margin: 1
     # std of an observed ellipsoid centre, metres (0.005)
     model.position_std: 0.005
     # std of an observed ellipsoid orientation, radians (0.03)

@@ -24,6 +24,7 @@ import yaml
 from vgd_ros.core.decomposition import DecompositionParams
 from vgd_ros.core.ingest import IngestParams
 from vgd_ros.core.loose_limbed import LooseLimbedParams
+from vgd_ros.core.motion_labels import MotionLabelParams
 from vgd_ros.core.occupancy import FusionParams, grid_from_bounds
 from vgd_ros.core.types import GridGeometry
 from vgd_ros.errors import ConfigError
@@ -153,11 +154,19 @@ class ModelSettings:
     """Settings of the ``loose_limbed_model`` node.
 
     Attributes:
-        pair_timeout_s: an ellipsoid array waits this long (stamp time) for its joint array.
+        pair_timeout_s: an ellipsoid array waits this long (stamp time) for the joint array and
+            labelled voxels of its frame.
+        part_voxels: also subscribe to the decomposition's ``labelled_voxels`` (paired by stamp
+            with the ellipsoids and joints) and publish ``part_voxels``, the part of every
+            occupied voxel refined by the parts' motion (``voxel_labels``); false: the model
+            runs on ellipsoids and joints alone (a decomposition that publishes no voxels).
+        voxel_labels: the motion refinement of the voxels' part labels.
         model: the Loose-Limbed model over time.
     """
 
     pair_timeout_s: float = 1.0
+    part_voxels: bool = True
+    voxel_labels: MotionLabelParams = field(default_factory=MotionLabelParams)
     model: LooseLimbedParams = field(default_factory=LooseLimbedParams)
 
 

@@ -25,6 +25,12 @@ from vgd_ros.conversions.ground_truth import ground_truth_from_msg
 from vgd_ros.core import metrics, sequence_metrics
 from vgd_ros.core.decomposition import decompose
 from vgd_ros.core.loose_limbed import LooseLimbedModel
+from vgd_ros.core.motion_labels import (
+    MotionLabeller,
+    ellipsoid_voxels,
+    refine_part_voxels,
+    voxel_points,
+)
 from vgd_ros.core.synthetic.labels import ground_truth_labels
 from vgd_ros.errors import BagError
 from vgd_ros.io.bag import BagReader
@@ -106,6 +112,7 @@ def _evaluate_output(
 ) -> Evaluation:
     params = config.decomposition.decomposition
     model = LooseLimbedModel(config.model.model)
+    labeller = MotionLabeller(config.model.voxel_labels)
     rows: list[dict] = []
     reproduced = True
     seq_true, seq_model, seq_weights = [], [], []
@@ -122,7 +129,9 @@ def _evaluate_output(
             result = decompose(grid, params)
             ms = (time.perf_counter() - start) * 1e3
             reproduced &= recorded.get(message.log_time_ns) == len(result.ellipsoids)
+            voxels = ellipsoid_voxels(result, grid)
             state = model.update(result.stamp_ns, result.ellipsoids, result.joints)
+            parts = refine_part_voxels(labeller, voxels, [e.id for e in result.ellipsoids], state)
             if index % every:
                 continue
             truth_stamp = truth_of(grid.stamp_ns)
@@ -144,8 +153,12 @@ def _evaluate_output(
                 ari_frame.append(
                     metrics.adjusted_rand_index(truth[occupied], result.labels[occupied])
                 )
+                # The model's labels: every occupied voxel's part, refined by the parts' motion.
+                _, flat = voxel_points(grid.geometry, grid.occupied)
+                voxel_truth = truth.ravel(order="F")[flat]
+                known = voxel_truth >= 0
                 ari_model.append(
-                    metrics.adjusted_rand_index(truth[occupied], model_labels[occupied])
+                    metrics.adjusted_rand_index(voxel_truth[known], parts.labels[known])
                 )
                 last_mapping = part_mapping.update(
                     model_labels, truth, [p.id for p in state.parts]

@@ -15,12 +15,22 @@ from pathlib import Path
 
 from vgd_ros.config import PipelineConfig
 from vgd_ros.conversions.camera import image_to_array, rig_from_msg, silhouettes_to_msg
-from vgd_ros.conversions.grid import occupancy_to_cloud, occupancy_to_msg
+from vgd_ros.conversions.grid import (
+    labelled_voxels_to_cloud,
+    occupancy_to_cloud,
+    occupancy_to_msg,
+)
 from vgd_ros.conversions.model import model_markers, model_to_msg
 from vgd_ros.conversions.parts import decomposition_markers, ellipsoids_to_msg, joints_to_msg
 from vgd_ros.core.decomposition import decompose
 from vgd_ros.core.ingest import IngestStage
 from vgd_ros.core.loose_limbed import LooseLimbedModel, ModelState
+from vgd_ros.core.motion_labels import (
+    LabelledVoxels,
+    MotionLabeller,
+    ellipsoid_voxels,
+    refine_part_voxels,
+)
 from vgd_ros.core.occupancy import OccupancyFusion
 from vgd_ros.core.types import DecompositionResult, OccupancyGrid, Rig, Silhouettes
 from vgd_ros.errors import BagError, CalibrationError, VgdError
@@ -36,8 +46,10 @@ OUTPUT_TOPICS: dict[str, str] = {
     "ellipsoids": "vgd_msgs/msg/EllipsoidArray",
     "joints": "vgd_msgs/msg/JointArray",
     "markers": "visualization_msgs/msg/MarkerArray",
+    "labelled_voxels": "sensor_msgs/msg/PointCloud2",
     "loose_limbed_model": "vgd_msgs/msg/LooseLimbedModel",
     "model_markers": "visualization_msgs/msg/MarkerArray",
+    "part_voxels": "sensor_msgs/msg/PointCloud2",
 }
 _LATCHED = {"rig_calibration", "loose_limbed_model"}
 STAGES = ("ingest", "fusion", "decomposition", "model")
@@ -50,7 +62,11 @@ class FrameResult:
     silhouettes: Silhouettes
     grid: OccupancyGrid
     decomposition: DecompositionResult
+    #: The occupied voxels labelled with their ellipsoid (the decomposition's labels).
+    ellipsoid_voxels: LabelledVoxels
     model: ModelState
+    #: The occupied voxels labelled with their part, refined by the parts' motion.
+    part_voxels: LabelledVoxels
 
 
 class Pipeline:
@@ -69,6 +85,7 @@ class Pipeline:
         )
         self.fusion = OccupancyFusion(rig, config.fusion.geometry(), config.fusion.fusion)
         self.model = LooseLimbedModel(config.model.model)
+        self.labeller = MotionLabeller(config.model.voxel_labels)
         self.seconds = dict.fromkeys(STAGES, 0.0)
 
     def add_image(self, camera: str, stamp_ns: int, pixels) -> list[FrameResult]:
@@ -89,13 +106,15 @@ class Pipeline:
         grid = self.fusion.update(silhouettes)
         t1 = time.perf_counter()
         result = decompose(grid, self.config.decomposition.decomposition)
-        t2 = time.perf_counter()
-        state = self.model.update(result.stamp_ns, result.ellipsoids, result.joints)
+        voxels = ellipsoid_voxels(result, grid)
         t3 = time.perf_counter()
+        state = self.model.update(result.stamp_ns, result.ellipsoids, result.joints)
+        parts = refine_part_voxels(self.labeller, voxels, [e.id for e in result.ellipsoids], state)
+        t4 = time.perf_counter()
         self.seconds["fusion"] += t1 - t0
-        self.seconds["decomposition"] += t2 - t1
-        self.seconds["model"] += t3 - t2
-        return FrameResult(silhouettes, grid, result, state)
+        self.seconds["decomposition"] += t3 - t1
+        self.seconds["model"] += t4 - t3
+        return FrameResult(silhouettes, grid, result, voxels, state, parts)
 
 
 @dataclass
@@ -254,7 +273,17 @@ def _write_frame(
         stamp,
         decomposition_markers(r.decomposition, frame_id=frame_id, previous_count=previous_markers),
     )
+    out.write(
+        "labelled_voxels",
+        stamp,
+        labelled_voxels_to_cloud(r.ellipsoid_voxels, frame_id=frame_id, field="ellipsoid"),
+    )
     out.write("loose_limbed_model", stamp, model_to_msg(r.model, frame_id=frame_id))
+    out.write(
+        "part_voxels",
+        stamp,
+        labelled_voxels_to_cloud(r.part_voxels, frame_id=frame_id, field="part"),
+    )
     out.write(
         "model_markers",
         stamp,

@@ -28,7 +28,7 @@ from typing import Any
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
-from sensor_msgs.msg import Image
+from sensor_msgs.msg import Image, PointCloud2
 from vgd_msgs.msg import EllipsoidArray, JointArray, LooseLimbedModel, RigCalibration
 
 from vgd_ros.config import DEFAULT_CONFIG
@@ -47,6 +47,8 @@ class GraphOutputs:
     ellipsoids: dict[int, EllipsoidArray] = field(default_factory=dict)
     joints: dict[int, JointArray] = field(default_factory=dict)
     models: dict[int, LooseLimbedModel] = field(default_factory=dict)
+    #: The model's ``part_voxels`` (empty when its ``part_voxels`` parameter is off).
+    part_voxels: dict[int, PointCloud2] = field(default_factory=dict)
 
 
 class GraphHarness:
@@ -72,6 +74,7 @@ class GraphHarness:
             ("ellipsoids", EllipsoidArray, self.outputs.ellipsoids),
             ("joints", JointArray, self.outputs.joints),
             ("loose_limbed_model", LooseLimbedModel, self.outputs.models),
+            ("part_voxels", PointCloud2, self.outputs.part_voxels),
         ):
             qos = LATCHED_QOS if topic == "loose_limbed_model" else RELIABLE_QOS
             self.probe.create_subscription(cls, topic, lambda m, s=store: self._store(s, m), qos)
@@ -133,4 +136,9 @@ class GraphHarness:
             )
             if stamp >= background_until:
                 self._wait(lambda s=stamp: s in self.outputs.models, f"the model of {stamp} ns")
+                if self.nodes[-1].settings.part_voxels:
+                    self._wait(
+                        lambda s=stamp: s in self.outputs.part_voxels,
+                        f"the part voxels of {stamp} ns",
+                    )
         return self.outputs

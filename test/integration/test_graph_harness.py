@@ -26,7 +26,7 @@ def test_live_graph_equals_offline_runner(small_bag, tmp_path):
     assert summary.frames == 3
     with BagReader(offline) as bag:
         expected = {t: {m.log_time_ns: msg for m, msg in bag.read([t])} for t in
-                    ("ellipsoids", "joints", "loose_limbed_model")}  # fmt: skip
+                    ("ellipsoids", "joints", "loose_limbed_model", "part_voxels")}  # fmt: skip
 
     with GraphHarness(domain_id=next_domain_id()) as graph:
         live = graph.replay(small_bag)
@@ -39,3 +39,7 @@ def test_live_graph_equals_offline_runner(small_bag, tmp_path):
         assert_same_fields(
             expected["loose_limbed_model"][stamp], live.models[stamp], f"model@{stamp}"
         )
+        assert_same_fields(
+            expected["part_voxels"][stamp], live.part_voxels[stamp], f"part_voxels@{stamp}"
+        )
+    assert any(m.width for m in live.part_voxels.values())

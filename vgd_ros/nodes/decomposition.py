@@ -1,7 +1,8 @@
 """``decomposition``: occupancy grid → ellipsoids, joints and markers (Simas et al. 2013, §5).
 
-Subscribes to ``occupancy``; publishes ``ellipsoids`` (EllipsoidArray) and ``joints``
-(JointArray) with the source stamp for every grid — empty arrays for an empty grid — and
+Subscribes to ``occupancy``; publishes ``ellipsoids`` (EllipsoidArray), ``joints`` (JointArray)
+and ``labelled_voxels`` (PointCloud2: x, y, z and the ``ellipsoid`` id of every occupied voxel,
+-1 for none) with the source stamp for every grid — empty arrays for an empty grid — and
 ``markers`` (MarkerArray). A malformed grid is logged once per cause and skipped.
 Runs :func:`vgd_ros.core.decomposition.decompose`.
 """
@@ -9,13 +10,15 @@ Runs :func:`vgd_ros.core.decomposition.decompose`.
 from __future__ import annotations
 
 from rclpy.node import Node
+from sensor_msgs.msg import PointCloud2
 from vgd_msgs.msg import EllipsoidArray, JointArray, OccupancyGrid3D
 from visualization_msgs.msg import MarkerArray
 
 from vgd_ros.config import DecompositionSettings
-from vgd_ros.conversions.grid import occupancy_from_msg
+from vgd_ros.conversions.grid import labelled_voxels_to_cloud, occupancy_from_msg
 from vgd_ros.conversions.parts import decomposition_markers, ellipsoids_to_msg, joints_to_msg
 from vgd_ros.core.decomposition import decompose
+from vgd_ros.core.motion_labels import ellipsoid_voxels
 from vgd_ros.errors import MessageError
 from vgd_ros.nodes.common import RELIABLE_QOS, ProblemLog, declare_settings, run_node
 
@@ -28,6 +31,7 @@ class DecompositionNode(Node):
         self._previous_count = 0
         self.ellipsoid_pub = self.create_publisher(EllipsoidArray, "ellipsoids", RELIABLE_QOS)
         self.joint_pub = self.create_publisher(JointArray, "joints", RELIABLE_QOS)
+        self.voxel_pub = self.create_publisher(PointCloud2, "labelled_voxels", RELIABLE_QOS)
         self.marker_pub = self.create_publisher(MarkerArray, "markers", RELIABLE_QOS)
         self.create_subscription(OccupancyGrid3D, "occupancy", self._on_grid, RELIABLE_QOS)
 
@@ -42,6 +46,11 @@ class DecompositionNode(Node):
         frame_id = msg.header.frame_id
         self.ellipsoid_pub.publish(ellipsoids_to_msg(result, frame_id=frame_id))
         self.joint_pub.publish(joints_to_msg(result, frame_id=frame_id))
+        self.voxel_pub.publish(
+            labelled_voxels_to_cloud(
+                ellipsoid_voxels(result, grid), frame_id=frame_id, field="ellipsoid"
+            )
+        )
         self.marker_pub.publish(
             decomposition_markers(result, frame_id=frame_id, previous_count=self._previous_count)
         )

@@ -1,0 +1,36 @@
+"""Labelled voxel clouds: the round trip, and malformed clouds named."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from vgd_ros.conversions.grid import labelled_voxels_from_cloud, labelled_voxels_to_cloud
+from vgd_ros.core.motion_labels import LabelledVoxels
+from vgd_ros.errors import MessageError
+
+pytestmark = pytest.mark.ros
+
+
+def voxels() -> LabelledVoxels:
+    points = np.array([[0.1, 0.2, 0.3], [-1.0, 2.5, 0.03125]]).astype(np.float32)
+    return LabelledVoxels(1_700_000_000_123_456_789, points.astype(float), np.array([4, -1]), 0.03)
+
+
+def test_labelled_voxels_survive_the_round_trip() -> None:
+    msg = labelled_voxels_to_cloud(voxels(), frame_id="world", field="part")
+    assert [f.name for f in msg.fields] == ["x", "y", "z", "part"]
+    assert (msg.header.frame_id, msg.width, msg.point_step) == ("world", 2, 16)
+    back = labelled_voxels_from_cloud(msg, field="part", voxel_size=0.03)
+    np.testing.assert_array_equal(back.points, voxels().points)
+    np.testing.assert_array_equal(back.labels, [4, -1])
+    assert (back.stamp_ns, back.voxel_size) == (voxels().stamp_ns, 0.03)
+
+
+def test_another_layout_or_a_short_buffer_is_named() -> None:
+    msg = labelled_voxels_to_cloud(voxels(), frame_id="world", field="part")
+    with pytest.raises(MessageError, match="'ellipsoid' INT32"):
+        labelled_voxels_from_cloud(msg, field="ellipsoid", voxel_size=0.03)
+    msg.data = msg.data[:-4]
+    with pytest.raises(MessageError, match="data has 28 bytes"):
+        labelled_voxels_from_cloud(msg, field="part", voxel_size=0.03)

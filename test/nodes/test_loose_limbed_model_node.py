@@ -1,0 +1,97 @@
+"""The ``loose_limbed_model`` node in-process: ellipsoids, joints and labelled voxels paired by
+stamp; a malformed voxel cloud costs only that frame's part voxels."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from camera_inputs import Recorder, warnings_about
+from rclpy.parameter import Parameter
+
+from vgd_ros.core.types import GridGeometry, OccupancyGrid
+
+pytestmark = pytest.mark.ros
+
+FRAME = 100_000_000
+
+
+def frame_msgs(stamp_ns: int, shift: int):
+    """The decomposition's three messages of two balls moved ``shift`` voxels along x."""
+    from vgd_ros.conversions.grid import labelled_voxels_to_cloud
+    from vgd_ros.conversions.parts import ellipsoids_to_msg, joints_to_msg
+    from vgd_ros.core.decomposition import decompose
+    from vgd_ros.core.motion_labels import ellipsoid_voxels
+
+    idx = np.indices((40, 20, 20)).reshape(3, -1).T
+    mask = (np.linalg.norm(idx - (8 + shift, 10, 10), axis=1) <= 5.5) | (
+        np.linalg.norm(idx - (19 + shift, 10, 10), axis=1) <= 5.5
+    )
+    geometry = GridGeometry(origin=np.zeros(3), resolution=0.02, shape=(40, 20, 20))
+    grid = OccupancyGrid(stamp_ns, geometry, mask.reshape(40, 20, 20).astype(np.float32), 0.5)
+    result = decompose(grid)
+    return (
+        ellipsoids_to_msg(result, frame_id="world"),
+        joints_to_msg(result, frame_id="world"),
+        labelled_voxels_to_cloud(
+            ellipsoid_voxels(result, grid), frame_id="world", field="ellipsoid"
+        ),
+    )
+
+
+@pytest.fixture
+def make_node(ros_context):
+    from vgd_ros.nodes.loose_limbed_model import LooseLimbedModelNode
+
+    nodes = []
+
+    def make(**overrides):
+        params = [Parameter(n, value=v) for n, v in overrides.items()]
+        node = LooseLimbedModelNode(context=ros_context, parameter_overrides=params)
+        node.model_pub, node.marker_pub = Recorder(), Recorder()
+        if node.settings.part_voxels:
+            node.voxel_pub = Recorder()
+        nodes.append(node)
+        return node
+
+    yield make
+    for node in nodes:
+        node.destroy_node()
+
+
+def test_a_frame_comes_out_once_its_three_messages_are_in(make_node) -> None:
+    node = make_node()
+    ellipsoids, joints, voxels = frame_msgs(FRAME, 0)
+    node._on_voxels(voxels)
+    node._on_ellipsoids(ellipsoids)
+    assert node.model_pub.messages == []
+    node._on_joints(joints)
+    (model,) = node.model_pub.messages
+    (parts,) = node.voxel_pub.messages
+    assert parts.header.stamp == model.header.stamp == ellipsoids.header.stamp
+    assert [f.name for f in parts.fields] == ["x", "y", "z", "part"]
+    assert parts.width == voxels.width > 0
+
+
+def test_a_malformed_voxel_cloud_costs_only_its_part_voxels(make_node, capfd) -> None:
+    node = make_node()
+    for t in range(3):
+        ellipsoids, joints, voxels = frame_msgs((t + 1) * FRAME, t)
+        if t > 0:
+            voxels.fields[3].name = "label"  # not the decomposition's layout
+        node._on_ellipsoids(ellipsoids)
+        node._on_joints(joints)
+        node._on_voxels(voxels)
+    assert len(node.model_pub.messages) == 3  # the model goes on
+    assert len(node.voxel_pub.messages) == 1
+    assert node.problems.counts == {"voxels:MessageError": 2}
+    (line,) = warnings_about(capfd.readouterr().err, "labelled_voxels of frame")
+    assert "'ellipsoid' INT32" in line
+
+
+def test_without_part_voxels_the_model_runs_on_ellipsoids_and_joints(make_node) -> None:
+    node = make_node(part_voxels=False)
+    ellipsoids, joints, _ = frame_msgs(FRAME, 0)
+    node._on_ellipsoids(ellipsoids)
+    node._on_joints(joints)
+    assert len(node.model_pub.messages) == 1
+    assert node.voxel_pub is None
