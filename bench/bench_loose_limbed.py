@@ -7,7 +7,10 @@ median per-frame update time (each frame's fastest of three runs) is printed for
 
 * the full update (association, Kalman, joint least squares, Gaussian BP, structure checks);
 * the same sequence with ``enable_bp=False`` — the baseline the full update is compared with;
-* the same ellipsoids without joints (tracking only: no connections at all).
+* the same ellipsoids without joints (tracking only: no connections at all);
+* the motion refinement of the voxel labels (:class:`MotionLabeller`) on the chain's voxels
+  (1 cm lattice points inside the ellipsoids, about 9000 a frame, each labelled with its part
+  through the association), which the model node runs after the update.
 
 Target: full update <= 20 ms per frame for 30 parts on one core.
 """
@@ -25,6 +28,7 @@ import numpy as np  # noqa: E402
 from scipy.spatial.transform import Rotation  # noqa: E402
 
 from vgd_ros.core.loose_limbed import LooseLimbedModel, LooseLimbedParams  # noqa: E402
+from vgd_ros.core.motion_labels import LabelledVoxels, MotionLabeller, part_voxels  # noqa: E402
 from vgd_ros.core.types import Ellipsoid, Joint  # noqa: E402
 
 N_PARTS = 30
@@ -32,6 +36,7 @@ N_FRAMES = 80
 WARM_UP = 20
 REPEATS = 3
 FRAME_NS = 33_333_333
+VOXEL = 0.01
 
 
 def chain_frames(seed: int = 0) -> list[tuple[list[Ellipsoid], list[Joint]]]:
@@ -91,6 +96,47 @@ def per_frame_ms(
     return 1e3 * float(np.median(best)), len(state.parts), len(state.connections)
 
 
+def chain_voxels(ellipsoids: list[Ellipsoid]) -> LabelledVoxels:
+    """Lattice points inside the ellipsoids, each labelled with its ellipsoid's id (a point in
+    two ellipsoids is kept for the first)."""
+    points, labels, seen = [], [], set()
+    for e in ellipsoids:
+        r = int(np.ceil(e.semi_axes.max() / VOXEL))
+        steps = np.arange(-r, r + 1)
+        cube = np.stack(np.meshgrid(steps, steps, steps, indexing="ij"), axis=-1).reshape(-1, 3)
+        ijk = cube + np.rint(np.asarray(e.center) / VOXEL).astype(int)
+        local = (ijk * VOXEL - e.center) @ e.rotation / e.semi_axes
+        for key in map(tuple, ijk[np.sum(local**2, axis=1) <= 1]):
+            if key not in seen:
+                seen.add(key)
+                points.append(key)
+                labels.append(e.id)
+    return LabelledVoxels(0, np.array(points) * VOXEL, np.array(labels), VOXEL)
+
+
+def labelling_ms(frames) -> tuple[float, int]:
+    """Median per-frame :meth:`MotionLabeller.update` time (best of ``REPEATS``), ms, and the
+    median voxel count; the model's states are computed once, outside the timing."""
+    model = LooseLimbedModel(LooseLimbedParams())
+    inputs = []
+    for t, (ellipsoids, joints) in enumerate(frames):
+        state = model.update((t + 1) * FRAME_NS, ellipsoids, joints)
+        voxels = part_voxels(
+            chain_voxels(ellipsoids), [e.id for e in ellipsoids], state.association
+        )
+        inputs.append((voxels, {p.id: (p.position, p.rotation) for p in state.parts}))
+    best = np.full(len(frames) - WARM_UP, np.inf)
+    for _ in range(REPEATS):
+        labeller = MotionLabeller()
+        for t, (voxels, poses) in enumerate(inputs):
+            t0 = time.perf_counter()
+            labeller.update(voxels.points, voxels.labels, poses, VOXEL)
+            if t >= WARM_UP:
+                best[t - WARM_UP] = min(best[t - WARM_UP], time.perf_counter() - t0)
+    counts = [len(v.labels) for v, _ in inputs]
+    return 1e3 * float(np.median(best)), int(np.median(counts))
+
+
 def main() -> None:
     frames = chain_frames()
     full, n_parts, n_conn = per_frame_ms(frames, LooseLimbedParams())
@@ -102,6 +148,11 @@ def main() -> None:
     print(f"  update, BP disabled      {no_bp:5.2f} ms/frame   full / this = {full / no_bp:5.2f}")
     ratio = full / tracking
     print(f"  tracking only, no joints {tracking:5.2f} ms/frame   full / this = {ratio:5.2f}")
+    labels, voxels = labelling_ms(frames)
+    print(
+        f"  motion labels            {labels:5.2f} ms/frame   ({voxels} voxels; update + "
+        f"labels {full + labels:5.2f} ms)"
+    )
 
 
 if __name__ == "__main__":

@@ -128,7 +128,7 @@ class MotionLabelParams:
             0.608 / 0.996 for the association's labels alone. Replayed on the recorded
             decompositions (voxels with a true part only): 2 frames 0.740 / 0.667 / 0.608, 4
             frames 0.749 / 0.674 / 0.605, 8 frames 0.753 / 0.679 / 0.603 at 1.3 times the
-            cost (3-5 ms a frame at 64³ against 3-4).
+            cost (2-3 ms a frame at 64³ with 4).
         reach_voxels: a voxel may take a part that labels a voxel within this many steps of
             the 6-neighbourhood (1: only across the cut it lies on; 2: 0.750 / 0.672 / 0.599,
             twice the cost).
@@ -275,16 +275,20 @@ class MotionLabeller:
         touched = np.stack(
             [_look_up(frame, _keys(ijk + step)) for step in _offsets(p.reach_voxels)], axis=1
         )
-        touched = np.concatenate([current[:, None], touched], axis=1)
-        current_votes = np.zeros(len(pts), dtype=np.int64)
-        best_votes = np.full(len(pts), -1, dtype=np.int64)
-        best = current.copy()
+        # Only a voxel touching another label can change: the others keep theirs unvoted (a
+        # third of the cost of voting everywhere, the same labels).
+        cut = np.flatnonzero(np.any((touched >= 0) & (touched != current[:, None]), axis=1))
+        touched = np.concatenate([current[cut, None], touched[cut]], axis=1)
+        at_cut = current[cut]
+        current_votes = np.zeros(cut.size, dtype=np.int64)
+        best_votes = np.full(cut.size, -1, dtype=np.int64)
+        best = at_cut.copy()
         for pid in sorted(frame.poses):
             rows = np.flatnonzero(np.any(touched == pid, axis=1))
             if rows.size == 0:
                 continue
             position, rotation = frame.poses[pid]
-            body = (pts[rows] - position) @ rotation
+            body = (pts[cut[rows]] - position) @ rotation
             votes = np.zeros(rows.size, dtype=np.int64)
             for past in earlier:
                 if pid not in past.poses:
@@ -292,14 +296,16 @@ class MotionLabeller:
                 past_position, past_rotation = past.poses[pid]
                 world = body @ past_rotation.T + past_position
                 votes += _look_up(past, _keys(_lattice(world, past.anchor, size))) == pid
-            own = current[rows] == pid
+            own = at_cut[rows] == pid
             current_votes[rows[own]] = votes[own]
             # Strictly more: of equal counts the lower part id stays.
             better = (~own) & (votes > best_votes[rows])
             best[rows[better]] = pid
             best_votes[rows[better]] = votes[better]
         take = best_votes >= current_votes + p.min_vote_margin
-        return np.where(take, best, current)
+        refined = current.copy()
+        refined[cut[take]] = best[take]
+        return refined
 
 
 def ellipsoid_voxels(result: DecompositionResult, grid: OccupancyGrid) -> LabelledVoxels:
