@@ -12,6 +12,7 @@ import numpy as np
 
 from vgd_ros.conversions.parts import PALETTE
 from vgd_ros.core.loose_limbed import ModelState
+from vgd_ros.core.motion_labels import LabelledVoxels
 from vgd_ros.core.types import CameraModel, Ellipsoid, Joint, OccupancyGrid
 
 __all__ = ["caption", "contact_sheet", "draw_model", "draw_overlay", "draw_volume"]
@@ -73,11 +74,14 @@ def draw_volume(
     azimuth_deg: float = 35.0,
     elevation_deg: float = 20.0,
     links: bool = False,
+    labelled: LabelledVoxels | None = None,
 ) -> np.ndarray:
     """An orthographic 3D view: occupied voxels (grey, shaded by depth) and ellipsoid outlines.
 
     Joints are white dots; with ``links``, each is also drawn as lines to the centres of its two
     ellipsoids (a kinematic tree; the decomposition's many contacts would clutter the view).
+    With ``labelled`` (the frame's voxels with a part id each) the voxels are drawn in the
+    colour of their label (grey: none) and the ellipsoids as outlines only.
     """
     az, el = np.radians(azimuth_deg), np.radians(elevation_deg)
     # View rotation: world z up → image up; looking from azimuth / elevation.
@@ -86,8 +90,12 @@ def draw_volume(
     up = np.cross(right, forward)
     g = grid.geometry
     idx = np.argwhere(grid.occupied)
-    if idx.size:  # frame what is there: a person fills a fifth of a 2 m grid's view
+    if labelled is not None:
+        occupied = np.asarray(labelled.points, dtype=float).reshape(-1, 3)
+        idx = occupied
+    elif idx.size:
         occupied = g.centers(idx)
+    if idx.size:  # frame what is there: a person fills a fifth of a 2 m grid's view
         lo, hi = occupied.min(axis=0) - VIEW_MARGIN_M, occupied.max(axis=0) + VIEW_MARGIN_M
     else:
         lo = g.origin - g.resolution / 2
@@ -106,15 +114,23 @@ def draw_volume(
         order = np.argsort(-depth)  # far first, so near voxels paint over them
         shade = np.interp(depth[order], (depth.min(), depth.max() + 1e-9), (230, 90))
         radius = max(1, round(0.5 * g.resolution * scale))
-        for (x, y), s in zip(np.round(xy[order]).astype(int).tolist(), shade.astype(int).tolist()):
-            cv2.circle(canvas, (x, y), radius, (s, s, s), -1)
+        colours = np.full((len(order), 3), 255.0)
+        if labelled is not None:
+            labels = np.asarray(labelled.labels)[order]
+            colours[labels >= 0] = [_bgr(int(k)) for k in labels[labels >= 0]]
+        colours = colours * (shade / 255.0)[:, None]
+        for (x, y), c in zip(
+            np.round(xy[order]).astype(int).tolist(), colours.astype(int).tolist()
+        ):
+            cv2.circle(canvas, (x, y), radius, tuple(c), -1)
     fill = canvas.copy()
     for e in ellipsoids:
         xy, _ = to_px(_surface(e))
         hull = _outline(xy)
         cv2.fillConvexPoly(fill, hull, _bgr(e.id), lineType=cv2.LINE_AA)
         cv2.polylines(canvas, [hull], True, _bgr(e.id), 1, cv2.LINE_AA)
-    canvas = cv2.addWeighted(fill, 0.45, canvas, 0.55, 0)
+    if labelled is None:
+        canvas = cv2.addWeighted(fill, 0.45, canvas, 0.55, 0)
     centers = {e.id: e.center for e in ellipsoids}
     for j in joints:
         ends = [centers[j.ellipsoid_a], centers[j.ellipsoid_b]] if links else []
@@ -126,10 +142,16 @@ def draw_volume(
     return canvas
 
 
-def draw_model(grid: OccupancyGrid, state: ModelState, **view: float) -> np.ndarray:
+def draw_model(
+    grid: OccupancyGrid,
+    state: ModelState,
+    part_voxels: LabelledVoxels | None = None,
+    **view: float,
+) -> np.ndarray:
     """The Loose-Limbed model in the 3D view of :func:`draw_volume`: each part's ellipsoid in
     the colour of its id (stable over frames, as in the RViz markers) and the connections as
-    joint → part centre lines, over the frame's occupied voxels."""
+    joint → part centre lines, over the frame's occupied voxels — coloured by part with
+    ``part_voxels`` (the model's voxel labels)."""
     parts = [
         Ellipsoid(
             id=p.id, center=p.position, axes=(p.rotation * p.semi_axes).T, n_voxels=0,
@@ -144,7 +166,7 @@ def draw_model(grid: OccupancyGrid, state: ModelState, **view: float) -> np.ndar
         )
         for i, c in enumerate(state.connections)
     ]  # fmt: skip
-    return draw_volume(grid, parts, connections, links=True, **view)
+    return draw_volume(grid, parts, connections, links=True, labelled=part_voxels, **view)
 
 
 def caption(image: np.ndarray, text: str) -> np.ndarray:

@@ -12,7 +12,7 @@ import numpy as np
 
 from vgd_ros.config import DEFAULT_CONFIG, load_config
 from vgd_ros.conversions.camera import image_to_array, rig_from_msg, time_to_ns
-from vgd_ros.conversions.grid import occupancy_from_msg
+from vgd_ros.conversions.grid import labelled_voxels_from_cloud, occupancy_from_msg
 from vgd_ros.conversions.model import model_from_msg
 from vgd_ros.conversions.parts import ellipsoids_from_msg, joints_from_msg
 from vgd_ros.errors import BagError, ConfigError
@@ -103,10 +103,10 @@ def render(
             raise BagError(f"run {str(run_bag)!r} has no frames")
         chosen = sorted({stamps[int(i)] for i in np.linspace(0, len(stamps) - 1, frames)})
         start_ns = stamps[0]
-        grids, ellipsoids, joints, models = {}, {}, {}, {}
+        grids, ellipsoids, joints, models, part_voxels = {}, {}, {}, {}, {}
         # A run without the model stage (or an older run) still gets the other pictures.
         topics = ["occupancy", "ellipsoids", "joints"]
-        topics += ["loose_limbed_model"] * ("loose_limbed_model" in bag.topics())
+        topics += [t for t in ("loose_limbed_model", "part_voxels") if t in bag.topics()]
         for m, msg in bag.read(topics):
             if m.log_time_ns in chosen:
                 if m.topic == "occupancy":
@@ -115,6 +115,8 @@ def render(
                     ellipsoids[m.log_time_ns] = ellipsoids_from_msg(msg)[1]
                 elif m.topic == "joints":
                     joints[m.log_time_ns] = joints_from_msg(msg)[1]
+                elif m.topic == "part_voxels":
+                    part_voxels[m.log_time_ns] = msg
                 else:
                     models[m.log_time_ns] = model_from_msg(msg)
         frame_of = _image_stamps(bag, chosen, stamps, max_interval_ns)
@@ -148,7 +150,11 @@ def render(
         volumes.append(caption(volume, f"{at}: {len(ellipsoids[stamp])} ellipsoids"))
         if stamp in models:
             state = models[stamp]
-            view = draw_model(grids[stamp], state)
+            voxels = part_voxels.get(stamp)
+            if voxels is not None:
+                size = grids[stamp].geometry.resolution
+                voxels = labelled_voxels_from_cloud(voxels, field="part", voxel_size=size)
+            view = draw_model(grids[stamp], state, voxels)
             path = out / f"model_{stamp}.png"
             _write(path, view)
             written.append(path)
