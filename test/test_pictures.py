@@ -7,6 +7,7 @@ from scipy.spatial.transform import Rotation
 
 from vgd_ros.conversions.model import model_from_msg, model_to_msg
 from vgd_ros.core.loose_limbed import ConnectionState, ModelState, PartState
+from vgd_ros.core.motion_labels import LabelledVoxels
 from vgd_ros.core.types import GridGeometry, OccupancyGrid
 from vgd_ros.pictures import caption, contact_sheet, draw_model
 
@@ -75,6 +76,27 @@ def test_the_model_view_draws_each_part_in_its_colour_and_the_connection_as_line
     left, right = coloured[:, : view.shape[1] // 2 + 2], coloured[:, view.shape[1] // 2 + 2 :]
     assert left.sum() > 50  # one part on each side of the joint
     assert right.sum() > 50
+
+
+def test_the_model_view_colours_the_voxels_by_part() -> None:
+    from vgd_ros.conversions.parts import PALETTE
+
+    state = _model()
+    # A row of voxels along x: the left half part 3, the right half none.
+    x = np.arange(-0.3, 0.7, 0.05)
+    points = np.stack([x, np.zeros_like(x), np.full_like(x, 1.0)], axis=1)
+    labels = np.where(x < 0.2, 3, -1)
+    voxels = LabelledVoxels(0, points, labels, 0.05)
+    view = draw_model(_empty_grid(), state, voxels, azimuth_deg=0.0, elevation_deg=0.0)
+    r, g, b = PALETTE[3 % len(PALETTE)]
+    hue = np.array([b, g, r]) / max(r, g, b)  # the part's colour, at any shade
+    pixels = view.reshape(-1, 3).astype(float)
+    bright = pixels.max(axis=1) > 60
+    tinted = np.all(np.abs(pixels[bright] / pixels[bright].max(axis=1)[:, None] - hue) < 0.08, 1)
+    assert tinted.sum() > 30
+    # The unlabelled voxels: shaded grey, neither the white joint lines nor the background.
+    grey = np.all(pixels[bright] == pixels[bright][:, :1], axis=1) & (pixels[bright, 0] < 250)
+    assert grey.sum() > 30
 
 
 def test_contact_sheet_leaves_none_tiles_empty_and_captions_are_drawn() -> None:
