@@ -95,3 +95,27 @@ def test_without_part_voxels_the_model_runs_on_ellipsoids_and_joints(make_node) 
     node._on_joints(joints)
     assert len(node.model_pub.messages) == 1
     assert node.voxel_pub is None
+
+
+def test_the_model_does_not_wait_for_voxels_that_never_come(make_node) -> None:
+    node = make_node()
+    for t in range(3):
+        ellipsoids, joints, voxels = frame_msgs((t + 1) * FRAME, t)
+        node._on_ellipsoids(ellipsoids)
+        node._on_joints(joints)
+        if t == 2:
+            node._on_voxels(voxels)  # only the last frame's cloud arrives
+    assert len(node.model_pub.messages) == 3
+    assert [m.header.stamp.nanosec for m in node.voxel_pub.messages] == [3 * FRAME]
+
+
+def test_voxels_of_an_earlier_frame_after_a_later_one_are_skipped(make_node) -> None:
+    node = make_node()
+    frames = [frame_msgs((t + 1) * FRAME, t) for t in range(2)]
+    for ellipsoids, joints, _ in frames:
+        node._on_ellipsoids(ellipsoids)
+        node._on_joints(joints)
+    node._on_voxels(frames[1][2])
+    node._on_voxels(frames[0][2])
+    assert [m.header.stamp.nanosec for m in node.voxel_pub.messages] == [2 * FRAME]
+    assert node.problems.counts == {"voxels:late": 1}

@@ -5,13 +5,17 @@ Subscribes to ``ellipsoids``, ``joints`` and (parameter ``part_voxels``, default
 frame with the same stamp); publishes ``loose_limbed_model`` (LooseLimbedModel, latched, so a late
 subscriber gets the latest model), ``model_markers`` and ``part_voxels`` (PointCloud2: x, y, z and
 the ``part`` id of every occupied voxel, refined by the parts' motion; -1 for none). Time jumping
-backwards (a bag loop) restarts the model. A frame whose labelled voxels are malformed updates
-the model but publishes no ``part_voxels`` (logged once per cause). Runs
+backwards (a bag loop) restarts the model. The model does not wait for the voxels: a frame
+whose labelled voxels are malformed, never come (a decomposition that publishes none) or come
+after a later frame's still updates the model and publishes it, only not its ``part_voxels``
+(a malformed or late cloud is logged once per cause). Runs
 :class:`vgd_ros.core.loose_limbed.LooseLimbedModel` and
 :class:`vgd_ros.core.motion_labels.MotionLabeller`.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
@@ -24,6 +28,7 @@ from vgd_ros.conversions.grid import labelled_voxels_from_cloud, labelled_voxels
 from vgd_ros.conversions.model import model_markers, model_to_msg
 from vgd_ros.conversions.parts import ellipsoids_from_msg, joints_from_msg
 from vgd_ros.core.loose_limbed import LooseLimbedModel as Model
+from vgd_ros.core.loose_limbed import ModelState
 from vgd_ros.core.motion_labels import MotionLabeller, refine_part_voxels
 from vgd_ros.core.stamps import StampOrder, StampVerdict
 from vgd_ros.errors import MessageError
@@ -48,6 +53,9 @@ class LooseLimbedModelNode(Node):
         self._ellipsoids: dict[int, EllipsoidArray] = {}
         self._joints: dict[int, JointArray] = {}
         self._voxels: dict[int, PointCloud2] = {}
+        self._states: dict[int, _Frame] = {}
+        #: Stamp of the last frame whose part voxels were published (the labeller's order).
+        self._labelled_ns: int | None = None
         self.model_pub = self.create_publisher(LooseLimbedModel, "loose_limbed_model", LATCHED_QOS)
         self.marker_pub = self.create_publisher(MarkerArray, "model_markers", RELIABLE_QOS)
         self.create_subscription(EllipsoidArray, "ellipsoids", self._on_ellipsoids, RELIABLE_QOS)
@@ -70,21 +78,27 @@ class LooseLimbedModelNode(Node):
         self._pair(time_to_ns(msg.header.stamp))
 
     def _pair(self, stamp: int) -> None:
-        inputs = [self._ellipsoids, self._joints]
-        if self.settings.part_voxels:
-            inputs.append(self._voxels)
-        if any(stamp not in pending for pending in inputs):
-            self._forget_older_than(stamp - round(self.settings.pair_timeout_s * 1e9))
-            return
+        # The model does not wait for the voxels: a decomposition that publishes none (or a
+        # cloud lost on the way) costs only that frame's part_voxels.
+        if stamp in self._ellipsoids and stamp in self._joints:
+            self._update(stamp)
+        if stamp in self._states and stamp in self._voxels:
+            self._label(stamp)
+        self._forget_older_than(stamp - round(self.settings.pair_timeout_s * 1e9))
+
+    def _update(self, stamp: int) -> None:
         ellipsoid_msg = self._ellipsoids.pop(stamp)
         joint_msg = self._joints.pop(stamp)
-        voxel_msg = self._voxels.pop(stamp, None)
         verdict = check_stamp(
             self, self.stamps, self.problems, "frames", stamp, label="frames", what="frame"
         )
         if verdict is StampVerdict.RESTART:
             self.model = Model(self.settings.model)
             self.labeller.reset()
+            self._labelled_ns = None
+            # What is left of the pass before the restart has later stamps than this frame.
+            self._states.clear()
+            self._voxels = {s: v for s, v in self._voxels.items() if s <= stamp}
         elif verdict is StampVerdict.STALE:
             return
         try:
@@ -99,24 +113,51 @@ class LooseLimbedModelNode(Node):
         self.marker_pub.publish(
             model_markers(state, frame_id=frame_id, voxel_size=ellipsoid_msg.voxel_size)
         )
-        if voxel_msg is None or self.voxel_pub is None:
+        if self.voxel_pub is not None:
+            ids = [e.id for e in ellipsoids]
+            self._states[stamp] = _Frame(state, ids, ellipsoid_msg.voxel_size, frame_id)
+
+    def _label(self, stamp: int) -> None:
+        """The part voxels of a frame the model has taken, once its labelled voxels are in."""
+        frame = self._states.pop(stamp)
+        voxel_msg = self._voxels.pop(stamp)
+        assert self.voxel_pub is not None
+        if self._labelled_ns is not None and stamp <= self._labelled_ns:
+            # The labeller votes with the frames before this one: it takes them in order.
+            self.problems.report(
+                "voxels:late",
+                f"labelled_voxels of frame {stamp} came after those of a later frame: skipped",
+            )
             return
         try:
             voxels = labelled_voxels_from_cloud(
-                voxel_msg, field="ellipsoid", voxel_size=ellipsoid_msg.voxel_size
+                voxel_msg, field="ellipsoid", voxel_size=frame.voxel_size
             )
-            parts = refine_part_voxels(self.labeller, voxels, [e.id for e in ellipsoids], state)
+            parts = refine_part_voxels(self.labeller, voxels, frame.ellipsoid_ids, frame.state)
         except (MessageError, ValueError) as err:
             self.problems.report(
                 f"voxels:{type(err).__name__}", f"labelled_voxels of frame {stamp} skipped: {err}"
             )
             return
-        self.voxel_pub.publish(labelled_voxels_to_cloud(parts, frame_id=frame_id, field="part"))
+        self._labelled_ns = stamp
+        self.voxel_pub.publish(
+            labelled_voxels_to_cloud(parts, frame_id=frame.frame_id, field="part")
+        )
 
     def _forget_older_than(self, stamp: int) -> None:
-        for pending in (self._ellipsoids, self._joints, self._voxels):
+        for pending in (self._ellipsoids, self._joints, self._voxels, self._states):
             for old in [s for s in pending if s < stamp]:
                 del pending[old]
+
+
+@dataclass(frozen=True)
+class _Frame:
+    """What the part voxels of a frame need from its model update."""
+
+    state: ModelState
+    ellipsoid_ids: list[int]
+    voxel_size: float
+    frame_id: str
 
 
 def main(args=None) -> int:
