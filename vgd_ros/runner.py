@@ -13,6 +13,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from vgd_ros.config import PipelineConfig
 from vgd_ros.conversions.camera import image_to_array, rig_from_msg, silhouettes_to_msg
 from vgd_ros.conversions.grid import (
@@ -220,10 +222,7 @@ def run_bag(
             if write_silhouettes:
                 out.add_topic("silhouettes", "vgd_msgs/msg/MultiViewSilhouettes", QOS_RELIABLE)
             truth_topic = bag.topic_name("ground_truth")
-            if truth_topic is not None:
-                out.add_topic("ground_truth", topics[truth_topic].msgtype, QOS_RELIABLE)
-                for message in bag.messages([truth_topic]):
-                    out.write_raw("ground_truth", message.log_time_ns, message.raw)
+            truth = _TruthCopy(out, bag, truth_topic, topics)
             out.write("rig_calibration", bag.start_ns, calibration)
             previous_markers = 0
             try:
@@ -237,6 +236,7 @@ def run_bag(
                     except (ValueError, VgdError) as err:
                         raise BagError(f"{message.topic}: {err}") from None
                     for r in results:
+                        truth.up_to(r.grid.stamp_ns)
                         _write_frame(out, r, frame_id, previous_markers, write_silhouettes)
                         previous_markers = len(r.decomposition.ellipsoids)
                         summary.frames += 1
@@ -248,14 +248,48 @@ def run_bag(
                     # The bag is over: the last set waits for images that will never come.
                     left = None if max_frames is None else max_frames - summary.frames
                     for r in pipeline.flush()[:left]:
+                        truth.up_to(r.grid.stamp_ns)
                         _write_frame(out, r, frame_id, previous_markers, write_silhouettes)
                         previous_markers = len(r.decomposition.ellipsoids)
                         summary.frames += 1
+                    if left is None:
+                        truth.rest()
             except KeyboardInterrupt:
                 summary.interrupted = True
     summary.wall_s = time.perf_counter() - start
     summary.stage_s = dict(pipeline.seconds)
     return summary
+
+
+class _TruthCopy:
+    """Copies the input's ground truth into the output as far as the frames written go, so an
+    interrupted run (or ``max_frames``) holds the ground truth of its frames only."""
+
+    def __init__(self, out: BagWriter, bag: BagReader, topic: str | None, topics: dict) -> None:
+        self._out = out
+        self._messages = [] if topic is None else list(bag.messages([topic]))
+        if topic is not None:
+            out.add_topic("ground_truth", topics[topic].msgtype, QOS_RELIABLE)
+        # A frame is stamped with its set's latest camera stamp, which jitter moves off the
+        # nominal instant of its ground truth by less than half a period (see vgd eval).
+        gaps = np.diff([m.log_time_ns for m in self._messages])
+        self._tolerance = int(np.median(gaps)) // 2 if len(gaps) else 0
+        self._next = 0
+
+    def up_to(self, stamp_ns: int) -> None:
+        """Copy the ground truth up to ``stamp_ns`` and the half period after it."""
+        while (
+            self._next < len(self._messages)
+            and self._messages[self._next].log_time_ns <= stamp_ns + self._tolerance
+        ):
+            message = self._messages[self._next]
+            self._out.write_raw("ground_truth", message.log_time_ns, message.raw)
+            self._next += 1
+
+    def rest(self) -> None:
+        """Copy what is left (the input was read to its end)."""
+        if self._messages:
+            self.up_to(self._messages[-1].log_time_ns)
 
 
 def _write_frame(

@@ -199,3 +199,43 @@ def test_a_calibration_in_another_frame_than_the_config_s_is_one_line(
 def test_eval_every_below_one_is_one_line(balls_bag, capsys):
     assert main(["eval", str(balls_bag), "--every", "0"]) == 2
     assert capsys.readouterr().err.strip() == "vgd eval: error: --every must be >= 1, got 0"
+
+
+def _truth_stamps(path) -> list[int]:
+    with BagReader(path) as bag:
+        return [m.log_time_ns for m in bag.messages(["ground_truth"])]
+
+
+def _frame_stamps(path) -> list[int]:
+    with BagReader(path) as bag:
+        return [m.log_time_ns for m in bag.messages(["ellipsoids"])]
+
+
+def test_a_run_cut_short_holds_the_ground_truth_of_its_frames_only(
+    balls_bag, tmp_path, monkeypatch
+):
+    from vgd_ros.config import load_config
+    from vgd_ros.runner import Pipeline, run_bag
+
+    full = tmp_path / "full"
+    run_bag(balls_bag, full, load_config(), progress=False)
+    assert _truth_stamps(full) == _truth_stamps(balls_bag)
+    short = tmp_path / "short"
+    run_bag(balls_bag, short, load_config(), progress=False, max_frames=2)
+    frames = _frame_stamps(short)
+    assert len(frames) == 2
+    assert _truth_stamps(short) == [s for s in _truth_stamps(balls_bag) if s <= frames[-1]]
+    # Ctrl-C during the third frame: the bag ends with the second.
+    process, calls = Pipeline.process, []
+
+    def interrupted(self, silhouettes):
+        calls.append(1)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return process(self, silhouettes)
+
+    monkeypatch.setattr(Pipeline, "process", interrupted)
+    cut = tmp_path / "cut"
+    assert run_bag(balls_bag, cut, load_config(), progress=False).interrupted
+    assert _frame_stamps(cut) == frames
+    assert _truth_stamps(cut) == _truth_stamps(short)
