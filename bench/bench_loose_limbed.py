@@ -9,7 +9,7 @@ median per-frame update time (each frame's fastest of three runs) is printed for
 * the same sequence with ``enable_bp=False`` — the baseline the full update is compared with;
 * the same ellipsoids without joints (tracking only: no connections at all);
 * the motion refinement of the voxel labels (:class:`MotionLabeller`) on the chain's voxels
-  (1 cm lattice points inside the ellipsoids, about 9000 a frame, each labelled with its part
+  (1 cm lattice points inside the ellipsoids, about 10 000 a frame, each labelled with its part
   through the association), which the model node runs after the update.
 
 Target: full update <= 20 ms per frame for 30 parts on one core.

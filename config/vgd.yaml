@@ -153,16 +153,16 @@
 
 /**/loose_limbed_model:
   ros__parameters:
-    # an ellipsoid array waits this long (stamp time) for the joint array and labelled voxels of its
-    # frame
+    # an ellipsoid array waits this long (stamp time) for its joint array, and a frame's model for
+    # its labelled voxels
     pair_timeout_s: 1.0
-    # also subscribe to the decomposition's `labelled_voxels` (paired by stamp with the ellipsoids
-    # and joints) and publish `part_voxels`, the part of every occupied voxel refined by the parts'
-    # motion (`voxel_labels`); false: the model runs on ellipsoids and joints alone (a
-    # decomposition that publishes no voxels)
+    # also subscribe to the decomposition's `labelled_voxels` (paired by stamp with the frame's
+    # model) and publish `part_voxels`, the part of every occupied voxel refined by the parts'
+    # motion (`voxel_labels`). The model never waits for the voxels; false: no subscription, no
+    # part voxels, no warning that none arrive
     part_voxels: true
-    # earlier frames whose labels vote (4; 0: the labels pass through unchanged)
-    voxel_labels.history_frames: 4
+    # earlier frames whose labels vote (3; 0: the labels pass through unchanged)
+    voxel_labels.history_frames: 3
     # a voxel may take a part that labels a voxel within this many steps of the 6-neighbourhood
     # (1: only across the cut it lies on)
     voxel_labels.reach_voxels: 1

@@ -154,12 +154,12 @@ class ModelSettings:
     """Settings of the ``loose_limbed_model`` node.
 
     Attributes:
-        pair_timeout_s: an ellipsoid array waits this long (stamp time) for the joint array and
-            labelled voxels of its frame.
+        pair_timeout_s: an ellipsoid array waits this long (stamp time) for its joint array,
+            and a frame's model for its labelled voxels.
         part_voxels: also subscribe to the decomposition's ``labelled_voxels`` (paired by stamp
-            with the ellipsoids and joints) and publish ``part_voxels``, the part of every
-            occupied voxel refined by the parts' motion (``voxel_labels``); false: the model
-            runs on ellipsoids and joints alone (a decomposition that publishes no voxels).
+            with the frame's model) and publish ``part_voxels``, the part of every occupied voxel
+            refined by the parts' motion (``voxel_labels``). The model never waits for the
+            voxels; false: no subscription, no part voxels, no warning that none arrive.
         voxel_labels: the motion refinement of the voxels' part labels.
         model: the Loose-Limbed model over time.
     """

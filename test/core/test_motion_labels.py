@@ -131,3 +131,34 @@ def test_part_voxels_maps_ellipsoid_ids_to_parts() -> None:
         part_voxels(voxels, [2], [30])
     with pytest.raises(ValueError, match="one entry per ellipsoid"):
         part_voxels(voxels, [2, 5], [30])
+
+
+@pytest.mark.parametrize(
+    ("history", "margin", "fixed"),
+    [(0, 1, False), (1, 1, True), (1, 2, False), (2, 2, True), (3, 3, True), (2, 3, False)],
+)
+def test_history_frames_counts_the_earlier_frames_that_vote(history, margin, fixed) -> None:
+    labeller = MotionLabeller(MotionLabelParams(history_frames=history, min_vote_margin=margin))
+    frames = list(cut_sequence(4))
+    for points, truth, _, poses in frames[:3]:
+        labeller.update(points, truth, poses, SIZE)
+    points, truth, _, poses = frames[3]
+    moved = truth.copy()
+    moved[np.rint((points[:, 0] - 0.001) / SIZE) == 9] = 1  # the cut one voxel early
+    refined = labeller.update(points, moved, poses, SIZE)
+    np.testing.assert_array_equal(refined, truth if fixed else moved)
+
+
+def test_a_diverged_pose_votes_for_nothing_and_far_points_are_refused() -> None:
+    labeller = MotionLabeller()
+    frames = list(cut_sequence(3))
+    for points, _, observed, poses in frames[:2]:
+        labeller.update(points, observed, poses, SIZE)
+    points, _, observed, poses = frames[2]
+    bad = {0: (np.full(3, np.nan), EYE), 1: (np.full(3, 1e9), EYE)}
+    with np.errstate(all="raise"):
+        np.testing.assert_array_equal(labeller.update(points, observed, bad, SIZE), observed)
+    far = points.copy()
+    far[-1] = 1e6
+    with pytest.raises(ValueError, match="within 1048576 voxels"):
+        labeller.update(far, observed, poses, SIZE)

@@ -97,16 +97,20 @@ def test_without_part_voxels_the_model_runs_on_ellipsoids_and_joints(make_node) 
     assert node.voxel_pub is None
 
 
-def test_the_model_does_not_wait_for_voxels_that_never_come(make_node) -> None:
-    node = make_node()
-    for t in range(3):
+def test_the_model_does_not_wait_for_voxels_that_never_come(make_node, capfd) -> None:
+    node = make_node(pair_timeout_s=0.15)
+    for t in range(4):
         ellipsoids, joints, voxels = frame_msgs((t + 1) * FRAME, t)
         node._on_ellipsoids(ellipsoids)
         node._on_joints(joints)
-        if t == 2:
+        if t == 3:
             node._on_voxels(voxels)  # only the last frame's cloud arrives
-    assert len(node.model_pub.messages) == 3
-    assert [m.header.stamp.nanosec for m in node.voxel_pub.messages] == [3 * FRAME]
+    assert len(node.model_pub.messages) == 4
+    assert [m.header.stamp.nanosec for m in node.voxel_pub.messages] == [4 * FRAME]
+    # Frames 1 and 2 expired unpaired (0.15 s): said once, counted twice.
+    assert node.problems.counts == {"voxels:missing": 2}
+    (line,) = warnings_about(capfd.readouterr().err, "no labelled_voxels for frame")
+    assert "/labelled_voxels" in line
 
 
 def test_voxels_of_an_earlier_frame_after_a_later_one_are_skipped(make_node) -> None:

@@ -122,13 +122,13 @@ class MotionLabelParams:
     """Parameters of :class:`MotionLabeller`.
 
     Attributes:
-        history_frames: earlier frames whose labels vote (4; 0: the labels pass through
+        history_frames: earlier frames whose labels vote (3; 0: the labels pass through
             unchanged). Model ARI, mean over all frames, dancer / protocol / dog_man / balls
             (``bench/quality_model.py``): 0.750 / 0.673 / 0.605 / 1.000 against 0.727 / 0.649 /
             0.608 / 0.996 for the association's labels alone. Replayed on the recorded
-            decompositions (voxels with a true part only): 2 frames 0.740 / 0.667 / 0.608, 4
-            frames 0.749 / 0.674 / 0.605, 8 frames 0.753 / 0.679 / 0.603 at 1.3 times the
-            cost (2-3 ms a frame at 64³ with 4).
+            decompositions (voxels with a true part only): 1 frame 0.740 / 0.667 / 0.608, 3
+            frames 0.749 / 0.674 / 0.605, 7 frames 0.753 / 0.679 / 0.603 at 1.3 times the
+            cost (2-3 ms a frame at 64³ with 3).
         reach_voxels: a voxel may take a part that labels a voxel within this many steps of
             the 6-neighbourhood (1: only across the cut it lies on; 2: 0.750 / 0.672 / 0.599,
             twice the cost).
@@ -137,7 +137,7 @@ class MotionLabelParams:
             its label. 2: 0.740 / 0.667 / 0.608.
     """
 
-    history_frames: int = 4
+    history_frames: int = 3
     reach_voxels: int = 1
     min_vote_margin: int = 1
 
@@ -157,13 +157,18 @@ class _Frame:
 
 
 def _lattice(points: np.ndarray, anchor: np.ndarray, voxel_size: float) -> np.ndarray:
-    """(n, 3) int64 lattice coordinates of points relative to ``anchor``."""
-    return np.rint((points - anchor) / voxel_size).astype(np.int64)
+    """(n, 3) lattice coordinates of points relative to ``anchor``, rounded (float)."""
+    with np.errstate(invalid="ignore"):
+        return np.rint((points - anchor) / voxel_size)
 
 
 def _keys(ijk: np.ndarray) -> np.ndarray:
-    shifted = ijk + _AXIS_OFFSET
-    return (shifted[:, 0] << (2 * _AXIS_BITS)) | (shifted[:, 1] << _AXIS_BITS) | shifted[:, 2]
+    """The int64 key of each lattice coordinate; -1 for one that is not finite or is too far
+    (2^20 voxels) from the anchor to pack (a diverged pose): it matches no voxel."""
+    ok = np.all(np.abs(ijk) < _AXIS_OFFSET, axis=1)  # False for NaN
+    shifted = np.where(ok[:, None], ijk, 0).astype(np.int64) + _AXIS_OFFSET
+    keys = (shifted[:, 0] << (2 * _AXIS_BITS)) | (shifted[:, 1] << _AXIS_BITS) | shifted[:, 2]
+    return np.where(ok, keys, -1)
 
 
 def _look_up(frame: _Frame, keys: np.ndarray) -> np.ndarray:
@@ -171,7 +176,7 @@ def _look_up(frame: _Frame, keys: np.ndarray) -> np.ndarray:
     if frame.keys.size == 0:
         return np.full(keys.shape, -1, dtype=np.int64)
     at = np.minimum(np.searchsorted(frame.keys, keys), frame.keys.size - 1)
-    return np.where(frame.keys[at] == keys, frame.labels[at], -1)
+    return np.where((frame.keys[at] == keys) & (keys >= 0), frame.labels[at], -1)
 
 
 def _offsets(reach: int) -> np.ndarray:
@@ -191,7 +196,8 @@ class MotionLabeller:
 
     def __init__(self, params: MotionLabelParams | None = None) -> None:
         self.params = params if params is not None else MotionLabelParams()
-        self._history: deque[_Frame] = deque(maxlen=max(self.params.history_frames, 1))
+        # The earlier frames and the current one, which votes for nothing.
+        self._history: deque[_Frame] = deque(maxlen=self.params.history_frames + 1)
         self._voxel_size: float | None = None
 
     def reset(self) -> None:
@@ -236,6 +242,11 @@ class MotionLabeller:
             return current.copy()
         anchor = pts[0].copy()
         ijk = _lattice(pts, anchor, voxel_size)
+        if not np.all(np.abs(ijk) < _AXIS_OFFSET):
+            raise ValueError(
+                f"points must be finite and within {_AXIS_OFFSET} voxels of each other, got a "
+                f"range of {np.nanmin(pts, axis=0).tolist()} to {np.nanmax(pts, axis=0).tolist()}"
+            )
         frame = self._remember(anchor, ijk, current, poses, voxel_size)
         if self.params.history_frames == 0 or len(self._history) < 2:
             return current.copy()

@@ -8,7 +8,7 @@ the ``part`` id of every occupied voxel, refined by the parts' motion; -1 for no
 backwards (a bag loop) restarts the model. The model does not wait for the voxels: a frame
 whose labelled voxels are malformed, never come (a decomposition that publishes none) or come
 after a later frame's still updates the model and publishes it, only not its ``part_voxels``
-(a malformed or late cloud is logged once per cause). Runs
+(a malformed, late or missing cloud is logged once per cause). Runs
 :class:`vgd_ros.core.loose_limbed.LooseLimbedModel` and
 :class:`vgd_ros.core.motion_labels.MotionLabeller`.
 """
@@ -145,6 +145,15 @@ class LooseLimbedModelNode(Node):
         )
 
     def _forget_older_than(self, stamp: int) -> None:
+        expired = [s for s in self._states if s < stamp]
+        if expired:
+            self.problems.report(
+                "voxels:missing",
+                f"no labelled_voxels for frame {expired[0]} within pair_timeout_s "
+                f"({self.settings.pair_timeout_s} s): no part_voxels for it (does the "
+                f"decomposition publish {self.resolve_topic_name('labelled_voxels')}? "
+                "part_voxels: false turns them off)",
+            )
         for pending in (self._ellipsoids, self._joints, self._voxels, self._states):
             for old in [s for s in pending if s < stamp]:
                 del pending[old]
