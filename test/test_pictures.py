@@ -108,3 +108,11 @@ def test_contact_sheet_leaves_none_tiles_empty_and_captions_are_drawn() -> None:
     assert np.all(sheet[60:, :80] == red)  # the third image starts the second row
     top = sheet[:20, :80]
     assert np.any(np.all(top == 255, axis=2))  # caption text in white
+
+
+def test_each_row_of_the_contact_sheet_is_as_tall_as_its_tallest_tile() -> None:
+    square = np.full((80, 80, 3), 100, np.uint8)
+    wide = np.full((60, 80, 3), 200, np.uint8)  # 4:3, as the camera images
+    sheet = contact_sheet([square, square, wide, wide], columns=2, width=80)
+    assert sheet.shape == (80 + 60, 160, 3)
+    assert np.all(sheet[80:] == 200)  # no empty band under the camera row

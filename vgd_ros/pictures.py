@@ -195,13 +195,17 @@ def contact_sheet(
                         interpolation=cv2.INTER_AREA)
         for img in images
     ]  # fmt: skip
-    height = max(t.shape[0] for t in tiles if t is not None)
-    blank = np.zeros((height, width, 3), np.uint8)
     rows = []
     for start in range(0, len(tiles), columns):
+        group = tiles[start : start + columns]
+        # Each row as tall as its tallest tile: camera images (4:3) under square 3D views
+        # leave no band; a row of empty tiles keeps the height of the sheet's tallest.
+        heights = [t.shape[0] for t in group if t is not None]
+        height = max(heights or [t.shape[0] for t in tiles if t is not None])
+        blank = np.zeros((height, width, 3), np.uint8)
         row = [
             blank if t is None else np.pad(t, ((0, height - t.shape[0]), (0, 0), (0, 0)))
-            for t in tiles[start : start + columns]
+            for t in group
         ]
         row += [blank] * (columns - len(row))
         rows.append(np.hstack(row))
