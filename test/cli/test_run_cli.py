@@ -239,3 +239,17 @@ def test_a_run_cut_short_holds_the_ground_truth_of_its_frames_only(
     assert run_bag(balls_bag, cut, load_config(), progress=False).interrupted
     assert _frame_stamps(cut) == frames
     assert _truth_stamps(cut) == _truth_stamps(short)
+
+
+def test_render_refuses_an_input_bag_of_another_rig(balls_bag, tmp_path, capsys):
+    run = tmp_path / "run"
+    assert main(["run", str(balls_bag), "--out", str(run), "--quiet"]) == 0
+    other = tmp_path / "other"
+    write_scene_bag("balls", other, cameras=3, frames=2, size=(160, 120), background_frames=1)
+    pictures = tmp_path / "pictures"
+    args = ["render", str(run), "--input", str(other), "--out", str(pictures)]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1
+    assert "is not the capture of run" in err[0]
+    assert not pictures.exists()

@@ -80,6 +80,29 @@ def _image_stamps(
     return frame_of
 
 
+def _check_same_rig(rig, bag: BagReader, run_bag: Path, input_bag: Path) -> None:
+    """Refuse an input bag whose rig is not the run's: its images would be drawn under the
+    run's ellipsoids projected through the wrong cameras. (Another capture with the same rig
+    cannot be told apart.)"""
+    topic = bag.topic_name("rig_calibration")
+    if topic is None:
+        return  # images only: nothing to compare
+    theirs, _, _ = rig_from_msg(next(msg for _, msg in bag.read([topic])))
+    ours = {c.name: c for c in rig.cameras}
+    for cam in theirs.cameras:
+        mine = ours.get(cam.name)
+        same = mine is not None and (mine.width, mine.height) == (cam.width, cam.height)
+        if same:
+            same = all(
+                np.allclose(getattr(mine, f), getattr(cam, f), atol=1e-6) for f in ("K", "R", "t")
+            )
+        if not same:
+            raise BagError(
+                f"--input {str(input_bag)!r} is not the capture of run {str(run_bag)!r}: its "
+                f"camera {cam.name!r} differs from the run's rig_calibration"
+            )
+
+
 def render(
     run_bag: Path,
     input_bag: Path,
@@ -125,6 +148,7 @@ def render(
     # Distance of each kept image to its frame stamp: a nearer image of the camera replaces it.
     distance: dict[tuple[int, str], int] = {}
     with BagReader(input_bag) as bag:
+        _check_same_rig(rig, bag, run_bag, input_bag)
         # The bag's own topic names: `ros2 bag record` stores them absolute (/cam00/image_raw).
         camera_of = {
             bag.topic_name(f"{name}/image_raw") or f"{name}/image_raw": name for name in cameras
