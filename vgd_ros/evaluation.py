@@ -29,7 +29,6 @@ from vgd_ros.core.motion_labels import (
     MotionLabeller,
     ellipsoid_voxels,
     refine_part_voxels,
-    voxel_points,
 )
 from vgd_ros.core.synthetic.labels import ground_truth_labels
 from vgd_ros.errors import BagError
@@ -154,8 +153,8 @@ def _evaluate_output(
                     metrics.adjusted_rand_index(truth[occupied], result.labels[occupied])
                 )
                 # The model's labels: every occupied voxel's part, refined by the parts' motion.
-                _, flat = voxel_points(grid.geometry, grid.occupied)
-                voxel_truth = truth.ravel(order="F")[flat]
+                # In the voxels' order: the occupied ones, x fastest (voxel_points).
+                voxel_truth = truth.ravel(order="F")[grid.occupied.ravel(order="F")]
                 known = voxel_truth >= 0
                 ari_model.append(
                     metrics.adjusted_rand_index(voxel_truth[known], parts.labels[known])

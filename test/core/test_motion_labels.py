@@ -42,6 +42,12 @@ def cut_sequence(n_frames: int = 24, seed: int = 0):
         yield points, truth, observed, poses
 
 
+def learn(labeller: MotionLabeller, frames: list, *, observed: bool = True) -> None:
+    """Feed ``frames`` of :func:`cut_sequence` with their observed (or true) labels."""
+    for points, truth, seen, poses in frames:
+        labeller.update(points, seen if observed else truth, poses, SIZE)
+
+
 def test_a_jittering_cut_is_put_back_in_place() -> None:
     labeller = MotionLabeller()
     raw_errors = refined_errors = 0
@@ -66,8 +72,7 @@ def test_a_part_without_a_pose_keeps_its_voxels_unless_a_posed_part_has_votes() 
     ones next to it that part 0's motion carries onto its own past voxels."""
     labeller = MotionLabeller()
     frames = list(cut_sequence(6))
-    for points, truth, _, poses in frames[:5]:
-        labeller.update(points, truth, poses, SIZE)
+    learn(labeller, frames[:5], observed=False)
     points, truth, _, poses = frames[5]
     shifted = truth.copy()
     x = np.rint((points[:, 0] - 0.001) / SIZE)
@@ -88,8 +93,7 @@ def test_the_same_frames_give_the_same_labels() -> None:
 def test_a_new_voxel_size_forgets_the_earlier_frames() -> None:
     labeller = MotionLabeller()
     frames = list(cut_sequence(6))
-    for points, _, observed, poses in frames[:5]:
-        labeller.update(points, observed, poses, SIZE)
+    learn(labeller, frames[:5])
     points, _, observed, poses = frames[5]
     # The same numbers read at another voxel size: no history, so nothing can change.
     np.testing.assert_array_equal(labeller.update(points, observed, poses, 2 * SIZE), observed)
@@ -140,8 +144,7 @@ def test_part_voxels_maps_ellipsoid_ids_to_parts() -> None:
 def test_history_frames_counts_the_earlier_frames_that_vote(history, margin, fixed) -> None:
     labeller = MotionLabeller(MotionLabelParams(history_frames=history, min_vote_margin=margin))
     frames = list(cut_sequence(4))
-    for points, truth, _, poses in frames[:3]:
-        labeller.update(points, truth, poses, SIZE)
+    learn(labeller, frames[:3], observed=False)
     points, truth, _, poses = frames[3]
     moved = truth.copy()
     moved[np.rint((points[:, 0] - 0.001) / SIZE) == 9] = 1  # the cut one voxel early
@@ -152,8 +155,7 @@ def test_history_frames_counts_the_earlier_frames_that_vote(history, margin, fix
 def test_a_diverged_pose_votes_for_nothing_and_far_points_are_refused() -> None:
     labeller = MotionLabeller()
     frames = list(cut_sequence(3))
-    for points, _, observed, poses in frames[:2]:
-        labeller.update(points, observed, poses, SIZE)
+    learn(labeller, frames[:2])
     points, _, observed, poses = frames[2]
     bad = {0: (np.full(3, np.nan), EYE), 1: (np.full(3, 1e9), EYE)}
     with np.errstate(all="raise"):

@@ -10,7 +10,7 @@ from sensor_msgs.msg import PointCloud2, PointField
 from vgd_msgs.msg import OccupancyGrid3D
 
 from vgd_ros.conversions.camera import ns_to_time, time_to_ns
-from vgd_ros.core.motion_labels import LabelledVoxels
+from vgd_ros.core.motion_labels import LabelledVoxels, voxel_points
 from vgd_ros.core.types import GridGeometry, OccupancyGrid
 from vgd_ros.errors import MessageError
 
@@ -69,62 +69,55 @@ def occupancy_from_msg(msg: OccupancyGrid3D) -> OccupancyGrid:
     )
 
 
-def occupancy_to_cloud(grid: OccupancyGrid, *, frame_id: str) -> PointCloud2:
-    """Centres of the occupied voxels as a PointCloud2 (x, y, z, occupancy: FLOAT32 at 0/4/8/12).
-
-    Points are in the order of the grid's memory (x fastest), so the cloud is deterministic.
-    """
-    mask = grid.occupied.ravel(order="F")
-    flat_index = np.flatnonzero(mask)
-    shape = grid.geometry.shape
-    ix = flat_index % shape[0]
-    iy = (flat_index // shape[0]) % shape[1]
-    iz = flat_index // (shape[0] * shape[1])
-    points = np.empty((flat_index.size, 4), dtype=np.float32)
-    points[:, :3] = grid.geometry.centers(np.stack([ix, iy, iz], axis=1))
-    points[:, 3] = grid.probability.ravel(order="F")[flat_index]
+def _cloud(stamp_ns: int, frame_id: str, points: np.ndarray) -> PointCloud2:
+    """A dense, little-endian, one-row PointCloud2 of a structured array of 4-byte fields."""
+    types = {np.dtype("<f4"): PointField.FLOAT32, np.dtype("<i4"): PointField.INT32}
     msg = PointCloud2()
-    msg.header.stamp = ns_to_time(grid.stamp_ns)
+    msg.header.stamp = ns_to_time(stamp_ns)
     msg.header.frame_id = frame_id
-    msg.height, msg.width = 1, int(flat_index.size)
+    msg.height, msg.width = 1, int(points.size)
     msg.fields = [
-        PointField(name=name, offset=4 * i, datatype=PointField.FLOAT32, count=1)
-        for i, name in enumerate(("x", "y", "z", "occupancy"))
+        PointField(name=name, offset=offset, datatype=types[dtype], count=1)
+        for name, (dtype, offset) in points.dtype.fields.items()
     ]
     msg.is_bigendian = False
-    msg.point_step = 16
-    msg.row_step = 16 * msg.width
+    msg.point_step = points.dtype.itemsize
+    msg.row_step = msg.point_step * msg.width
     msg.is_dense = True
     msg.data = points.tobytes()
     return msg
 
 
-# x, y, z FLOAT32 then the label INT32: 16 bytes a point, little-endian.
-_LABELLED_DTYPE = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("label", "<i4")])
+def _xyz_and(field: str, dtype: str) -> np.dtype:
+    """x, y, z FLOAT32 at 0/4/8, then ``field`` at 12: 16 bytes a point, little-endian."""
+    return np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), (field, dtype)])
+
+
+def _with_xyz(points_xyz: np.ndarray, dtype: np.dtype) -> np.ndarray:
+    points = np.empty(len(points_xyz), dtype=dtype)
+    xyz = np.asarray(points_xyz, dtype=np.float32).reshape(-1, 3)
+    points["x"], points["y"], points["z"] = xyz[:, 0], xyz[:, 1], xyz[:, 2]
+    return points
+
+
+def occupancy_to_cloud(grid: OccupancyGrid, *, frame_id: str) -> PointCloud2:
+    """Centres of the occupied voxels as a PointCloud2 (x, y, z, occupancy: FLOAT32 at 0/4/8/12).
+
+    Points are in the order of the grid's memory (x fastest), so the cloud is deterministic.
+    """
+    centres, flat_index = voxel_points(grid.geometry, grid.occupied)
+    points = _with_xyz(centres, _xyz_and("occupancy", "<f4"))
+    points["occupancy"] = grid.probability.ravel(order="F")[flat_index]
+    return _cloud(grid.stamp_ns, frame_id, points)
 
 
 def labelled_voxels_to_cloud(voxels: LabelledVoxels, *, frame_id: str, field: str) -> PointCloud2:
     """Voxel centres with a label as a PointCloud2: x, y, z FLOAT32 at 0/4/8, ``field`` INT32
     at 12 (-1: none). The voxel edge is not in the message: the receiver knows it (the
     ellipsoids' ``voxel_size``)."""
-    points = np.empty(len(voxels.points), dtype=_LABELLED_DTYPE)
-    xyz = np.asarray(voxels.points, dtype=np.float32).reshape(-1, 3)
-    points["x"], points["y"], points["z"] = xyz[:, 0], xyz[:, 1], xyz[:, 2]
-    points["label"] = np.asarray(voxels.labels, dtype=np.int32)
-    msg = PointCloud2()
-    msg.header.stamp = ns_to_time(voxels.stamp_ns)
-    msg.header.frame_id = frame_id
-    msg.height, msg.width = 1, int(points.size)
-    msg.fields = [
-        PointField(name=name, offset=4 * i, datatype=PointField.FLOAT32, count=1)
-        for i, name in enumerate(("x", "y", "z"))
-    ] + [PointField(name=field, offset=12, datatype=PointField.INT32, count=1)]
-    msg.is_bigendian = False
-    msg.point_step = _LABELLED_DTYPE.itemsize
-    msg.row_step = msg.point_step * msg.width
-    msg.is_dense = True
-    msg.data = points.tobytes()
-    return msg
+    points = _with_xyz(voxels.points, _xyz_and(field, "<i4"))
+    points[field] = np.asarray(voxels.labels, dtype=np.int32)
+    return _cloud(voxels.stamp_ns, frame_id, points)
 
 
 def labelled_voxels_from_cloud(
@@ -136,14 +129,15 @@ def labelled_voxels_from_cloud(
         MessageError: other fields or layout, or a data length that is not width × height ×
             point_step.
     """
+    dtype = _xyz_and(field, "<i4")
     layout = [(f.name, f.offset, f.datatype) for f in msg.fields]
     want = [("x", 0, PointField.FLOAT32), ("y", 4, PointField.FLOAT32)]
     want += [("z", 8, PointField.FLOAT32), (field, 12, PointField.INT32)]
-    if layout != want or msg.point_step != _LABELLED_DTYPE.itemsize or msg.is_bigendian:
+    if layout != want or msg.point_step != dtype.itemsize or msg.is_bigendian:
         raise MessageError(
             f"labelled voxels: fields {[(n, o) for n, o, _ in layout]} with point_step "
             f"{msg.point_step}, expected x, y, z FLOAT32 and {field!r} INT32 at 0/4/8/12 with "
-            f"point_step {_LABELLED_DTYPE.itemsize}, little-endian"
+            f"point_step {dtype.itemsize}, little-endian"
         )
     n = int(msg.width) * int(msg.height)
     if len(msg.data) != n * msg.point_step:
@@ -151,11 +145,11 @@ def labelled_voxels_from_cloud(
             f"labelled voxels: data has {len(msg.data)} bytes, width × height × point_step = "
             f"{msg.width} × {msg.height} × {msg.point_step} = {n * msg.point_step}"
         )
-    points = np.frombuffer(bytes(msg.data), dtype=_LABELLED_DTYPE)
+    points = np.frombuffer(bytes(msg.data), dtype=dtype)
     xyz = np.stack([points["x"], points["y"], points["z"]], axis=1).astype(np.float64)
     return LabelledVoxels(
         stamp_ns=time_to_ns(msg.header.stamp),
         points=xyz,
-        labels=points["label"].astype(np.int64),
+        labels=points[field].astype(np.int64),
         voxel_size=float(voxel_size),
     )

@@ -238,7 +238,7 @@ class MotionLabeller:
             self.reset()
             self._voxel_size = float(voxel_size)
         if len(pts) == 0:
-            self._remember(np.zeros(3), pts, current, poses, voxel_size)
+            self._remember(np.zeros(3), pts, current, poses)
             return current.copy()
         anchor = pts[0].copy()
         ijk = _lattice(pts, anchor, voxel_size)
@@ -247,7 +247,7 @@ class MotionLabeller:
                 f"points must be finite and within {_AXIS_OFFSET} voxels of each other, got a "
                 f"range of {np.nanmin(pts, axis=0).tolist()} to {np.nanmax(pts, axis=0).tolist()}"
             )
-        frame = self._remember(anchor, ijk, current, poses, voxel_size)
+        frame = self._remember(anchor, ijk, current, poses)
         if self.params.history_frames == 0 or len(self._history) < 2:
             return current.copy()
         return self._vote(pts, ijk, current, frame)
@@ -258,9 +258,8 @@ class MotionLabeller:
         ijk: np.ndarray,
         labels: np.ndarray,
         poses: Mapping[int, Pose],
-        voxel_size: float,
     ) -> _Frame:
-        keys = _keys(ijk.reshape(-1, 3)) if len(ijk) else np.zeros(0, np.int64)
+        keys = _keys(ijk)
         order = np.argsort(keys, kind="stable")
         frame = _Frame(
             anchor=anchor,
@@ -271,8 +270,7 @@ class MotionLabeller:
                 for pid, (c, r) in poses.items()
             },
         )
-        if self.params.history_frames > 0:
-            self._history.append(frame)
+        self._history.append(frame)
         return frame
 
     def _vote(
