@@ -158,25 +158,30 @@ class _Frame:
 
 def _lattice(points: np.ndarray, anchor: np.ndarray, voxel_size: float) -> np.ndarray:
     """(n, 3) lattice coordinates of points relative to ``anchor``, rounded (float)."""
-    with np.errstate(invalid="ignore"):
-        return np.rint((points - anchor) / voxel_size)
+    return np.rint((points - anchor) / voxel_size)
 
 
 def _keys(ijk: np.ndarray) -> np.ndarray:
     """The int64 key of each lattice coordinate; -1 for one that is not finite or is too far
-    (2^20 voxels) from the anchor to pack (a diverged pose): it matches no voxel."""
-    ok = np.all(np.abs(ijk) < _AXIS_OFFSET, axis=1)  # False for NaN
-    shifted = np.where(ok[:, None], ijk, 0).astype(np.int64) + _AXIS_OFFSET
-    keys = (shifted[:, 0] << (2 * _AXIS_BITS)) | (shifted[:, 1] << _AXIS_BITS) | shifted[:, 2]
-    return np.where(ok, keys, -1)
+    (2^20 voxels) from the anchor to pack (a diverged pose): it matches no voxel.
+
+    NaN and huge coordinates cast to garbage, caught by the range test: callers silence the
+    cast's warning once (``np.errstate(invalid="ignore")``) around their look-ups.
+    """
+    shifted = ijk.astype(np.int64) + _AXIS_OFFSET
+    x, y, z = shifted[:, 0], shifted[:, 1], shifted[:, 2]
+    # In range iff every axis is in [0, 2^21): no bit at or above bit 21 (negatives have all).
+    ok = ((x | y | z) >> _AXIS_BITS) == 0
+    return np.where(ok, (x << (2 * _AXIS_BITS)) | (y << _AXIS_BITS) | z, -1)
 
 
 def _look_up(frame: _Frame, keys: np.ndarray) -> np.ndarray:
-    """The label of the voxel of each key in ``frame`` (-1 where the frame has none)."""
+    """The label of the voxel of each key in ``frame`` (-1 where the frame has none; a key of
+    -1 finds none, as a frame's own keys are all valid)."""
     if frame.keys.size == 0:
         return np.full(keys.shape, -1, dtype=np.int64)
     at = np.minimum(np.searchsorted(frame.keys, keys), frame.keys.size - 1)
-    return np.where((frame.keys[at] == keys) & (keys >= 0), frame.labels[at], -1)
+    return np.where(frame.keys[at] == keys, frame.labels[at], -1)
 
 
 def _offsets(reach: int) -> np.ndarray:
@@ -238,28 +243,30 @@ class MotionLabeller:
             self.reset()
             self._voxel_size = float(voxel_size)
         if len(pts) == 0:
-            self._remember(np.zeros(3), pts, current, poses)
+            self._remember(np.zeros(3), np.zeros(0, np.int64), current, poses)
             return current.copy()
         anchor = pts[0].copy()
         ijk = _lattice(pts, anchor, voxel_size)
-        if not np.all(np.abs(ijk) < _AXIS_OFFSET):
+        with np.errstate(invalid="ignore"):
+            keys = _keys(ijk)
+        if np.any(keys < 0):
             raise ValueError(
                 f"points must be finite and within {_AXIS_OFFSET} voxels of each other, got a "
                 f"range of {np.nanmin(pts, axis=0).tolist()} to {np.nanmax(pts, axis=0).tolist()}"
             )
-        frame = self._remember(anchor, ijk, current, poses)
+        frame = self._remember(anchor, keys, current, poses)
         if self.params.history_frames == 0 or len(self._history) < 2:
             return current.copy()
-        return self._vote(pts, ijk, current, frame)
+        with np.errstate(invalid="ignore"):
+            return self._vote(pts, ijk, current, frame)
 
     def _remember(
         self,
         anchor: np.ndarray,
-        ijk: np.ndarray,
+        keys: np.ndarray,
         labels: np.ndarray,
         poses: Mapping[int, Pose],
     ) -> _Frame:
-        keys = _keys(ijk)
         order = np.argsort(keys, kind="stable")
         frame = _Frame(
             anchor=anchor,
