@@ -307,6 +307,11 @@
     model.merge_translation_tolerance: 0.01
     # largest deviation of the relative rotation from its window mean for a merge, radians (0.05)
     model.merge_rotation_tolerance: 0.05
+    # a merge also needs the pair to have moved over the window: the first part's centre this far
+    # from its window mean, metres (0.03), or its orientation this far, radians (0.15); parts at
+    # rest keep a constant relative pose whether or not a joint joins them
+    model.merge_min_translation: 0.03
+    model.merge_min_rotation: 0.15
     # composition takes the ellipsoids whose centres lie within this multiple of a one-ellipsoid
     # part's ellipsoid as that part's sub-volumes (0.0: no composition). Off by default: a part
     # matched to an under-segmented ellipsoid (two true parts in one) would compose the two true

@@ -127,6 +127,29 @@ def test_rigidly_attached_parts_are_merged() -> None:
     np.testing.assert_allclose(last.parts[0].semi_axes[0], 0.292, atol=0.005)
 
 
+def test_parts_at_rest_are_not_merged() -> None:
+    """Still neighbours keep a constant relative pose whatever joins them: no merge evidence."""
+    rng = np.random.default_rng(5)
+    r = rot([0.0, 0.0, 0.3])
+    c = np.array([0.1, 0.2, 0.8])
+    ca, cb = c + r @ np.array([-0.15, 0, 0]), c + r @ np.array([0.1, 0, 0])
+    frames = [
+        (
+            [
+                ellipsoid(0, ca, r, np.array([0.15, 0.06, 0.05]), rng),
+                ellipsoid(1, cb, r, np.array([0.1, 0.05, 0.04]), rng),
+            ],
+            [joint(0, 0, 1, c, ca, cb)],
+        )
+        for _ in range(40)
+    ]
+    last = run(frames)[-1]
+    assert len(last.parts) == 2
+    assert len(last.connections) == 1
+    merged = run(frames, merge_min_translation=0.0, merge_min_rotation=0.0)[-1]
+    assert len(merged.parts) == 1
+
+
 def test_a_part_whose_sub_volumes_bend_is_split() -> None:
     rng = np.random.default_rng(2)
     whole = np.array([0.3, 0.06, 0.05])
@@ -529,6 +552,7 @@ def test_a_confirmed_track_is_preferred_to_a_tentative_one() -> None:
         ("merge_window", 1),
         ("position_std", float("nan")),
         ("replaced_region_scale", -1.0),
+        ("merge_min_rotation", -0.1),
     ],
 )
 def test_invalid_params_name_the_field(name: str, value: object) -> None:

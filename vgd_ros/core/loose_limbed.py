@@ -230,6 +230,15 @@ class LooseLimbedParams:
             window mean for a merge, metres (0.01).
         merge_rotation_tolerance: largest deviation of the relative rotation from its window
             mean for a merge, radians (0.05).
+        merge_min_translation: a merge also needs the pair to have moved over the window: the
+            first part's centre this far from its window mean (metres, 0.03) or its orientation
+            as far as ``merge_min_rotation``. Two parts at rest keep a constant relative pose
+            whether or not a joint joins them, so stillness is no evidence of rigidity: the
+            protocol scene holds most of the body still for seconds, and on a 1.6 cm grid the
+            parts' poses are steady enough that the merge joined still neighbours (model ARI
+            0.667 → 0.650 there). Both 0: a constant relative pose alone merges.
+        merge_min_rotation: the orientation's largest angle from its window mean that counts as
+            motion for a merge, radians (0.15).
         compose_region_scale: composition takes the ellipsoids whose centres lie within this
             multiple of a one-ellipsoid part's ellipsoid as that part's sub-volumes (0.0: no
             composition). Off by default: a part matched to an under-segmented ellipsoid (two
@@ -287,6 +296,8 @@ class LooseLimbedParams:
     merge_window: int = 15
     merge_translation_tolerance: float = 0.01
     merge_rotation_tolerance: float = 0.05
+    merge_min_translation: float = 0.03
+    merge_min_rotation: float = 0.15
     compose_region_scale: float = 0.0
     split_translation_tolerance: float = 0.02
     split_rotation_tolerance: float = 0.15
@@ -352,6 +363,8 @@ class LooseLimbedParams:
             "association_extent_scale",
             "association_axis_weight",
             "replaced_region_scale",
+            "merge_min_translation",
+            "merge_min_rotation",
         )
         for name in disabling:
             value = getattr(self, name)
@@ -536,7 +549,10 @@ class _Connection:
     relative_covariance: np.ndarray = field(default_factory=lambda: np.zeros((6, 6)))
     residual: float = 0.0
     observation_count: int = 0
-    window: deque[tuple[np.ndarray, np.ndarray]] = field(default_factory=deque)
+    # (relative translation, relative rotation, part a's centre, part a's rotation) per frame
+    window: deque[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = field(
+        default_factory=deque
+    )
     last_contact: int = -1  # frame index of the latest observed contact
     support: int = 0  # frames with an observed contact
 
@@ -985,7 +1001,7 @@ class LooseLimbedModel:
             conn.residual = float(
                 np.linalg.norm(ra @ conn.joint_in_a + ca - rb @ conn.joint_in_b - cb)
             )
-            self._update_relative(conn, rab, ra.T @ y)
+            self._update_relative(conn, rab, ra.T @ y, ca, ra)
             if key in contacts:
                 conn.support += 1
             # Binary Bayes filter on "the connection is real", evidence = small residual.
@@ -998,7 +1014,14 @@ class LooseLimbedModel:
                 np.clip(odds / (1 + odds), p.probability_clip, 1 - p.probability_clip)
             )
 
-    def _update_relative(self, conn: _Connection, rel_r: np.ndarray, rel_t: np.ndarray) -> None:
+    def _update_relative(
+        self,
+        conn: _Connection,
+        rel_r: np.ndarray,
+        rel_t: np.ndarray,
+        center_a: np.ndarray,
+        rotation_a: np.ndarray,
+    ) -> None:
         p = self.params
         conn.observation_count += 1
         alpha = max(1.0 / conn.observation_count, p.relative_smoothing)
@@ -1016,7 +1039,7 @@ class LooseLimbedModel:
             conn.relative_covariance = (1 - alpha) * conn.relative_covariance + alpha * np.outer(
                 dev, dev
             )
-        conn.window.append((rel_t, rel_r))
+        conn.window.append((rel_t, rel_r, center_a, rotation_a))
         while len(conn.window) > p.merge_window:
             conn.window.popleft()
 
@@ -1268,7 +1291,8 @@ class LooseLimbedModel:
         conn.window.clear()
 
     def _merge(self, assigned: dict[int, tuple[int, int]]) -> None:
-        """Merge touching parts whose relative pose stayed constant over ``merge_window``."""
+        """Merge touching parts whose relative pose stayed constant over ``merge_window`` while
+        they moved."""
         p = self.params
         for key in sorted(self._connections):
             conn = self._connections.get(key)
@@ -1276,14 +1300,16 @@ class LooseLimbedModel:
                 continue
             if len(conn.window) < p.merge_window:
                 continue
-            trans = np.array([t for t, _ in conn.window])
-            dev_t = np.max(np.linalg.norm(trans - trans.mean(axis=0), axis=1))
-            if dev_t > p.merge_translation_tolerance:
+            relative_t, relative_r, center_a, rotation_a = (np.array(v) for v in zip(*conn.window))
+            if _spread(relative_t) > p.merge_translation_tolerance:
                 continue
-            rots = np.array([r for _, r in conn.window])
-            mean_r = chordal_mean(rots, np.full(len(rots), 1.0 / len(rots)))
-            dev_r = float(np.max(np.linalg.norm(log_so3_batch(mean_r.T @ rots), axis=1)))
-            if dev_r <= p.merge_rotation_tolerance:
+            if _rotation_spread(relative_r) > p.merge_rotation_tolerance:
+                continue
+            moved = (
+                _spread(center_a) >= p.merge_min_translation
+                or _rotation_spread(rotation_a) >= p.merge_min_rotation
+            )
+            if moved:
                 self._merge_pair(key[0], key[1], assigned)
 
     def _region_slots(
@@ -1511,6 +1537,17 @@ def _ellipsoid_joints(
         a, b = sorted((index_of[j.ellipsoid_a], index_of[j.ellipsoid_b]))
         out[(a, b)] = np.asarray(j.position, dtype=float)
     return out
+
+
+def _spread(points: np.ndarray) -> float:
+    """Largest distance of (N, 3) points from their mean."""
+    return float(np.max(np.linalg.norm(points - points.mean(axis=0), axis=1)))
+
+
+def _rotation_spread(rotations: np.ndarray) -> float:
+    """Largest angle of (N, 3, 3) rotations from their chordal mean, radians."""
+    mean = chordal_mean(rotations, np.full(len(rotations), 1.0 / len(rotations)))
+    return float(np.max(np.linalg.norm(log_so3_batch(mean.T @ rotations), axis=1)))
 
 
 def _right_handed(rotation: np.ndarray) -> np.ndarray:
