@@ -18,6 +18,35 @@ def test_bundled_config_loads_and_covers_every_parameter():
             assert f"{name}:" in text, f"{name} missing from {DEFAULT_CONFIG.name}"
 
 
+def test_fine_profile_halves_the_voxel_and_scales_the_voxel_counts():
+    import dataclasses
+
+    default = load_config()
+    fine = load_config(DEFAULT_CONFIG.with_name("vgd_fine.yaml"))
+    assert fine.fusion.geometry().shape == (128, 128, 128)
+    assert fine.fusion.resolution == default.fusion.resolution / 2
+    # the same volumes: 8 voxels of the fine grid fill one of the default grid
+    d_min = default.decomposition.decomposition.min_voxels
+    assert fine.decomposition.decomposition.min_voxels == 8 * d_min
+    assert fine.model.model.fragment_voxels == 8 * default.model.model.fragment_voxels
+    rescaled = dataclasses.replace(
+        fine,
+        fusion=dataclasses.replace(fine.fusion, resolution=default.fusion.resolution),
+        decomposition=dataclasses.replace(
+            fine.decomposition,
+            decomposition=dataclasses.replace(fine.decomposition.decomposition, min_voxels=d_min),
+        ),
+        model=dataclasses.replace(
+            fine.model,
+            model=dataclasses.replace(
+                fine.model.model, fragment_voxels=default.model.model.fragment_voxels
+            ),
+        ),
+        source=default.source,
+    )
+    assert rescaled == default  # nothing else differs
+
+
 @pytest.mark.parametrize("key", ["decomposition", "/decomposition", "/**/decomposition",
                                  "/lab/decomposition"])  # fmt: skip
 def test_config_value_is_used(tmp_path, key):
