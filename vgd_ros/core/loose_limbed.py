@@ -1305,6 +1305,7 @@ class LooseLimbedModel:
                 continue
             if _rotation_spread(relative_r) > p.merge_rotation_tolerance:
                 continue
+            # The tolerances above bound b's motion relative to a, so a's motion is the pair's.
             moved = (
                 _spread(center_a) >= p.merge_min_translation
                 or _rotation_spread(rotation_a) >= p.merge_min_rotation
