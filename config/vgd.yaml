@@ -300,17 +300,20 @@
     # ``absorb_region_scale`` for fragments (0.5: only a fragment whose centre lies deep inside a
     # part's sub-volume takes its id; 0.0: never)
     model.fragment_region_scale: 0.5
-    # frames of constant relative pose (and contact) before two parts merge (15)
+    # frames of constant relative pose (and contact), while the pair moves, before two parts
+    # merge (15)
     model.merge_window: 15
     # largest deviation of the relative translation from its window mean for a merge, metres
     # (0.01)
     model.merge_translation_tolerance: 0.01
     # largest deviation of the relative rotation from its window mean for a merge, radians (0.05)
     model.merge_rotation_tolerance: 0.05
-    # a merge also needs the pair to have moved over the window: the first part's centre this far
-    # from its window mean, metres (0.03), or its orientation this far, radians (0.15); parts at
-    # rest keep a constant relative pose whether or not a joint joins them
+    # a merge also needs the pair to have moved over the window: one of the two centres this far
+    # from its window mean, metres (0.03; 0 leaves translation out), or the orientation as far as
+    # merge_min_rotation; parts at rest keep a constant relative pose whatever joins them
     model.merge_min_translation: 0.03
+    # the orientation's largest angle from its window mean that counts as motion for a merge,
+    # radians (0.15; 0 leaves rotation out; both 0: a constant relative pose alone merges)
     model.merge_min_rotation: 0.15
     # composition takes the ellipsoids whose centres lie within this multiple of a one-ellipsoid
     # part's ellipsoid as that part's sub-volumes (0.0: no composition). Off by default: a part

@@ -5,12 +5,18 @@
 #
 # What it buys and costs (README, "The Loose-Limbed model over time"): a better decomposition
 # and model on the human scenes (dancer: per-frame ARI 0.73 → 0.80, 73 → 43 identity switches,
-# tree-edit distance at the last frame 13 → 7), at under half the frame rate of `vgd run`
-# (10.6 → 4.3 frames/s on the demo's dancer, same run: decomposition 9 → 60 ms, model 16 → 26
-# ms, fusion 3.5 → 13 ms a frame).
+# tree-edit distance at the last frame 13 → 7), at about half the frame rate of `vgd run`
+# (4.1-4.3 against 8.0-10.6 frames/s on the demo's dancer, same runs: decomposition 60-65
+# against 9-10 ms, model 26 against 15-16 ms, fusion 13 against 3.5-4 ms a frame).
+# Evaluate such a run with the same file: `vgd eval OUT --config config/vgd_fine.yaml` (eval
+# re-runs the decomposition and the model on the recorded grids, and warns when its config does
+# not reproduce the run's ellipsoids).
 #
-# The counts of voxels are scaled by 8 so that they name the same volumes as the defaults; the
-# other parameters are in metres, radians or ratios and stay.
+# The counts of voxels are scaled by 8 so that they name the same volumes as the defaults. The
+# other parameters are in metres, radians or ratios, except four in voxels that stay on purpose:
+# `decomposition.min_semi_axis` and `extent_padding` (half a voxel: the discretisation, whatever
+# its size), `voxel_labels.reach_voxels` (one step across a cut; two gave the same model ARI on
+# the dancer and 0.002 less on the protocol) and `fusion.chunk_voxels` (sized for the L2 cache).
 
 /**/occupancy_fusion:
   ros__parameters:

@@ -97,6 +97,33 @@ def test_node_reads_the_params_file_like_the_runner(ros_context, tmp_path):
         node.destroy_node()
 
 
+@pytest.mark.parametrize("profile", ["vgd.yaml", "vgd_fine.yaml"])
+def test_nodes_read_each_bundled_profile_like_the_runner(ros_context, profile):
+    from vgd_ros.nodes.camera_ingest import CameraIngestNode
+    from vgd_ros.nodes.decomposition import DecompositionNode
+    from vgd_ros.nodes.loose_limbed_model import LooseLimbedModelNode
+    from vgd_ros.nodes.occupancy_fusion import OccupancyFusionNode
+
+    path = DEFAULT_CONFIG.with_name(profile)
+    config = load_config(path)
+    for cls, settings in (
+        (CameraIngestNode, config.ingest),
+        (OccupancyFusionNode, config.fusion),
+        (DecompositionNode, config.decomposition),
+        (LooseLimbedModelNode, config.model),
+    ):
+        # In a namespace: the files' `/**/<node>` keys must reach it there too.
+        node = cls(
+            context=ros_context,
+            namespace="/lab",
+            cli_args=["--ros-args", "--params-file", str(path)],
+        )
+        try:
+            assert node.settings == settings, cls.__name__
+        finally:
+            node.destroy_node()
+
+
 def test_a_continuation_line_that_reads_like_an_entry_stays_in_the_description():
     import dataclasses
 

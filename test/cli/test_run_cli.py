@@ -201,6 +201,20 @@ def test_eval_every_below_one_is_one_line(balls_bag, capsys):
     assert capsys.readouterr().err.strip() == "vgd eval: error: --every must be >= 1, got 0"
 
 
+def test_eval_with_another_config_than_the_run_s_warns(balls_bag, tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["run", str(balls_bag), "--out", str(out), "--quiet"]) == 0
+    other = tmp_path / "other.yaml"
+    other.write_text("decomposition:\n  ros__parameters:\n    decomposition.min_voxels: 100000\n")
+    capsys.readouterr()
+    assert main(["eval", str(out), "--json", "--no-baselines", "--config", str(other)]) == 0
+    captured = capsys.readouterr()
+    assert not json.loads(captured.out)["reproduced"]
+    assert "does not reproduce the run's ellipsoids" in captured.err
+    assert main(["eval", str(out), "--json", "--no-baselines"]) == 0
+    assert "warning" not in capsys.readouterr().err
+
+
 def _truth_stamps(path) -> list[int]:
     with BagReader(path) as bag:
         return [m.log_time_ns for m in bag.messages(["ground_truth"])]

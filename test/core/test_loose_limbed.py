@@ -146,8 +146,42 @@ def test_parts_at_rest_are_not_merged() -> None:
     last = run(frames)[-1]
     assert len(last.parts) == 2
     assert len(last.connections) == 1
+    # one threshold at 0 leaves only the other in the test: still no motion
+    assert len(run(frames, merge_min_rotation=0.0)[-1].parts) == 2
+    assert len(run(frames, merge_min_translation=0.0)[-1].parts) == 2
     merged = run(frames, merge_min_translation=0.0, merge_min_rotation=0.0)[-1]
     assert len(merged.parts) == 1
+
+
+def turning_pair(big_first: bool) -> list[tuple[list[Ellipsoid], list[Joint]]]:
+    """A large part turning about its own centre (0.25 rad), a small one fixed to it 0.35 m out."""
+    rng = np.random.default_rng(6)
+    frames = []
+    for t in range(40):
+        r = rot([0.0, 0.0, 0.25 * np.sin(t / 6.0)])
+        ca = np.array([0.0, 0.0, 0.8])
+        cb = ca + r @ np.array([0.35, 0.0, 0.0])
+        big = ellipsoid(0, ca, r, np.array([0.25, 0.08, 0.06]), rng)
+        small = ellipsoid(1, cb, r, np.array([0.1, 0.05, 0.04]), rng)
+        pair = [big, small] if big_first else [small, big]
+        pair = [dataclasses.replace(e, id=i) for i, e in enumerate(pair)]
+        contact = ca + r @ np.array([0.25, 0.0, 0.0])
+        frames.append((pair, [joint(0, 0, 1, contact, pair[0].center, pair[1].center)]))
+    return frames
+
+
+@pytest.mark.parametrize("big_first", [True, False])
+def test_the_merge_sees_the_motion_of_either_centre(big_first: bool) -> None:
+    # Translation only: the large part's centre stays, the small one's sweeps 9 cm.
+    frames = turning_pair(big_first)
+    assert len(run(frames, merge_min_rotation=0.0)[-1].parts) == 1
+    assert len(run(frames, merge_min_rotation=0.0, merge_min_translation=0.1)[-1].parts) == 2
+
+
+def test_the_merge_sees_a_turn_without_translation() -> None:
+    frames = turning_pair(big_first=True)
+    assert len(run(frames, merge_min_translation=0.0)[-1].parts) == 1
+    assert len(run(frames, merge_min_translation=0.0, merge_min_rotation=0.5)[-1].parts) == 2
 
 
 def test_a_part_whose_sub_volumes_bend_is_split() -> None:

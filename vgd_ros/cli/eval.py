@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 from vgd_ros.config import DEFAULT_CONFIG, load_config
@@ -27,7 +28,13 @@ _COLUMNS = (
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("path", type=Path, help="output of `vgd run`, or an input bag")
-    parser.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="params file")
+    parser.add_argument(
+        "--config",
+        type=Path,
+        default=DEFAULT_CONFIG,
+        help="params file of the run (eval re-runs the decomposition and the model with it; "
+        "default: config/vgd.yaml)",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--every", type=int, default=1, help="evaluate every N-th frame")
     parser.add_argument(
@@ -49,6 +56,13 @@ def run(args: argparse.Namespace) -> int:
     result = evaluate(
         args.path, load_config(args.config), baselines=not args.no_baselines, every=args.every
     )
+    if not result.summary.get("reproduced", True):
+        # Metrics of other settings than the run's would be read as the run's.
+        print(
+            f"vgd eval: warning: {str(args.config)!r} does not reproduce the run's ellipsoids; "
+            "pass the config the run used (--config)",
+            file=sys.stderr,
+        )
     if args.json:
         print(json.dumps(result.summary, indent=2))
         return 0

@@ -85,8 +85,10 @@ __all__ = [
 class DecompositionParams:
     """Every parameter of the Volume Geometric Decomposition.
 
-    Lengths are in voxels (multiplied by the grid resolution where metres are needed), so the
-    same parameters work at any grid resolution, as the paper's voxel counts do.
+    Lengths are in voxels (multiplied by the grid resolution where metres are needed), as the
+    paper's are: a length of half a voxel is the discretisation at any resolution, while a count
+    such as ``min_voxels`` names a volume that shrinks with the voxel (``config/vgd_fine.yaml``
+    scales it by 8 for half the voxel edge).
 
     Attributes:
         connectivity: neighbourhood of the BFS searches (connected components, ellipsoid

@@ -225,20 +225,23 @@ class LooseLimbedParams:
             and heads, so a fragment is not assumed to belong to a larger part.
         fragment_region_scale: ``absorb_region_scale`` for fragments (0.5: only a fragment
             whose centre lies deep inside a part's sub-volume takes its id; 0.0: never).
-        merge_window: frames of constant relative pose (and contact) before two parts merge (15).
+        merge_window: frames of constant relative pose (and contact), while the pair moves,
+            before two parts merge (15).
         merge_translation_tolerance: largest deviation of the relative translation from its
             window mean for a merge, metres (0.01).
         merge_rotation_tolerance: largest deviation of the relative rotation from its window
             mean for a merge, radians (0.05).
-        merge_min_translation: a merge also needs the pair to have moved over the window: the
-            first part's centre this far from its window mean (metres, 0.03) or its orientation
-            as far as ``merge_min_rotation``. Two parts at rest keep a constant relative pose
-            whether or not a joint joins them, so stillness is no evidence of rigidity: the
-            protocol scene holds most of the body still for seconds, and on a 1.6 cm grid the
-            parts' poses are steady enough that the merge joined still neighbours (model ARI
-            0.667 → 0.650 there). Both 0: a constant relative pose alone merges.
+        merge_min_translation: a merge also needs the pair to have moved over the window: one
+            of the two centres at least this far from its window mean (metres, 0.03; steady
+            motion travels about twice that over the window), or the orientation as far as
+            ``merge_min_rotation``; 0 leaves the translation out of the test. Two parts at rest
+            keep a constant relative pose whether or not a joint joins them, so stillness is no
+            evidence of rigidity: the protocol scene holds most of the body still for seconds,
+            and on a 1.6 cm grid the parts' poses are steady enough that the merge joined still
+            neighbours (model ARI 0.675 → 0.658 there). Both 0: a constant relative pose alone
+            merges.
         merge_min_rotation: the orientation's largest angle from its window mean that counts as
-            motion for a merge, radians (0.15).
+            motion for a merge, radians (0.15; 0 leaves the rotation out of the test).
         compose_region_scale: composition takes the ellipsoids whose centres lie within this
             multiple of a one-ellipsoid part's ellipsoid as that part's sub-volumes (0.0: no
             composition). Off by default: a part matched to an under-segmented ellipsoid (two
@@ -1305,13 +1308,22 @@ class LooseLimbedModel:
                 continue
             if _rotation_spread(relative_r) > p.merge_rotation_tolerance:
                 continue
-            # The tolerances above bound b's motion relative to a, so a's motion is the pair's.
-            moved = (
-                _spread(center_a) >= p.merge_min_translation
-                or _rotation_spread(rotation_a) >= p.merge_min_rotation
-            )
-            if moved:
+            if self._moved(center_a, rotation_a, relative_t):
                 self._merge_pair(key[0], key[1], assigned)
+
+    def _moved(self, center_a: np.ndarray, rotation_a: np.ndarray, relative_t: np.ndarray) -> bool:
+        """Whether a pair moved over a merge window, from part a's world poses (N, 3), (N, 3, 3)
+        and b's centre in a's frame (N, 3)."""
+        p = self.params
+        if p.merge_min_translation == 0 and p.merge_min_rotation == 0:
+            return True
+        if p.merge_min_translation > 0:
+            # Both centres: a part turning about its own centre carries its neighbour round.
+            center_b = center_a + np.einsum("nij,nj->ni", rotation_a, relative_t)
+            if max(_spread(center_a), _spread(center_b)) >= p.merge_min_translation:
+                return True
+        # The tolerances bound the relative rotation, so a's orientation is the pair's.
+        return p.merge_min_rotation > 0 and _rotation_spread(rotation_a) >= p.merge_min_rotation
 
     def _region_slots(
         self, slots: list[tuple[int, int]] | None = None
