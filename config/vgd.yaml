@@ -246,7 +246,7 @@
     # axes flip), so the fixed point alone drifts, while the decomposition's contact points stay
     # near the joint. 0.3 against 0.01 lowered the mean joint-centre error from frame 10 on by 0.3
     # to 0.4 voxels on each human scene (0.0 to 0.3 on a second seed; 0.1 to 1 all lowered it) at
-    # a cost of 0.03 to 0.09 edge recall, which `confirm_frames` 3 wins back
+    # a cost of 0.03 to 0.09 edge recall, which a lower `confirm_frames` wins back
     model.joint_prior_weight: 0.3
     # accumulate the joint-centre least squares only over the frames in which the two parts were
     # seen in contact (False: over every frame in which both were observed). The rotation centre
@@ -269,11 +269,12 @@
     # a connection whose probability falls below this is dropped (0.05)
     model.drop_probability: 0.05
     # frames with an observed contact before a connection is confirmed, i.e. published and used by
-    # BP (3); a connection the joint residuals contradict is dropped by its probability instead.
-    # 3 against 5 raised the mean edge recall from frame 10 on by 0.09 to 0.18 on each human scene
-    # and lowered the tree-edit distance, for 0.02 to 0.10 of edge precision (2 gained a little
-    # more recall, 4 half)
-    model.confirm_frames: 3
+    # BP (1: from its first contact); a connection the joint residuals contradict is dropped by its
+    # probability instead, and the spanning forest over support keeps a one-frame contact only
+    # where nothing better supported joins the two parts. 1 against 3, means from frame 10 on:
+    # edge recall +0.08 to +0.19 on each human scene, precision -0.02 to 0, tree-edit distance
+    # lower on every scene and both grids
+    model.confirm_frames: 1
     # a connection whose parts were not seen in contact for this many frames is dropped (10)
     model.contact_window: 10
     # an ellipsoid (not a fragment) left over by the assignment whose centre lies within this

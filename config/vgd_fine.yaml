@@ -5,7 +5,7 @@
 #
 # What it buys and costs (README, "The Loose-Limbed model over time"): a better decomposition
 # and model on the human scenes (dancer: per-frame ARI 0.73 → 0.80, 73 → 43 identity switches,
-# tree-edit distance at the last frame 13 → 7), at about half the frame rate of `vgd run`
+# tree-edit distance at the last frame 11 → 6), at about half the frame rate of `vgd run`
 # (4.1-4.3 against 8.0-10.6 frames/s on the demo's dancer, same runs: decomposition 60-65
 # against 9-10 ms, model 26 against 15-16 ms, fusion 13 against 3.5-4 ms a frame).
 # Evaluate such a run with the same file: `vgd eval OUT --config config/vgd_fine.yaml` (eval
@@ -31,5 +31,6 @@
 
 /**/loose_limbed_model:
   ros__parameters:
-    # the defaults' 40 voxels of 3.1 cm; 160: tree-edit distance dancer 10, protocol 16 (7, 14)
+    # the defaults' 40 voxels of 3.1 cm; 160 raised the tree-edit distance (dancer 10, protocol 16
+    # against 7, 14, with `confirm_frames` 3)
     model.fragment_voxels: 320

@@ -148,19 +148,19 @@ def _evaluate_output(
                 seq_model.append(np.asarray(state.association, dtype=np.int64))
                 seq_weights.append(np.array([e.n_voxels for e in result.ellipsoids], float))
                 occupied = grid.occupied & (truth >= 0)
-                model_labels = sequence_metrics.part_labels(result.labels, state.association)
                 ari_frame.append(
                     metrics.adjusted_rand_index(truth[occupied], result.labels[occupied])
                 )
                 # The model's labels: every occupied voxel's part, refined by the parts' motion.
-                # In the voxels' order: the occupied ones, x fastest (voxel_points).
+                # In the voxels' order: the occupied ones, x fastest (voxel_points). They score
+                # the model's ARI and map its parts to true parts for the structure metrics.
                 voxel_truth = truth.ravel(order="F")[grid.occupied.ravel(order="F")]
                 known = voxel_truth >= 0
                 ari_model.append(
                     metrics.adjusted_rand_index(voxel_truth[known], parts.labels[known])
                 )
                 last_mapping = part_mapping.update(
-                    model_labels, truth, [p.id for p in state.parts]
+                    parts.labels[known], voxel_truth[known], [p.id for p in state.parts]
                 )
                 last_state, last_gt = state, gt
                 if baselines and n > 0:

@@ -5,14 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vgd_ros.core.metrics import adjusted_rand_index
 from vgd_ros.core.sequence_metrics import (
     PartMapping,
     edge_precision_recall,
     identity_switches,
     joint_centre_errors,
     majority_mapping,
-    part_labels,
     tree_edit_distance,
 )
 
@@ -37,22 +35,6 @@ def test_identity_switches_use_the_weighted_majority() -> None:
 def test_identity_switches_reject_mismatched_lengths() -> None:
     with pytest.raises(ValueError, match="model_ids"):
         identity_switches([[0]], [])
-
-
-def test_part_labels_map_ellipsoids_to_parts_and_share_merged_labels() -> None:
-    labels = np.array([[-1, 0, 1], [2, 2, -1]])
-    out = part_labels(labels, (4, 4, 9))
-    np.testing.assert_array_equal(out, [[-1, 4, 4], [9, 9, -1]])
-    with pytest.raises(ValueError, match="ellipsoid_labels"):
-        part_labels(np.array([3]), (4, 4, 9))
-
-
-def test_merged_parts_change_the_ari_through_the_association() -> None:
-    truth = np.array([0, 0, 1, 1, 1, 1])
-    per_frame = np.array([0, 0, 1, 1, 2, 2])  # the decomposition over-segments true part 1
-    refined = part_labels(per_frame, (10, 11, 11))  # the model merged ellipsoids 1 and 2
-    assert adjusted_rand_index(truth, refined) == pytest.approx(1.0)
-    assert adjusted_rand_index(truth, per_frame) < 1.0
 
 
 def test_joint_centre_errors_match_hungarian() -> None:

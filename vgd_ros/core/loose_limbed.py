@@ -182,7 +182,7 @@ class LooseLimbedParams:
             alone drifts, while the decomposition's contact points stay near the joint. 0.3
             against 0.01 lowered the mean joint-centre error from frame 10 on by 0.3 to 0.4
             voxels on each human scene (0.0 to 0.3 on a second seed; 0.1 to 1 all lowered it)
-            at a cost of 0.03 to 0.09 edge recall, which ``confirm_frames`` 3 wins back.
+            at a cost of 0.03 to 0.09 edge recall, which a lower ``confirm_frames`` wins back.
         joint_contact_only: accumulate the joint-centre least squares only over the frames in
             which the two parts were seen in contact (False: over every frame in which both were
             observed). The rotation centre stays fixed in both parts whether or not the
@@ -198,10 +198,15 @@ class LooseLimbedParams:
             change them (0.02).
         drop_probability: a connection whose probability falls below this is dropped (0.05).
         confirm_frames: frames with an observed contact before a connection is confirmed, i.e.
-            published and used by BP (3); a connection the joint residuals contradict is
-            dropped by its probability instead. 3 against 5 raised the mean edge recall from
-            frame 10 on by 0.09 to 0.18 on each human scene and lowered the tree-edit distance,
-            for 0.02 to 0.10 of edge precision (2 gained a little more recall, 4 half).
+            published and used by BP (1: from its first contact); a connection the joint
+            residuals contradict is dropped by its probability instead, and the maximum spanning
+            forest over support keeps a one-frame contact only where nothing better supported
+            joins the two parts. Means from frame 10 on (dancer / protocol / dog_man), 1 against
+            3: edge recall 0.77 / 0.52 / 0.42 against 0.58 / 0.44 / 0.33, edge precision
+            0.65 / 0.52 / 0.48 against 0.65 / 0.53 / 0.50, tree-edit distance 12.1 / 18.3 / 40.0
+            against 13.9 / 18.6 / 41.0; on the 1.6 cm grid likewise (recall +0.06 to +0.12,
+            precision −0.02 to 0, tree-edit distance 9.8 / 16.6 / 31.3 against 11.1 / 17.0 /
+            32.7); 2 lies between. Earlier, 3 against 5 had raised the recall by 0.09 to 0.18.
         contact_window: a connection whose parts were not seen in contact for this many frames
             is dropped (10).
         absorb_region_scale: an ellipsoid (not a fragment) left over by the assignment whose
@@ -289,7 +294,7 @@ class LooseLimbedParams:
     initial_probability: float = 0.5
     probability_clip: float = 0.02
     drop_probability: float = 0.05
-    confirm_frames: int = 3
+    confirm_frames: int = 1
     contact_window: int = 10
     absorb_region_scale: float = 0.0
     overlap_scale: float = 1.0

@@ -4,10 +4,6 @@ The functions take plain arrays and ids, so they work with any tracker, not only
 :class:`vgd_ros.core.loose_limbed.LooseLimbedModel`:
 
 * :func:`identity_switches` — how often the model part matched to each true part changes;
-* :func:`part_labels` — voxel labels of a frame's decomposition mapped through the association
-  to part ids (parts merged together share a label), so
-  :func:`vgd_ros.core.metrics.adjusted_rand_index` can score
-  the refined model and the per-frame decomposition on the same voxels;
 * :func:`joint_centre_errors` — model joint centres vs true joints, matched one-to-one;
 * :func:`majority_mapping`, :func:`edge_precision_recall`, :func:`tree_edit_distance` — the model
   graph against the true kinematic tree.
@@ -39,7 +35,6 @@ __all__ = [
     "identity_switches",
     "joint_centre_errors",
     "majority_mapping",
-    "part_labels",
     "tree_edit_distance",
 ]
 
@@ -117,33 +112,6 @@ def identity_switches(
     return dict(sorted(switches.items()))
 
 
-def part_labels(
-    ellipsoid_labels: ArrayLike, association: Sequence[int], *, background: int = -1
-) -> np.ndarray:
-    """Map a frame's voxel labels from ellipsoid indices to model part ids.
-
-    Args:
-        ellipsoid_labels: int array of any shape: the ellipsoid index of each voxel
-            (:attr:`DecompositionResult.labels`), ``background`` for none.
-        association: part id of each ellipsoid index (:attr:`ModelState.association`).
-        background: label of voxels in no ellipsoid; kept as is.
-
-    Returns:
-        int64 array of the same shape: the part id of each voxel, ``background`` elsewhere.
-    """
-    labels = np.asarray(ellipsoid_labels, dtype=np.int64)
-    table = np.asarray(association, dtype=np.int64)
-    inside = labels != background
-    if np.any(inside) and (labels[inside].min() < 0 or labels[inside].max() >= len(table)):
-        raise ValueError(
-            f"ellipsoid_labels must be in [0, {len(table)}) or {background!r}, got range "
-            f"{(int(labels[inside].min()), int(labels[inside].max()))!r}"
-        )
-    out = np.full(labels.shape, background, dtype=np.int64)
-    out[inside] = table[labels[inside]]
-    return out
-
-
 @dataclass(frozen=True)
 class JointErrors:
     """Model joint centres matched to true joints.
@@ -215,7 +183,7 @@ def majority_mapping(
     """Map each predicted part to the true part holding most of its voxels.
 
     Args:
-        pred_labels: int array, model part id per voxel (e.g. from :func:`part_labels`).
+        pred_labels: int array, model part id per voxel (e.g. the model's ``part_voxels``).
         true_labels: int array of the same shape, true part per voxel.
         ignore_label: label of "no part" on either side; such voxels are not counted.
 
