@@ -6,9 +6,12 @@ protocol, dog_man, balls) it synthesizes the capture with the default settings a
 (``vgd run``), and evaluates every frame (``vgd eval --every 1``, no clustering baselines).
 Printed per scene, as a Markdown table:
 
-* identity switches of the true parts over the sequence;
-* ARI of the model's voxel labels (decomposition labels mapped through the association)
-  and of the per-frame decomposition, both averaged over every frame;
+* identity switches of the true parts over the sequence: of the model part holding most of each
+  true part's ellipsoids (weighted by their voxels), and of the one holding most of its voxels
+  in the model's own labels (``part_voxels``);
+* ARI of the model's voxel labels (``part_voxels``: the decomposition's labels mapped through
+  the association, refined by the parts' motion) and of the per-frame decomposition, both
+  averaged over every frame;
 * at the last frame: parts, published connections, edge precision / recall against the true
   kinematic tree, joint-centre error (voxels, joints matched within 4 voxels) and the
   tree-edit distance to the true skeleton.
@@ -58,6 +61,7 @@ def scene_row(scene: str, data: Path | None, work: Path, config_path: Path) -> s
         scene,
         str(summary["frames"]),
         str(model["identity_switches"]),
+        str(model["identity_switches_voxels"]),
         _number(model["ari_refined"], 3),
         _number(model["ari_per_frame"], 3),
         str(model["parts"]),
@@ -77,7 +81,8 @@ def main() -> None:
     parser.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="params file")
     args = parser.parse_args()
     header = (
-        "| scene | frames | id switches | ARI model | ARI per frame | parts | connections "
+        "| scene | frames | id switches | id switches (voxels) | ARI model | ARI per frame "
+        "| parts | connections "
         "| edge precision | edge recall | joint error (vox) | tree-edit distance |"
     )
     rows = []

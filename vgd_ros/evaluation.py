@@ -115,6 +115,8 @@ def _evaluate_output(
     rows: list[dict] = []
     reproduced = True
     seq_true, seq_model, seq_weights = [], [], []
+    # Per frame, each true part and the model part holding most of its voxels (part_voxels).
+    voxel_true, voxel_model = [], []
     ari_frame, ari_model = [], []
     last_state = last_mapping = last_gt = None
     part_mapping = sequence_metrics.PartMapping()
@@ -159,6 +161,9 @@ def _evaluate_output(
                 ari_model.append(
                     metrics.adjusted_rand_index(voxel_truth[known], parts.labels[known])
                 )
+                holder = sequence_metrics.holding_parts(voxel_truth[known], parts.labels[known])
+                voxel_true.append(np.fromiter(holder.keys(), np.int64, len(holder)))
+                voxel_model.append(np.fromiter(holder.values(), np.int64, len(holder)))
                 last_mapping = part_mapping.update(
                     parts.labels[known], voxel_truth[known], [p.id for p in state.parts]
                 )
@@ -175,8 +180,10 @@ def _evaluate_output(
     summary = _summarize(rows, reproduced)
     if seq_true:
         switches = sequence_metrics.identity_switches(seq_true, seq_model, weights=seq_weights)
+        by_voxels = sequence_metrics.identity_switches(voxel_true, voxel_model)
         summary["model"] = {
             "identity_switches": int(sum(switches.values())),
+            "identity_switches_voxels": int(sum(by_voxels.values())),
             "ari_refined": _mean(ari_model),
             "ari_per_frame": _mean(ari_frame),
             **_structure_scores(last_state, last_mapping, last_gt, grid.geometry.resolution),

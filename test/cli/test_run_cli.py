@@ -43,6 +43,11 @@ def test_run_eval_render(balls_bag, tmp_path, capsys):
     assert summary["coverage"] > 0.8
     assert summary["ari"] > summary["baselines"]["kmeans"]["ari"] - 0.2
     assert set(summary["baselines"]) == {"kmeans", "gmm"}
+    # The sequence metrics of the model: three balls, each its own part throughout.
+    model = summary["model"]
+    assert model["identity_switches"] == model["identity_switches_voxels"] == 0
+    assert (model["parts"], model["connections"], model["tree_edit_distance"]) == (3, 0, 0)
+    assert model["ari_refined"] > 0.95
 
     pictures = tmp_path / "pictures"
     assert main(["render", str(out), "--input", str(balls_bag), "--out", str(pictures)]) == 0

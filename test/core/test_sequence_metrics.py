@@ -8,6 +8,7 @@ import pytest
 from vgd_ros.core.sequence_metrics import (
     PartMapping,
     edge_precision_recall,
+    holding_parts,
     identity_switches,
     joint_centre_errors,
     majority_mapping,
@@ -30,6 +31,16 @@ def test_identity_switches_use_the_weighted_majority() -> None:
     weights = [[3, 1], [1, 3]]
     assert identity_switches(true_ids, model_ids, weights=weights) == {0: 1}
     assert identity_switches(true_ids, model_ids) == {0: 0}  # tie → smallest id both frames
+
+
+def test_holding_parts_give_each_true_part_the_model_part_of_most_voxels() -> None:
+    truth = np.array([0, 0, 0, 1, 1, -1, 2])
+    model = np.array([5, 5, 7, 7, 7, 9, -1])
+    # true part 2 has only an unlabelled voxel; the voxel of no true part counts for nothing
+    assert holding_parts(truth, model) == {0: 5, 1: 7}
+    frames = [holding_parts(truth, model), holding_parts(truth, np.array([5, 7, 7, 7, 7, 9, 3]))]
+    switches = identity_switches([list(f) for f in frames], [list(f.values()) for f in frames])
+    assert switches == {0: 1, 1: 0, 2: 0}
 
 
 def test_identity_switches_reject_mismatched_lengths() -> None:

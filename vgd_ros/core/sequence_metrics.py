@@ -5,6 +5,8 @@ The functions take plain arrays and ids, so they work with any tracker, not only
 
 * :func:`identity_switches` — how often the model part matched to each true part changes;
 * :func:`joint_centre_errors` — model joint centres vs true joints, matched one-to-one;
+* :func:`holding_parts` — the model part holding most of each true part's voxels (identity
+  switches on voxels);
 * :func:`majority_mapping`, :func:`edge_precision_recall`, :func:`tree_edit_distance` — the model
   graph against the true kinematic tree.
 
@@ -32,6 +34,7 @@ __all__ = [
     "JointErrors",
     "PartMapping",
     "edge_precision_recall",
+    "holding_parts",
     "identity_switches",
     "joint_centre_errors",
     "majority_mapping",
@@ -200,6 +203,25 @@ def majority_mapping(
         )
     keep = (pred != ignore_label) & (truth != ignore_label)
     return _majority(pred[keep], truth[keep], np.ones(int(keep.sum())))
+
+
+def holding_parts(
+    true_labels: ArrayLike, model_labels: ArrayLike, *, ignore_label: int = -1
+) -> dict[int, int]:
+    """Each true part's holder: the model part labelling most of its voxels.
+
+    The inverse question of :func:`majority_mapping`; a sequence of holders gives
+    :func:`identity_switches` counted on voxels instead of ellipsoids.
+
+    Args:
+        true_labels: int array, true part per voxel.
+        model_labels: int array of the same shape, model part per voxel (e.g. ``part_voxels``).
+        ignore_label: label of "no part" on either side; such voxels are not counted.
+
+    Returns:
+        ``{true part id: model part id}`` (ties → the smallest model id).
+    """
+    return majority_mapping(true_labels, model_labels, ignore_label=ignore_label)
 
 
 class PartMapping:
