@@ -39,9 +39,10 @@ Implementation notes:
 * The working arrays are cropped to the occupied bounding box, padded with empty voxels on every
   side and flattened in C order, so a voxel's neighbours are ``flat + offset`` with no bounds
   checks.
-* The per-voxel loops (the component search, the seed, the expansion with its refits and inside
-  tests, the pair loop of ``move_cuts`` and the scaling of its refits) are compiled with numba
-  in :mod:`vgd_ros.core.decomposition_kernels`; this module keeps the loop over components, the
+* The per-voxel loops (the labelling of the objects, the component search, the seed, the
+  expansion with its refits and inside tests, the contacts between ellipsoids, the pair loop of
+  ``move_cuts`` and the scaling of its refits) are compiled with numba in
+  :mod:`vgd_ros.core.decomposition_kernels`; this module keeps the loop over components, the
   acceptance, the refits' fits and the joints. The kernels evaluate every float
   expression in the order written (no fastmath): results are bit-reproducible.
 * Step a's scan for "the first occupied voxel neither analyzed nor assigned" keeps a position in
@@ -65,7 +66,6 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-from scipy import ndimage
 
 from vgd_ros.core import decomposition_kernels as kernels
 from vgd_ros.core.types import DecompositionResult, Ellipsoid, GridGeometry, Joint, OccupancyGrid
@@ -220,10 +220,6 @@ def _offsets(connectivity: int) -> np.ndarray:
     order = np.abs(d).sum(axis=1)
     max_order = {6: 1, 18: 2, 26: 3}[connectivity]
     return d[(order >= 1) & (order <= max_order)]
-
-
-def _structure(connectivity: int) -> np.ndarray:
-    return ndimage.generate_binary_structure(3, {6: 1, 18: 2, 26: 3}[connectivity])
 
 
 def correct_axes(
@@ -430,25 +426,12 @@ def _contacts(
     Returns ``(pairs, counts, midpoints)``: (K, 2) label pairs ``a < b`` in lexicographic
     order, (K,) neighbouring voxel pairs of each, (K, 3) mean of their midpoints in the array's
     voxel indices."""
-    strides = np.array([shape[1] * shape[2], shape[2], 1], dtype=np.int64)
     offs = _offsets(connectivity)
     # Half of the neighbourhood (lexicographically positive offsets) visits each pair once.
     offs = offs[[tuple(o) > (0, 0, 0) for o in offs]]
-    # One gather over the labelled voxels.
-    la = flat_labels[idx][:, None]
-    lb = flat_labels[idx[:, None] + (offs @ strides)[None, :]]
-    hit_v, hit_o = np.nonzero((lb >= 0) & (lb != la))
-    if hit_v.size == 0:
-        return np.zeros((0, 2), np.int64), np.zeros(0, np.int64), np.zeros((0, 3))
-    la, lb = la[hit_v, 0].astype(np.int64), lb[hit_v, hit_o].astype(np.int64)
-    n = int(max(la.max(), lb.max())) + 1
-    key = np.minimum(la, lb) * n + np.maximum(la, lb)
-    mid = np.array(np.unravel_index(idx[hit_v], shape)).T + offs[hit_o] / 2.0
-    uniq, inv, counts = np.unique(key, return_inverse=True, return_counts=True)
-    sums = np.zeros((len(uniq), 3))
-    np.add.at(sums, inv, mid)
-    pairs = np.stack([uniq // n, uniq % n], axis=1)
-    return pairs, counts, sums / counts[:, None]
+    return kernels.contacts(
+        flat_labels, np.asarray(idx, dtype=np.int64), offs, np.array(shape, dtype=np.int64)
+    )
 
 
 def _joints(
@@ -498,14 +481,21 @@ class _Decomposer:
         strides = np.array([occ.shape[1] * occ.shape[2], occ.shape[2], 1], dtype=np.int64)
         self.offs = _offsets(params.connectivity) @ strides
         self.unit_cells = unit @ strides
-        obj3, n_obj = ndimage.label(occ, structure=_structure(params.connectivity))
-        self.obj = obj3.reshape(-1)
         # Flat indices of the occupied voxels, raster order (the arrays are mostly empty).
         self.occupied_idx = np.flatnonzero(occ)
-        self.state = np.where(occ, kernels.FREE, kernels.EMPTY).astype(np.uint8).reshape(-1)
+        # The arrays over the box are filled through these indices: np.where over the box
+        # took 2 ms a frame on the 128³ dancer.
+        self.state = np.full(occ.size, kernels.EMPTY, dtype=np.uint8)
+        self.state[self.occupied_idx] = kernels.FREE
+        self.comp_buffer = np.empty(len(self.occupied_idx), dtype=np.int64)
+        self.obj = np.zeros(occ.size, dtype=np.int32)
+        n_obj = kernels.label_objects(
+            self.state, self.occupied_idx, self.offs, self.obj, self.comp_buffer
+        )
         # Step a's marks: NOT_FREE for the voxels that may not seed a component (empty,
         # assigned or analyzed), else the stamp of the last component search that visited it.
-        self.seed_mark = np.where(occ.reshape(-1), 0, kernels.NOT_FREE).astype(np.int32)
+        self.seed_mark = np.full(occ.size, kernels.NOT_FREE, dtype=np.int32)
+        self.seed_mark[self.occupied_idx] = 0
         # Free voxels left in each object: an object with fewer than min_voxels of them cannot
         # yield an accepted ellipsoid any more, so its components are marked analyzed at once
         # (the same outcome as rejecting their ellipsoids one by one, without the work).
@@ -514,11 +504,10 @@ class _Decomposer:
         # Visit stamps (an int stamp avoids clearing arrays between searches): of the voxels
         # gathered per expansion, and of the expansion's BFS, where voxels that are not free
         # carry kernels.NOT_FREE.
-        self.comp_buffer = np.empty(len(self.occupied_idx), dtype=np.int64)
         self.work_idx = np.empty((5, len(self.occupied_idx)), dtype=np.int64)
         self.work_xyz = np.empty((3, len(self.occupied_idx)))
         self.in_v = np.zeros(occ.size, dtype=np.int32)
-        self.bfs_mark = np.where(self.state == kernels.FREE, 0, kernels.NOT_FREE).astype(np.int32)
+        self.bfs_mark = self.seed_mark.copy()  # the free voxels are the occupied ones
         self.counters = np.zeros(2, dtype=np.int64)  # [expansion stamp, BFS id]
         self.n_components = 0
         self.tie_break = {

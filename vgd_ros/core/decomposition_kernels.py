@@ -2,9 +2,10 @@
 
 :mod:`vgd_ros.core.decomposition` keeps the algorithm's outer structure (cropping, the loop over
 components, acceptance, joints) in numpy; the sequential loops that run per voxel or per BFS level
-live here: the component search (step a), the seed (step b), the expansion with its refits,
-inside tests and stop rules (step c), the pair loop of ``move_cuts`` and the scaling of its
-refits, and the geometry they share with the public helpers (the fit of c.1, c.2 and
+live here: the labelling of the objects, the component search (step a), the seed (step b), the
+expansion with its refits, inside tests and stop rules (step c), the contacts between labels
+(joints and ``move_cuts``), the pair loop of ``move_cuts`` and the scaling of its refits, and
+the geometry they share with the public helpers (the fit of c.1, c.2 and
 eq. (1)-(2), an ellipsoid's bounding box and quadratic form). In numpy these loops cost a dozen
 small array calls per BFS level or per pair, and per-call overhead dominated the
 decomposition; compiled, the cost follows the voxels.
@@ -39,6 +40,7 @@ __all__ = [
     "NOT_FREE",
     "box_quadratic",
     "component",
+    "contacts",
     "correct_axes",
     "empty_ratio",
     "enclosing_scale",
@@ -46,6 +48,7 @@ __all__ = [
     "fit",
     "grow",
     "inside_box",
+    "label_objects",
     "move_cuts",
     "seed_voxel",
 ]
@@ -328,6 +331,40 @@ def first_seedable(seed_mark: np.ndarray, occupied_idx: np.ndarray, start: int) 
 
 
 @numba.njit(cache=True)
+def label_objects(
+    state: np.ndarray,
+    occupied_idx: np.ndarray,
+    offsets: np.ndarray,
+    obj: np.ndarray,
+    queue: np.ndarray,
+) -> int:
+    """The objects (connected components of the occupied cells of ``state`` over the neighbour
+    ``offsets``) written to ``obj``, zeros on entry: 1.. in the raster order of their first
+    voxel, as ``scipy.ndimage.label`` numbers them; empty cells stay 0. ``occupied_idx``: the
+    occupied cells' flat indices, ascending; ``queue``: room for as many. Returns their count.
+    A BFS over the occupied cells costs their number, the scipy label the whole box."""
+    n_obj = 0
+    for s in range(occupied_idx.shape[0]):
+        first = occupied_idx[s]
+        if obj[first] != 0:
+            continue
+        n_obj += 1
+        obj[first] = n_obj
+        queue[0] = first
+        n, head = 1, 0
+        while head < n:
+            v = queue[head]
+            head += 1
+            for k in range(offsets.shape[0]):
+                nb = v + offsets[k]
+                if obj[nb] == 0 and state[nb] != EMPTY:
+                    obj[nb] = n_obj
+                    queue[n] = nb
+                    n += 1
+    return n_obj
+
+
+@numba.njit(cache=True)
 def component(
     seed_mark: np.ndarray, offsets: np.ndarray, first: int, stamp: int, out: np.ndarray
 ) -> int:
@@ -350,6 +387,74 @@ def component(
                 out[n] = nb
                 n += 1
     return n
+
+
+@numba.njit(cache=True)
+def contacts(
+    flat_labels: np.ndarray, idx: np.ndarray, offsets: np.ndarray, shape: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The pairs of labels whose voxels are neighbours (see
+    :func:`vgd_ros.core.decomposition._contacts`): ``flat_labels`` C-order over an array of
+    ``shape`` whose border is unlabelled, ``idx`` the flat indices of its labelled voxels,
+    ``offsets`` (K, 3) the half of the neighbourhood that visits each voxel pair once.
+
+    Returns ``(pairs, counts, midpoints)``. The midpoints are sums of half-integers, exact in
+    any order, divided by the counts: the same numbers as numpy's gather, ``unique`` and
+    ``add.at`` gave, without their arrays of every voxel times every offset."""
+    flat_offsets = (offsets[:, 0] * shape[1] + offsets[:, 1]) * shape[2] + offsets[:, 2]
+    # First pass: which offsets of each voxel touch another label (a bit each, at most 13),
+    # so that the second pass, which records the contacts, visits only the boundary voxels.
+    hit_bits = np.zeros(idx.shape[0], dtype=np.uint16)
+    n_hits, top = 0, -1
+    for v in range(idx.shape[0]):
+        la = flat_labels[idx[v]]
+        bits = 0
+        for o in range(flat_offsets.shape[0]):
+            lb = flat_labels[idx[v] + flat_offsets[o]]
+            if lb >= 0 and lb != la:
+                bits |= 1 << o
+                n_hits += 1
+                top = max(top, la, lb)
+        hit_bits[v] = bits
+    n = np.int64(top) + 1
+    keys = np.empty(n_hits, dtype=np.int64)
+    mids = np.empty((n_hits, 3))
+    h = 0
+    for v in range(idx.shape[0]):
+        if hit_bits[v] == 0:
+            continue
+        i = idx[v]
+        la = np.int64(flat_labels[i])
+        x, y, z = i // (shape[1] * shape[2]), (i // shape[2]) % shape[1], i % shape[2]
+        for o in range(flat_offsets.shape[0]):
+            if hit_bits[v] & (1 << o):
+                lb = np.int64(flat_labels[i + flat_offsets[o]])
+                keys[h] = min(la, lb) * n + max(la, lb)
+                mids[h, 0] = x + offsets[o, 0] / 2.0
+                mids[h, 1] = y + offsets[o, 1] / 2.0
+                mids[h, 2] = z + offsets[o, 2] / 2.0
+                h += 1
+    order = np.argsort(keys, kind="mergesort")
+    n_pairs = 0
+    for h in range(n_hits):
+        if h == 0 or keys[order[h]] != keys[order[h - 1]]:
+            n_pairs += 1
+    pairs = np.empty((n_pairs, 2), dtype=np.int64)
+    counts = np.zeros(n_pairs, dtype=np.int64)
+    sums = np.zeros((n_pairs, 3))
+    k = -1
+    for h in range(n_hits):
+        key = keys[order[h]]
+        if h == 0 or key != keys[order[h - 1]]:
+            k += 1
+            pairs[k, 0], pairs[k, 1] = key // n, key % n
+        counts[k] += 1
+        for d in range(3):
+            sums[k, d] += mids[order[h], d]
+    for k in range(n_pairs):
+        for d in range(3):
+            sums[k, d] = sums[k, d] / counts[k]
+    return pairs, counts, sums
 
 
 @numba.njit(cache=True)
