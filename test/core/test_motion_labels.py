@@ -9,8 +9,11 @@ from vgd_ros.core.motion_labels import (
     LabelledVoxels,
     MotionLabeller,
     MotionLabelParams,
+    ellipsoid_voxels,
     part_voxels,
+    voxel_points,
 )
+from vgd_ros.core.types import DecompositionResult, GridGeometry, OccupancyGrid
 
 SIZE = 0.02  # voxel edge, metres
 EYE = np.eye(3)
@@ -164,3 +167,21 @@ def test_a_diverged_pose_votes_for_nothing_and_far_points_are_refused() -> None:
     far[-1] = 1e6
     with pytest.raises(ValueError, match="within 1048576 voxels"):
         labeller.update(far, observed, poses, SIZE)
+
+
+def test_voxel_points_and_ellipsoid_voxels_go_in_grid_memory_order() -> None:
+    # A random mask on a grid of three different edges: the points come x fastest, labelled
+    # with the label array at the same voxel.
+    rng = np.random.default_rng(3)
+    geometry = GridGeometry(origin=np.array([0.1, -0.2, 0.3]), resolution=SIZE, shape=(5, 7, 9))
+    occupied = rng.random(geometry.shape) < 0.3
+    labels = np.where(occupied, rng.integers(0, 4, geometry.shape), -1).astype(np.int32)
+    points, flat = voxel_points(geometry, occupied)
+    expected_flat = np.flatnonzero(occupied.ravel(order="F"))
+    np.testing.assert_array_equal(flat, expected_flat)
+    ijk = np.stack(np.unravel_index(expected_flat, geometry.shape, order="F"), axis=1)
+    np.testing.assert_array_equal(points, geometry.centers(ijk).astype(np.float32))
+    grid = OccupancyGrid(0, geometry, occupied.astype(np.float32), 0.5)
+    voxels = ellipsoid_voxels(DecompositionResult(0, geometry, (), (), labels), grid)
+    np.testing.assert_array_equal(voxels.points, points)
+    np.testing.assert_array_equal(voxels.labels, labels.ravel(order="F")[expected_flat])
