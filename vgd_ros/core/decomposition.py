@@ -41,10 +41,10 @@ Implementation notes:
   checks.
 * The per-voxel loops (the labelling of the objects, the component search, the seed, the
   expansion with its refits and inside tests, the contacts between ellipsoids, the pair loop of
-  ``move_cuts`` and the scaling of its refits) are compiled with numba in
+  ``move_cuts`` and its refits) are compiled with numba in
   :mod:`vgd_ros.core.decomposition_kernels`; this module keeps the loop over components, the
-  acceptance, the refits' fits and the joints. The kernels evaluate every float
-  expression in the order written (no fastmath): results are bit-reproducible.
+  acceptance and the joints. The kernels evaluate every float expression in the order written
+  (no fastmath): results are bit-reproducible.
 * Step a's scan for "the first occupied voxel neither analyzed nor assigned" keeps a position in
   the raster-ordered list of occupied voxels: a voxel never becomes seedable again, so the
   position only moves forward, and each component is found by a BFS from that voxel.
@@ -61,7 +61,6 @@ References:
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Literal
 
@@ -603,13 +602,13 @@ def _move_cuts(
     pairs, _, _ = _contacts(labels, idx, dec.shape, p.connectivity)
     if len(pairs) == 0:
         return found
-    xyz = np.array(np.unravel_index(idx, dec.shape), dtype=float).T
+    xyz = np.ascontiguousarray(np.array(np.unravel_index(idx, dec.shape), dtype=float).T)
     lab = labels[idx].astype(np.int64)
     # The pair loop is sequential (a moved cut changes the next pair's voxels) and costs a few
     # dozen small array calls per pair in numpy: compiled, with the same float expressions.
     middle_semi = np.array([fit[2][1] for _, fit, _, _ in found])
     changed = kernels.move_cuts(
-        np.ascontiguousarray(xyz),
+        xyz,
         lab,
         np.ascontiguousarray(pairs, dtype=np.int64),
         middle_semi,
@@ -619,36 +618,22 @@ def _move_cuts(
     )
     if not changed.any():
         return found
-    # The voxels of each ellipsoid (positions in idx, ascending), for the refits.
-    order = np.argsort(lab, kind="stable")
-    members = np.split(order, np.cumsum(np.bincount(lab, minlength=len(found)))[:-1])
     labels[idx] = lab
     out = list(found)
     for e in np.flatnonzero(changed):
-        pts = xyz[members[e]]
-        ref = pts[0]
-        rel = np.ascontiguousarray((pts - ref).T)
-        center, dirs, semi = _fit(rel, len(pts), rel.sum(axis=1), rel @ rel.T, p)
-        # The fit need not enclose its voxels (the mean-centred half extents leave the far
-        # side of a lopsided set out), and voxels left outside every ellipsoid lower the
-        # coverage: scale it up towards enclosing them, as far as the empty ratio allows.
-        x = rel - center[:, None]
-        q = 0.0
-        for i in range(3):
-            along = (dirs[i, 0] * x[0] + dirs[i, 1] * x[1] + dirs[i, 2] * x[2]) / semi[i]
-            q = q + along * along
-        center = center + ref
-        scale, ratio = kernels.enclosing_scale(
-            center,
-            dirs,
-            semi,
-            math.sqrt(float(q.max())),
+        center, dirs, semi, n_vox, ratio = kernels.refit_enclosing(
+            xyz,
+            lab,
+            e,
             dec.state,
             dec.shape_arr,
+            p.sigma_scale,
+            p.min_semi_axis,
+            p.extent_padding,
+            p.center == "extent",
             p.max_empty_ratio,
         )
-        semi = semi * scale
-        out[e] = (found[e][0], (center, dirs, semi), len(pts), ratio)
+        out[e] = (found[e][0], (center, dirs, semi), n_vox, ratio)
     return out
 
 

@@ -4,7 +4,7 @@
 components, acceptance, joints) in numpy; the sequential loops that run per voxel or per BFS level
 live here: the labelling of the objects, the component search (step a), the seed (step b), the
 expansion with its refits, inside tests and stop rules (step c), the contacts between labels
-(joints and ``move_cuts``), the pair loop of ``move_cuts`` and the scaling of its refits, and
+(joints and ``move_cuts``), the pair loop of ``move_cuts`` and its refits, and
 the geometry they share with the public helpers (the fit of c.1, c.2 and
 eq. (1)-(2), an ellipsoid's bounding box and quadratic form). In numpy these loops cost a dozen
 small array calls per BFS level or per pair, and per-call overhead dominated the
@@ -50,6 +50,7 @@ __all__ = [
     "inside_box",
     "label_objects",
     "move_cuts",
+    "refit_enclosing",
     "seed_voxel",
 ]
 
@@ -804,6 +805,66 @@ def move_cuts(
         changed[a] = True
         changed[b] = True
     return changed
+
+
+@numba.njit(cache=True)
+def refit_enclosing(
+    xyz: np.ndarray,
+    lab: np.ndarray,
+    e: int,
+    state: np.ndarray,
+    shape: np.ndarray,
+    sigma_scale: float,
+    min_semi_axis: float,
+    extent_padding: float,
+    center_on_extent: bool,
+    max_empty_ratio: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, float]:
+    """The refit of ``move_cuts`` for ellipsoid ``e``: the fit of step c to the voxels labelled
+    ``e`` (rows of ``xyz`` (N, 3), labels ``lab``), scaled up towards enclosing them all as far
+    as the empty ratio allows (:func:`enclosing_scale`). Returns its centre, directions and
+    semi-axes, its voxel count and its empty ratio."""
+    n = 0
+    for j in range(lab.shape[0]):
+        if lab[j] == e:
+            n += 1
+    # Moments about the first voxel (exact: small integers), as fit_ellipsoid takes them.
+    rel = np.empty((3, n))
+    ref = np.empty(3)
+    s1 = np.zeros(3)
+    s2 = np.zeros((3, 3))
+    k = 0
+    for j in range(lab.shape[0]):
+        if lab[j] != e:
+            continue
+        if k == 0:
+            ref[:] = xyz[j]
+        for a in range(3):
+            rel[a, k] = xyz[j, a] - ref[a]
+            s1[a] += rel[a, k]
+        for a in range(3):
+            for b in range(3):
+                s2[a, b] += rel[a, k] * rel[b, k]
+        k += 1
+    center, dirs, semi = fit(
+        rel, n, s1, s2, sigma_scale, min_semi_axis, extent_padding, center_on_extent
+    )
+    # The fit need not enclose its voxels (the mean-centred half extents leave the far side of
+    # a lopsided set out), and voxels left outside every ellipsoid lower the coverage: scale it
+    # up towards enclosing them, as far as the empty ratio allows.
+    q_max = 0.0
+    for k in range(n):
+        x0, x1, x2 = rel[0, k] - center[0], rel[1, k] - center[1], rel[2, k] - center[2]
+        q = 0.0
+        for i in range(3):
+            along = (dirs[i, 0] * x0 + dirs[i, 1] * x1 + dirs[i, 2] * x2) / semi[i]
+            q = q + along * along
+        q_max = q if k == 0 else max(q_max, q)
+    center = center + ref
+    scale, ratio = enclosing_scale(
+        center, dirs, semi, math.sqrt(q_max), state, shape, max_empty_ratio
+    )
+    return center, dirs, semi * scale, n, ratio
 
 
 @numba.njit(cache=True)
