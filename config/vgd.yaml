@@ -275,8 +275,10 @@
     # edge recall +0.08 to +0.19 on each human scene, precision -0.02 to 0, tree-edit distance
     # lower on every scene and both grids
     model.confirm_frames: 1
-    # a connection whose parts were not seen in contact for this many frames is dropped (10)
-    model.contact_window: 10
+    # a connection whose parts were not seen in contact for this many frames is dropped (3; with
+    # 10 the mean tree-edit distance from frame 10 on was 0.3-1.5 higher on each human scene and
+    # both grids, and edge precision and recall a little lower)
+    model.contact_window: 3
     # an ellipsoid (not a fragment) left over by the assignment whose centre lies within this
     # multiple of a part's sub-volume (refined pose) takes that part's id instead of starting a new
     # part (0.0: never). Off by default: absorbing is a relabelling on one frame's evidence, and on

@@ -4,10 +4,11 @@
 # `ros2 run vgd_ros <node> --ros-args --params-file config/vgd_fine.yaml`).
 #
 # What it buys and costs (README, "The Loose-Limbed model over time"): a better decomposition
-# and model on the human scenes (dancer: per-frame ARI 0.73 → 0.80, 73 → 43 identity switches,
-# tree-edit distance at the last frame 11 → 6), at about half the frame rate of `vgd run`
-# (4.1-4.3 against 8.0-10.6 frames/s on the demo's dancer, same runs: decomposition 60-65
-# against 9-10 ms, model 26 against 15-16 ms, fusion 13 against 3.5-4 ms a frame).
+# and model on the human scenes (dancer: per-frame ARI 0.73 → 0.80, 75 → 44 identity switches,
+# tree-edit distance at the last frame 11 → 6), at under half the frame rate of `vgd run`
+# (4.1-4.3 against 10.6 frames/s on the demo's dancer, same run: decomposition 44 against 6.7
+# ms, model 26 against 16 ms, fusion 14 against 3.5 ms a frame, and the bag's 8 times larger
+# grids to read and write).
 # Evaluate such a run with the same file: `vgd eval OUT --config config/vgd_fine.yaml` (eval
 # re-runs the decomposition and the model on the recorded grids, and warns when its config does
 # not reproduce the run's ellipsoids).

@@ -208,7 +208,14 @@ class LooseLimbedParams:
             precision −0.02 to 0, tree-edit distance 9.8 / 16.6 / 31.3 against 11.1 / 17.0 /
             32.7); 2 lies between. Earlier, 3 against 5 had raised the recall by 0.09 to 0.18.
         contact_window: a connection whose parts were not seen in contact for this many frames
-            is dropped (10).
+            is dropped (3). Means from frame 10 on (dancer / protocol / dog_man), 3 against 10:
+            tree-edit distance 10.8 / 17.3 / 38.5 against 12.1 / 18.3 / 40.0, edge precision
+            0.68 / 0.54 / 0.49 against 0.65 / 0.52 / 0.48, recall 0.80 / 0.54 / 0.43 against
+            0.77 / 0.52 / 0.42; on the 1.6 cm grid tree-edit distance 9.2 / 16.2 / 31.0 against
+            9.8 / 16.6 / 31.3; 2, 5 and 7 lie about between. The likely reason (not measured): a
+            contact that has not been seen for a tenth of a second has mostly ended for good (a
+            track moved on, a fragment gone), and a kept connection holds its place in the tree
+            against the contact that replaced it.
         absorb_region_scale: an ellipsoid (not a fragment) left over by the assignment whose
             centre lies within this multiple of a part's sub-volume (refined pose) takes that
             part's id instead of starting a new part (0.0: never). Off by default: absorbing
@@ -295,7 +302,7 @@ class LooseLimbedParams:
     probability_clip: float = 0.02
     drop_probability: float = 0.05
     confirm_frames: int = 1
-    contact_window: int = 10
+    contact_window: int = 3
     absorb_region_scale: float = 0.0
     overlap_scale: float = 1.0
     overlap_frames: int = 10
