@@ -26,7 +26,8 @@
 /**/decomposition:
   ros__parameters:
     # the defaults' 10 voxels of 3.1 cm; 40 and 60 gave more and noisier parts; 120 fewer identity
-    # switches (dancer / protocol / dog_man 32 / 134 / 35 against 43 / 307 / 55) but a protocol
+    # switches (dancer / protocol / dog_man 32 / 134 / 35 against 43 / 307 / 55, with
+    # `confirm_frames` 3) but a protocol
     # model ARI below the per-frame one (README)
     decomposition.min_voxels: 80
 

@@ -169,12 +169,14 @@ def test_a_diverged_pose_votes_for_nothing_and_far_points_are_refused() -> None:
         labeller.update(far, observed, poses, SIZE)
 
 
-def test_voxel_points_and_ellipsoid_voxels_go_in_grid_memory_order() -> None:
-    # A random mask on a grid of three different edges: the points come x fastest, labelled
-    # with the label array at the same voxel.
+@pytest.mark.parametrize("layout", ["C", "F"])
+def test_voxel_points_and_ellipsoid_voxels_go_in_grid_memory_order(layout: str) -> None:
+    # A random mask on a grid of three different edges, in either memory layout (the pipeline's
+    # grids are Fortran-ordered): the points come x fastest, labelled with the label array at
+    # the same voxel.
     rng = np.random.default_rng(3)
     geometry = GridGeometry(origin=np.array([0.1, -0.2, 0.3]), resolution=SIZE, shape=(5, 7, 9))
-    occupied = rng.random(geometry.shape) < 0.3
+    occupied = np.asarray(rng.random(geometry.shape) < 0.3, order=layout)
     labels = np.where(occupied, rng.integers(0, 4, geometry.shape), -1).astype(np.int32)
     points, flat = voxel_points(geometry, occupied)
     expected_flat = np.flatnonzero(occupied.ravel(order="F"))

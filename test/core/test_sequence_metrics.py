@@ -41,6 +41,8 @@ def test_holding_parts_give_each_true_part_the_model_part_of_most_voxels() -> No
     frames = [holding_parts(truth, model), holding_parts(truth, np.array([5, 7, 7, 7, 7, 9, 3]))]
     switches = identity_switches([list(f) for f in frames], [list(f.values()) for f in frames])
     assert switches == {0: 1, 1: 0, 2: 0}
+    with pytest.raises(ValueError, match="model_labels must have the shape of true_labels"):
+        holding_parts(truth, model[:3])
 
 
 def test_identity_switches_reject_mismatched_lengths() -> None:

@@ -83,16 +83,23 @@ def voxel_points(geometry: GridGeometry, mask: np.ndarray) -> tuple[np.ndarray, 
 def _voxel_points(
     geometry: GridGeometry, mask: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`voxel_points` and the voxels' (n, 3) indices. The voxels are found in the mask's
-    own memory order and sorted: ``flatnonzero(mask.ravel(order="F"))`` copies the whole grid
-    with strided reads, 17 ms a frame at 128³ against 5."""
-    c_flat = np.flatnonzero(mask)
+    """:func:`voxel_points` and the voxels' (n, 3) indices.
+
+    The voxels are found in the mask's memory order: the pipeline's grids are Fortran-ordered,
+    where ``ravel(order="F")`` is a view; a C-ordered mask is scanned in C order and sorted,
+    since ``ravel(order="F")`` of it copies the whole grid with strided reads (17 ms a frame at
+    128³ against 5)."""
     nx, ny, nz = mask.shape
-    ijk = np.stack([c_flat // (ny * nz), (c_flat // nz) % ny, c_flat % nz], axis=1)
-    flat = ijk[:, 0] + nx * (ijk[:, 1] + ny * ijk[:, 2])
-    order = np.argsort(flat)
-    ijk = ijk[order]
-    return geometry.centers(ijk).astype(np.float32).astype(np.float64), flat[order], ijk
+    if mask.flags.f_contiguous:
+        flat = np.flatnonzero(mask.ravel(order="F"))
+        ijk = np.stack([flat % nx, (flat // nx) % ny, flat // (nx * ny)], axis=1)
+    else:
+        c_flat = np.flatnonzero(mask)
+        ijk = np.stack([c_flat // (ny * nz), (c_flat // nz) % ny, c_flat % nz], axis=1)
+        flat = ijk[:, 0] + nx * (ijk[:, 1] + ny * ijk[:, 2])
+        order = np.argsort(flat)
+        ijk, flat = ijk[order], flat[order]
+    return geometry.centers(ijk).astype(np.float32).astype(np.float64), flat, ijk
 
 
 def part_voxels(

@@ -74,8 +74,10 @@ def identity_switches(
 
     Args:
         true_ids: per frame, (N_t,) int true part id of each ellipsoid (e.g. the majority true
-            label of its voxels); ``ignore_label`` for none.
-        model_ids: per frame, (N_t,) int model part id of each ellipsoid (the association).
+            label of its voxels); ``ignore_label`` for none. Or, for switches counted on
+            voxels, the true parts of the frame's :func:`holding_parts`.
+        model_ids: per frame, (N_t,) int model part id of each ellipsoid (the association), or
+            the holders of :func:`holding_parts`.
         weights: per frame, (N_t,) non-negative weights; all ones if omitted.
         ignore_label: true id that is not a part.
 
@@ -221,7 +223,15 @@ def holding_parts(
     Returns:
         ``{true part id: model part id}`` (ties → the smallest model id).
     """
-    return majority_mapping(true_labels, model_labels, ignore_label=ignore_label)
+    truth = np.asarray(true_labels, dtype=np.int64).ravel()
+    model = np.asarray(model_labels, dtype=np.int64).ravel()
+    if truth.shape != model.shape:
+        raise ValueError(
+            f"model_labels must have the shape of true_labels {np.shape(true_labels)!r}, "
+            f"got {np.shape(model_labels)!r}"
+        )
+    keep = (truth != ignore_label) & (model != ignore_label)
+    return _majority(truth[keep], model[keep], np.ones(int(keep.sum())))
 
 
 class PartMapping:
