@@ -158,14 +158,13 @@ def _evaluate_output(
                 # the model's ARI and map its parts to true parts for the structure metrics.
                 voxel_truth = truth.ravel(order="F")[grid.occupied.ravel(order="F")]
                 known = voxel_truth >= 0
-                ari_model.append(
-                    metrics.adjusted_rand_index(voxel_truth[known], parts.labels[known])
-                )
-                holder = sequence_metrics.holding_parts(voxel_truth[known], parts.labels[known])
+                known_truth, known_parts = voxel_truth[known], parts.labels[known]
+                ari_model.append(metrics.adjusted_rand_index(known_truth, known_parts))
+                holder = sequence_metrics.holding_parts(known_truth, known_parts)
                 voxel_true.append(np.fromiter(holder.keys(), np.int64, len(holder)))
                 voxel_model.append(np.fromiter(holder.values(), np.int64, len(holder)))
                 last_mapping = part_mapping.update(
-                    parts.labels[known], voxel_truth[known], [p.id for p in state.parts]
+                    known_parts, known_truth, [p.id for p in state.parts]
                 )
                 last_state, last_gt = state, gt
                 if baselines and n > 0:

@@ -196,15 +196,7 @@ def majority_mapping(
         ``{model part id: true part id}`` (ties → the smallest true id); a model part whose
         voxels all have ``ignore_label`` as truth is absent.
     """
-    pred = np.asarray(pred_labels, dtype=np.int64).ravel()
-    truth = np.asarray(true_labels, dtype=np.int64).ravel()
-    if pred.shape != truth.shape:
-        raise ValueError(
-            f"true_labels must have the shape of pred_labels {np.shape(pred_labels)!r}, "
-            f"got {np.shape(true_labels)!r}"
-        )
-    keep = (pred != ignore_label) & (truth != ignore_label)
-    return _majority(pred[keep], truth[keep], np.ones(int(keep.sum())))
+    return _label_majority(pred_labels, true_labels, ("pred_labels", "true_labels"), ignore_label)
 
 
 def holding_parts(
@@ -223,15 +215,25 @@ def holding_parts(
     Returns:
         ``{true part id: model part id}`` (ties → the smallest model id).
     """
-    truth = np.asarray(true_labels, dtype=np.int64).ravel()
-    model = np.asarray(model_labels, dtype=np.int64).ravel()
-    if truth.shape != model.shape:
+    return _label_majority(
+        true_labels, model_labels, ("true_labels", "model_labels"), ignore_label
+    )
+
+
+def _label_majority(
+    keys: ArrayLike, values: ArrayLike, names: tuple[str, str], ignore_label: int
+) -> dict[int, int]:
+    """For each key label, the value label of most voxels (voxels where either is
+    ``ignore_label`` left out); ``names`` name the two arrays in a shape error."""
+    k = np.asarray(keys, dtype=np.int64).ravel()
+    v = np.asarray(values, dtype=np.int64).ravel()
+    if k.shape != v.shape:
         raise ValueError(
-            f"model_labels must have the shape of true_labels {np.shape(true_labels)!r}, "
-            f"got {np.shape(model_labels)!r}"
+            f"{names[1]} must have the shape of {names[0]} {np.shape(keys)!r}, "
+            f"got {np.shape(values)!r}"
         )
-    keep = (truth != ignore_label) & (model != ignore_label)
-    return _majority(truth[keep], model[keep], np.ones(int(keep.sum())))
+    keep = (k != ignore_label) & (v != ignore_label)
+    return _majority(k[keep], v[keep], np.ones(int(keep.sum())))
 
 
 class PartMapping:
