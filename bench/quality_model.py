@@ -13,8 +13,10 @@ Printed per scene, as a Markdown table:
   the association, refined by the parts' motion) and of the per-frame decomposition, both
   averaged over every frame;
 * at the last frame: parts, published connections, edge precision / recall against the true
-  kinematic tree, joint-centre error (voxels, joints matched within 4 voxels) and the
-  tree-edit distance to the true skeleton.
+  kinematic tree, joint-centre error (voxels, joints matched within 4 voxels), the
+  tree-edit distance to the true skeleton, and to its articulated tree (the true parts joined
+  across every joint that moves less than 5° over the sequence; number of rigid bodies in
+  brackets).
 
 Everything is deterministic: the same code and config give the same table.
 """
@@ -70,6 +72,7 @@ def scene_row(scene: str, data: Path | None, work: Path, config_path: Path) -> s
         _number(model["edge_recall"], 2),
         _number(model["joint_centre_error_voxels"], 2),
         str(model["tree_edit_distance"]),
+        f"{model['tree_edit_distance_articulated']} ({model['articulated_bodies']})",
     ]
     print(f"  {scene}: evaluated in {elapsed:.0f} s", flush=True)
     return "| " + " | ".join(cells) + " |"
@@ -83,7 +86,8 @@ def main() -> None:
     header = (
         "| scene | frames | id switches | id switches (voxels) | ARI model | ARI per frame "
         "| parts | connections "
-        "| edge precision | edge recall | joint error (vox) | tree-edit distance |"
+        "| edge precision | edge recall | joint error (vox) | tree-edit distance "
+        "| TED articulated (bodies) |"
     )
     rows = []
     with tempfile.TemporaryDirectory() as tmp:

@@ -35,7 +35,12 @@ from vgd_ros.errors import BagError
 from vgd_ros.io.bag import BagReader
 from vgd_ros.runner import run_bag
 
-__all__ = ["Evaluation", "evaluate"]
+__all__ = ["DEFAULT_MIN_ARTICULATION_DEG", "Evaluation", "evaluate"]
+
+# A joint that moves less than this over a sequence is scored as rigid in the articulated tree:
+# the model's rigid merge needs 0.15 rad (8.6°) of motion, and the synthetic scenes' joints move
+# either 0° or at least 9.8° (the dancer's ankles).
+DEFAULT_MIN_ARTICULATION_DEG = 5.0
 
 
 @dataclass(frozen=True)
@@ -90,10 +95,19 @@ def evaluate(
     *,
     baselines: bool = True,
     every: int = 1,
+    min_articulation_deg: float = DEFAULT_MIN_ARTICULATION_DEG,
 ) -> Evaluation:
-    """Metrics of every ``every``-th frame of a run output (or of an input bag, run first)."""
+    """Metrics of every ``every``-th frame of a run output (or of an input bag, run first).
+
+    ``min_articulation_deg``: a true joint whose range of motion over the sequence stays below
+    this is scored as rigid in the articulated tree (``tree_edit_distance_articulated``).
+    """
     if every < 1:
         raise ValueError(f"every must be >= 1, got {every!r}")
+    if not (math.isfinite(min_articulation_deg) and min_articulation_deg >= 0):
+        raise ValueError(
+            f"min_articulation_deg must be finite and >= 0, got {min_articulation_deg!r}"
+        )
     path = Path(path)
     with BagReader(path) as bag:
         topics = bag.topics()
@@ -102,12 +116,40 @@ def evaluate(
             raise BagError(f"bag {str(path)!r} has neither run outputs nor camera input")
         with tempfile.TemporaryDirectory() as tmp:
             run_bag(path, Path(tmp) / "run", config, progress=False)
-            return evaluate(Path(tmp) / "run", config, baselines=baselines, every=every)
-    return _evaluate_output(path, config, baselines=baselines, every=every)
+            return evaluate(
+                Path(tmp) / "run",
+                config,
+                baselines=baselines,
+                every=every,
+                min_articulation_deg=min_articulation_deg,
+            )
+    return _evaluate_output(
+        path, config, baselines=baselines, every=every, min_articulation=min_articulation_deg
+    )
+
+
+def _articulation(truth_msgs, min_range_deg: float) -> tuple[dict[int, int], dict[int, float]]:
+    """Each true part's articulated group, and each joint's range of motion in degrees, over
+    every ground-truth frame of the sequence (:func:`sequence_metrics.articulated_groups`)."""
+    relative: dict[int, list[np.ndarray]] = {}
+    parents: dict[int, int] = {}
+    for msg in truth_msgs:
+        gt = ground_truth_from_msg(msg)
+        by_id = {p.id: p for p in gt.parts}
+        for p in gt.parts:
+            parents[p.id] = p.parent_id
+            if p.parent_id != p.id:
+                relative.setdefault(p.id, []).append(by_id[p.parent_id].rotation.T @ p.rotation)
+    ranges = {
+        pid: sequence_metrics.joint_motion_range(np.array(rotations))
+        for pid, rotations in relative.items()
+    }
+    groups = sequence_metrics.articulated_groups(parents, ranges, math.radians(min_range_deg))
+    return groups, {pid: math.degrees(r) for pid, r in ranges.items()}
 
 
 def _evaluate_output(
-    path: Path, config: PipelineConfig, *, baselines: bool, every: int
+    path: Path, config: PipelineConfig, *, baselines: bool, every: int, min_articulation: float
 ) -> Evaluation:
     params = config.decomposition.decomposition
     model = LooseLimbedModel(config.model.model)
@@ -118,11 +160,16 @@ def _evaluate_output(
     # Per frame, each true part and the model part holding most of its voxels (part_voxels).
     voxel_true, voxel_model = [], []
     ari_frame, ari_model = [], []
-    last_state = last_mapping = last_gt = None
+    last_state = last_mapping = last_articulated = last_gt = None
     part_mapping = sequence_metrics.PartMapping()
+    # The same, against the true parts joined into the rigid bodies their motion shows.
+    articulated_mapping = sequence_metrics.PartMapping()
     with BagReader(path) as bag:
         truth_by_stamp = {m.log_time_ns: msg for m, msg in bag.read(["ground_truth"])}
         truth_of = _nearest_truth(sorted(truth_by_stamp))
+        groups, motion_ranges = _articulation(truth_by_stamp.values(), min_articulation)
+        group_of = np.arange(max(groups, default=-1) + 1)
+        group_of[list(groups)] = list(groups.values())
         recorded = {m.log_time_ns: len(msg.ellipsoids) for m, msg in bag.read(["ellipsoids"])}
         for index, (message, grid_msg) in enumerate(bag.read(["occupancy"])):
             grid = occupancy_from_msg(grid_msg)
@@ -166,6 +213,9 @@ def _evaluate_output(
                 last_mapping = part_mapping.update(
                     known_parts, known_truth, [p.id for p in state.parts]
                 )
+                last_articulated = articulated_mapping.update(
+                    known_parts, group_of[known_truth], [p.id for p in state.parts]
+                )
                 last_state, last_gt = state, gt
                 if baselines and n > 0:
                     for name, fn in (
@@ -186,6 +236,7 @@ def _evaluate_output(
             "ari_refined": _mean(ari_model),
             "ari_per_frame": _mean(ari_frame),
             **_structure_scores(last_state, last_mapping, last_gt, grid.geometry.resolution),
+            **_articulated_scores(last_state, last_articulated, last_gt, groups, motion_ranges),
         }
     return Evaluation(rows, summary)
 
@@ -214,6 +265,36 @@ def _structure_scores(state, mapping: dict[int, int], gt, voxel_size: float) -> 
         "edge_recall": edges.recall,
         "joint_centre_error_voxels": _mean(list(joints.errors_voxels)),
         "tree_edit_distance": int(ted),
+    }
+
+
+def _articulated_scores(
+    state, mapping: dict[int, int], gt, groups: dict[int, int], motion_ranges: dict[int, float]
+) -> dict:
+    """Tree-edit distance at the last frame to the articulated tree: the true tree with each
+    joint that never moved contracted (its two parts are one rigid body)."""
+    names = {p.id: p.name for p in gt.parts}
+    bodies = sorted(set(groups.values()))
+    edges = [
+        (groups[parent], groups[child])
+        for parent, child, _ in gt.joints
+        if groups[parent] != groups[child]
+    ]
+    ted = sequence_metrics.tree_edit_distance(
+        [p.id for p in state.parts],
+        [(c.part_a, c.part_b) for c in state.connections],
+        bodies,
+        edges,
+        mapping,
+    )
+    return {
+        "articulated_bodies": len(bodies),
+        "rigid_joints": {
+            names[child]: round(motion_ranges[child], 1)
+            for child in sorted(groups)
+            if groups[child] != child
+        },
+        "tree_edit_distance_articulated": int(ted),
     }
 
 

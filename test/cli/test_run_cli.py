@@ -47,6 +47,9 @@ def test_run_eval_render(balls_bag, tmp_path, capsys):
     model = summary["model"]
     assert model["identity_switches"] == model["identity_switches_voxels"] == 0
     assert (model["parts"], model["connections"], model["tree_edit_distance"]) == (3, 0, 0)
+    # Three bodies without joints: the articulated tree is the true one.
+    assert (model["articulated_bodies"], model["rigid_joints"]) == (3, {})
+    assert model["tree_edit_distance_articulated"] == 0
     assert model["ari_refined"] > 0.95
 
     pictures = tmp_path / "pictures"
@@ -206,6 +209,14 @@ def test_eval_every_below_one_is_one_line(balls_bag, capsys):
     assert capsys.readouterr().err.strip() == "vgd eval: error: --every must be >= 1, got 0"
 
 
+@pytest.mark.parametrize("value", ["-1", "nan"])
+def test_eval_bad_articulation_threshold_is_one_line(balls_bag, capsys, value):
+    assert main(["eval", str(balls_bag), "--articulation-deg", value]) == 2
+    assert capsys.readouterr().err.strip() == (
+        f"vgd eval: error: --articulation-deg must be finite and >= 0, got {float(value)}"
+    )
+
+
 def test_eval_with_another_config_than_the_run_s_warns(balls_bag, tmp_path, capsys):
     out = tmp_path / "out"
     assert main(["run", str(balls_bag), "--out", str(out), "--quiet"]) == 0
@@ -272,3 +283,24 @@ def test_render_refuses_an_input_bag_of_another_rig(balls_bag, tmp_path, capsys)
     assert len(err) == 1
     assert "is not the capture of run" in err[0]
     assert not pictures.exists()
+
+
+def test_eval_scores_the_articulated_tree_of_a_dancer(tmp_path, capsys):
+    bag = write_scene_bag(
+        "dancer", tmp_path / "dancer", cameras=4, frames=4, size=(160, 120), background_frames=3
+    )
+    out = tmp_path / "run"
+    assert main(["run", str(bag), "--out", str(out), "--quiet"]) == 0
+    capsys.readouterr()
+    assert main(["eval", str(out), "--json", "--no-baselines"]) == 0
+    model = json.loads(capsys.readouterr().out)["model"]
+    # The dancer's wrists never move: each hand is one rigid body with its forearm.
+    rigid = model["rigid_joints"]
+    assert rigid["left_hand"] == rigid["right_hand"] == 0.0
+    assert all(0.0 <= degrees <= 5.0 for degrees in rigid.values()), rigid  # rounded to 0.1
+    assert model["articulated_bodies"] == 15 - len(rigid)
+    # With every joint articulated the two trees, and their distances, are the same.
+    assert main(["eval", str(out), "--json", "--no-baselines", "--articulation-deg", "0"]) == 0
+    every_joint = json.loads(capsys.readouterr().out)["model"]
+    assert (every_joint["rigid_joints"], every_joint["articulated_bodies"]) == ({}, 15)
+    assert every_joint["tree_edit_distance_articulated"] == every_joint["tree_edit_distance"]

@@ -7,13 +7,16 @@ import pytest
 
 from vgd_ros.core.sequence_metrics import (
     PartMapping,
+    articulated_groups,
     edge_precision_recall,
     holding_parts,
     identity_switches,
     joint_centre_errors,
+    joint_motion_range,
     majority_mapping,
     tree_edit_distance,
 )
+from vgd_ros.core.synthetic.scenes import build_scene
 
 
 def test_identity_switches_count_changes_of_the_matched_part() -> None:
@@ -110,3 +113,48 @@ def test_tree_edit_distance_proxy() -> None:
     model_nodes = [10, 11, 12, 14, 15]
     model_edges = [(10, 11), (11, 12), (12, 14), (10, 14), (14, 15)]
     assert tree_edit_distance(model_nodes, model_edges, true_nodes, true_edges, mapping) == 5
+
+
+def _rotation_z(degrees: float) -> np.ndarray:
+    c, s = np.cos(np.radians(degrees)), np.sin(np.radians(degrees))
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def test_joint_motion_range_is_the_largest_angle_between_two_frames() -> None:
+    # -10° to +25°: 35°, though no frame is 35° from the first.
+    rotations = [_rotation_z(a) for a in (0.0, -10.0, 25.0, 5.0)]
+    assert np.degrees(joint_motion_range(rotations)) == pytest.approx(35.0)
+    assert joint_motion_range([_rotation_z(40.0)]) == 0.0
+    assert joint_motion_range([np.eye(3)] * 3) == pytest.approx(0.0, abs=1e-6)
+    with pytest.raises(ValueError, match=r"shape \(n, 3, 3\), got \(2, 3\)"):
+        joint_motion_range(np.zeros((2, 3)))
+
+
+def test_articulated_groups_join_parts_along_joints_that_never_moved() -> None:
+    # Chain 0 ← 1 ← 2 ← 3 and a second root 4 ← 5: joints 2 and 3 never moved, 5 moved.
+    parents = {0: 0, 1: 0, 2: 1, 3: 2, 4: 4, 5: 4}
+    ranges = {1: 0.5, 2: 0.0, 3: 0.01, 5: 0.3}
+    assert articulated_groups(parents, ranges, 0.1) == {0: 0, 1: 1, 2: 1, 3: 1, 4: 4, 5: 5}
+    assert articulated_groups(parents, ranges, 0.4) == {0: 0, 1: 1, 2: 1, 3: 1, 4: 4, 5: 4}
+    assert articulated_groups(parents, ranges, 0.6) == {0: 0, 1: 0, 2: 0, 3: 0, 4: 4, 5: 4}
+    assert articulated_groups(parents, ranges, 0.0) == {p: p for p in parents}
+    # A joint without a range counts as articulated.
+    assert articulated_groups(parents, {}, 1.0) == {p: p for p in parents}
+
+
+def test_the_dancers_hands_are_rigid_with_its_forearms() -> None:
+    # The dancer's wrists never move, every other joint does (ankles least, ~10°).
+    scene = build_scene("dancer")
+    frames = [scene.ground_truth(i / 30.0, stamp_ns=i) for i in range(36)]
+    parents = {p.id: p.parent_id for p in frames[0].parts}
+    ranges = {
+        pid: joint_motion_range(
+            [f.parts[parent].rotation.T @ f.parts[pid].rotation for f in frames]
+        )
+        for pid, parent in parents.items()
+        if parent != pid
+    }
+    names = {p.id: p.name for p in frames[0].parts}
+    groups = articulated_groups(parents, ranges, np.radians(5.0))
+    joined = {names[p]: names[g] for p, g in groups.items() if p != g}
+    assert joined == {"left_hand": "left_forearm", "right_hand": "right_forearm"}

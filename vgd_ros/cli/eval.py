@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
 from vgd_ros.config import DEFAULT_CONFIG, load_config
 from vgd_ros.errors import ConfigError
-from vgd_ros.evaluation import evaluate
+from vgd_ros.evaluation import DEFAULT_MIN_ARTICULATION_DEG, evaluate
 
 HELP = "quality metrics of a run (or of a bag, run first) against the synthetic ground truth"
 
@@ -40,6 +41,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--no-baselines", action="store_true", help="skip the k-means and GMM baselines"
     )
+    parser.add_argument(
+        "--articulation-deg",
+        type=float,
+        default=DEFAULT_MIN_ARTICULATION_DEG,
+        help="a true joint that moves less than this over the sequence is scored as rigid in "
+        "the articulated tree (tree_edit_distance_articulated; default "
+        f"{DEFAULT_MIN_ARTICULATION_DEG:g} degrees)",
+    )
 
 
 def _cell(row: dict, key: str) -> object:
@@ -53,8 +62,16 @@ def _cell(row: dict, key: str) -> object:
 def run(args: argparse.Namespace) -> int:
     if args.every < 1:
         raise ConfigError(f"--every must be >= 1, got {args.every}")
+    if not (math.isfinite(args.articulation_deg) and args.articulation_deg >= 0):
+        raise ConfigError(
+            f"--articulation-deg must be finite and >= 0, got {args.articulation_deg}"
+        )
     result = evaluate(
-        args.path, load_config(args.config), baselines=not args.no_baselines, every=args.every
+        args.path,
+        load_config(args.config),
+        baselines=not args.no_baselines,
+        every=args.every,
+        min_articulation_deg=args.articulation_deg,
     )
     if not result.summary.get("reproduced", True):
         # Metrics of other settings than the run's would be read as the run's.

@@ -8,7 +8,10 @@ The functions take plain arrays and ids, so they work with any tracker, not only
 * :func:`holding_parts` — the model part holding most of each true part's voxels (identity
   switches on voxels);
 * :func:`majority_mapping`, :func:`edge_precision_recall`, :func:`tree_edit_distance` — the model
-  graph against the true kinematic tree.
+  graph against the true kinematic tree;
+* :func:`joint_motion_range`, :func:`articulated_groups` — the true tree as relative motion can
+  reveal it: a joint that never moves over the sequence joins its two parts into one rigid body,
+  which no motion-based model (Kakadiaris & Metaxas) can, or should, tell apart.
 
 References:
     Hubert, L., Arabie, P. (1985). Comparing partitions. Journal of Classification 2, 193–218
@@ -33,10 +36,12 @@ __all__ = [
     "EdgeScores",
     "JointErrors",
     "PartMapping",
+    "articulated_groups",
     "edge_precision_recall",
     "holding_parts",
     "identity_switches",
     "joint_centre_errors",
+    "joint_motion_range",
     "majority_mapping",
     "tree_edit_distance",
 ]
@@ -392,3 +397,56 @@ def tree_edit_distance(
     }
     truth = {_edge(a, b) for a, b in true_edges}
     return deletions + insertions + len(mapped ^ truth)
+
+
+def joint_motion_range(relative_rotations: ArrayLike) -> float:
+    """The range of motion of one joint over a sequence: the largest angle between any two of
+    its relative rotations, radians.
+
+    Args:
+        relative_rotations: (n, 3, 3) child → parent rotations, one per frame.
+
+    Returns:
+        The largest pairwise rotation angle (0.0 for fewer than two frames).
+    """
+    rotations = np.asarray(relative_rotations, dtype=np.float64)
+    if rotations.ndim != 3 or rotations.shape[1:] != (3, 3):
+        raise ValueError(f"relative_rotations must have shape (n, 3, 3), got {rotations.shape}")
+    if len(rotations) < 2:
+        return 0.0
+    # trace(A^T B) of every pair is one Gram matrix of the flattened rotations.
+    flat = rotations.reshape(len(rotations), 9)
+    cosines = (flat @ flat.T - 1.0) / 2.0
+    return float(np.arccos(np.clip(cosines.min(), -1.0, 1.0)))
+
+
+def articulated_groups(
+    parents: Mapping[int, int], motion_range: Mapping[int, float], min_range: float
+) -> dict[int, int]:
+    """The rigid bodies of a kinematic tree whose joints moved less than ``min_range``.
+
+    A part whose joint with its parent moved less than ``min_range`` over the sequence moves
+    rigidly with that parent, and belongs to the parent's group; groups are named by their
+    topmost part.
+
+    Args:
+        parents: part id → parent id (a root is its own parent).
+        motion_range: child part id → :func:`joint_motion_range` of its joint, radians; a joint
+            missing here counts as articulated.
+        min_range: smallest range of an articulated joint, radians (0: every joint).
+
+    Returns:
+        ``{part id: group id}`` for every part of ``parents``.
+    """
+    groups: dict[int, int] = {}
+
+    def group(part: int) -> int:
+        if part not in groups:
+            parent = parents[part]
+            rigid = parent != part and motion_range.get(part, np.inf) < min_range
+            groups[part] = group(parent) if rigid else part
+        return groups[part]
+
+    for part in parents:
+        group(part)
+    return groups
