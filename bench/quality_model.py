@@ -16,7 +16,9 @@ Printed per scene, as a Markdown table:
   kinematic tree, joint-centre error (voxels, joints matched within 4 voxels), the
   tree-edit distance to the true skeleton, and to its articulated tree (the true parts joined
   across every joint that moves less than 5° over the sequence; number of rigid bodies in
-  brackets).
+  brackets). Each distance comes with its floor in brackets: the least any model could score
+  whose parts are unions of the decomposition's ellipsoids (a true part that was the majority of
+  no ellipsoid so far is missing, with its edges).
 
 Everything is deterministic: the same code and config give the same table.
 """
@@ -71,8 +73,9 @@ def scene_row(scene: str, data: Path | None, work: Path, config_path: Path) -> s
         _number(model["edge_precision"], 2),
         _number(model["edge_recall"], 2),
         _number(model["joint_centre_error_voxels"], 2),
-        str(model["tree_edit_distance"]),
-        f"{model['tree_edit_distance_articulated']} ({model['articulated_bodies']})",
+        f"{model['tree_edit_distance']} ({model['tree_edit_distance_floor']})",
+        f"{model['tree_edit_distance_articulated']} "
+        f"({model['tree_edit_distance_articulated_floor']}; {model['articulated_bodies']})",
     ]
     print(f"  {scene}: evaluated in {elapsed:.0f} s", flush=True)
     return "| " + " | ".join(cells) + " |"
@@ -86,8 +89,8 @@ def main() -> None:
     header = (
         "| scene | frames | id switches | id switches (voxels) | ARI model | ARI per frame "
         "| parts | connections "
-        "| edge precision | edge recall | joint error (vox) | tree-edit distance "
-        "| TED articulated (bodies) |"
+        "| edge precision | edge recall | joint error (vox) | tree-edit distance (floor) "
+        "| articulated (floor; bodies) |"
     )
     rows = []
     with tempfile.TemporaryDirectory() as tmp:

@@ -164,6 +164,9 @@ def _evaluate_output(
     part_mapping = sequence_metrics.PartMapping()
     # The same, against the true parts joined into the rigid bodies their motion shows.
     articulated_mapping = sequence_metrics.PartMapping()
+    # True parts that were the majority of an ellipsoid in some evaluated frame so far: a model
+    # whose parts are unions of ellipsoids can hold no other (tree_edit_distance_floor).
+    reached: set[int] = set()
     with BagReader(path) as bag:
         truth_by_stamp = {m.log_time_ns: msg for m, msg in bag.read(["ground_truth"])}
         truth_of = _nearest_truth(sorted(truth_by_stamp))
@@ -194,6 +197,7 @@ def _evaluate_output(
             if truth is not None:
                 n = len(result.ellipsoids)
                 seq_true.append(_majority_truth(result.labels, truth, n))
+                reached.update(seq_true[-1][seq_true[-1] >= 0].tolist())
                 seq_model.append(np.asarray(state.association, dtype=np.int64))
                 seq_weights.append(np.array([e.n_voxels for e in result.ellipsoids], float))
                 occupied = grid.occupied & (truth >= 0)
@@ -235,14 +239,21 @@ def _evaluate_output(
             "identity_switches_voxels": int(sum(by_voxels.values())),
             "ari_refined": _mean(ari_model),
             "ari_per_frame": _mean(ari_frame),
-            **_structure_scores(last_state, last_mapping, last_gt, grid.geometry.resolution),
-            **_articulated_scores(last_state, last_articulated, last_gt, groups, motion_ranges),
+            **_structure_scores(
+                last_state, last_mapping, last_gt, grid.geometry.resolution, reached
+            ),
+            **_articulated_scores(
+                last_state, last_articulated, last_gt, groups, motion_ranges, reached
+            ),
         }
     return Evaluation(rows, summary)
 
 
-def _structure_scores(state, mapping: dict[int, int], gt, voxel_size: float) -> dict:
-    """Joint-centre error, edge precision/recall and tree-edit distance at the last frame.
+def _structure_scores(
+    state, mapping: dict[int, int], gt, voxel_size: float, reached: set[int]
+) -> dict:
+    """Joint-centre error, edge precision/recall and tree-edit distance at the last frame, and
+    the floor of that distance for a model of the ``reached`` true parts only.
 
     ``mapping``: model part → true part (:class:`sequence_metrics.PartMapping`).
     """
@@ -255,9 +266,11 @@ def _structure_scores(state, mapping: dict[int, int], gt, voxel_size: float) -> 
         voxel_size=voxel_size,
         max_distance=4 * voxel_size,
     )
+    true_nodes = [p.id for p in gt.parts]
     ted = sequence_metrics.tree_edit_distance(
-        [p.id for p in state.parts], model_edges, [p.id for p in gt.parts], true_edges, mapping
+        [p.id for p in state.parts], model_edges, true_nodes, true_edges, mapping
     )
+    floor = sequence_metrics.tree_edit_distance_floor(true_nodes, true_edges, reached)
     return {
         "parts": len(state.parts),
         "connections": len(state.connections),
@@ -265,14 +278,20 @@ def _structure_scores(state, mapping: dict[int, int], gt, voxel_size: float) -> 
         "edge_recall": edges.recall,
         "joint_centre_error_voxels": _mean(list(joints.errors_voxels)),
         "tree_edit_distance": int(ted),
+        "tree_edit_distance_floor": int(floor),
     }
 
 
 def _articulated_scores(
-    state, mapping: dict[int, int], gt, groups: dict[int, int], motion_ranges: dict[int, float]
+    state,
+    mapping: dict[int, int],
+    gt,
+    groups: dict[int, int],
+    motion_ranges: dict[int, float],
+    reached: set[int],
 ) -> dict:
-    """Tree-edit distance at the last frame to the articulated tree: the true tree with each
-    joint that never moved contracted (its two parts are one rigid body)."""
+    """Tree-edit distance at the last frame to the articulated tree (the true tree with each
+    joint that never moved contracted: its two parts are one rigid body), and its floor."""
     names = {p.id: p.name for p in gt.parts}
     bodies = sorted(set(groups.values()))
     edges = [
@@ -295,6 +314,9 @@ def _articulated_scores(
             if groups[child] != child
         },
         "tree_edit_distance_articulated": int(ted),
+        "tree_edit_distance_articulated_floor": sequence_metrics.tree_edit_distance_floor(
+            bodies, edges, {groups[part] for part in reached}
+        ),
     }
 
 

@@ -50,6 +50,7 @@ def test_run_eval_render(balls_bag, tmp_path, capsys):
     # Three bodies without joints: the articulated tree is the true one.
     assert (model["articulated_bodies"], model["rigid_joints"]) == (3, {})
     assert model["tree_edit_distance_articulated"] == 0
+    assert model["tree_edit_distance_floor"] == model["tree_edit_distance_articulated_floor"] == 0
     assert model["ari_refined"] > 0.95
 
     pictures = tmp_path / "pictures"
@@ -304,3 +305,7 @@ def test_eval_scores_the_articulated_tree_of_a_dancer(tmp_path, capsys):
     every_joint = json.loads(capsys.readouterr().out)["model"]
     assert (every_joint["rigid_joints"], every_joint["articulated_bodies"]) == ({}, 15)
     assert every_joint["tree_edit_distance_articulated"] == every_joint["tree_edit_distance"]
+    floor = every_joint["tree_edit_distance_floor"]
+    assert every_joint["tree_edit_distance_articulated_floor"] == floor
+    # Fewer bodies to reach: the articulated floor is no higher than the true tree's.
+    assert model["tree_edit_distance_articulated_floor"] <= floor

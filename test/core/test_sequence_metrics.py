@@ -15,6 +15,7 @@ from vgd_ros.core.sequence_metrics import (
     joint_motion_range,
     majority_mapping,
     tree_edit_distance,
+    tree_edit_distance_floor,
 )
 from vgd_ros.core.synthetic.scenes import build_scene
 
@@ -158,3 +159,14 @@ def test_the_dancers_hands_are_rigid_with_its_forearms() -> None:
     groups = articulated_groups(parents, ranges, np.radians(5.0))
     joined = {names[p]: names[g] for p, g in groups.items() if p != g}
     assert joined == {"left_hand": "left_forearm", "right_hand": "right_forearm"}
+
+
+def test_tree_edit_distance_floor_charges_each_unreached_part_and_its_edges() -> None:
+    # 0 - 1 - 2 and 1 - 3: part 1 unreached costs itself and its three edges; part 3 its edge.
+    nodes, edges = [0, 1, 2, 3], [(0, 1), (1, 2), (1, 3)]
+    assert tree_edit_distance_floor(nodes, edges, [0, 2, 3]) == 4
+    assert tree_edit_distance_floor(nodes, edges, [0, 1, 2]) == 2
+    assert tree_edit_distance_floor(nodes, edges, [0, 1, 2, 3, 9]) == 0
+    # The best model reaching {0, 2, 3} scores exactly the floor.
+    ident = {0: 0, 2: 2, 3: 3}
+    assert tree_edit_distance([0, 2, 3], [], nodes, edges, ident) == 4

@@ -9,6 +9,8 @@ The functions take plain arrays and ids, so they work with any tracker, not only
   switches on voxels);
 * :func:`majority_mapping`, :func:`edge_precision_recall`, :func:`tree_edit_distance` — the model
   graph against the true kinematic tree;
+* :func:`tree_edit_distance_floor` — the least distance of any model that holds only the true
+  parts it has been shown (e.g. those that were the majority of some ellipsoid so far);
 * :func:`joint_motion_range`, :func:`articulated_groups` — the true tree as relative motion can
   reveal it: a joint that never moves over the sequence joins its two parts into one rigid body,
   which no motion-based model (Kakadiaris & Metaxas) can, or should, tell apart.
@@ -44,6 +46,7 @@ __all__ = [
     "joint_motion_range",
     "majority_mapping",
     "tree_edit_distance",
+    "tree_edit_distance_floor",
 ]
 
 
@@ -397,6 +400,30 @@ def tree_edit_distance(
     }
     truth = {_edge(a, b) for a, b in true_edges}
     return deletions + insertions + len(mapped ^ truth)
+
+
+def tree_edit_distance_floor(
+    true_nodes: Iterable[int], true_edges: Iterable[tuple[int, int]], reached: Iterable[int]
+) -> int:
+    """The least :func:`tree_edit_distance` of a model none of whose parts maps to a true part
+    outside ``reached``.
+
+    No mapped model edge can touch a true part that no model part maps to, so each such part
+    costs its insertion and the insertion of every true edge it has; a model with one part per
+    reached true part, carrying every true edge between them, pays exactly that.
+
+    Args:
+        true_nodes: true part ids.
+        true_edges: true kinematic edges.
+        reached: true part ids a model part may map to (others are ignored).
+
+    Returns:
+        The number of edits.
+    """
+    nodes = set(true_nodes)
+    edges = list(true_edges)
+    hit = nodes & set(reached)
+    return len(nodes - hit) + sum(1 for a, b in edges if a not in hit or b not in hit)
 
 
 def joint_motion_range(relative_rotations: ArrayLike) -> float:
