@@ -17,8 +17,8 @@ Printed per scene, as a Markdown table:
   tree-edit distance to the true skeleton, and to its articulated tree (the true parts joined
   across every joint that moves less than 5° over the sequence; number of rigid bodies in
   brackets). Each distance comes with its floor in brackets: the least any model could score
-  whose parts are unions of the decomposition's ellipsoids (a true part that was the majority of
-  no ellipsoid so far is missing, with its edges).
+  whose every part, in each frame it is seen, is one of the decomposition's ellipsoids (a true
+  part, or body, that was the majority of no ellipsoid so far is missing, with its edges).
 
 Everything is deterministic: the same code and config give the same table.
 """

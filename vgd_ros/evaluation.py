@@ -39,7 +39,7 @@ __all__ = ["DEFAULT_MIN_ARTICULATION_DEG", "Evaluation", "evaluate"]
 
 # A joint that moves less than this over a sequence is scored as rigid in the articulated tree:
 # the model's rigid merge needs 0.15 rad (8.6°) of motion, and the synthetic scenes' joints move
-# either 0° or at least 9.8° (the dancer's ankles).
+# either 0° or at least 10° (the dancer's ankles).
 DEFAULT_MIN_ARTICULATION_DEG = 5.0
 
 
@@ -57,14 +57,11 @@ def _mean(values) -> float | None:
 
 
 def _majority_truth(labels: np.ndarray, truth: np.ndarray, n: int) -> np.ndarray:
-    """True part id holding most voxels of each ellipsoid (-1 if none)."""
+    """True part id holding most voxels of each ellipsoid (-1 if none; ties → smallest id)."""
     out = np.full(n, -1, dtype=np.int64)
     mask = (labels >= 0) & (truth >= 0)
-    for e in range(n):
-        values = truth[mask & (labels == e)]
-        if values.size:
-            ids, counts = np.unique(values, return_counts=True)
-            out[e] = ids[np.argmax(counts)]
+    for ellipsoid, part in sequence_metrics.majority_mapping(labels[mask], truth[mask]).items():
+        out[ellipsoid] = part
     return out
 
 
@@ -128,24 +125,51 @@ def evaluate(
     )
 
 
-def _articulation(truth_msgs, min_range_deg: float) -> tuple[dict[int, int], dict[int, float]]:
-    """Each true part's articulated group, and each joint's range of motion in degrees, over
-    every ground-truth frame of the sequence (:func:`sequence_metrics.articulated_groups`)."""
-    relative: dict[int, list[np.ndarray]] = {}
-    parents: dict[int, int] = {}
-    for msg in truth_msgs:
-        gt = ground_truth_from_msg(msg)
-        by_id = {p.id: p for p in gt.parts}
-        for p in gt.parts:
-            parents[p.id] = p.parent_id
-            if p.parent_id != p.id:
-                relative.setdefault(p.id, []).append(by_id[p.parent_id].rotation.T @ p.rotation)
-    ranges = {
-        pid: sequence_metrics.joint_motion_range(np.array(rotations))
-        for pid, rotations in relative.items()
-    }
-    groups = sequence_metrics.articulated_groups(parents, ranges, math.radians(min_range_deg))
-    return groups, {pid: math.degrees(r) for pid, r in ranges.items()}
+@dataclass(frozen=True)
+class _Articulation:
+    """The true tree over a sequence and its articulated tree (every joint that moved less
+    than the threshold contracted: its two parts are one rigid body).
+
+    Attributes:
+        names: true part id → name.
+        edges: true kinematic edges ``(parent, child)``.
+        groups: true part id → its body (the id of the body's topmost part).
+        range_deg: child part id → range of motion of its joint, degrees.
+    """
+
+    names: dict[int, str]
+    edges: list[tuple[int, int]]
+    groups: dict[int, int]
+    range_deg: dict[int, float]
+
+    @classmethod
+    def of_sequence(cls, truth_msgs, min_range_deg: float) -> _Articulation:
+        """From every ground-truth frame of the sequence (background-only frames have none)."""
+        relative: dict[int, list[np.ndarray]] = {}
+        parents: dict[int, int] = {}
+        names: dict[int, str] = {}
+        for msg in truth_msgs:
+            gt = ground_truth_from_msg(msg)
+            by_id = {p.id: p for p in gt.parts}
+            for p in gt.parts:
+                parents[p.id], names[p.id] = p.parent_id, p.name
+                if p.parent_id != p.id:
+                    parent = by_id[p.parent_id]
+                    relative.setdefault(p.id, []).append(parent.rotation.T @ p.rotation)
+        ranges = {
+            pid: sequence_metrics.joint_motion_range(np.array(rotations))
+            for pid, rotations in relative.items()
+        }
+        groups = sequence_metrics.articulated_groups(parents, ranges, math.radians(min_range_deg))
+        edges = sorted((parent, child) for child, parent in parents.items() if parent != child)
+        return cls(names, edges, groups, {pid: math.degrees(r) for pid, r in ranges.items()})
+
+    def body_of(self) -> np.ndarray:
+        """Lookup array: true part id → body id (ids absent from the sequence map to
+        themselves)."""
+        lookup = np.arange(max(self.groups, default=-1) + 1)
+        lookup[list(self.groups)] = list(self.groups.values())
+        return lookup
 
 
 def _evaluate_output(
@@ -164,15 +188,16 @@ def _evaluate_output(
     part_mapping = sequence_metrics.PartMapping()
     # The same, against the true parts joined into the rigid bodies their motion shows.
     articulated_mapping = sequence_metrics.PartMapping()
-    # True parts that were the majority of an ellipsoid in some evaluated frame so far: a model
-    # whose parts are unions of ellipsoids can hold no other (tree_edit_distance_floor).
+    # True parts (and bodies) that were the majority of an ellipsoid in some evaluated frame
+    # so far: a model whose every part, in each frame it is seen, is one ellipsoid can map to no
+    # other (tree_edit_distance_floor).
     reached: set[int] = set()
+    reached_bodies: set[int] = set()
     with BagReader(path) as bag:
         truth_by_stamp = {m.log_time_ns: msg for m, msg in bag.read(["ground_truth"])}
         truth_of = _nearest_truth(sorted(truth_by_stamp))
-        groups, motion_ranges = _articulation(truth_by_stamp.values(), min_articulation)
-        group_of = np.arange(max(groups, default=-1) + 1)
-        group_of[list(groups)] = list(groups.values())
+        articulation = _Articulation.of_sequence(truth_by_stamp.values(), min_articulation)
+        body_of = articulation.body_of()
         recorded = {m.log_time_ns: len(msg.ellipsoids) for m, msg in bag.read(["ellipsoids"])}
         for index, (message, grid_msg) in enumerate(bag.read(["occupancy"])):
             grid = occupancy_from_msg(grid_msg)
@@ -198,6 +223,11 @@ def _evaluate_output(
                 n = len(result.ellipsoids)
                 seq_true.append(_majority_truth(result.labels, truth, n))
                 reached.update(seq_true[-1][seq_true[-1] >= 0].tolist())
+                # Bodies by their own majority: two parts of one body together may outweigh a
+                # third part that is the ellipsoid's majority among parts.
+                body_truth = np.where(truth >= 0, body_of[np.maximum(truth, 0)], -1)
+                bodies = _majority_truth(result.labels, body_truth, n)
+                reached_bodies.update(bodies[bodies >= 0].tolist())
                 seq_model.append(np.asarray(state.association, dtype=np.int64))
                 seq_weights.append(np.array([e.n_voxels for e in result.ellipsoids], float))
                 occupied = grid.occupied & (truth >= 0)
@@ -218,7 +248,7 @@ def _evaluate_output(
                     known_parts, known_truth, [p.id for p in state.parts]
                 )
                 last_articulated = articulated_mapping.update(
-                    known_parts, group_of[known_truth], [p.id for p in state.parts]
+                    known_parts, body_of[known_truth], [p.id for p in state.parts]
                 )
                 last_state, last_gt = state, gt
                 if baselines and n > 0:
@@ -242,9 +272,7 @@ def _evaluate_output(
             **_structure_scores(
                 last_state, last_mapping, last_gt, grid.geometry.resolution, reached
             ),
-            **_articulated_scores(
-                last_state, last_articulated, last_gt, groups, motion_ranges, reached
-            ),
+            **_articulated_scores(last_state, last_articulated, articulation, reached_bodies),
         }
     return Evaluation(rows, summary)
 
@@ -253,7 +281,7 @@ def _structure_scores(
     state, mapping: dict[int, int], gt, voxel_size: float, reached: set[int]
 ) -> dict:
     """Joint-centre error, edge precision/recall and tree-edit distance at the last frame, and
-    the floor of that distance for a model of the ``reached`` true parts only.
+    the floor of that distance for a model that maps to the ``reached`` true parts only.
 
     ``mapping``: model part → true part (:class:`sequence_metrics.PartMapping`).
     """
@@ -283,22 +311,13 @@ def _structure_scores(
 
 
 def _articulated_scores(
-    state,
-    mapping: dict[int, int],
-    gt,
-    groups: dict[int, int],
-    motion_ranges: dict[int, float],
-    reached: set[int],
+    state, mapping: dict[int, int], articulation: _Articulation, reached_bodies: set[int]
 ) -> dict:
-    """Tree-edit distance at the last frame to the articulated tree (the true tree with each
-    joint that never moved contracted: its two parts are one rigid body), and its floor."""
-    names = {p.id: p.name for p in gt.parts}
+    """Tree-edit distance at the last frame to the articulated tree, and its floor for a model
+    of the ``reached_bodies`` only."""
+    groups = articulation.groups
     bodies = sorted(set(groups.values()))
-    edges = [
-        (groups[parent], groups[child])
-        for parent, child, _ in gt.joints
-        if groups[parent] != groups[child]
-    ]
+    edges = [(groups[a], groups[b]) for a, b in articulation.edges if groups[a] != groups[b]]
     ted = sequence_metrics.tree_edit_distance(
         [p.id for p in state.parts],
         [(c.part_a, c.part_b) for c in state.connections],
@@ -309,13 +328,13 @@ def _articulated_scores(
     return {
         "articulated_bodies": len(bodies),
         "rigid_joints": {
-            names[child]: round(motion_ranges[child], 1)
+            articulation.names[child]: round(articulation.range_deg[child], 1)
             for child in sorted(groups)
             if groups[child] != child
         },
         "tree_edit_distance_articulated": int(ted),
         "tree_edit_distance_articulated_floor": sequence_metrics.tree_edit_distance_floor(
-            bodies, edges, {groups[part] for part in reached}
+            bodies, edges, reached_bodies
         ),
     }
 

@@ -5,9 +5,12 @@ from __future__ import annotations
 import json
 import shutil
 
+import numpy as np
 import pytest
 
 from vgd_ros.cli.main import main
+from vgd_ros.core.sequence_metrics import joint_motion_range
+from vgd_ros.core.synthetic.scenes import build_scene
 from vgd_ros.io.bag import BagReader
 from vgd_ros.io.synth_bag import write_scene_bag
 
@@ -295,11 +298,25 @@ def test_eval_scores_the_articulated_tree_of_a_dancer(tmp_path, capsys):
     capsys.readouterr()
     assert main(["eval", str(out), "--json", "--no-baselines"]) == 0
     model = json.loads(capsys.readouterr().out)["model"]
-    # The dancer's wrists never move: each hand is one rigid body with its forearm.
-    rigid = model["rigid_joints"]
-    assert rigid["left_hand"] == rigid["right_hand"] == 0.0
-    assert all(0.0 <= degrees <= 5.0 for degrees in rigid.values()), rigid  # rounded to 0.1
-    assert model["articulated_bodies"] == 15 - len(rigid)
+    # The joints that moved less than 5° over the bag's four frames, with their ranges, as the
+    # scene's own ground truth gives them (the bag samples it at 30 frames/s).
+    scene = build_scene("dancer")
+    frames = [scene.ground_truth(i / 30.0, stamp_ns=i) for i in range(4)]
+
+    def relative(f, p):
+        return f.parts[p.parent_id].rotation.T @ f.parts[p.id].rotation
+
+    ranges = {
+        p.name: np.degrees(joint_motion_range([relative(f, p) for f in frames]))
+        for p in frames[0].parts
+        if p.parent_id != p.id
+    }
+    expected = {name: round(float(r), 1) for name, r in ranges.items() if r < 5.0}
+    # The wrists never move; over four frames the forearms and others move less than 5° too.
+    assert expected["left_hand"] == expected["right_hand"] == 0.0
+    assert len(expected) > 2
+    assert model["rigid_joints"] == expected
+    assert model["articulated_bodies"] == 15 - len(expected)
     # With every joint articulated the two trees, and their distances, are the same.
     assert main(["eval", str(out), "--json", "--no-baselines", "--articulation-deg", "0"]) == 0
     every_joint = json.loads(capsys.readouterr().out)["model"]
@@ -307,5 +324,3 @@ def test_eval_scores_the_articulated_tree_of_a_dancer(tmp_path, capsys):
     assert every_joint["tree_edit_distance_articulated"] == every_joint["tree_edit_distance"]
     floor = every_joint["tree_edit_distance_floor"]
     assert every_joint["tree_edit_distance_articulated_floor"] == floor
-    # Fewer bodies to reach: the articulated floor is no higher than the true tree's.
-    assert model["tree_edit_distance_articulated_floor"] <= floor

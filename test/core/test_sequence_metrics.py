@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -167,6 +169,21 @@ def test_tree_edit_distance_floor_charges_each_unreached_part_and_its_edges() ->
     assert tree_edit_distance_floor(nodes, edges, [0, 2, 3]) == 4
     assert tree_edit_distance_floor(nodes, edges, [0, 1, 2]) == 2
     assert tree_edit_distance_floor(nodes, edges, [0, 1, 2, 3, 9]) == 0
-    # The best model reaching {0, 2, 3} scores exactly the floor.
-    ident = {0: 0, 2: 2, 3: 3}
-    assert tree_edit_distance([0, 2, 3], [], nodes, edges, ident) == 4
+    # An edge given twice, or both ways, is one edge, as for tree_edit_distance.
+    assert tree_edit_distance_floor([0, 1], [(0, 1), (1, 0)], []) == 3
+    assert tree_edit_distance([], [], [0, 1], [(0, 1), (1, 0)], {}) == 3
+
+
+def test_tree_edit_distance_floor_bounds_every_model_of_the_reached_parts() -> None:
+    # Every model of three parts, each mapped to a reached part or to none, with every subset
+    # of the three possible connections: none scores below the floor, and some score it.
+    nodes, edges, reached = [0, 1, 2, 3], [(0, 1), (1, 2), (1, 3)], [0, 2, 3]
+    floor = tree_edit_distance_floor(nodes, edges, reached)
+    pairs = [(10, 11), (10, 12), (11, 12)]
+    scores = []
+    for targets in itertools.product([*reached, None], repeat=3):
+        mapping = {part: t for part, t in zip((10, 11, 12), targets) if t is not None}
+        for mask in itertools.product([False, True], repeat=3):
+            model_edges = [pair for pair, keep in zip(pairs, mask) if keep]
+            scores.append(tree_edit_distance([10, 11, 12], model_edges, nodes, edges, mapping))
+    assert min(scores) == floor == 4

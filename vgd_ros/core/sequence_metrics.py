@@ -421,9 +421,13 @@ def tree_edit_distance_floor(
         The number of edits.
     """
     nodes = set(true_nodes)
-    edges = list(true_edges)
+    edges = {_edge(a, b) for a, b in true_edges}
     hit = nodes & set(reached)
     return len(nodes - hit) + sum(1 for a, b in edges if a not in hit or b not in hit)
+
+
+# Rows of the Gram matrix of joint_motion_range computed at once (1024 × n float64).
+_GRAM_ROWS = 1024
 
 
 def joint_motion_range(relative_rotations: ArrayLike) -> float:
@@ -441,10 +445,14 @@ def joint_motion_range(relative_rotations: ArrayLike) -> float:
         raise ValueError(f"relative_rotations must have shape (n, 3, 3), got {rotations.shape}")
     if len(rotations) < 2:
         return 0.0
-    # trace(A^T B) of every pair is one Gram matrix of the flattened rotations.
+    # trace(A^T B) of every pair is the Gram matrix of the flattened rotations; taken in row
+    # blocks so that a long recording needs O(n) memory, not O(n²).
     flat = rotations.reshape(len(rotations), 9)
-    cosines = (flat @ flat.T - 1.0) / 2.0
-    return float(np.arccos(np.clip(cosines.min(), -1.0, 1.0)))
+    smallest_trace = min(
+        float((flat[start : start + _GRAM_ROWS] @ flat.T).min())
+        for start in range(0, len(flat), _GRAM_ROWS)
+    )
+    return float(np.arccos(np.clip((smallest_trace - 1.0) / 2.0, -1.0, 1.0)))
 
 
 def articulated_groups(
