@@ -289,6 +289,22 @@ def test_render_refuses_an_input_bag_of_another_rig(balls_bag, tmp_path, capsys)
     assert not pictures.exists()
 
 
+def test_render_refuses_another_capture_of_the_same_rig(balls_bag, tmp_path, capsys):
+    run = tmp_path / "run"
+    assert main(["run", str(balls_bag), "--out", str(run), "--quiet"]) == 0
+    # The same scene, rig and seed, recorded at another frame rate: no image of the run's frames.
+    other = write_scene_bag(
+        "balls", tmp_path / "other", cameras=4, frames=4, size=(160, 120), background_frames=3,
+        fps=7.0,
+    )  # fmt: skip
+    pictures = tmp_path / "pictures"
+    assert main(["render", str(run), "--input", str(other), "--out", str(pictures)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1
+    assert "none of its images is of a frame of the run" in err[0]
+    assert not pictures.exists()
+
+
 def test_eval_scores_the_articulated_tree_of_a_dancer(tmp_path, capsys):
     bag = write_scene_bag(
         "dancer", tmp_path / "dancer", cameras=4, frames=4, size=(160, 120), background_frames=3

@@ -82,8 +82,8 @@ def _image_stamps(
 
 def _check_same_rig(rig, bag: BagReader, run_bag: Path, input_bag: Path) -> None:
     """Refuse an input bag whose rig is not the run's: its images would be drawn under the
-    run's ellipsoids projected through the wrong cameras. (Another capture with the same rig
-    cannot be told apart.)"""
+    run's ellipsoids projected through the wrong cameras. (Another capture with the same rig is
+    told by its image stamps, once they are read.)"""
     topic = bag.topic_name("rig_calibration")
     if topic is None:
         return  # images only: nothing to compare
@@ -162,6 +162,13 @@ def render(
             pixels = image_to_array(msg)
             images[(frame, name)] = pixels[:, :, ::-1] if msg.encoding == "rgb8" else pixels
             distance[(frame, name)] = frame - stamp
+        topics = bag.topics()
+        if not images and any(t in topics and topics[t].count for t in camera_of):
+            # Another capture with the same rig: its images are of other instants.
+            raise BagError(
+                f"--input {str(input_bag)!r} is not the capture of run {str(run_bag)!r}: none "
+                "of its images is of a frame of the run"
+            )
     out.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
     volumes, model_views, overlays = [], [], []
