@@ -61,6 +61,9 @@ def test_config_value_is_used(tmp_path, key):
         ("decomposition:\n  ros__parameters:\n    decomposition.min_voxels: 0\n", "min_voxels"),
         ("decomposition:\n  ros__parameters:\n    decomposition.bogus: 1\n", "bogus"),
         ("occupancy_fusion:\n  ros__parameters:\n    resolution: fine\n", "resolution"),
+        ("occupancy_fusion:\n  ros__parameters:\n    inputs: [a, a]\n", "inputs must be distinct"),
+        ("occupancy_fusion:\n  ros__parameters:\n    inputs: ['']\n", "'' is not a valid ROS"),
+        ("occupancy_fusion:\n  ros__parameters:\n    inputs: [a b]\n", "'a b' is not a valid"),
         ("decompositon:\n  ros__parameters: {}\n", "decompositon"),
         ("decomposition:\n  min_voxels: 3\n", "ros__parameters"),
         (

@@ -95,6 +95,11 @@ class IngestSettings:
             )
 
 
+# A ROS 2 topic name: tokens of letters, digits and underscores (not starting with a digit),
+# joined by "/", optionally absolute ("/") or private ("~/"); "{...}" substitutions allowed.
+_TOPIC_NAME = re.compile(r"(~/|/)?[A-Za-z_{][A-Za-z0-9_{}]*(/[A-Za-z_{][A-Za-z0-9_{}]*)*")
+
+
 @dataclass(frozen=True)
 class FusionSettings:
     """Settings of the ``occupancy_fusion`` node.
@@ -129,6 +134,13 @@ class FusionSettings:
     fusion: FusionParams = field(default_factory=FusionParams)
 
     def __post_init__(self) -> None:
+        if not self.inputs:
+            raise ValueError("inputs must name at least one silhouette topic, got none")
+        for topic in self.inputs:
+            if not isinstance(topic, str) or not _TOPIC_NAME.fullmatch(topic):
+                raise ValueError(f"inputs: {topic!r} is not a valid ROS topic name")
+        if len(set(self.inputs)) != len(self.inputs):
+            raise ValueError(f"inputs must be distinct topics, got {list(self.inputs)!r}")
         if not self.health_period_s > 0:
             raise ValueError(f"health_period_s must be > 0, got {self.health_period_s!r}")
         if not self.silent_timeout_s >= 0:

@@ -63,3 +63,14 @@ def test_repeated_duplicates_of_the_last_stamp_never_restart() -> None:
 def test_bad_thresholds_are_refused() -> None:
     with pytest.raises(ValueError, match="stale_run"):
         StampOrder(stale_run=0)
+
+
+def test_a_stream_behind_the_others_is_judged_by_its_own_stamps() -> None:
+    # "b" runs 2 s behind "a" (an unsynchronized clock): its stamps grow, so they are new.
+    order = StampOrder(jump_ns=1000 * MS)
+    events = [("a", 5000), ("b", 3000), ("a", 5100), ("b", 3100)]
+    assert _verdicts(order, events) == [NEW] * 4
+    assert order.behind_ns(3100 * MS) == 2000 * MS
+    assert order.behind_ns(6000 * MS) == 0
+    # Its own jump back is still a restart.
+    assert _verdicts(order, [("b", 1000)]) == [RESTART]

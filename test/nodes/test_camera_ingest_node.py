@@ -262,6 +262,36 @@ def test_time_jumping_backwards_resets_the_state(make_node) -> None:
     assert node.problems.counts == {}
 
 
+def test_an_image_stamped_before_1970_is_dropped_logged_once_and_survived(
+    make_node, capfd
+) -> None:
+    node = make_node()
+    node._on_calibration(calibration(small_rig()))
+    feed(node, 4 * FRAME)
+    bad = mask_image(0)
+    bad.header.stamp.sec = -5
+    node._on_image("cam01", bad)
+    node._on_image("cam01", bad)
+    assert node.problems.counts == {"stamp-negative:cam01/image_raw": 2}
+    assert node.resets == 0
+    (line,) = warnings_about(capfd.readouterr().err, "before 1970")
+    assert "cam01/image_raw: header.stamp sec -5 nanosec 0 is before 1970" in line
+    feed(node, 5 * FRAME)
+    assert published_stamps(node) == [4 * FRAME, 5 * FRAME]
+
+
+def test_a_camera_whose_clock_lags_is_reported_not_taken_for_restarts(make_node, capfd) -> None:
+    node = make_node()
+    node._on_calibration(calibration(small_rig()))
+    for i in range(30, 40):
+        feed(node, i * FRAME, cameras=("cam00", "cam01"))
+        node._on_image("cam02", mask_image((i - 20) * FRAME))  # 2 s behind the others
+    assert node.resets == 0
+    assert node.problems.counts == {"stamp-skew:cam02": 10}
+    (line,) = warnings_about(capfd.readouterr().err, "behind the newest")
+    assert f"cam02/image_raw: header.stamp {10 * FRAME} ns is 2.000 s behind" in line
+
+
 def test_an_image_of_the_pass_before_a_loop_is_dropped_without_a_second_reset(
     make_node, capfd
 ) -> None:

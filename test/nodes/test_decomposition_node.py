@@ -135,3 +135,16 @@ def test_malformed_grids_are_logged_once_per_cause_and_skipped(graph, spin_until
     centres = sorted(e.center.x for e in result.ellipsoids)
     np.testing.assert_allclose(centres, [-0.3 + 8 * RES, -0.3 + 23 * RES], atol=1e-9)
     assert list(probe.joints[30].joints) == []  # two separate balls
+
+
+def test_a_grid_stamped_before_1970_is_logged_once_and_skipped(graph, spin_until) -> None:
+    node, probe, warnings = graph
+    bad = grid_msg(two_balls(), 0)
+    bad.header.stamp.sec = -5
+    for _ in range(2):
+        node._on_grid(bad)  # in the callback's thread: a raise would end the executor
+    probe.pub.publish(grid_msg(two_balls(), 40))
+    assert spin_until([node, probe.node], lambda: 40 in probe.ellipsoids)
+    assert node.problems.counts == {"stamp-negative:occupancy": 2}
+    (line,) = warnings
+    assert "occupancy: header.stamp sec -5 nanosec 0 is before 1970" in line

@@ -83,7 +83,9 @@ def test_a_malformed_voxel_cloud_costs_only_its_part_voxels(make_node, capfd) ->
         node._on_voxels(voxels)
     assert len(node.model_pub.messages) == 3  # the model goes on
     assert len(node.voxel_pub.messages) == 1
-    assert node.problems.counts == {"voxels:MessageError": 2}
+    ((cause, count),) = node.problems.counts.items()
+    assert cause.startswith("voxels:labelled voxels: fields")
+    assert count == 2
     (line,) = warnings_about(capfd.readouterr().err, "labelled_voxels of frame")
     assert "'ellipsoid' INT32" in line
 
@@ -123,3 +125,58 @@ def test_voxels_of_an_earlier_frame_after_a_later_one_are_skipped(make_node) -> 
     node._on_voxels(frames[0][2])
     assert [m.header.stamp.nanosec for m in node.voxel_pub.messages] == [2 * FRAME]
     assert node.problems.counts == {"voxels:late": 1}
+
+
+def test_a_negative_stamp_is_dropped_logged_once_and_survived(make_node, capfd) -> None:
+    node = make_node()
+    for _ in range(2):
+        ellipsoids, joints, voxels = frame_msgs(FRAME, 0)
+        for msg in (ellipsoids, joints, voxels):
+            msg.header.stamp.sec = -5
+        node._on_ellipsoids(ellipsoids)
+        node._on_joints(joints)
+        node._on_voxels(voxels)
+    assert node.model_pub.messages == []
+    assert node.problems.counts == {
+        "stamp-negative:ellipsoids": 2, "stamp-negative:joints": 2,
+        "stamp-negative:labelled_voxels": 2,
+    }  # fmt: skip
+    lines = warnings_about(capfd.readouterr().err, "before 1970")
+    assert len(lines) == 3
+    assert "ellipsoids: header.stamp sec -5 nanosec 100000000 is before 1970" in lines[0]
+    ellipsoids, joints, voxels = frame_msgs(FRAME, 0)
+    node._on_ellipsoids(ellipsoids)
+    node._on_joints(joints)
+    node._on_voxels(voxels)
+    assert len(node.model_pub.messages) == len(node.voxel_pub.messages) == 1
+
+
+def test_different_faults_of_one_error_class_are_each_logged(make_node, capfd) -> None:
+    node = make_node()
+    ellipsoids, joints, _ = frame_msgs(FRAME, 0)
+    ellipsoids.ellipsoids[1].id = ellipsoids.ellipsoids[0].id  # two ellipsoids, one id
+    node._on_ellipsoids(ellipsoids)
+    node._on_joints(joints)
+    ellipsoids, joints, _ = frame_msgs(2 * FRAME, 1)
+    joints.joints[0].ellipsoid_b = 99  # a joint naming no ellipsoid of the frame
+    node._on_ellipsoids(ellipsoids)
+    node._on_joints(joints)
+    assert node.model_pub.messages == []
+    assert len(node.problems.counts) == 2
+    assert len(warnings_about(capfd.readouterr().err, "skipped")) == 2
+
+
+def test_a_restart_forgets_the_unpaired_messages_of_the_pass_before(make_node) -> None:
+    node = make_node(part_voxels=False)
+    for t in range(30, 33):
+        ellipsoids, joints, _ = frame_msgs(t * FRAME, 0)
+        node._on_ellipsoids(ellipsoids)
+        node._on_joints(joints)
+    late, _, _ = frame_msgs(33 * FRAME, 0)
+    node._on_ellipsoids(late)  # its joints never come before the loop
+    for t in range(2, 4):  # the bag looped
+        ellipsoids, joints, _ = frame_msgs(t * FRAME, 0)
+        node._on_ellipsoids(ellipsoids)
+        node._on_joints(joints)
+    assert node.stamps.newest_ns == 3 * FRAME
+    assert list(node._ellipsoids) == list(node._joints) == []

@@ -231,6 +231,22 @@ def test_stale_set_is_dropped_logged_and_counted(make_node, capfd, stamp) -> Non
     assert grid_stamps(node) == [4 * FRAME, 5 * FRAME]
 
 
+def test_a_set_stamped_before_1970_is_logged_once_and_skipped(make_node, capfd) -> None:
+    node = make_node()
+    node._on_calibration(calibration(small_rig()))
+    node._on_silhouettes("silhouettes", silhouettes_msg(4 * FRAME))
+    bad = silhouettes_msg(4 * FRAME)
+    bad.header.stamp.sec = -5
+    node._on_silhouettes("silhouettes", bad)
+    node._on_silhouettes("silhouettes", bad)
+    assert node.problems.counts == {"stamp-negative:silhouettes": 2}
+    assert node.resets == 0
+    (line,) = warnings_about(capfd.readouterr().err, "before 1970")
+    assert "silhouettes: header.stamp sec -5 nanosec 400000000 is before 1970" in line
+    node._on_silhouettes("silhouettes", silhouettes_msg(5 * FRAME))
+    assert grid_stamps(node) == [4 * FRAME, 5 * FRAME]
+
+
 def test_time_jumping_backwards_resets_the_synchronizer(make_node) -> None:
     node = make_node(inputs=["left", "right"])
     node._on_calibration(calibration(small_rig()))

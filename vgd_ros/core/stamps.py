@@ -5,10 +5,14 @@ or out of order, and is dropped. A source that starts over (a bag played with ``
 restarted driver) sends old stamps on purpose, and the node must then reset instead of dropping
 everything until time catches up. Two signs of a restart are used:
 
-* a stamp more than ``jump_ns`` before the newest stamp of any stream (the usual case);
+* a stamp more than ``jump_ns`` before its stream's previous one (the usual case);
 * ``stale_run`` consecutive stale stamps on one stream: a short loop whose first frames were lost
   on the way (best-effort images, a busy graph) comes back less than ``jump_ns`` behind, and
   would otherwise be dropped for a whole pass. Single duplicates or reorderings stay drops.
+
+Each stream is judged by its own stamps: a camera whose clock runs seconds behind the others'
+is skewed, not restarting (:meth:`StampOrder.behind_ns` tells the caller, to report it), and
+taking its every image for a restart would reset the node on each one.
 
 After a restart, the first stamp of a stream that is more than ``jump_ns`` after the newest of
 the new pass but at most ``jump_ns`` after the newest of the pass before is a message of that
@@ -36,7 +40,7 @@ class StampOrder:
     """Classifies each stream's stamps; state is forgotten at every restart.
 
     Args:
-        jump_ns: a stamp this much older than the newest one means a restart.
+        jump_ns: a stamp this much older than its stream's previous one means a restart.
         stale_run: this many stale stamps in a row on one stream mean a restart.
     """
 
@@ -59,10 +63,14 @@ class StampOrder:
         """The stream's last accepted stamp, None before any."""
         return self._last.get(stream)
 
+    def behind_ns(self, stamp_ns: int) -> int:
+        """How far ``stamp_ns`` is behind the newest stamp of any stream (0 if it is not)."""
+        return max(0, self._newest - stamp_ns)
+
     def classify(self, stream: str, stamp_ns: int) -> StampVerdict:
         """The verdict on ``stamp_ns`` of ``stream``; NEW and RESTART accept it as the latest."""
         last = self._last.get(stream)
-        if stamp_ns + self.jump_ns < self._newest:
+        if last is not None and stamp_ns + self.jump_ns < last:
             return self._restart(stream, stamp_ns)
         if last is None and self._newest + self.jump_ns < stamp_ns <= self._late_until:
             return StampVerdict.STALE  # still in flight from the pass before the restart

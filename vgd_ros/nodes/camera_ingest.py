@@ -33,7 +33,6 @@ from vgd_ros.conversions.camera import (
     image_to_array,
     rig_from_msg,
     silhouettes_to_msg,
-    time_to_ns,
 )
 from vgd_ros.core.ingest import IngestStage
 from vgd_ros.core.stamps import StampOrder, StampVerdict
@@ -45,6 +44,7 @@ from vgd_ros.nodes.common import (
     ProblemLog,
     check_stamp,
     declare_settings,
+    received_stamp,
     run_node,
 )
 
@@ -153,7 +153,9 @@ class CameraIngestNode(Node):
         stage = self.stage
         if stage is None:
             return
-        stamp = time_to_ns(msg.header.stamp)
+        stamp = received_stamp(self.problems, f"{camera}/image_raw", msg.header.stamp)
+        if stamp is None:
+            return
         verdict = check_stamp(
             self, self.stamps, self.problems, camera, stamp,
             label=f"{camera}/image_raw", what="image",
@@ -200,7 +202,8 @@ class CameraIngestNode(Node):
             self.calibration_warnings += 1
             self.get_logger().warning(
                 "no valid rig calibration received yet on "
-                f"{self.resolve_topic_name('rig_calibration')}: images are not processed"
+                f"{self.resolve_topic_name('rig_calibration')}: images are not processed "
+                "(a calibration publisher must offer transient local durability)"
             )
             return
         period = self.settings.health_period_s

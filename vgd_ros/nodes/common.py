@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import signal
 import sys
 import threading
@@ -24,6 +25,7 @@ from rclpy.qos import (
 from rclpy.signals import SignalHandlerOptions
 
 from vgd_ros.config import build_settings, flatten_fields
+from vgd_ros.conversions.camera import time_to_ns
 from vgd_ros.core.stamps import StampOrder, StampVerdict
 from vgd_ros.errors import ConfigError
 
@@ -34,6 +36,8 @@ __all__ = [
     "ProblemLog",
     "check_stamp",
     "declare_settings",
+    "error_cause",
+    "received_stamp",
     "run_node",
     "run_nodes",
     "stop_on_signals",
@@ -110,6 +114,26 @@ class ProblemLog:
         return sum(self.counts.values())
 
 
+def error_cause(err: Exception) -> str:
+    """A log cause for an error: its text with the numbers left out, so that each kind of fault
+    is logged once, not each value (nor every fault of one exception class as one)."""
+    return re.sub(r"-?\d+(\.\d+)?(e-?\d+)?", "#", str(err))
+
+
+def received_stamp(problems: ProblemLog, label: str, stamp: Any) -> int | None:
+    """The nanoseconds of an input's ``header.stamp``, or None for a stamp before 1970 (reported
+    once per ``label``; the caller drops the message: no output can carry that stamp)."""
+    ns = time_to_ns(stamp)
+    if ns < 0:
+        problems.report(
+            f"stamp-negative:{label}",
+            f"{label}: header.stamp sec {stamp.sec} nanosec {stamp.nanosec} is before 1970 "
+            "(negative): message dropped",
+        )
+        return None
+    return ns
+
+
 def check_stamp(
     node: Node,
     stamps: StampOrder,
@@ -127,6 +151,14 @@ def check_stamp(
     """
     newest, last = stamps.newest_ns, stamps.last_ns(stream)
     verdict = stamps.classify(stream, stamp_ns)
+    behind = stamps.behind_ns(stamp_ns)
+    if verdict is StampVerdict.NEW and behind > stamps.jump_ns:
+        problems.report(
+            f"stamp-skew:{stream}",
+            f"{label}: header.stamp {stamp_ns} ns is {behind / 1e9:.3f} s behind the newest "
+            f"stamp of another input ({stamps.newest_ns} ns): is its clock synchronized? "
+            f"{what}s kept",
+        )
     if verdict is StampVerdict.RESTART:
         node.get_logger().info(
             f"{label}: header.stamp {stamp_ns} ns is before the newest {newest} ns "

@@ -20,7 +20,13 @@ from vgd_ros.conversions.parts import decomposition_markers, ellipsoids_to_msg, 
 from vgd_ros.core.decomposition import decompose
 from vgd_ros.core.motion_labels import ellipsoid_voxels
 from vgd_ros.errors import MessageError
-from vgd_ros.nodes.common import RELIABLE_QOS, ProblemLog, declare_settings, run_node
+from vgd_ros.nodes.common import (
+    RELIABLE_QOS,
+    ProblemLog,
+    declare_settings,
+    received_stamp,
+    run_node,
+)
 
 
 class DecompositionNode(Node):
@@ -36,6 +42,8 @@ class DecompositionNode(Node):
         self.create_subscription(OccupancyGrid3D, "occupancy", self._on_grid, RELIABLE_QOS)
 
     def _on_grid(self, msg: OccupancyGrid3D) -> None:
+        if received_stamp(self.problems, "occupancy", msg.header.stamp) is None:
+            return
         try:
             grid = occupancy_from_msg(msg)
         except MessageError as err:

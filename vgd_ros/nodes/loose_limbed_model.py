@@ -23,7 +23,6 @@ from vgd_msgs.msg import EllipsoidArray, JointArray, LooseLimbedModel
 from visualization_msgs.msg import MarkerArray
 
 from vgd_ros.config import ModelSettings
-from vgd_ros.conversions.camera import time_to_ns
 from vgd_ros.conversions.grid import labelled_voxels_from_cloud, labelled_voxels_to_cloud
 from vgd_ros.conversions.model import model_markers, model_to_msg
 from vgd_ros.conversions.parts import ellipsoids_from_msg, joints_from_msg
@@ -38,6 +37,8 @@ from vgd_ros.nodes.common import (
     ProblemLog,
     check_stamp,
     declare_settings,
+    error_cause,
+    received_stamp,
     run_node,
 )
 
@@ -66,16 +67,19 @@ class LooseLimbedModelNode(Node):
             self.create_subscription(PointCloud2, "labelled_voxels", self._on_voxels, RELIABLE_QOS)
 
     def _on_ellipsoids(self, msg: EllipsoidArray) -> None:
-        self._ellipsoids[time_to_ns(msg.header.stamp)] = msg
-        self._pair(time_to_ns(msg.header.stamp))
+        self._keep(self._ellipsoids, "ellipsoids", msg)
 
     def _on_joints(self, msg: JointArray) -> None:
-        self._joints[time_to_ns(msg.header.stamp)] = msg
-        self._pair(time_to_ns(msg.header.stamp))
+        self._keep(self._joints, "joints", msg)
 
     def _on_voxels(self, msg: PointCloud2) -> None:
-        self._voxels[time_to_ns(msg.header.stamp)] = msg
-        self._pair(time_to_ns(msg.header.stamp))
+        self._keep(self._voxels, "labelled_voxels", msg)
+
+    def _keep(self, pending: dict, topic: str, msg) -> None:
+        stamp = received_stamp(self.problems, topic, msg.header.stamp)
+        if stamp is not None:
+            pending[stamp] = msg
+            self._pair(stamp)
 
     def _pair(self, stamp: int) -> None:
         # The model does not wait for the voxels: a decomposition that publishes none (or a
@@ -96,8 +100,11 @@ class LooseLimbedModelNode(Node):
             self.model = Model(self.settings.model)
             self.labeller.reset()
             self._labelled_ns = None
-            # What is left of the pass before the restart has later stamps than this frame.
+            # What is left of the pass before the restart has later stamps than this frame, and
+            # would never expire (nor should it pair with this pass's messages).
             self._states.clear()
+            self._ellipsoids = {s: m for s, m in self._ellipsoids.items() if s <= stamp}
+            self._joints = {s: m for s, m in self._joints.items() if s <= stamp}
             self._voxels = {s: v for s, v in self._voxels.items() if s <= stamp}
         elif verdict is StampVerdict.STALE:
             return
@@ -106,7 +113,7 @@ class LooseLimbedModelNode(Node):
             _, joints = joints_from_msg(joint_msg)
             state = self.model.update(stamp, ellipsoids, joints)
         except (MessageError, ValueError) as err:
-            self.problems.report(f"frame:{type(err).__name__}", f"frame {stamp} skipped: {err}")
+            self.problems.report(f"frame:{error_cause(err)}", f"frame {stamp} skipped: {err}")
             return
         frame_id = ellipsoid_msg.header.frame_id
         self.model_pub.publish(model_to_msg(state, frame_id=frame_id))
@@ -136,7 +143,7 @@ class LooseLimbedModelNode(Node):
             parts = refine_part_voxels(self.labeller, voxels, frame.ellipsoid_ids, frame.state)
         except (MessageError, ValueError) as err:
             self.problems.report(
-                f"voxels:{type(err).__name__}", f"labelled_voxels of frame {stamp} skipped: {err}"
+                f"voxels:{error_cause(err)}", f"labelled_voxels of frame {stamp} skipped: {err}"
             )
             return
         self._labelled_ns = stamp

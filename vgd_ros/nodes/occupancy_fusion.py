@@ -37,6 +37,7 @@ from vgd_ros.nodes.common import (
     ProblemLog,
     check_stamp,
     declare_settings,
+    received_stamp,
     run_node,
 )
 
@@ -102,7 +103,8 @@ class OccupancyFusionNode(Node):
             self.calibration_warnings += 1
             self.get_logger().warning(
                 "no valid rig calibration received yet on "
-                f"{self.resolve_topic_name('rig_calibration')}: silhouettes are not fused"
+                f"{self.resolve_topic_name('rig_calibration')}: silhouettes are not fused "
+                "(a calibration publisher must offer transient local durability)"
             )
             return
         counts = {t: self._received[t] - self._last_health[t] for t in self.settings.inputs}
@@ -126,7 +128,9 @@ class OccupancyFusionNode(Node):
             # Messages start with "silhouettes[<camera>].<field>": one cause per topic and field.
             self.problems.report(f"silhouettes:{topic}:{str(err).split()[0]}", f"{topic}: {err}")
             return
-        stamp = silhouettes.stamp_ns
+        stamp = received_stamp(self.problems, topic, msg.header.stamp)
+        if stamp is None:
+            return
         verdict = check_stamp(
             self, self.stamps, self.problems, topic, stamp, label=topic, what="set"
         )
