@@ -62,6 +62,17 @@ def test_config_value_is_used(tmp_path, key):
         ("decomposition:\n  ros__parameters:\n    decomposition.bogus: 1\n", "bogus"),
         ("occupancy_fusion:\n  ros__parameters:\n    resolution: fine\n", "resolution"),
         ("occupancy_fusion:\n  ros__parameters:\n    inputs: [a, a]\n", "inputs must be distinct"),
+        ("occupancy_fusion:\n  ros__parameters:\n    resolution: 0.0\n", "resolution must be a"),
+        ("occupancy_fusion:\n  ros__parameters:\n    resolution: .nan\n", "resolution must be a"),
+        ("occupancy_fusion:\n  ros__parameters:\n    resolution: 0.0005\n", "more than 67108864"),
+        (
+            "occupancy_fusion:\n  ros__parameters:\n    grid_min: [1.0, -1.0, 0.0]\n",
+            "grid_max must exceed grid_min on every axis",
+        ),
+        (
+            "occupancy_fusion:\n  ros__parameters:\n    grid_max: [1.0, .inf, 2.0]\n",
+            "grid_max must be 3 finite numbers",
+        ),
         ("occupancy_fusion:\n  ros__parameters:\n    inputs: ['']\n", "'' is not a valid ROS"),
         ("occupancy_fusion:\n  ros__parameters:\n    inputs: [a b]\n", "'a b' is not a valid"),
         ("decompositon:\n  ros__parameters: {}\n", "decompositon"),

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import inspect
+import math
 import re
 import typing
 from collections.abc import Mapping
@@ -95,6 +96,10 @@ class IngestSettings:
             )
 
 
+# The largest grid a params file may ask for: the fusion keeps a pixel table per camera (4 bytes
+# a voxel each), so at 8 cameras this is already about 2.4 GB.
+MAX_GRID_VOXELS = 1 << 26
+
 # A ROS 2 topic name: tokens of letters, digits and underscores (not starting with a digit),
 # joined by "/", optionally absolute ("/") or private ("~/"); "{...}" substitutions allowed.
 _TOPIC_NAME = re.compile(r"(~/|/)?[A-Za-z_{][A-Za-z0-9_{}]*(/[A-Za-z_{][A-Za-z0-9_{}]*)*")
@@ -141,6 +146,26 @@ class FusionSettings:
                 raise ValueError(f"inputs: {topic!r} is not a valid ROS topic name")
         if len(set(self.inputs)) != len(self.inputs):
             raise ValueError(f"inputs must be distinct topics, got {list(self.inputs)!r}")
+        if not (math.isfinite(self.resolution) and self.resolution > 0):
+            raise ValueError(f"resolution must be a finite number > 0, got {self.resolution!r}")
+        for name in ("grid_min", "grid_max"):
+            corner = getattr(self, name)
+            if len(corner) != 3 or not all(math.isfinite(v) for v in corner):
+                raise ValueError(
+                    f"{name} must be 3 finite numbers (x, y, z), got {list(corner)!r}"
+                )
+        if not all(lo < hi for lo, hi in zip(self.grid_min, self.grid_max)):
+            raise ValueError(
+                f"grid_max must exceed grid_min on every axis, got grid_min "
+                f"{list(self.grid_min)!r} and grid_max {list(self.grid_max)!r}"
+            )
+        shape = self.geometry().shape
+        if math.prod(shape) > MAX_GRID_VOXELS:
+            raise ValueError(
+                f"resolution {self.resolution!r} over the bounds gives a {shape[0]} x {shape[1]} "
+                f"x {shape[2]} grid, more than {MAX_GRID_VOXELS} voxels (about 406³): raise "
+                "resolution or shrink grid_min / grid_max"
+            )
         if not self.health_period_s > 0:
             raise ValueError(f"health_period_s must be > 0, got {self.health_period_s!r}")
         if not self.silent_timeout_s >= 0:

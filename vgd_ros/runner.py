@@ -124,6 +124,8 @@ class RunSummary:
     """What a run did: frames written, wall time, per-stage seconds, sync statistics."""
 
     frames: int = 0
+    #: Frames in which the decomposition found no ellipsoid (an empty grid, mostly).
+    empty_frames: int = 0
     images: int = 0
     wall_s: float = 0.0
     stage_s: dict[str, float] = field(default_factory=dict)
@@ -240,6 +242,7 @@ def run_bag(
                         _write_frame(out, r, frame_id, previous_markers, write_silhouettes)
                         previous_markers = len(r.decomposition.ellipsoids)
                         summary.frames += 1
+                        summary.empty_frames += not r.decomposition.ellipsoids
                     if show:
                         show(summary.images, summary.frames)
                     if max_frames is not None and summary.frames >= max_frames:
@@ -252,6 +255,7 @@ def run_bag(
                         _write_frame(out, r, frame_id, previous_markers, write_silhouettes)
                         previous_markers = len(r.decomposition.ellipsoids)
                         summary.frames += 1
+                        summary.empty_frames += not r.decomposition.ellipsoids
                     if left is None:
                         truth.rest()
             except KeyboardInterrupt:

@@ -289,6 +289,42 @@ def test_render_refuses_an_input_bag_of_another_rig(balls_bag, tmp_path, capsys)
     assert not pictures.exists()
 
 
+def test_render_replaces_earlier_pictures_only_when_asked_and_never_writes_into_a_bag(
+    balls_bag, tmp_path, capsys
+):
+    run = tmp_path / "run"
+    assert main(["run", str(balls_bag), "--out", str(run), "--quiet"]) == 0
+    pictures = tmp_path / "pictures"
+    render = ["render", str(run), "--input", str(balls_bag), "--out", str(pictures)]
+    assert main([*render, "--frames", "4"]) == 0
+    before = sorted(p.name for p in pictures.iterdir())
+    capsys.readouterr()
+    assert main([*render, "--frames", "2"]) == 2
+    assert capsys.readouterr().err.strip().endswith("holds pictures already (use --overwrite)")
+    assert sorted(p.name for p in pictures.iterdir()) == before
+    # With --overwrite the earlier frames' pictures go: only this render's are left.
+    assert main([*render, "--frames", "2", "--overwrite"]) == 0
+    written = capsys.readouterr().out
+    assert len(list(pictures.iterdir())) == int(written.split()[0]) < len(before)
+    # A bag folder is never written into, --overwrite or not.
+    into_bag = ["render", str(run), "--input", str(balls_bag), "--out", str(run), "--overwrite"]
+    assert main(into_bag) == 2
+    assert "holds 'metadata.yaml' and is not a folder of pictures" in capsys.readouterr().err
+    assert not list(run.glob("*.png"))
+
+
+def test_an_output_that_cannot_be_created_is_one_line(balls_bag, tmp_path, capsys):
+    blocker = tmp_path / "afile"
+    blocker.write_text("not a folder")
+    for args in (
+        ["run", str(balls_bag), "--out", str(blocker / "sub"), "--quiet"],
+        ["synth", "balls", "--out", str(blocker / "sub"), "--frames", "1"],
+    ):
+        assert main(args) == 2, args
+        (line,) = capsys.readouterr().err.strip().splitlines()
+        assert f"cannot create output bag {str(blocker / 'sub')!r}" in line
+
+
 def test_render_refuses_another_capture_of_the_same_rig(balls_bag, tmp_path, capsys):
     run = tmp_path / "run"
     assert main(["run", str(balls_bag), "--out", str(run), "--quiet"]) == 0
@@ -340,3 +376,34 @@ def test_eval_scores_the_articulated_tree_of_a_dancer(tmp_path, capsys):
     assert every_joint["tree_edit_distance_articulated"] == every_joint["tree_edit_distance"]
     floor = every_joint["tree_edit_distance_floor"]
     assert every_joint["tree_edit_distance_articulated_floor"] == floor
+
+
+@pytest.mark.parametrize(
+    ("args", "line"),
+    [
+        (["run", "{bag}", "--out", "{tmp}/o", "--max-frames", "0"], "--max-frames must be >= 1"),
+        (["synth", "balls", "--out", "{tmp}/o", "--seed", "-1"], "--seed must be an integer >= 0"),
+        (["synth", "balls", "--out", "{tmp}/o", "--noise", "-2"], "--noise must be finite and >="),
+    ],
+)
+def test_bad_counts_and_seeds_are_one_line(balls_bag, tmp_path, capsys, args, line):
+    filled = [a.format(bag=balls_bag, tmp=tmp_path) for a in args]
+    assert main(filled) == 2
+    (err,) = capsys.readouterr().err.strip().splitlines()
+    assert line in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_run_that_finds_nothing_says_so(tmp_path, capsys):
+    # Three cameras: no voxel reaches the fusion threshold, every grid is empty.
+    bag = write_scene_bag(
+        "balls", tmp_path / "three", cameras=3, frames=2, size=(160, 120), background_frames=2
+    )
+    out = tmp_path / "run"
+    assert main(["run", str(bag), "--out", str(out), "--quiet"]) == 0
+    captured = capsys.readouterr()
+    report = json.loads(captured.out)
+    assert report["empty_frames"] == report["frames"] == 2
+    assert "warning: no ellipsoid in any of the 2 frames" in captured.err
+    assert main(["eval", str(out), "--json", "--no-baselines"]) == 0
+    assert "warning: no frame has an ellipsoid" in capsys.readouterr().err

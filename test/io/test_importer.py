@@ -301,3 +301,42 @@ def test_bad_input_is_one_line_and_exit_code_2(tmp_path: Path, capsys) -> None:
     err = capsys.readouterr().err.strip()
     assert "\n" not in err
     assert "'x' is not a number" in err
+
+
+def test_cameras_whose_file_names_differ_are_refused(tmp_path: Path) -> None:
+    # c0/cam00_000.png and c1/cam01_000.png: no instant would hold two cameras.
+    root = _dataset(tmp_path / "d")
+    for name in ("cam00", "cam01"):
+        for f in (root / name).glob("*.png"):
+            f.rename(f.with_name(f"{name}_{f.name}"))
+    with pytest.raises(DatasetError, match=r"images share no file name \(cam00/'cam00_000'"):
+        import_dataset(root, tmp_path / "bag")
+    assert not (tmp_path / "bag").exists()
+
+
+def test_a_file_given_as_the_dataset_folder_is_named_so(tmp_path: Path) -> None:
+    root = _dataset(tmp_path / "d")
+    with pytest.raises(DatasetError, match=r"calibration\.txt' is a file, not a folder"):
+        import_dataset(root / "calibration.txt", tmp_path / "bag")
+
+
+def test_eval_of_a_capture_without_ground_truth_says_so(tmp_path: Path, capsys) -> None:
+    from vgd_ros.cli.main import main
+
+    root = _dataset(tmp_path / "d", frames=22)
+    bag, out = tmp_path / "bag", tmp_path / "run"
+    assert main(["import", str(root), "--out", str(bag), "--quiet"]) == 0
+    assert main(["run", str(bag), "--out", str(out), "--quiet", "--max-frames", "1"]) == 0
+    capsys.readouterr()
+    assert main(["eval", str(out), "--json", "--no-baselines"]) == 0
+    assert f"warning: {str(out)!r} has no ground truth for its frames" in capsys.readouterr().err
+
+
+def test_a_run_too_short_to_learn_the_background_says_so(tmp_path: Path, capsys) -> None:
+    from vgd_ros.cli.main import main
+
+    root = _dataset(tmp_path / "d")  # 2 frames, no background/ folder
+    bag = tmp_path / "bag"
+    assert main(["import", str(root), "--out", str(bag), "--quiet"]) == 0
+    assert main(["run", str(bag), "--out", str(tmp_path / "run"), "--quiet"]) == 0
+    assert "the first 20 frames of each camera only teach" in capsys.readouterr().err

@@ -54,7 +54,7 @@ def run(args: argparse.Namespace) -> int:
     }
     (args.out / "eval.json").write_text(json.dumps(summary_json, indent=2) + "\n")
     print(f"[4/4] vgd render → {args.out / 'pictures'}", file=sys.stderr)
-    pictures = render(output, args.data, args.out / "pictures")
+    pictures = render(output, args.data, args.out / "pictures", overwrite=True)
     print(
         f"\nDone. {summary.frames} frames at {summary.frames_per_second:.1f} frames/s.\n"
         f"  output bag (open in Foxglove): {output}\n"

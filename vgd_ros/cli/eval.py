@@ -37,7 +37,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "default: config/vgd.yaml)",
     )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
-    parser.add_argument("--every", type=int, default=1, help="evaluate every N-th frame")
+    parser.add_argument(
+        "--every", type=int, default=1, help="evaluate every N-th frame (default 1)"
+    )
     parser.add_argument(
         "--no-baselines", action="store_true", help="skip the k-means and GMM baselines"
     )
@@ -78,6 +80,18 @@ def run(args: argparse.Namespace) -> int:
         print(
             f"vgd eval: warning: {str(args.config)!r} does not reproduce the run's ellipsoids; "
             "pass the config the run used (--config)",
+            file=sys.stderr,
+        )
+    if result.rows and all(row.get("segmentation") is None for row in result.rows):
+        print(
+            f"vgd eval: warning: {str(args.path)!r} has no ground truth for its frames: only the "
+            "metrics that need none (coverage, empty ratios, timing)",
+            file=sys.stderr,
+        )
+    if result.rows and not any(row.get("n_ellipsoids") for row in result.rows):
+        # Coverage and the union's IoU of an empty grid are 1 by definition: say why.
+        print(
+            "vgd eval: warning: no frame has an ellipsoid (empty grids): the run found nothing",
             file=sys.stderr,
         )
     if args.json:

@@ -29,10 +29,44 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("run", type=Path, help="output bag of `vgd run`")
     parser.add_argument("--input", type=Path, required=True, help="the bag `vgd run` read")
     parser.add_argument("--out", type=Path, required=True, help="folder for the PNG files")
-    parser.add_argument("--frames", type=int, default=4, help="frames to draw, evenly spaced")
     parser.add_argument(
-        "--config", type=Path, default=DEFAULT_CONFIG, help="params file of the run"
+        "--frames", type=int, default=4, help="frames to draw, evenly spaced (default 4)"
     )
+    parser.add_argument(
+        "--config",
+        type=Path,
+        default=DEFAULT_CONFIG,
+        help="params file of the run (default: config/vgd.yaml)",
+    )
+    parser.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace the pictures in an existing --out folder (one holding only PNG files)",
+    )
+
+
+def _prepare_out(out: Path, overwrite: bool) -> None:
+    """Create ``out``, or empty an earlier one of PNGs with ``overwrite``: stale pictures of an
+    earlier render (other frames) must not pass for this run's, and a folder of other files (a
+    bag, a dataset) is never written into."""
+    if out.exists() and not out.is_dir():
+        raise BagError(f"--out {str(out)!r} is a file, not a folder")
+    present = sorted(out.iterdir()) if out.is_dir() else []
+    if present:
+        foreign = [p.name for p in present if p.suffix != ".png" or not p.is_file()]
+        if foreign:
+            raise BagError(
+                f"--out {str(out)!r} holds {foreign[0]!r} and is not a folder of pictures: "
+                "not writing into it"
+            )
+        if not overwrite:
+            raise BagError(f"--out {str(out)!r} holds pictures already (use --overwrite)")
+        for picture in present:
+            picture.unlink()
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise BagError(f"cannot create --out {str(out)!r}: {err}") from None
 
 
 def _write(path: Path, image: np.ndarray) -> None:
@@ -110,8 +144,11 @@ def render(
     *,
     frames: int = 4,
     max_interval_ns: int | None = None,
+    overwrite: bool = False,
 ) -> list[Path]:
     """Write the pictures; returns the files written, contact sheet last.
+
+    ``overwrite``: replace the pictures of an existing ``out`` (see :func:`_prepare_out`).
 
     ``max_interval_ns`` is the ingest synchronizer's (``ingest.max_interval_s``; None: no
     limit), used to find each camera's image of a frame (see :func:`_image_stamps`).
@@ -169,7 +206,7 @@ def render(
                 f"--input {str(input_bag)!r} is not the capture of run {str(run_bag)!r}: none "
                 "of its images is of a frame of the run"
             )
-    out.mkdir(parents=True, exist_ok=True)
+    _prepare_out(out, overwrite)
     written: list[Path] = []
     volumes, model_views, overlays = [], [], []
     for stamp in chosen:
@@ -217,6 +254,7 @@ def run(args: argparse.Namespace) -> int:
         args.out,
         frames=args.frames,
         max_interval_ns=round(max_interval_s * 1e9) or None,
+        overwrite=args.overwrite,
     )
     print(f"{len(written)} pictures in {args.out}; overview: {written[-1]}")
     return 0

@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 from vgd_ros.config import DEFAULT_CONFIG, load_config
+from vgd_ros.errors import ConfigError
 from vgd_ros.runner import run_bag
 
 HELP = "run the whole pipeline over a bag, as fast as possible, into an output bag"
@@ -23,11 +25,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--silhouettes", action="store_true", help="also write the silhouettes (large)"
     )
-    parser.add_argument("--max-frames", type=int, default=None, help="stop after N frames")
+    parser.add_argument(
+        "--max-frames", type=int, default=None, help="stop after N frames (default: every frame)"
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.max_frames is not None and args.max_frames < 1:
+        raise ConfigError(f"--max-frames must be >= 1, got {args.max_frames}")
     config = load_config(args.config)
     summary = run_bag(
         args.bag,
@@ -44,11 +50,27 @@ def run(args: argparse.Namespace) -> int:
     report = {
         "output": str(args.out),
         "frames": summary.frames,
+        "empty_frames": summary.empty_frames,
         "images": summary.images,
         "wall_s": round(summary.wall_s, 3),
         "frames_per_second": round(summary.frames_per_second, 2),
         "ms_per_frame": per_frame,
         "interrupted": summary.interrupted,
     }
+    if summary.images and not summary.frames and not summary.interrupted:
+        learn = config.ingest.ingest.background.learn_frames
+        print(
+            f"vgd run: warning: {summary.images} images read but no frame came out: without "
+            f"background images the first {learn} frames of each camera only teach the "
+            "background (ingest.background.learn_frames); is the capture that long?",
+            file=sys.stderr,
+        )
+    if summary.frames and summary.empty_frames == summary.frames:
+        print(
+            f"vgd run: warning: no ellipsoid in any of the {summary.frames} frames: the occupancy "
+            "grid is empty (too few cameras see the volume for fusion.threshold, or the grid "
+            "bounds miss the objects?)",
+            file=sys.stderr,
+        )
     print(json.dumps(report, indent=2))
     return 130 if summary.interrupted else 0

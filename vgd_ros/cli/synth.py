@@ -88,14 +88,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=float,
         default=0.0,
         metavar="DEG",
-        help="sigma of the published orientation error, degrees",
+        help="sigma of the published orientation error, degrees (default 0)",
     )
     realism.add_argument(
         "--calib-trans-error",
         type=float,
         default=0.0,
         metavar="M",
-        help="sigma of the published position error, metres",
+        help="sigma of the published position error, metres (default 0)",
     )
     realism.add_argument(
         "--drop-rate",
@@ -113,12 +113,42 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from vgd_ros.io.synth_bag import write_scene_bag
-
     if args.cameras is not None and args.cameras < 1:
         raise ConfigError(f"--cameras must be >= 1, got {args.cameras!r}")
     progress = None if args.quiet else text_progress(f"synth {args.scene}")
-    path = write_scene_bag(
+    try:
+        path = _write(args, progress)
+    except ConfigError as err:
+        # The bag writer names its keyword arguments; the user gave flags.
+        text = str(err)
+        for name, flag in _FLAGS.items():
+            if text.startswith(f"{name} "):
+                raise ConfigError(flag + text[len(name) :]) from None
+        raise
+    print(f"wrote {path}")
+    return 0
+
+
+# write_scene_bag's keyword → the flag that sets it.
+_FLAGS = {
+    "seed": "--seed",
+    "fps": "--fps",
+    "frames": "--frames",
+    "background_frames": "--background-frames",
+    "noise_sigma": "--noise",
+    "gain_drift": "--gain-drift",
+    "distortion_k1": "--distortion",
+    "calib_rotation_deg": "--calib-rot-error",
+    "calib_translation_m": "--calib-trans-error",
+    "drop_rate": "--drop-rate",
+    "jitter_ms": "--jitter-ms",
+}
+
+
+def _write(args: argparse.Namespace, progress) -> Path:
+    from vgd_ros.io.synth_bag import write_scene_bag
+
+    return write_scene_bag(
         args.scene,
         args.out,
         cameras=args.cameras,
@@ -138,5 +168,3 @@ def run(args: argparse.Namespace) -> int:
         drop_rate=args.drop_rate,
         jitter_ms=args.jitter_ms,
     )
-    print(f"wrote {path}")
-    return 0

@@ -106,14 +106,20 @@ class BagWriter:
                 raise BagError(f"output bag {str(self.path)!r} exists (use --overwrite)")
             _check_replaceable(self.path)
             shutil.rmtree(self.path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            raise BagError(f"cannot create output bag {str(self.path)!r}: {err}") from None
         self._typestore = vgd_typestore()
         self._writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
         self._connections: dict[str, Connection] = {}
         self._open = False
 
     def __enter__(self) -> BagWriter:
-        self._writer.open()
+        try:
+            self._writer.open()
+        except OSError as err:
+            raise BagError(f"cannot create output bag {str(self.path)!r}: {err}") from None
         self._open = True
         return self
 

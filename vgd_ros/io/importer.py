@@ -368,6 +368,8 @@ def import_dataset(
         BagError: ``out`` exists and ``overwrite`` is false.
     """
     root = Path(directory)
+    if root.is_file():
+        raise DatasetError(f"dataset folder {str(root)!r} is a file, not a folder")
     if not root.is_dir():
         raise DatasetError(f"dataset folder {str(root)!r} does not exist")
     if not (fps > 0 and np.isfinite(fps)):
@@ -402,6 +404,15 @@ def import_dataset(
             )
     names = sorted(cal, key=_natural)
     frames = {n: _images(folders[n]) for n in names}
+    stems = [set(f) for f in frames.values() if f]
+    if len(stems) > 1 and not any(a & b for i, a in enumerate(stems) for b in stems[i + 1 :]):
+        # Each instant would hold one camera's image: nothing could ever be fused.
+        first = {n: next(iter(f)) for n, f in frames.items() if f}
+        shown = ", ".join(f"{n}/{stem!r}" for n, stem in list(first.items())[:2])
+        raise DatasetError(
+            f"the cameras' images share no file name ({shown}, ...): the images of one instant "
+            "are the files of the same name (stem) in every camera folder, e.g. 000.png"
+        )
     backgrounds = {
         n: (_images(folders[n] / "background") if (folders[n] / "background").is_dir() else {})
         for n in names

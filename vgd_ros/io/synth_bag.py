@@ -112,6 +112,8 @@ def write_scene_bag(
     cameras = default.cameras if cameras is None else cameras
     if cameras < 1:
         raise ConfigError(f"cameras must be >= 1, got {cameras!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ConfigError(f"seed must be an integer >= 0, got {seed!r}")
     the_scene = build_scene(scene, duration=frames / fps)
     rng = np.random.default_rng(seed)
     true_rig = camera_ring(
