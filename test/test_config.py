@@ -90,6 +90,16 @@ def test_bad_config_names_the_field(tmp_path, body, needle):
         load_config(path)
 
 
+def test_a_bad_nested_value_names_the_file_and_the_full_parameter(tmp_path):
+    path = tmp_path / "bad.yaml"
+    path.write_text("camera_ingest:\n  ros__parameters:\n    ingest.background.d_half: .nan\n")
+    with pytest.raises(ConfigError) as caught:
+        load_config(path)
+    assert str(caught.value).startswith(
+        f"config {str(path)!r}: camera_ingest: ingest.background.d_half must be"
+    )
+
+
 def test_node_reads_the_params_file_like_the_runner(ros_context, tmp_path):
     from vgd_ros.nodes.decomposition import DecompositionNode
 

@@ -294,7 +294,14 @@ def _build(cls: type[T], values: Mapping[str, Any], prefix: str) -> T:
         elif name in values:
             default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
             kwargs[f.name] = _coerce(name, values[name], default)
-    return cls(**kwargs)
+    try:
+        return cls(**kwargs)
+    except (TypeError, ValueError) as err:
+        # A nested dataclass names its own field ("d_half must be ..."); the user wrote the
+        # parameter's full name (ingest.background.d_half).
+        if not prefix:
+            raise
+        raise type(err)(f"{prefix}{err}") from None
 
 
 def _coerce(name: str, value: Any, default: Any) -> Any:
@@ -342,10 +349,13 @@ def load_config(path: str | Path | None = None) -> PipelineConfig:
         if not isinstance(body, dict) or not isinstance(body.get("ros__parameters"), dict):
             raise ConfigError(f"config {str(path)!r}: {node!r} needs a 'ros__parameters' mapping")
         sections[node_name] = _flatten_yaml(body["ros__parameters"])
-    settings = {
-        node: build_settings(cls, sections.get(node, {}), node=node)
-        for node, cls in NODE_SETTINGS.items()
-    }
+    try:
+        settings = {
+            node: build_settings(cls, sections.get(node, {}), node=node)
+            for node, cls in NODE_SETTINGS.items()
+        }
+    except ConfigError as err:
+        raise ConfigError(f"config {str(path)!r}: {err}") from None
     return PipelineConfig(
         ingest=settings["camera_ingest"],
         fusion=settings["occupancy_fusion"],
