@@ -165,9 +165,24 @@ def test_compiled_distance_equals_the_numpy_formulation(channels: int) -> None:
     g = model.gain(view)
     d2 = np.zeros((H, W), np.float32)
     for c in range(channels):
-        diff = x[:, :, c] - g[c] * mean[:, :, c]
+        diff = x[:, :, c] - np.minimum(g[c] * mean[:, :, c], np.float32(255))
         d2 += diff * diff / ((g[c] * g[c]) * var[:, :, c] + np.float32(p.min_sigma**2))
     z = (np.sqrt(d2) - np.float32(p.d_half)) * np.float32(0.5 * p.slope)
     want = np.tanh(z) * np.float32(0.5) + np.float32(0.5)
     assert 0.05 < np.mean(want > 0.5) < 0.5
     np.testing.assert_array_equal(got, want)
+
+
+def test_a_saturated_background_that_brightens_stays_background() -> None:
+    # A near-white wall over a quarter of the view; the light then rises by 15 %: the wall
+    # reads 255, as the sensor clips, and must not turn into foreground.
+    rng = np.random.default_rng(3)
+    base = np.full((H, W, 1), 120.0)
+    base[: H // 2, : W // 2] = 250.0
+    model = trained(BackgroundParams(), [frame(base, rng) for _ in range(20)])
+    brighter = frame(base, rng, gain=1.15)
+    assert np.mean(brighter[: H // 2, : W // 2] == 255) > 0.9
+    p = model.foreground_probability(brighter)
+    assert model.gain(brighter)[0] == pytest.approx(1.15, abs=0.02)
+    assert np.mean(p[: H // 2, : W // 2] > 0.5) < 0.01
+    assert np.mean(p[H // 2 :, :] > 0.5) < 0.01

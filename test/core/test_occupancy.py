@@ -248,6 +248,34 @@ def test_fold_back_of_strong_distortion_is_not_seen() -> None:
     assert fusion.view_count.sum() == 0
 
 
+@pytest.mark.parametrize(
+    ("D", "x_over_z"),
+    [
+        (np.array([0.0, 0, 0, 0.01, 0]), -33.5),  # tangential only: the radial part is linear
+        (np.array([0.1, -1e-4, 0, 0, 0]), -31.78),  # folds back at r ~ 32, far out
+    ],
+    ids=["tangential", "far_fold"],
+)
+def test_points_far_off_axis_that_the_lens_maps_into_the_image_are_not_seen(D, x_over_z) -> None:
+    cam = look_at("c", np.array([0.0, -2.0, 0.0]), np.zeros(3), D)
+    # A point 87-88 degrees off the optical axis, in the camera's own frame.
+    in_camera = np.array([x_over_z, 0.0, 1.0])
+    world = cam.R.T @ (in_camera - cam.t)
+    uv, depth = cam.project(world[None])
+    assert depth[0] > 0
+    assert 0 <= uv[0, 0] < WIDTH
+    assert 0 <= uv[0, 1] < HEIGHT
+    geometry = GridGeometry(world, 0.01, (1, 1, 1))
+    fusion = OccupancyFusion(Rig("w", (cam,)), geometry, FusionParams(min_views=0))
+    assert fusion.view_count.sum() == 0
+    # The image itself is still seen: a point on the axis.
+    on_axis = GridGeometry(cam.R.T @ (np.array([0.0, 0.0, 1.0]) - cam.t), 0.01, (1, 1, 1))
+    assert (
+        OccupancyFusion(Rig("w", (cam,)), on_axis, FusionParams(min_views=0)).view_count[0, 0, 0]
+        == 1
+    )
+
+
 def test_deterministic_and_accepts_mono8(
     rig: Rig, fusion: OccupancyFusion, sphere: Silhouettes
 ) -> None:

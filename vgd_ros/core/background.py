@@ -47,6 +47,9 @@ _METHODS = ("gaussian", "mog2", "knn")
 _GAIN_STRIDE = 4
 # Background means darker than this (grey levels) carry too little signal to estimate a gain.
 _GAIN_MIN_MEAN = 10.0
+# The largest grey level: a pixel there is clipped, so its ratio to the background understates
+# a brightening, and the level expected of the background is clipped alike.
+_SATURATED = np.float32(255.0)
 
 
 @numba.njit(cache=True)
@@ -64,8 +67,10 @@ def _scaled_distance(
 
     One pass over the pixels instead of a dozen numpy passes with (H, W) float32 temporaries.
     The float32 operations and their order are those of the numpy formulation
-    ``d2 += diff * diff / (g**2 * var + floor)`` with ``diff = x - g * mean``, so the result is
-    bit-identical to it (no fastmath: nothing is reassociated or fused).
+    ``d2 += diff * diff / (g**2 * var + floor)`` with ``diff = x - min(g * mean, 255)``, so the
+    result is bit-identical to it (no fastmath: nothing is reassociated or fused). The expected
+    level is clipped as the sensor clips: a background already near white that brightens reads
+    255, not g · mean, and stays background.
     """
     h, w, channels = image.shape
     for y in range(h):
@@ -73,7 +78,7 @@ def _scaled_distance(
             d2 = np.float32(0.0)
             for c in range(channels):
                 g = gain[c]
-                diff = np.float32(image[y, x, c]) - g * mean[y, x, c]
+                diff = np.float32(image[y, x, c]) - min(g * mean[y, x, c], _SATURATED)
                 d2 = d2 + diff * diff / ((g * g) * var[y, x, c] + floor)
             out[y, x] = (np.sqrt(d2) - d_half) * half_slope
 
@@ -259,9 +264,10 @@ class BackgroundModel:
         s = _GAIN_STRIDE
         g = np.ones(img.shape[2], dtype=np.float32)
         for c, (where, ref) in enumerate(self._gain_reference()):
-            if ref.size:
-                sub = img[::s, ::s, c][where].astype(np.float32)
-                g[c] = np.median(sub / ref)
+            sub = img[::s, ::s, c][where].astype(np.float32)
+            unclipped = sub < _SATURATED
+            if np.any(unclipped):
+                g[c] = np.median(sub[unclipped] / ref[unclipped])
         m = self._params.max_gain_change
         return np.clip(g, 1.0 / m, m)
 
@@ -303,7 +309,7 @@ class BackgroundModel:
         g = self.gain(img) if p.gain_compensation else np.ones(img.shape[2], np.float32)
         if self._subtractor is not None:
             # OpenCV models have no gain input: bring the frame back to the background's level.
-            level = np.clip(img.astype(np.float32) / g, 0, 255).astype(np.uint8)
+            level = np.clip(np.rint(img.astype(np.float32) / g), 0, 255).astype(np.uint8)
             labels = self._subtractor.apply(level, learningRate=p.learning_rate)
             out = (labels == 255).astype(np.float32)
             if p.shadow_probability > 0:

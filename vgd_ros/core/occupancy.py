@@ -148,31 +148,45 @@ def grid_from_bounds(
     return GridGeometry(origin=lo_a + 0.5 * resolution, resolution=float(resolution), shape=shape)
 
 
-def _monotone_radius(camera: CameraModel) -> float:
-    """Largest undistorted normalised radius up to which the radial distortion is monotone.
+def _view_radius(camera: CameraModel) -> float:
+    """Largest undistorted normalised radius ``|(x, y)| / z`` of a point the camera may see.
 
-    Beyond it the polynomial folds back and maps points far outside the field of view into the
-    image; such points are treated as not seen.
+    Two limits, for a lens with distortion (none: infinite): the radial polynomial's monotone
+    range — beyond it the polynomial folds back and maps points far outside the field of view
+    into the image — and twice the undistorted radius of the image's farthest corner, beyond
+    which no point of the field of view lies; this bounds the tangential terms too, which grow
+    with the radius squared and fold a point from the side of the camera into the image.
     """
     d = np.zeros(8)
     d[: min(8, len(camera.D))] = np.asarray(camera.D, dtype=float)[:8]
-    k1, k2, _, _, k3, k4, k5, k6 = d
-    if not np.any(d[[0, 1, 4, 5, 6, 7]]):
+    if not np.any(d):
         return np.inf
-    r = np.linspace(0.0, 10.0, 100_001)
+    k1, k2, _, _, k3, k4, k5, k6 = d
+    # The farthest image corner in normalised (distorted) coordinates.
+    K = camera.K
+    corners_u = np.array([-0.5, camera.width - 0.5])
+    corners_v = np.array([-0.5, camera.height - 0.5])
+    yd = (corners_v - K[1, 2]) / K[1, 1]
+    xd = (corners_u[:, None] - K[0, 2] - K[0, 1] * yd[None, :]) / K[0, 0]
+    corner = float(np.sqrt(np.max(xd**2 + yd[None, :] ** 2)))
+    r = np.linspace(0.0, max(10.0, 4.0 * corner), 100_001)
     r2 = r * r
     den = 1 + r2 * (k4 + r2 * (k5 + r2 * k6))
     rd = r * (1 + r2 * (k1 + r2 * (k2 + r2 * k3))) / den
     bad = (np.diff(rd) <= 0) | (den[1:] <= 0)
-    return float(r[np.argmax(bad)]) if np.any(bad) else np.inf
+    monotone = float(r[np.argmax(bad)]) if np.any(bad) else np.inf
+    # The undistorted radius of the corner, on the monotone part of the polynomial.
+    reach = np.flatnonzero((rd >= corner) & (r < monotone))
+    corner_undistorted = float(r[reach[0]]) if reach.size else monotone
+    return min(monotone, 2.0 * corner_undistorted)
 
 
 def _pixel_table(camera: CameraModel, geometry: GridGeometry, table: np.ndarray) -> np.ndarray:
     """Write the flat pixel index of every voxel centre in ``camera``; return which are seen.
 
     Voxels are in grid order, x fastest. The index of the nearest pixel is ``v * width + u``;
-    unseen voxels (behind the camera, outside the image, or beyond the distortion's monotone
-    range) get ``width * height``.
+    unseen voxels (behind the camera, outside the image, or beyond :func:`_view_radius`) get
+    ``width * height``.
 
     Args:
         camera: the camera.
@@ -182,7 +196,7 @@ def _pixel_table(camera: CameraModel, geometry: GridGeometry, table: np.ndarray)
     nx, ny, nz = geometry.shape
     n = nx * ny * nz
     w, h = camera.width, camera.height
-    r_max = _monotone_radius(camera)
+    r_max = _view_radius(camera)
     seen = np.empty(n, dtype=bool)
     for s in range(0, n, _BUILD_BATCH):
         flat = np.arange(s, min(n, s + _BUILD_BATCH))
