@@ -10,9 +10,12 @@ Usage (pytest)::
 The harness owns an rclpy Context on its own domain id and a single-threaded executor spinning the
 nodes of :mod:`vgd_ros.graph`. It replays the bag's rig calibration (latched) and its images
 through a publisher node with the recorded (sensor-data) QoS, after the subscriptions have
-matched, one capture instant at a time: it waits until the graph has taken every image of an
-instant, and for a frame with the object in view until the model of that frame came out. The
-replay is therefore lossless and deterministic even though the image topics are best-effort.
+matched, one capture stamp at a time: it waits until the graph has taken every image of that
+stamp, and then until every silhouette set camera_ingest has formed so far (with the object in
+view) has come out as a model. At the end it waits for camera_ingest's idle flush, which emits
+the sets the synchronizer still holds. So the replay is lossless and deterministic even though
+the image topics are best-effort, and it takes bags with per-camera jitter or dropped images,
+whose sets the synchronizer forms from several stamps or from fewer cameras.
 """
 
 from __future__ import annotations
@@ -28,22 +31,37 @@ from typing import Any
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image, PointCloud2
-from vgd_msgs.msg import EllipsoidArray, JointArray, LooseLimbedModel, RigCalibration
+from vgd_msgs.msg import (
+    EllipsoidArray,
+    JointArray,
+    LooseLimbedModel,
+    MultiViewSilhouettes,
+    RigCalibration,
+)
 
 from vgd_ros.config import DEFAULT_CONFIG
 from vgd_ros.conversions.camera import rig_from_msg, time_to_ns
+from vgd_ros.errors import BagError
 from vgd_ros.graph import create_nodes
 from vgd_ros.io.bag import BagReader
-from vgd_ros.nodes.common import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS
+from vgd_ros.nodes.common import LATCHED_QOS, SENSOR_QOS
 
 __all__ = ["GraphHarness", "GraphOutputs"]
+
+_PROBE_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+_PROBE_LATCHED_QOS = QoSProfile(
+    depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+)
 
 
 @dataclass
 class GraphOutputs:
     """What the graph published, by capture stamp (ns)."""
 
+    #: camera_ingest's synchronized sets.
+    silhouettes: dict[int, MultiViewSilhouettes] = field(default_factory=dict)
     ellipsoids: dict[int, EllipsoidArray] = field(default_factory=dict)
     joints: dict[int, JointArray] = field(default_factory=dict)
     models: dict[int, LooseLimbedModel] = field(default_factory=dict)
@@ -71,12 +89,15 @@ class GraphHarness:
         self.player = rclpy.create_node("harness_player", context=self.context)
         self.probe = rclpy.create_node("harness_probe", context=self.context)
         for topic, cls, store in (
+            ("silhouettes", MultiViewSilhouettes, self.outputs.silhouettes),
             ("ellipsoids", EllipsoidArray, self.outputs.ellipsoids),
             ("joints", JointArray, self.outputs.joints),
             ("loose_limbed_model", LooseLimbedModel, self.outputs.models),
             ("part_voxels", PointCloud2, self.outputs.part_voxels),
         ):
-            qos = LATCHED_QOS if topic == "loose_limbed_model" else RELIABLE_QOS
+            # Deep enough that no output of a frame is lost behind the next (the model's latched
+            # QoS keeps only the last one).
+            qos = _PROBE_LATCHED_QOS if topic == "loose_limbed_model" else _PROBE_QOS
             self.probe.create_subscription(cls, topic, lambda m, s=store: self._store(s, m), qos)
         self.executor = SingleThreadedExecutor(context=self.context)
         for node in (*self.nodes, self.player, self.probe):
@@ -111,6 +132,8 @@ class GraphHarness:
     def replay(self, bag_path: str | Path) -> GraphOutputs:
         """Replay a bag's calibration and images into the graph; return everything it output."""
         with BagReader(bag_path) as bag:
+            if "rig_calibration" not in bag.topics():
+                raise BagError(f"bag {str(bag_path)!r} has no rig_calibration to replay")
             calibration = next(msg for _, msg in bag.read(["rig_calibration"]))
             rig, _, background_until = rig_from_msg(calibration)
             cal_pub = self.player.create_publisher(RigCalibration, "rig_calibration", LATCHED_QOS)
@@ -122,6 +145,7 @@ class GraphHarness:
             }
             for pub in pubs.values():
                 self._wait(lambda p=pub: p.get_subscription_count() > 0, "image subscriptions")
+            self._wait_matched()
             instants: dict[int, list[tuple[str, Image]]] = defaultdict(list)
             for message, image in bag.read(pubs):
                 instants[time_to_ns(image.header.stamp)].append((message.topic, image))
@@ -134,11 +158,37 @@ class GraphHarness:
                 lambda: all(self.ingest.received.get(c, 0) >= n for c, n in expected.items()),
                 f"the images of {stamp} ns",
             )
-            if stamp >= background_until:
-                self._wait(lambda s=stamp: s in self.outputs.models, f"the model of {stamp} ns")
-                if self.nodes[-1].settings.part_voxels:
-                    self._wait(
-                        lambda s=stamp: s in self.outputs.part_voxels,
-                        f"the part voxels of {stamp} ns",
-                    )
+            self._wait_for_frames(background_until)
+        if self.ingest.settings.idle_flush_s > 0:
+            self._wait(lambda: not self.ingest.holds_images, "camera_ingest's idle flush")
+            self._wait_for_frames(background_until)
         return self.outputs
+
+    def _wait_matched(self) -> None:
+        """Until every publisher of the graph has matched every subscription to its topic here:
+        a message written before its reader matched is lost (a set whose model never comes)."""
+        readers: dict[str, int] = defaultdict(int)
+        for node in (*self.nodes, self.probe):
+            for sub in node.subscriptions:
+                readers[sub.topic_name] += 1
+        for node in self.nodes:
+            for pub in node.publishers:
+                want = readers.get(pub.topic_name, 0)
+                self._wait(
+                    lambda p=pub, w=want: p.get_subscription_count() >= w,
+                    f"{pub.topic_name} to match its {want} subscriptions",
+                )
+
+    def _wait_for_frames(self, background_until: int) -> None:
+        """Until every set camera_ingest published so far, past the background frames, has
+        come out of the model node (and as part voxels, when it publishes them)."""
+        published = self.ingest.sets_published
+        self._wait(lambda: len(self.outputs.silhouettes) >= published, "the silhouette sets")
+        with self._lock:
+            frames = [s for s in self.outputs.silhouettes if s >= background_until]
+        outputs = [("model", self.outputs.models)]
+        if self.nodes[-1].settings.part_voxels:
+            outputs.append(("part voxels", self.outputs.part_voxels))
+        for stamp in frames:
+            for what, store in outputs:
+                self._wait(lambda s=stamp, d=store: s in d, f"the {what} of {stamp} ns")

@@ -13,17 +13,23 @@ from vgd_ros.runner import run_bag
 from vgd_ros.testing import GraphHarness
 
 
-@pytest.fixture(scope="module")
-def small_bag(tmp_path_factory):
+@pytest.fixture(scope="module", params=["clean", "jittered_and_dropping"])
+def small_bag(tmp_path_factory, request):
     path = tmp_path_factory.mktemp("graph") / "dancer"
-    write_scene_bag("dancer", path, cameras=4, frames=3, size=(160, 120), background_frames=3)
+    # Jitter spreads a capture's images over several stamps and drops leave cameras out, so the
+    # synchronizer forms sets across stamps and from fewer cameras (seed 1 drops three images).
+    realism = {"jitter_ms": 3.0, "drop_rate": 0.1} if request.param != "clean" else {}
+    write_scene_bag(
+        "dancer", path, cameras=4, frames=4, size=(160, 120), background_frames=3, seed=1,
+        **realism,
+    )  # fmt: skip
     return path
 
 
 def test_live_graph_equals_offline_runner(small_bag, tmp_path):
     offline = tmp_path / "offline"
     summary = run_bag(small_bag, offline, load_config(), progress=False)
-    assert summary.frames == 3
+    assert summary.frames >= 3
     with BagReader(offline) as bag:
         expected = {t: {m.log_time_ns: msg for m, msg in bag.read([t])} for t in
                     ("ellipsoids", "joints", "loose_limbed_model", "part_voxels")}  # fmt: skip

@@ -69,6 +69,8 @@ class CameraIngestNode(Node):
         self.stamps = StampOrder()
         #: Images taken per camera, bad ones included (health checks; the test harness).
         self.received: dict[str, int] = {}
+        #: Silhouette sets published so far (the test harness).
+        self.sets_published = 0
         self._last_health: dict[str, int] = {}
         self.publisher = self.create_publisher(MultiViewSilhouettes, "silhouettes", RELIABLE_QOS)
         self.create_subscription(
@@ -163,9 +165,15 @@ class CameraIngestNode(Node):
         if verdict is StampVerdict.RESTART:
             stage.reset()
             self.resets += 1
-        self.received[camera] = self.received.get(camera, 0) + 1
-        if verdict is StampVerdict.STALE:
-            return
+        try:
+            if verdict is not StampVerdict.STALE:
+                self._take(stage, camera, stamp, msg)
+        finally:
+            # Counted once handled, its sets published: a reader of `received` (the test
+            # harness) then sees them in `sets_published` too.
+            self.received[camera] = self.received.get(camera, 0) + 1
+
+    def _take(self, stage: IngestStage, camera: str, stamp: int, msg: Image) -> None:
         topic = f"{camera}/image_raw"
         try:
             pixels = image_to_array(msg, field=topic)
@@ -187,6 +195,12 @@ class CameraIngestNode(Node):
         frame_id = stage.rig.frame_id
         for silhouettes in sets:
             self.publisher.publish(silhouettes_to_msg(silhouettes, frame_id=frame_id))
+            self.sets_published += 1
+
+    @property
+    def holds_images(self) -> bool:
+        """Whether the synchronizer may still hold images that the idle flush will emit."""
+        return self._idle_since is not None
 
     def _flush_when_idle(self) -> None:
         """No image for ``idle_flush_s``: emit the sets the policy forms if none comes any more."""
