@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ctypes
 import signal
 import subprocess
 import sys
@@ -17,6 +18,9 @@ from vgd_ros.nodes.loose_limbed_model import LooseLimbedModelNode
 from vgd_ros.nodes.occupancy_fusion import OccupancyFusionNode
 
 __all__ = ["NODE_CLASSES", "create_nodes", "named_twice", "spawn_node_processes"]
+
+# prctl option: the signal a process gets when its parent dies (linux/prctl.h).
+_PR_SET_PDEATHSIG = 1
 
 NODE_CLASSES: dict[str, type[Node]] = {
     "camera_ingest": CameraIngestNode,
@@ -72,7 +76,8 @@ def spawn_node_processes(
     ``ros_args`` follow the params file on each command line, as in :func:`create_nodes`.
 
     The processes get a session of their own, so a Ctrl-C in the terminal reaches only the
-    caller, which stops each of them once. They start with SIGINT blocked and unblock it once
+    caller, which stops each of them once; on Linux each also gets SIGTERM if the caller dies
+    without stopping them. They start with SIGINT blocked and unblock it once
     their handler is in place (``run_nodes``): a stop sent while a node is still importing
     would otherwise end it with a traceback.
     """
@@ -96,6 +101,13 @@ def _spawn(config: Path, names: list[str], ros_args: Sequence[str]) -> list[subp
                 *ros_args,
             ],
             start_new_session=True,
+            preexec_fn=_end_with_parent if sys.platform == "linux" else None,
         )
         for name in names
     ]
+
+
+def _end_with_parent() -> None:
+    """In the child, before exec: SIGTERM when the parent dies, however it dies (SIGKILL
+    included), so no node outlives the graph that started it (PR_SET_PDEATHSIG)."""
+    ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)

@@ -65,11 +65,20 @@ def _parent(proc_dir: Path) -> int | None:
 
 
 @pytest.mark.parametrize(
-    ("mode", "terminal_ctrl_c"),
-    [([], False), (["--threads", "2"], False), (["--processes"], False), (["--processes"], True)],
-    ids=["one-process-sigterm", "two-threads-sigterm", "processes-sigterm", "processes-ctrl-c"],
-)
-def test_graph_starts_every_node_and_ends_cleanly(mode: list[str], terminal_ctrl_c: bool) -> None:
+    ("mode", "stop"),
+    [
+        ([], "sigterm"),
+        (["--threads", "2"], "sigterm"),
+        (["--processes"], "sigterm"),
+        (["--processes"], "ctrl-c"),
+        (["--processes"], "sighup"),  # the terminal closed
+    ],
+    ids=[
+        "one-process-sigterm", "two-threads-sigterm", "processes-sigterm", "processes-ctrl-c",
+        "processes-sighup",
+    ],
+)  # fmt: skip
+def test_graph_starts_every_node_and_ends_cleanly(mode: list[str], stop: str) -> None:
     processes = "--processes" in mode
     domain_id = next_domain_id()
     env = {**os.environ, "ROS_DOMAIN_ID": str(domain_id)}
@@ -81,10 +90,10 @@ def test_graph_starts_every_node_and_ends_cleanly(mode: list[str], terminal_ctrl
     try:
         names = _node_names(domain_id, NODES, timeout_s=60)
         children = _children(graph.pid)
-        if terminal_ctrl_c:
+        if stop == "ctrl-c":
             os.killpg(graph.pid, signal.SIGINT)
         else:
-            graph.send_signal(signal.SIGTERM)
+            graph.send_signal(signal.SIGHUP if stop == "sighup" else signal.SIGTERM)
         _, err = graph.communicate(timeout=30)
     finally:
         _reap(graph)
@@ -125,6 +134,33 @@ def test_graph_stopped_while_its_nodes_still_import_ends_cleanly() -> None:
     assert "Traceback" not in err
     for child in children:
         assert not Path(f"/proc/{child}").exists()
+
+
+def test_node_processes_end_when_the_graph_is_killed() -> None:
+    graph, children = _start_graph(sorted(NODES))
+    try:
+        assert len(children) == len(NODES)
+        graph.kill()  # SIGKILL: the graph cannot stop them itself
+        graph.communicate(timeout=10)
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and any(_alive(c) for c in children):
+            time.sleep(0.05)
+        orphans = [c for c in children if _alive(c)]
+    finally:
+        _reap(graph)
+        for child in children:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(child, signal.SIGKILL)
+    assert orphans == []
+
+
+def _alive(pid: int) -> bool:
+    """A process that exists and is not a zombie (an orphan's zombie waits for init)."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return stat.rsplit(")", 1)[1].split()[0] != "Z"
 
 
 def test_graph_names_a_node_that_died_and_stops_the_others() -> None:

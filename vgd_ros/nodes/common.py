@@ -180,11 +180,11 @@ def check_stamp(
 
 
 def stop_on_signals() -> threading.Event:
-    """An event that SIGINT and SIGTERM set (call from the main thread), so that the main
-    thread, not a signal handler, stops whatever runs: a service manager's SIGTERM and a Ctrl-C
-    end a node or a graph the same way."""
+    """An event that SIGINT, SIGTERM and SIGHUP set (call from the main thread), so that the
+    main thread, not a signal handler, stops whatever runs: a service manager's SIGTERM, a
+    Ctrl-C and a closed terminal (SIGHUP) end a node or a graph the same way."""
     stop = threading.Event()
-    for signum in (signal.SIGINT, signal.SIGTERM):
+    for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(signum, lambda *_: stop.set())
     return stop
 
