@@ -6,8 +6,9 @@ divided by the rate. A player that falls behind (a slow disk, a loaded machine) 
 messages at once rather than dropping them, and reports how late it got.
 
 QoS: a topic is published with the profile its bag recorded; with several recorded profiles, with
-the one that matches all of them (:func:`~vgd_ros.io.qos.adapt_qos`); with none, with
-:data:`~vgd_ros.io.qos.FALLBACK_QOS` (the player says so).
+the strongest of each policy (:func:`~vgd_ros.io.qos.publisher_qos`: a publisher that serves
+every subscriber the recorded ones served); with none, with :data:`~vgd_ros.io.qos.FALLBACK_QOS`
+(the player says so).
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from vgd_ros.errors import BagError, ConfigError
 from vgd_ros.io.bag import BagMessage, BagReader, find_topic, message_class
-from vgd_ros.io.qos import FALLBACK_QOS, adapt_qos, qos_to_rclpy
+from vgd_ros.io.qos import FALLBACK_QOS, publisher_qos, qos_to_rclpy
 
 __all__ = ["BagPlayer", "PlayOptions", "PlayProgress", "PlaySummary"]
 
@@ -170,7 +171,7 @@ class BagPlayer:
             if len(summary.qos) == 1:
                 qos = qos_to_rclpy(summary.qos[0])
             elif summary.qos:
-                qos = adapt_qos([qos_to_rclpy(q) for q in summary.qos])
+                qos = publisher_qos([qos_to_rclpy(q) for q in summary.qos])
             else:
                 qos = FALLBACK_QOS
                 self.notes.append(

@@ -30,6 +30,7 @@ __all__ = [
     "FALLBACK_QOS",
     "adapt_qos",
     "describe_qos",
+    "publisher_qos",
     "qos_from_rclpy",
     "qos_to_rclpy",
     "settle_history",
@@ -144,6 +145,27 @@ def adapt_qos(offered: Sequence[QoSProfile], *, min_depth: int = 1) -> QoSProfil
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST,
         depth=max(min_depth, *(p.depth for p in offered)),
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+    )
+
+
+def publisher_qos(offered: Sequence[QoSProfile]) -> QoSProfile:
+    """The profile that replays a topic recorded from several publishers: the strongest of each
+    policy (reliable if any was, transient local if any was, the largest depth).
+
+    The publisher-side counterpart of :func:`adapt_qos`: a reliable, transient-local publisher
+    matches every subscriber, including the latched or reliable subscriptions that the
+    recorded strongest publisher served, which a weaker one would not match.
+    """
+    if not offered:
+        raise ValueError("publisher_qos: no offered profile")
+    offered = [settle_history(p) for p in offered]
+    reliable = any(p.reliability == ReliabilityPolicy.RELIABLE for p in offered)
+    latched = any(p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in offered)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=max(p.depth for p in offered),
         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
         durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
     )
