@@ -178,6 +178,15 @@ def test_record_refuses_an_existing_bag(tmp_path, capsys):
     assert "exists" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("topic", ["bad name", "1abc"])
+def test_record_with_a_bad_topic_name_is_one_line_and_touches_no_bag(tmp_path, capsys, topic):
+    out = tmp_path / "r"
+    assert main(["record", str(out), "--topics", "cam00/image_raw", topic]) == 2
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert f"--topics: {topic!r} is not a topic name (" in line
+    assert not out.exists()
+
+
 def test_record_with_a_bad_queue_touches_no_bag(tmp_path, capsys):
     old = tmp_path / "old"
     old.mkdir()

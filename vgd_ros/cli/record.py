@@ -79,6 +79,14 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--duration must be > 0 seconds, got {args.duration!r}")
     if args.queue < 1:  # checked before the output bag is created (or an old one removed)
         raise ConfigError(f"--queue must be >= 1, got {args.queue!r}")
+    from rclpy.validate_topic_name import InvalidTopicNameException, validate_topic_name
+
+    for topic in args.topics:
+        try:
+            validate_topic_name(topic)
+        except InvalidTopicNameException as err:
+            reason = str(err).splitlines()[0].split(": ", 1)[-1]
+            raise ConfigError(f"--topics: {topic!r} is not a topic name ({reason})") from None
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions

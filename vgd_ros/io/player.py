@@ -267,7 +267,8 @@ class BagPlayer:
         publisher, need = self.publishers[topic], self.options.wait_for
         if publisher.get_subscription_count() >= need:
             return
-        note(f"waiting for {need} subscription(s) on {topic}")
+        hint = "" if self.options.wait_topics else " (every played topic waits: --wait-topics)"
+        note(f"waiting for {need} subscription(s) on {topic}{hint}")
         began = time.monotonic()
         timeout = self.options.wait_timeout_s
         while publisher.get_subscription_count() < need:
