@@ -112,11 +112,13 @@ class GraphHarness:
         exc: BaseException | None,
         traceback: TracebackType | None,
     ) -> None:
+        # The spinning thread must be out of its wait before the nodes go: it holds their
+        # handles in a wait set (destroying them under it raises in that thread).
         self.executor.shutdown()
+        self._spinner.join(timeout=5)
         for node in (*self.nodes, self.player, self.probe):
             node.destroy_node()
         self.context.try_shutdown()
-        self._spinner.join(timeout=5)
 
     def _store(self, store: dict[int, Any], msg: Any) -> None:
         with self._lock:

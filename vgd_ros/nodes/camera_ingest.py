@@ -208,8 +208,10 @@ class CameraIngestNode(Node):
         if self.stage is None or idle is None:
             return
         if time.monotonic() - idle >= self.settings.idle_flush_s:
-            self._idle_since = None
             self._publish(self.stage, self.stage.flush())
+            # After publishing: a reader of holds_images (the harness) then finds the flushed
+            # sets counted in sets_published.
+            self._idle_since = None
 
     def _check_health(self) -> None:
         if self.stage is None:
