@@ -105,6 +105,8 @@ def test_grid_from_bounds_tiles_the_box() -> None:
         ("p_detection", 1.0),
         ("p_false_alarm", 0.0),
         ("p_false_alarm", 0.995),
+        ("p_false_alarm", 1e-8),  # float32 terms would cancel to log(0)
+        ("p_detection", 1 - 1e-8),
         ("threshold", 0.0),
         ("outside_view", "carve"),
         ("min_views", -1),

@@ -61,6 +61,10 @@ _FORCED_EMPTY = np.float32(-5e3)
 _BUILD_BATCH = 1 << 18
 
 
+# The smallest distance of P_D and P_FA from 0 and 1 (see FusionParams).
+_MIN_PROBABILITY = 1e-6
+
+
 @dataclass(frozen=True)
 class FusionParams:
     """Parameters of :class:`OccupancyFusion`.
@@ -106,6 +110,15 @@ class FusionParams:
             value = getattr(self, name)
             if not 0.0 < value < 1.0:
                 raise ValueError(f"{name} must be in (0, 1), got {value!r}")
+        for name in ("p_detection", "p_false_alarm"):
+            # The per-level terms are float32: closer to 0 or 1, a term's denominator cancels
+            # to 0 and its log-odds to infinity.
+            value = getattr(self, name)
+            if not _MIN_PROBABILITY <= value <= 1.0 - _MIN_PROBABILITY:
+                raise ValueError(
+                    f"{name} must be in [{_MIN_PROBABILITY:g}, {1 - _MIN_PROBABILITY:g}] "
+                    f"(float32 log-odds), got {value!r}"
+                )
         if not self.p_false_alarm < self.p_detection:
             raise ValueError(
                 f"p_false_alarm must be below p_detection ({self.p_detection!r}), "

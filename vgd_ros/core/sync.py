@@ -162,6 +162,10 @@ class MultiViewSynchronizer:
         min_streams: fewest streams a partial set may contain (only with ``silent_timeout_ns``).
 
     Not thread-safe: one caller feeds it (a node's callback group, or the offline runner).
+    Stamps only move forward: a message no later than its stream's last one is rejected, so a
+    single far-future stamp (a clock glitch) makes the stream reject everything after it, and in
+    partial mode leaves the other streams behind the shared clock. Call :meth:`reset` when time
+    jumps (the nodes do, when :class:`~vgd_ros.core.stamps.StampOrder` sees a restart).
     """
 
     def __init__(
