@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import ctypes
+import os
 import signal
 import subprocess
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from rclpy.node import Node
@@ -19,8 +20,10 @@ from vgd_ros.nodes.occupancy_fusion import OccupancyFusionNode
 
 __all__ = ["NODE_CLASSES", "create_nodes", "named_twice", "spawn_node_processes"]
 
-# prctl option: the signal a process gets when its parent dies (linux/prctl.h).
+# prctl option: the signal a process gets when its parent dies (linux/prctl.h); the function
+# looked up once here, not in a forked child.
 _PR_SET_PDEATHSIG = 1
+_PRCTL = ctypes.CDLL(None, use_errno=True).prctl if sys.platform == "linux" else None
 
 NODE_CLASSES: dict[str, type[Node]] = {
     "camera_ingest": CameraIngestNode,
@@ -101,13 +104,20 @@ def _spawn(config: Path, names: list[str], ros_args: Sequence[str]) -> list[subp
                 *ros_args,
             ],
             start_new_session=True,
-            preexec_fn=_end_with_parent if sys.platform == "linux" else None,
+            preexec_fn=_end_with(os.getpid()) if _PRCTL is not None else None,
         )
         for name in names
     ]
 
 
-def _end_with_parent() -> None:
-    """In the child, before exec: SIGTERM when the parent dies, however it dies (SIGKILL
-    included), so no node outlives the graph that started it (PR_SET_PDEATHSIG)."""
-    ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+def _end_with(parent: int) -> Callable[[], None]:
+    """For the child, before exec: SIGTERM when ``parent`` dies, however it dies (SIGKILL
+    included), so no node outlives the graph that started it (PR_SET_PDEATHSIG). Only calls
+    what was looked up before the fork (no dlopen in the child)."""
+
+    def hook() -> None:
+        _PRCTL(_PR_SET_PDEATHSIG, signal.SIGTERM)
+        if os.getppid() != parent:  # the parent died before the call took effect
+            os.kill(os.getpid(), signal.SIGTERM)
+
+    return hook

@@ -13,7 +13,8 @@ through a publisher node with the recorded (sensor-data) QoS, after the subscrip
 matched, one capture stamp at a time: it waits until the graph has taken every image of that
 stamp, and then until every silhouette set camera_ingest has formed so far (with the object in
 view) has come out as a model. At the end it waits for camera_ingest's idle flush, which emits
-the sets the synchronizer still holds. So the replay is lossless and deterministic even though
+the sets the synchronizer still holds (with ``idle_flush_s`` 0 in the config those last sets
+never come out, live or here). So the replay is lossless and deterministic even though
 the image topics are best-effort, and it takes bags with per-camera jitter or dropped images,
 whose sets the synchronizer forms from several stamps or from fewer cameras.
 """

@@ -306,6 +306,11 @@ def test_render_replaces_earlier_pictures_only_when_asked_and_never_writes_into_
     assert main([*render, "--frames", "2", "--overwrite"]) == 0
     written = capsys.readouterr().out
     assert len(list(pictures.iterdir())) == int(written.split()[0]) < len(before)
+    # Pictures of the user's are never removed, --overwrite or not.
+    (pictures / "000.png").write_bytes(b"an image of the user's")
+    assert main([*render, "--overwrite"]) == 2
+    assert "holds '000.png' and is not a folder of pictures" in capsys.readouterr().err
+    assert (pictures / "000.png").exists()
     # A bag folder is never written into, --overwrite or not.
     into_bag = ["render", str(run), "--input", str(balls_bag), "--out", str(run), "--overwrite"]
     assert main(into_bag) == 2

@@ -74,3 +74,18 @@ def test_a_stream_behind_the_others_is_judged_by_its_own_stamps() -> None:
     assert order.behind_ns(6000 * MS) == 0
     # Its own jump back is still a restart.
     assert _verdicts(order, [("b", 1000)]) == [RESTART]
+
+
+@pytest.mark.parametrize("first", ["a", "c"], ids=["a-loops-first", "skewed-loops-first"])
+@pytest.mark.parametrize("skew", [3000, -3000], ids=["ahead", "behind"])
+def test_a_skewed_stream_is_not_stale_for_a_whole_pass_after_a_loop(first, skew) -> None:
+    # "c"'s clock runs 3 s ahead of or behind "a" and "b"; the bag (10 s at 10 frames/s)
+    # loops, and whichever stream comes back first restarts the pass.
+    order = StampOrder(jump_ns=1000 * MS)
+    base = {"a": 10_000, "b": 10_000, "c": 10_000 + skew}
+    one_pass = [(s, base[s] + t) for t in range(0, 10_000, 100) for s in ("a", "b", "c")]
+    assert set(_verdicts(order, one_pass)) == {NEW}
+    looped = sorted(one_pass[:30], key=lambda e: (e[1] - base[e[0]], e[0] != first))
+    verdicts = _verdicts(order, looped)
+    assert verdicts[0] == RESTART
+    assert verdicts[1:] == [NEW] * (len(looped) - 1)

@@ -303,13 +303,20 @@ def test_bad_input_is_one_line_and_exit_code_2(tmp_path: Path, capsys) -> None:
     assert "'x' is not a number" in err
 
 
-def test_cameras_whose_file_names_differ_are_refused(tmp_path: Path) -> None:
-    # c0/cam00_000.png and c1/cam01_000.png: no instant would hold two cameras.
-    root = _dataset(tmp_path / "d")
-    for name in ("cam00", "cam01"):
+@pytest.mark.parametrize("renamed", [("cam00", "cam01"), ("cam02",)], ids=["all", "one"])
+def test_a_camera_whose_file_names_match_no_other_s_is_refused(tmp_path: Path, renamed) -> None:
+    # cam02/cam02_000.png beside cam00/000.png: cam02 would never share an instant.
+    cameras = ("cam00", "cam01", "cam02")
+    lines = []
+    for i, name in enumerate(cameras):
+        K, R = [50, 0, 20, 0, 50, 15, 0, 0, 1], [1, 0, 0, 0, 1, 0, 0, 0, 1]
+        lines.append(" ".join(map(str, [name, *K, *R, 0.1 * i, 0, 2])))
+    root = _dataset(tmp_path / "d", cameras=cameras, calibration="\n".join(lines))
+    for name in renamed:
         for f in (root / name).glob("*.png"):
             f.rename(f.with_name(f"{name}_{f.name}"))
-    with pytest.raises(DatasetError, match=r"images share no file name \(cam00/'cam00_000'"):
+    first = renamed[0]
+    with pytest.raises(DatasetError, match=rf"camera '{first}'.s image names share none"):
         import_dataset(root, tmp_path / "bag")
     assert not (tmp_path / "bag").exists()
 

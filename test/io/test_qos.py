@@ -40,3 +40,9 @@ def test_a_topic_of_several_publishers_is_replayed_with_the_strongest_policies()
     assert weakest.reliability == ReliabilityPolicy.BEST_EFFORT
     assert qos_check_compatible(weakest, LATCHED_QOS)[0] == QoSCompatibility.ERROR
     assert qos_check_compatible(weakest, RELIABLE_QOS)[0] == QoSCompatibility.ERROR
+
+
+def test_a_keep_all_recording_is_replayed_keep_last_of_at_least_one() -> None:
+    # A bag's metadata may hold keep-all with depth 0.
+    keep_all = QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=0)
+    assert publisher_qos([keep_all, keep_all]).depth >= 1

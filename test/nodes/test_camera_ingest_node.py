@@ -273,6 +273,7 @@ def test_an_image_stamped_before_1970_is_dropped_logged_once_and_survived(
     node._on_image("cam01", bad)
     node._on_image("cam01", bad)
     assert node.problems.counts == {"stamp-negative:cam01/image_raw": 2}
+    assert node.received["cam01"] == 3  # bad images count as received (health, harness)
     assert node.resets == 0
     (line,) = warnings_about(capfd.readouterr().err, "before 1970")
     assert "cam01/image_raw: header.stamp sec -5 nanosec 0 is before 1970" in line

@@ -45,15 +45,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def _is_picture(path: Path) -> bool:
+    """Whether ``path`` is a file this command writes (a render's own names)."""
+    return path.is_file() and (
+        path.name == "contact_sheet.png"
+        or (path.suffix == ".png" and path.name.startswith(("volume_", "model_", "overlay_")))
+    )
+
+
 def _prepare_out(out: Path, overwrite: bool) -> None:
-    """Create ``out``, or empty an earlier one of PNGs with ``overwrite``: stale pictures of an
+    """Create ``out``, or empty an earlier render's with ``overwrite``: stale pictures of an
     earlier render (other frames) must not pass for this run's, and a folder of other files (a
-    bag, a dataset) is never written into."""
+    bag, a dataset, images of the user's) is never written into."""
     if out.exists() and not out.is_dir():
         raise BagError(f"--out {str(out)!r} is a file, not a folder")
     present = sorted(out.iterdir()) if out.is_dir() else []
     if present:
-        foreign = [p.name for p in present if p.suffix != ".png" or not p.is_file()]
+        foreign = [p.name for p in present if not _is_picture(p)]
         if foreign:
             raise BagError(
                 f"--out {str(out)!r} holds {foreign[0]!r} and is not a folder of pictures: "

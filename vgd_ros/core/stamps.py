@@ -15,12 +15,13 @@ is skewed, not restarting (:meth:`StampOrder.behind_ns` tells the caller, to rep
 taking its every image for a restart would reset the node on each one.
 
 After a restart, the first stamp of a stream that is more than ``jump_ns`` after the newest of
-the new pass but at most ``jump_ns`` after the newest of the pass before is a message of that
-pass still on its way (another camera's last image of the loop, sent before the restart and
-delivered after it). It is stale, not the next restart: taking it as new would make the
-stream's first stamp of the new pass look like a second jump back, and the reset would drop the
-first sets of the pass. Once a stream has a stamp in the new pass, its gaps are its own (a
-forward jump is new).
+the new pass, but after that stream's own last stamp of the pass before and at most ``jump_ns``
+beyond it, is a message of that pass still on its way (another camera's last image of the loop,
+sent before the restart and delivered after it). It is stale, not the next restart: taking it
+as new would make the stream's first stamp of the new pass look like a second jump back, and the
+reset would drop the first sets of the pass. It is judged against the stream's own stamps so
+that a camera whose clock runs seconds ahead of or behind the others' is not taken for one. Once
+a stream has a stamp in the new pass, its gaps are its own (a forward jump is new).
 """
 
 from __future__ import annotations
@@ -52,7 +53,8 @@ class StampOrder:
         self._last: dict[str, int] = {}
         self._stale: dict[str, int] = {}
         self._newest = -1
-        self._late_until = -1
+        # Each stream's last stamp of the pass before the last restart.
+        self._before: dict[str, int] = {}
 
     @property
     def newest_ns(self) -> int:
@@ -72,7 +74,9 @@ class StampOrder:
         last = self._last.get(stream)
         if last is not None and stamp_ns + self.jump_ns < last:
             return self._restart(stream, stamp_ns)
-        if last is None and self._newest + self.jump_ns < stamp_ns <= self._late_until:
+        before = self._before.get(stream) if last is None else None
+        in_flight = before is not None and before < stamp_ns <= before + self.jump_ns
+        if in_flight and stamp_ns > self._newest + self.jump_ns:
             return StampVerdict.STALE  # still in flight from the pass before the restart
         if last is not None and stamp_ns <= last:
             self._stale[stream] = self._stale.get(stream, 0) + 1
@@ -85,7 +89,7 @@ class StampOrder:
         return StampVerdict.NEW
 
     def _restart(self, stream: str, stamp_ns: int) -> StampVerdict:
-        self._late_until = self._newest + self.jump_ns
+        self._before = dict(self._last)
         self._last = {stream: stamp_ns}
         self._stale = {}
         self._newest = stamp_ns

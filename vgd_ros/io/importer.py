@@ -404,15 +404,16 @@ def import_dataset(
             )
     names = sorted(cal, key=_natural)
     frames = {n: _images(folders[n]) for n in names}
-    stems = [set(f) for f in frames.values() if f]
-    if len(stems) > 1 and not any(a & b for i, a in enumerate(stems) for b in stems[i + 1 :]):
-        # Each instant would hold one camera's image: nothing could ever be fused.
-        first = {n: next(iter(f)) for n, f in frames.items() if f}
-        shown = ", ".join(f"{n}/{stem!r}" for n, stem in list(first.items())[:2])
-        raise DatasetError(
-            f"the cameras' images share no file name ({shown}, ...): the images of one instant "
-            "are the files of the same name (stem) in every camera folder, e.g. 000.png"
-        )
+    stems = {n: set(f) for n, f in frames.items() if f}
+    for n, own in stems.items():
+        others = set().union(*(s for m, s in stems.items() if m != n))
+        if others and not own & others:
+            # Its every instant would hold its image alone: it could never be fused.
+            raise DatasetError(
+                f"camera {n!r}'s image names share none with the other cameras' "
+                f"({n}/{next(iter(own))!r}, ...): the images of one instant are the files of "
+                "the same name (stem) in every camera folder, e.g. 000.png"
+            )
     backgrounds = {
         n: (_images(folders[n] / "background") if (folders[n] / "background").is_dir() else {})
         for n in names

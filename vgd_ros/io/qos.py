@@ -165,7 +165,7 @@ def publisher_qos(offered: Sequence[QoSProfile]) -> QoSProfile:
     latched = any(p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in offered)
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST,
-        depth=max(p.depth for p in offered),
+        depth=max(1, *(p.depth for p in offered)),
         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
         durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
     )

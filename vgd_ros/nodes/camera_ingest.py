@@ -157,6 +157,7 @@ class CameraIngestNode(Node):
             return
         stamp = received_stamp(self.problems, f"{camera}/image_raw", msg.header.stamp)
         if stamp is None:
+            self.received[camera] = self.received.get(camera, 0) + 1  # bad ones count too
             return
         verdict = check_stamp(
             self, self.stamps, self.problems, camera, stamp,
