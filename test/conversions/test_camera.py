@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import re
 
 import numpy as np
 import pytest
@@ -83,3 +84,34 @@ def test_a_message_from_a_producer_without_source_stamps_is_read_with_none() -> 
     back = silhouettes_from_msg(msg)
     assert back.source_stamps_ns == ()
     assert back.names == tuple(msg.camera_names)
+
+
+@pytest.mark.parametrize(
+    ("edit", "needle"),
+    [
+        (lambda i: setattr(i, "distortion_model", "equidistant"), "not supported (supported"),
+        (lambda i: setattr(i, "d", [0.1, 0, 0, 0, 0, 0.2, 0, 0]), "has 5 coefficients, d has 8"),
+        (lambda i: (setattr(i, "distortion_model", ""), setattr(i, "d", [0.1])), "is empty but d"),
+        (lambda i: setattr(i, "binning_x", 2), "binning 2x0 is not supported"),
+        (lambda i: setattr(i.roi, "width", 16), "roi 16x0+0+0 is not supported"),
+    ],
+    ids=["fisheye", "plumb_bob-8", "empty-model", "binning", "roi"],
+)
+def test_a_lens_or_image_the_projection_does_not_model_is_refused(edit, needle) -> None:
+    from vgd_ros.errors import CalibrationError
+
+    rig = camera_ring(2, size=(32, 24), center=np.array([0.0, 0.0, 1.0]), radius=1.0)
+    msg = rig_to_msg(rig, stamp_ns=0)
+    edit(msg.camera_infos[1])
+    with pytest.raises(CalibrationError, match=rf"camera 'cam01': .*{re.escape(needle)}"):
+        rig_from_msg(msg)
+
+
+def test_fewer_plumb_bob_coefficients_and_a_full_roi_are_taken() -> None:
+    rig = camera_ring(1, size=(32, 24), center=np.array([0.0, 0.0, 1.0]), radius=1.0)
+    msg = rig_to_msg(rig, stamp_ns=0)
+    info = msg.camera_infos[0]
+    info.d = [-0.1, 0.01, 0.0, 0.0]  # k1, k2, p1, p2: k3 zero
+    info.roi.width, info.roi.height = 32, 24
+    (camera,) = rig_from_msg(msg)[0].cameras
+    assert camera.D.tolist() == [-0.1, 0.01, 0.0, 0.0]

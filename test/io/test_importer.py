@@ -347,3 +347,23 @@ def test_a_run_too_short_to_learn_the_background_says_so(tmp_path: Path, capsys)
     assert main(["import", str(root), "--out", str(bag), "--quiet"]) == 0
     assert main(["run", str(bag), "--out", str(tmp_path / "run"), "--quiet"]) == 0
     assert "the first 20 frames of each camera only teach" in capsys.readouterr().err
+
+
+def test_an_unsupported_lens_model_is_refused_naming_the_file(tmp_path: Path) -> None:
+    root = tmp_path / "d"
+    _dataset(root, cameras=("cam00", "cam01"))
+    (root / "calibration.txt").unlink()
+    folder = root / "calibration"
+    folder.mkdir()
+    for i, name in enumerate(("cam00", "cam01")):
+        model = "equidistant" if name == "cam01" else "plumb_bob"
+        (folder / f"{name}.yaml").write_text(
+            f"camera_name: {name}\nimage_width: 40\nimage_height: 30\n"
+            "camera_matrix: {rows: 3, cols: 3, data: [50, 0, 20, 0, 50, 15, 0, 0, 1]}\n"
+            f"distortion_model: {model}\n"
+            "distortion_coefficients: {rows: 1, cols: 4, data: [0.1, 0.01, 0, 0]}\n"
+            "rotation_matrix: {rows: 3, cols: 3, data: [1, 0, 0, 0, 1, 0, 0, 0, 1]}\n"
+            f"translation_vector: {{rows: 3, cols: 1, data: [{0.1 * i}, 0, 2]}}\n"
+        )
+    with pytest.raises(CalibrationError, match=r"cam01\.yaml.*'equidistant' is not supported"):
+        import_dataset(root, tmp_path / "bag")

@@ -16,6 +16,7 @@ __all__ = [
     "IMAGE_ENCODINGS",
     "array_to_image",
     "camera_info_to_model",
+    "check_distortion",
     "image_to_array",
     "ns_to_time",
     "rig_from_msg",
@@ -108,9 +109,26 @@ def camera_info_to_model(info: CameraInfo, pose: Pose, name: str) -> CameraModel
         )
     if info.width == 0 or info.height == 0:
         raise CalibrationError(f"camera {name!r}: image size {info.width}x{info.height}")
+    # The images are taken as the full, unbinned sensor that K describes.
+    if info.binning_x > 1 or info.binning_y > 1:
+        raise CalibrationError(
+            f"camera {name!r}: binning {info.binning_x}x{info.binning_y} is not supported "
+            "(give the binned image's own K and size, binning 0)"
+        )
+    roi = info.roi
+    if roi.width or roi.height:
+        full = (roi.x_offset, roi.y_offset, roi.width, roi.height) == (
+            0, 0, info.width, info.height
+        )  # fmt: skip
+        if not full:
+            raise CalibrationError(
+                f"camera {name!r}: roi {roi.width}x{roi.height}+{roi.x_offset}+{roi.y_offset} "
+                "is not supported (give the cropped image's own K and size)"
+            )
     D = np.array(info.d, dtype=float)
     if not np.all(np.isfinite(D)):
         raise CalibrationError(f"camera {name!r}: d {D.tolist()} is not finite")
+    check_distortion(name, info.distortion_model, D)
     q = pose.orientation
     quat = np.array([q.x, q.y, q.z, q.w])
     position = np.array([pose.position.x, pose.position.y, pose.position.z])
@@ -133,6 +151,35 @@ def camera_info_to_model(info: CameraInfo, pose: Pose, name: str) -> CameraModel
         t=-R @ position,
         frame_id=info.header.frame_id,
     )
+
+
+# The lens models the projection implements, and how many coefficients each has (k1, k2, p1, p2,
+# k3[, k4, k5, k6]); fewer are the leading ones, the rest zero.
+_DISTORTION_COEFFICIENTS = {"plumb_bob": 5, "rational_polynomial": 8}
+
+
+def check_distortion(name: str, model: str, D: np.ndarray) -> None:
+    """Refuse (CalibrationError) a lens model the projection does not implement (an equidistant
+    or fisheye lens projected with the plumb_bob formula lands tens of pixels off), or
+    coefficients it has not."""
+    if not model:
+        if np.any(D):
+            raise CalibrationError(
+                f"camera {name!r}: distortion_model is empty but d {D.tolist()} is not zero "
+                f"(use one of {sorted(_DISTORTION_COEFFICIENTS)})"
+            )
+        return
+    known = _DISTORTION_COEFFICIENTS.get(model)
+    if known is None:
+        raise CalibrationError(
+            f"camera {name!r}: distortion_model {model!r} is not supported "
+            f"(supported: {sorted(_DISTORTION_COEFFICIENTS)}, or empty for none)"
+        )
+    if np.any(D[known:]):
+        raise CalibrationError(
+            f"camera {name!r}: distortion_model {model!r} has {known} coefficients, d has "
+            f"{len(D)}: {D.tolist()}"
+        )
 
 
 def rig_from_msg(msg: RigCalibration) -> tuple[Rig, int, int]:

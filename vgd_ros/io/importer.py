@@ -47,7 +47,7 @@ import yaml
 from sensor_msgs.msg import Image
 from vgd_msgs.msg import RigCalibration
 
-from vgd_ros.conversions.camera import array_to_image, camera_info, rig_to_msg
+from vgd_ros.conversions.camera import array_to_image, camera_info, check_distortion, rig_to_msg
 from vgd_ros.core.synthetic.render import EPOCH_NS
 from vgd_ros.core.types import CameraModel, Rig
 from vgd_ros.errors import CalibrationError, ConfigError, DatasetError
@@ -271,7 +271,10 @@ def _read_yaml(path: Path) -> CameraCalibration:
                 f"{where}: image_width {doc.get('image_width')!r} / image_height "
                 f"{doc.get('image_height')!r} invalid"
             ) from None
-    model = str(doc.get("distortion_model") or "plumb_bob") if D.size else ""
+    # OpenCV files name no model: 5 coefficients or fewer are plumb_bob, up to 8 rational.
+    default = "plumb_bob" if D.size <= 5 else "rational_polynomial"
+    model = str(doc.get("distortion_model") or default) if D.size else ""
+    check_distortion(where, model, D)
     return CameraCalibration(name, K, D, model, R, t, size, where)
 
 
