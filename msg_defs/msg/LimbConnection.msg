@@ -12,12 +12,13 @@ geometry_msgs/Point joint_in_b
 # The joint centre in the world frame at this stamp, metres.
 geometry_msgs/Point joint_world
 
-# RMS distance, over the frames used, between the joint centre mapped through part_a and
-# through part_b, metres (how well the two parts rotate about one point).
+# Distance between the joint centre mapped through part_a and through part_b at the latest frame
+# both parts were observed, metres (how well the two parts rotate about one point).
 float64 joint_residual
 
 # Pairwise potential: the relative pose of part_b's body frame in part_a's body frame,
-# mean and 6x6 covariance (row-major, x, y, z, rotation about x, y, z; metres, radians).
+# mean and 6x6 covariance (row-major, x, y, z, rotation about x, y, z, all along part_a's body
+# axes; metres, radians).
 geometry_msgs/PoseWithCovariance relative_pose
 
 # Probability that the connection is real, in [0, 1].

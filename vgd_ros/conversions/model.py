@@ -57,11 +57,24 @@ def model_to_msg(state: ModelState, *, frame_id: str) -> LooseLimbedModel:
         conn.joint_in_a, conn.joint_in_b = _point(c.joint_in_a), _point(c.joint_in_b)
         conn.joint_world = _point(c.joint_world)
         conn.joint_residual = float(c.joint_residual)
-        conn.relative_pose = _pose(c.relative_translation, quat, c.relative_covariance)
+        covariance = _in_parent_axes(c.relative_covariance, c.relative_rotation)
+        conn.relative_pose = _pose(c.relative_translation, quat, covariance)
         conn.probability = float(c.probability)
         conn.observation_count = int(c.observation_count)
         msg.connections.append(conn)
     return msg
+
+
+def _in_parent_axes(
+    covariance: np.ndarray, rotation: np.ndarray, *, inverse: bool = False
+) -> np.ndarray:
+    """A relative pose's covariance with its rotation block about part_a's axes (ROS
+    PoseWithCovariance: rotations about the parent frame's x, y, z), from the core's rotation
+    vector of ``mean^T R`` (about part_b's axes at the mean): ``R = M exp(d) = exp(M d) M``, so
+    the parent-axes deviation is ``M d``. ``inverse``: back to the core's."""
+    transform = np.eye(6)
+    transform[3:, 3:] = rotation.T if inverse else rotation
+    return transform @ covariance @ transform.T
 
 
 def _vector(v) -> np.ndarray:
@@ -103,7 +116,11 @@ def model_from_msg(msg: LooseLimbedModel) -> ModelState:
             joint_residual=float(c.joint_residual),
             relative_rotation=quaternion_to_matrix(_quaternion(c.relative_pose)),
             relative_translation=_vector(c.relative_pose.pose.position),
-            relative_covariance=np.reshape(c.relative_pose.covariance, (6, 6)).astype(float),
+            relative_covariance=_in_parent_axes(
+                np.reshape(c.relative_pose.covariance, (6, 6)).astype(float),
+                quaternion_to_matrix(_quaternion(c.relative_pose)),
+                inverse=True,
+            ),
             probability=float(c.probability),
             observation_count=int(c.observation_count),
             support=0,

@@ -1,0 +1,31 @@
+"""The Loose-Limbed model message: the connection covariance in ROS's convention."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from vgd_ros.conversions.model import model_from_msg, model_to_msg
+from vgd_ros.core.loose_limbed import ConnectionState, ModelState
+
+pytestmark = pytest.mark.ros
+
+
+def test_a_connection_s_rotation_covariance_is_about_part_a_s_axes() -> None:
+    # part_b is turned 90° about z in part_a's frame and wobbles about its own x axis only: in
+    # part_a's axes (PoseWithCovariance's convention) that is a wobble about y.
+    turn = Rotation.from_euler("z", 90, degrees=True).as_matrix()
+    covariance = np.diag([1e-4, 2e-4, 3e-4, 0.01, 0.0, 0.0])
+    link = ConnectionState(
+        part_a=1, part_b=2, joint_in_a=np.zeros(3), joint_in_b=np.zeros(3),
+        joint_world=np.zeros(3), joint_residual=0.0, relative_rotation=turn,
+        relative_translation=np.array([0.3, 0.0, 0.0]), relative_covariance=covariance,
+        probability=0.9, observation_count=4, support=4,
+    )  # fmt: skip
+    state = ModelState(stamp_ns=1, frame_count=4, parts=(), connections=(link,), association=())
+    (conn,) = model_to_msg(state, frame_id="world").connections
+    published = np.reshape(conn.relative_pose.covariance, (6, 6))
+    np.testing.assert_allclose(np.diag(published), [1e-4, 2e-4, 3e-4, 0.0, 0.01, 0.0], atol=1e-15)
+    (back,) = model_from_msg(model_to_msg(state, frame_id="world")).connections
+    np.testing.assert_allclose(back.relative_covariance, covariance, atol=1e-15)
