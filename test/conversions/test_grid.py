@@ -34,3 +34,31 @@ def test_another_layout_or_a_short_buffer_is_named() -> None:
     msg.data = msg.data[:-4]
     with pytest.raises(MessageError, match="data has 28 bytes"):
         labelled_voxels_from_cloud(msg, field="part", voxel_size=0.03)
+
+
+def test_a_field_count_padded_rows_or_a_nan_point_are_named() -> None:
+    msg = labelled_voxels_to_cloud(voxels(), frame_id="world", field="part")
+    msg.fields[3].count = 0
+    with pytest.raises(MessageError, match="'part' INT32"):
+        labelled_voxels_from_cloud(msg, field="part", voxel_size=0.03)
+    msg = labelled_voxels_to_cloud(voxels(), frame_id="world", field="part")
+    msg.height, msg.width, msg.row_step = 2, 1, 999
+    with pytest.raises(MessageError, match="row_step 999 is not width × point_step"):
+        labelled_voxels_from_cloud(msg, field="part", voxel_size=0.03)
+    nan = LabelledVoxels(0, np.array([[np.nan, 0.0, 0.0]]), np.array([1]), 0.03)
+    msg = labelled_voxels_to_cloud(nan, frame_id="world", field="part")
+    with pytest.raises(MessageError, match="a point is not finite"):
+        labelled_voxels_from_cloud(msg, field="part", voxel_size=0.03)
+
+
+@pytest.mark.parametrize("value", [np.nan, 1.5, -0.25])
+def test_a_probability_outside_0_1_is_named(value) -> None:
+    from vgd_ros.conversions.grid import occupancy_from_msg, occupancy_to_msg
+    from vgd_ros.core.types import GridGeometry, OccupancyGrid
+
+    probability = np.full((2, 3, 4), 0.5, np.float32)
+    probability[1, 2, 3] = value
+    grid = OccupancyGrid(0, GridGeometry(np.zeros(3), 0.1, (2, 3, 4)), probability, 0.5)
+    msg = occupancy_to_msg(grid, frame_id="world")
+    with pytest.raises(MessageError, match=rf"probability {value!r} is not in \[0, 1\]"):
+        occupancy_from_msg(msg)

@@ -29,3 +29,32 @@ def test_a_connection_s_rotation_covariance_is_about_part_a_s_axes() -> None:
     np.testing.assert_allclose(np.diag(published), [1e-4, 2e-4, 3e-4, 0.0, 0.01, 0.0], atol=1e-15)
     (back,) = model_from_msg(model_to_msg(state, frame_id="world")).connections
     np.testing.assert_allclose(back.relative_covariance, covariance, atol=1e-15)
+
+
+@pytest.mark.parametrize(
+    ("axes", "needle"),
+    [
+        ([[0.3, 0, 0], [0, 0.2, 0], [0, 0, -0.1]], "not a right-handed orthogonal frame"),
+        ([[0.3, 0, 0], [0, 0.2, 0], [0, 0, 0.0]], "must be positive, longest first"),
+        ([[0.1, 0, 0], [0, 0.2, 0], [0, 0, 0.05]], "must be positive, longest first"),
+        ([[0.3, 0, 0], [0.1, 0.2, 0], [0, 0, 0.05]], "not a right-handed orthogonal frame"),
+    ],
+    ids=["left-handed", "zero", "shortest-first", "skewed"],
+)
+def test_ellipsoid_axes_no_fit_gives_are_named(axes, needle) -> None:
+    from vgd_ros.conversions.parts import ellipsoids_from_msg, ellipsoids_to_msg
+    from vgd_ros.core.types import DecompositionResult, Ellipsoid, GridGeometry
+    from vgd_ros.errors import MessageError
+
+    good = Ellipsoid(0, np.zeros(3), np.diag([0.3, 0.2, 0.05]), 10, 0.1)
+    result = DecompositionResult(
+        stamp_ns=1, geometry=GridGeometry(np.zeros(3), 0.1, (2, 2, 2)), ellipsoids=(good,),
+        joints=(), labels=np.full((2, 2, 2), -1, np.int32),
+    )  # fmt: skip
+    msg = ellipsoids_to_msg(result, frame_id="world")
+    assert len(ellipsoids_from_msg(msg)[1]) == 1
+    for field, row in zip(("axis_a", "axis_b", "axis_c"), axes):
+        axis = getattr(msg.ellipsoids[0], field)
+        axis.x, axis.y, axis.z = (float(v) for v in row)
+    with pytest.raises(MessageError, match=rf"ellipsoids\[0\]: .*{needle}"):
+        ellipsoids_from_msg(msg)

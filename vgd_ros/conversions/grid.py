@@ -44,7 +44,8 @@ def occupancy_from_msg(msg: OccupancyGrid3D) -> OccupancyGrid:
 
     Raises:
         MessageError: a size that does not match the number of values, a resolution that is not
-            a positive finite number, a non-finite origin, or a threshold outside [0, 1].
+            a positive finite number, a non-finite origin, a threshold or a probability outside
+            [0, 1] (or NaN).
     """
     shape = (int(msg.size_x), int(msg.size_y), int(msg.size_z))
     n = shape[0] * shape[1] * shape[2]
@@ -61,6 +62,10 @@ def occupancy_from_msg(msg: OccupancyGrid3D) -> OccupancyGrid:
     if not 0.0 <= msg.threshold <= 1.0:
         raise MessageError(f"occupancy: threshold {msg.threshold!r} is not in [0, 1]")
     flat = np.frombuffer(msg.probability, dtype=np.float32) if n else np.zeros(0, np.float32)
+    # One pass for the usual case; NaN compares false, so it fails both bounds.
+    if n and not (flat.min() >= 0.0 and flat.max() <= 1.0 and not np.isnan(flat).any()):
+        bad = flat[~((flat >= 0.0) & (flat <= 1.0))]
+        raise MessageError(f"occupancy: probability {float(bad[0])!r} is not in [0, 1]")
     return OccupancyGrid(
         stamp_ns=time_to_ns(msg.header.stamp),
         geometry=GridGeometry(origin=origin, resolution=float(msg.resolution), shape=shape),
@@ -130,16 +135,21 @@ def labelled_voxels_from_cloud(
             point_step.
     """
     dtype = _xyz_and(field, "<i4")
-    layout = [(f.name, f.offset, f.datatype) for f in msg.fields]
-    want = [("x", 0, PointField.FLOAT32), ("y", 4, PointField.FLOAT32)]
-    want += [("z", 8, PointField.FLOAT32), (field, 12, PointField.INT32)]
+    layout = [(f.name, f.offset, f.datatype, f.count) for f in msg.fields]
+    want = [("x", 0, PointField.FLOAT32, 1), ("y", 4, PointField.FLOAT32, 1)]
+    want += [("z", 8, PointField.FLOAT32, 1), (field, 12, PointField.INT32, 1)]
     if layout != want or msg.point_step != dtype.itemsize or msg.is_bigendian:
         raise MessageError(
-            f"labelled voxels: fields {[(n, o) for n, o, _ in layout]} with point_step "
+            f"labelled voxels: fields {[(n, o) for n, o, _, _ in layout]} with point_step "
             f"{msg.point_step}, expected x, y, z FLOAT32 and {field!r} INT32 at 0/4/8/12 with "
             f"point_step {dtype.itemsize}, little-endian"
         )
     n = int(msg.width) * int(msg.height)
+    if msg.height > 1 and msg.row_step != msg.width * msg.point_step:
+        raise MessageError(
+            f"labelled voxels: row_step {msg.row_step} is not width × point_step = "
+            f"{msg.width} × {msg.point_step} (padded rows are not read)"
+        )
     if len(msg.data) != n * msg.point_step:
         raise MessageError(
             f"labelled voxels: data has {len(msg.data)} bytes, width × height × point_step = "
@@ -147,6 +157,8 @@ def labelled_voxels_from_cloud(
         )
     points = np.frombuffer(bytes(msg.data), dtype=dtype)
     xyz = np.stack([points["x"], points["y"], points["z"]], axis=1).astype(np.float64)
+    if not np.all(np.isfinite(xyz)):
+        raise MessageError("labelled voxels: a point is not finite (voxel centres always are)")
     return LabelledVoxels(
         stamp_ns=time_to_ns(msg.header.stamp),
         points=xyz,

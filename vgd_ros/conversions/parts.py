@@ -89,7 +89,8 @@ def ellipsoids_from_msg(msg: EllipsoidArray) -> tuple[int, tuple[Ellipsoid, ...]
     """The stamp (ns) and ellipsoids of a message.
 
     Raises:
-        MessageError: a non-finite centre or axis.
+        MessageError: a non-finite centre or axis, or axes that are not a right-handed,
+            orthogonal frame of positive lengths, longest first (EllipsoidArray.msg).
     """
     ellipsoids = []
     for e in msg.ellipsoids:
@@ -97,6 +98,7 @@ def ellipsoids_from_msg(msg: EllipsoidArray) -> tuple[int, tuple[Ellipsoid, ...]
         center = np.array([e.center.x, e.center.y, e.center.z])
         if not (np.all(np.isfinite(axes)) and np.all(np.isfinite(center))):
             raise MessageError(f"ellipsoids[{e.id}]: centre or axes not finite")
+        _check_axes(e.id, axes)
         ellipsoids.append(
             Ellipsoid(
                 id=int(e.id),
@@ -108,6 +110,23 @@ def ellipsoids_from_msg(msg: EllipsoidArray) -> tuple[int, tuple[Ellipsoid, ...]
             )
         )
     return time_to_ns(msg.header.stamp), tuple(ellipsoids)
+
+
+def _check_axes(ellipsoid_id: int, axes: np.ndarray) -> None:
+    """Refuse semi-axes that no fit gives: a zero, mis-ordered, skewed or left-handed frame would
+    fail later, far from the message (a NaN rotation, scipy's "non-positive determinant")."""
+    lengths = np.linalg.norm(axes, axis=1)
+    if not (lengths[2] > 0 and lengths[0] >= lengths[1] >= lengths[2]):
+        raise MessageError(
+            f"ellipsoids[{ellipsoid_id}]: semi-axis lengths {lengths.tolist()} must be positive, "
+            "longest first (axis_a, axis_b, axis_c)"
+        )
+    unit = axes / lengths[:, None]
+    if not np.allclose(unit @ unit.T, np.eye(3), atol=1e-3) or np.linalg.det(unit) < 0:
+        raise MessageError(
+            f"ellipsoids[{ellipsoid_id}]: axes {axes.tolist()} are not a right-handed "
+            "orthogonal frame"
+        )
 
 
 def joints_to_msg(result: DecompositionResult, *, frame_id: str) -> JointArray:
