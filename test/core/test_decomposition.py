@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -509,17 +510,22 @@ def test_move_cuts_kernel_matches_the_numpy_loop(connectivity: int) -> None:
         ("min_voxels", 0, "min_voxels must be an integer >= 1, got 0"),
         ("max_empty_ratio", 1.5, "max_empty_ratio must be in [0, 1], got 1.5"),
         ("patience", 0, "patience must be an integer >= 1, got 0"),
-        ("sigma_scale", 0.0, "sigma_scale must be > 0, got 0.0"),
-        ("min_semi_axis", -1.0, "min_semi_axis must be > 0, got -1.0"),
-        ("extent_padding", -0.1, "extent_padding must be >= 0, got -0.1"),
+        ("sigma_scale", 0.0, "sigma_scale must be finite and > 0, got 0.0"),
+        ("sigma_scale", math.inf, "sigma_scale must be finite and > 0, got inf"),
+        ("min_semi_axis", -1.0, "min_semi_axis must be in (0, 100] voxels, got -1.0"),
+        # Infinite ones ended the process (the kernels sized boxes by floor(inf)).
+        ("min_semi_axis", math.inf, "min_semi_axis must be in (0, 100] voxels, got inf"),
+        ("extent_padding", -0.1, "extent_padding must be in [0, 100] voxels, got -0.1"),
+        ("extent_padding", math.inf, "extent_padding must be in [0, 100] voxels, got inf"),
         ("mode_tie_break", "first", "mode_tie_break must be"),
         ("center", "median", "center must be 'extent' or 'mean', got 'median'"),
-        ("cut_radius_scale", 0.0, "cut_radius_scale must be > 0, got 0.0"),
+        ("cut_radius_scale", 0.0, "cut_radius_scale must be finite and > 0, got 0.0"),
+        ("cut_radius_scale", math.nan, "cut_radius_scale must be finite and > 0, got nan"),
         ("cut_min_depth", 1.0, "cut_min_depth must be >= 0 and < 1, got 1.0"),
     ],
 )
 def test_params_reject_bad_values(field: str, value: object, message: str) -> None:
-    with pytest.raises(ValueError, match=message.replace("[", r"\[").replace("]", r"\]")):
+    with pytest.raises(ValueError, match=re.escape(message)):
         DecompositionParams(**{field: value})
 
 
@@ -540,3 +546,23 @@ def test_mode_tie_break_picks_the_seed_of_a_flat_component(tie_break: str, expec
     assert len(component) == 10
     seed = dec._seed(component)
     assert np.unravel_index(seed, dec.shape)[0] - dec.pad == expected
+
+
+def test_a_voxel_exactly_at_a_float64_threshold_is_occupied() -> None:
+    geometry = GridGeometry(origin=np.zeros(3), resolution=0.1, shape=(2, 2, 2))
+    probability = np.full((2, 2, 2), 0.7, np.float32)
+    for threshold in (0.7, np.float32(0.7), np.float64(0.7)):
+        assert OccupancyGrid(0, geometry, probability, threshold).occupied.all(), threshold
+
+
+def test_find_joints_refuses_labels_that_do_not_fit_its_grid() -> None:
+    from vgd_ros.core.decomposition import find_joints
+
+    geometry = GridGeometry(origin=np.zeros(3), resolution=0.1, shape=(3, 3, 3))
+    labels = np.zeros((3, 3, 3), np.int32)
+    with pytest.raises(ValueError, match=r"labels must be integers of shape .*\(3, 3, 2\)"):
+        find_joints(labels[:, :, :2], (), geometry)
+    with pytest.raises(ValueError, match=r"got float64 \(3, 3, 3\)"):
+        find_joints(labels.astype(float), (), geometry)
+    with pytest.raises(ValueError, match="labels name ellipsoid 0, but there are 0"):
+        find_joints(labels, (), geometry)

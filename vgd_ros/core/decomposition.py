@@ -44,7 +44,8 @@ Implementation notes:
   ``move_cuts`` and its refits) are compiled with numba in
   :mod:`vgd_ros.core.decomposition_kernels`; this module keeps the loop over components, the
   acceptance and the joints. The kernels evaluate every float expression in the order written
-  (no fastmath): results are bit-reproducible.
+  (no fastmath): results are bit-reproducible on one machine and LAPACK build (the SVD's
+  kernels, OpenBLAS's, are chosen per CPU: other CPUs may differ in the last bits of an axis).
 * Step a's scan for "the first occupied voxel neither analyzed nor assigned" keeps a position in
   the raster-ordered list of occupied voxels: a voxel never becomes seedable again, so the
   position only moves forward, and each component is found by a BFS from that voxel.
@@ -61,6 +62,7 @@ References:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Literal
 
@@ -194,12 +196,17 @@ class DecompositionParams:
             raise ValueError(f"max_empty_ratio must be in [0, 1], got {self.max_empty_ratio!r}")
         if int(self.patience) != self.patience or self.patience < 1:
             raise ValueError(f"patience must be an integer >= 1, got {self.patience!r}")
-        if not self.sigma_scale > 0:
-            raise ValueError(f"sigma_scale must be > 0, got {self.sigma_scale!r}")
-        if not self.min_semi_axis > 0:
-            raise ValueError(f"min_semi_axis must be > 0, got {self.min_semi_axis!r}")
-        if not self.extent_padding >= 0:
-            raise ValueError(f"extent_padding must be >= 0, got {self.extent_padding!r}")
+        # Finite as well: an infinite extent or semi-axis sizes the kernels' boxes by floor(inf).
+        if not (math.isfinite(self.sigma_scale) and self.sigma_scale > 0):
+            raise ValueError(f"sigma_scale must be finite and > 0, got {self.sigma_scale!r}")
+        if not (math.isfinite(self.min_semi_axis) and 0 < self.min_semi_axis <= 100):
+            raise ValueError(
+                f"min_semi_axis must be in (0, 100] voxels, got {self.min_semi_axis!r}"
+            )
+        if not (math.isfinite(self.extent_padding) and 0 <= self.extent_padding <= 100):
+            raise ValueError(
+                f"extent_padding must be in [0, 100] voxels, got {self.extent_padding!r}"
+            )
         if self.mode_tie_break not in ("lowest", "middle", "highest"):
             raise ValueError(
                 "mode_tie_break must be 'lowest', 'middle' or 'highest', "
@@ -207,8 +214,10 @@ class DecompositionParams:
             )
         if self.center not in ("extent", "mean"):
             raise ValueError(f"center must be 'extent' or 'mean', got {self.center!r}")
-        if not self.cut_radius_scale > 0:
-            raise ValueError(f"cut_radius_scale must be > 0, got {self.cut_radius_scale!r}")
+        if not (math.isfinite(self.cut_radius_scale) and self.cut_radius_scale > 0):
+            raise ValueError(
+                f"cut_radius_scale must be finite and > 0, got {self.cut_radius_scale!r}"
+            )
         if not 0.0 <= self.cut_min_depth < 1.0:
             raise ValueError(f"cut_min_depth must be >= 0 and < 1, got {self.cut_min_depth!r}")
 
@@ -402,6 +411,15 @@ def find_joints(
     if connectivity not in (6, 18, 26):
         raise ValueError(f"connectivity must be 6, 18 or 26, got {connectivity!r}")
     labels = np.asarray(labels)
+    if labels.shape != tuple(geometry.shape) or not np.issubdtype(labels.dtype, np.integer):
+        raise ValueError(
+            f"labels must be integers of shape geometry.shape {tuple(geometry.shape)}, got "
+            f"{labels.dtype} {labels.shape}"
+        )
+    if labels.size and labels.max() >= len(ellipsoids):
+        raise ValueError(
+            f"labels name ellipsoid {int(labels.max())}, but there are {len(ellipsoids)}"
+        )
     assigned = labels >= 0
     if not assigned.any():
         return ()
@@ -649,7 +667,8 @@ def decompose(
     Returns:
         The accepted ellipsoids (ids in order of acceptance; centres and axes in metres, world
         frame; ``group`` = index of the object, i.e. the connected component of the whole
-        occupancy, numbered 0.. in order of first appearance), the joints between them and the
+        occupancy, numbered 0.. in the order of their first accepted ellipsoid; an object with
+        none has no number), the joints between them and the
         (nx, ny, nz) int32 label array (ellipsoid id per voxel, -1 for none). Deterministic.
 
     Raises:

@@ -15,10 +15,12 @@ empty voxels and flattened in C order, so a voxel's neighbours are ``flat + offs
 bounds checks (the padding is at least one voxel and covers the lone-voxel ellipsoid).
 
 Floating point: no ``fastmath``, so LLVM neither reassociates nor fuses multiply-adds; every
-expression is evaluated in the order written, which makes the results bit-reproducible and the
-same on every CPU. The singular value decomposition is LAPACK's ``gesdd``, the routine
-``numpy.linalg.svd`` calls. Compiled code is cached next to this file (``cache=True``), so only
-the first process after a change pays the compile time.
+expression is evaluated in the order written, which makes the results bit-reproducible for a
+given machine and LAPACK build. The singular value decomposition is LAPACK's ``gesdd``, the
+routine ``numpy.linalg.svd`` calls, whose OpenBLAS kernels are chosen per CPU: on another CPU an
+axis may differ in its last bits (2e-16 measured; the labels the same). Compiled code is cached
+next to this file (``cache=True``), so only the first process after a change pays the compile
+time.
 
 References:
     Simas, G. M., de Bem, R. A., Botelho, S. S. C. (2013). 3D Representation Models Construction

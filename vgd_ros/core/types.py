@@ -187,8 +187,13 @@ class OccupancyGrid:
 
     @property
     def occupied(self) -> np.ndarray:
-        """Boolean mask of occupied voxels, shape ``geometry.shape``."""
-        return self.probability >= self.threshold
+        """Boolean mask of occupied voxels, shape ``geometry.shape``.
+
+        The threshold is taken in the probabilities' own type, so that a voxel exactly at it is
+        occupied whatever the threshold's type (a float64 0.7 exceeds the float32 0.7).
+        """
+        probability = np.asarray(self.probability)
+        return probability >= probability.dtype.type(self.threshold)
 
 
 @dataclass(frozen=True)
