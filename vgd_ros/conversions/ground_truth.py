@@ -75,20 +75,24 @@ def _part_to_msg(part: GroundTruthPart) -> vgd_msg.GroundTruthPart:
 
 def _part_from_msg(m: vgd_msg.GroundTruthPart, index: int) -> GroundTruthPart:
     field = f"ground_truth.parts[{index}]"
+    kind = int(m.shape)
+    radii = np.array([m.radii.x, m.radii.y, m.radii.z])
+    exponents = (float(m.exponent_axial), float(m.exponent_section))
+    # Fields the shape does not use (GroundTruthPart.msg) may be left at 0 by a producer.
+    if kind != vgd_msg.GroundTruthPart.SHAPE_SUPERQUADRIC:
+        exponents = (1.0, 1.0)
+    if kind == vgd_msg.GroundTruthPart.SHAPE_SPHERE:
+        radii = np.full(3, radii[0])
     try:
-        shape = PartShape(
-            int(m.shape),
-            float(m.half_length),
-            np.array([m.radii.x, m.radii.y, m.radii.z]),
-            float(m.exponent_axial),
-            float(m.exponent_section),
-        )
+        shape = PartShape(kind, float(m.half_length), radii, *exponents)
     except ValueError as err:
         raise MessageError(f"{field} ({m.name!r}): {err}") from None
     q = m.pose.orientation
     quat = np.array([q.x, q.y, q.z, q.w])
-    if not np.all(np.isfinite(quat)) or abs(np.linalg.norm(quat) - 1.0) > 1e-6:
+    # As the rig's: a quaternion typed with 4 decimals is off unit length by ~1e-5.
+    if not np.all(np.isfinite(quat)) or abs(np.linalg.norm(quat) - 1.0) > 1e-3:
         raise MessageError(f"{field}.pose.orientation {quat.tolist()} is not a unit quaternion")
+    quat = quat / np.linalg.norm(quat)
     p, j = m.pose.position, m.joint_position
     return GroundTruthPart(
         id=int(m.id),
