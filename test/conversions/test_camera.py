@@ -89,13 +89,16 @@ def test_a_message_from_a_producer_without_source_stamps_is_read_with_none() -> 
 @pytest.mark.parametrize(
     ("edit", "needle"),
     [
-        (lambda i: setattr(i, "distortion_model", "equidistant"), "not supported (supported"),
-        (lambda i: setattr(i, "d", [0.1, 0, 0, 0, 0, 0.2, 0, 0]), "has 5 coefficients, d has 8"),
+        (
+            lambda i: (setattr(i, "distortion_model", "equidistant"), setattr(i, "d", [0.1] * 4)),
+            "not supported (supported",
+        ),
+        (lambda i: setattr(i, "d", [0.1, 0, 0, 0, 0, 0, 0, 0, 0.2]), "5 coefficients, d has 9"),
         (lambda i: (setattr(i, "distortion_model", ""), setattr(i, "d", [0.1])), "is empty but d"),
         (lambda i: setattr(i, "binning_x", 2), "binning 2x0 is not supported"),
         (lambda i: setattr(i.roi, "width", 16), "roi 16x0+0+0 is not supported"),
     ],
-    ids=["fisheye", "plumb_bob-8", "empty-model", "binning", "roi"],
+    ids=["fisheye", "plumb_bob-9", "empty-model", "binning", "roi"],
 )
 def test_a_lens_or_image_the_projection_does_not_model_is_refused(edit, needle) -> None:
     from vgd_ros.errors import CalibrationError
@@ -115,3 +118,15 @@ def test_fewer_plumb_bob_coefficients_and_a_full_roi_are_taken() -> None:
     info.roi.width, info.roi.height = 32, 24
     (camera,) = rig_from_msg(msg)[0].cameras
     assert camera.D.tolist() == [-0.1, 0.01, 0.0, 0.0]
+
+
+def test_a_pinhole_under_any_name_and_an_old_8_coefficient_plumb_bob_are_taken() -> None:
+    rig = camera_ring(2, size=(32, 24), center=np.array([0.0, 0.0, 1.0]), radius=1.0)
+    msg = rig_to_msg(rig, stamp_ns=0)
+    msg.camera_infos[0].distortion_model, msg.camera_infos[0].d = "equidistant", [0.0] * 4
+    # Imported before the lens models were checked: 8 OpenCV coefficients labelled plumb_bob.
+    msg.camera_infos[1].d = [0.1, 0.01, 0.0, 0.0, 0.0, 0.02, 0.0, 0.0]
+    pinhole, rational = rig_from_msg(msg)[0].cameras
+    assert not np.any(pinhole.D)
+    assert rational.distortion_model == "rational_polynomial"
+    assert rational.D.tolist() == [0.1, 0.01, 0.0, 0.0, 0.0, 0.02, 0.0, 0.0]

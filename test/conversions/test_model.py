@@ -58,3 +58,22 @@ def test_ellipsoid_axes_no_fit_gives_are_named(axes, needle) -> None:
         axis.x, axis.y, axis.z = (float(v) for v in row)
     with pytest.raises(MessageError, match=rf"ellipsoids\[0\]: .*{needle}"):
         ellipsoids_from_msg(msg)
+
+
+def test_a_thin_rod_s_equal_semi_axes_survive_the_message() -> None:
+    # A one-voxel rod along a face diagonal: its two thin semi-axes are equal, and the fit's
+    # unit directions give them lengths a last bit apart, in either order.
+    from vgd_ros.conversions.parts import ellipsoids_from_msg, ellipsoids_to_msg
+    from vgd_ros.core.decomposition import DecompositionParams, decompose
+    from vgd_ros.core.types import GridGeometry, OccupancyGrid
+
+    read = 0
+    for direction in ((1, 1, 0), (1, 0, 1), (1, -1, 0)):
+        probability = np.zeros((16, 16, 16), np.float32)
+        for k in range(11):
+            x, y, z = np.array([2, 7, 2]) + k * np.array(direction) + (0, 0, 0)
+            probability[x % 16, y % 16, z % 16] = 1.0
+        grid = OccupancyGrid(0, GridGeometry(np.zeros(3), 0.05, (16, 16, 16)), probability, 0.5)
+        result = decompose(grid, DecompositionParams(min_voxels=5))
+        read += len(ellipsoids_from_msg(ellipsoids_to_msg(result, frame_id="world"))[1])
+    assert read >= 3

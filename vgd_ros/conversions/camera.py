@@ -128,7 +128,12 @@ def camera_info_to_model(info: CameraInfo, pose: Pose, name: str) -> CameraModel
     D = np.array(info.d, dtype=float)
     if not np.all(np.isfinite(D)):
         raise CalibrationError(f"camera {name!r}: d {D.tolist()} is not finite")
-    check_distortion(name, info.distortion_model, D)
+    model = info.distortion_model
+    if model == "plumb_bob" and 5 < len(D) <= 8:
+        # Bags imported before the lens models were checked label 6-8 OpenCV coefficients
+        # plumb_bob; they were always projected as the rational model they are.
+        model = "rational_polynomial"
+    check_distortion(name, model, D)
     q = pose.orientation
     quat = np.array([q.x, q.y, q.z, q.w])
     position = np.array([pose.position.x, pose.position.y, pose.position.z])
@@ -146,7 +151,7 @@ def camera_info_to_model(info: CameraInfo, pose: Pose, name: str) -> CameraModel
         height=int(info.height),
         K=K,
         D=D,
-        distortion_model=info.distortion_model if D.size else "",
+        distortion_model=model if D.size else "",
         R=R,
         t=-R @ position,
         frame_id=info.header.frame_id,
@@ -161,7 +166,9 @@ _DISTORTION_COEFFICIENTS = {"plumb_bob": 5, "rational_polynomial": 8}
 def check_distortion(name: str, model: str, D: np.ndarray) -> None:
     """Refuse (CalibrationError) a lens model the projection does not implement (an equidistant
     or fisheye lens projected with the plumb_bob formula lands tens of pixels off), or
-    coefficients it has not."""
+    coefficients it has not. A lens without distortion is a pinhole whatever its model's name."""
+    if not np.any(D):
+        return
     if not model:
         if np.any(D):
             raise CalibrationError(

@@ -116,7 +116,14 @@ def _check_axes(ellipsoid_id: int, axes: np.ndarray) -> None:
     """Refuse semi-axes that no fit gives: a zero, mis-ordered, skewed or left-handed frame would
     fail later, far from the message (a NaN rotation, scipy's "non-positive determinant")."""
     lengths = np.linalg.norm(axes, axis=1)
-    if not (lengths[2] > 0 and lengths[0] >= lengths[1] >= lengths[2]):
+    # Equal semi-axes (a rod's two thin ones at min_semi_axis) come out of the fit's unit
+    # directions a last bit apart, in either order.
+    tolerance = 1 - 1e-9
+    if not (
+        lengths[2] > 0
+        and lengths[0] >= lengths[1] * tolerance
+        and lengths[1] >= lengths[2] * tolerance
+    ):
         raise MessageError(
             f"ellipsoids[{ellipsoid_id}]: semi-axis lengths {lengths.tolist()} must be positive, "
             "longest first (axis_a, axis_b, axis_c)"
