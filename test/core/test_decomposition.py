@@ -566,3 +566,16 @@ def test_find_joints_refuses_labels_that_do_not_fit_its_grid() -> None:
         find_joints(labels.astype(float), (), geometry)
     with pytest.raises(ValueError, match="labels name ellipsoid 0, but there are 0"):
         find_joints(labels, (), geometry)
+
+
+def test_no_accepted_ellipsoid_is_emptier_than_the_threshold_even_a_lone_seed_s() -> None:
+    # With min_semi_axis 1.5 the seed's own shape spans its neighbours: on a one-voxel sheet it
+    # is mostly empty, and it was accepted when the first expansion failed (ratios 0.5-0.7).
+    params = DecompositionParams(min_semi_axis=1.5, min_voxels=5, move_cuts=False)
+    for thickness, some in ((1, False), (4, True)):
+        mask = np.zeros((24, 24, 10), bool)
+        mask[2:22, 2:22, 3 : 3 + thickness] = True
+        geometry = GridGeometry(origin=np.zeros(3), resolution=0.05, shape=mask.shape)
+        result = decompose(OccupancyGrid(0, geometry, mask.astype(np.float32), 0.5), params)
+        assert bool(result.ellipsoids) == some, thickness
+        assert all(e.empty_ratio <= params.max_empty_ratio for e in result.ellipsoids)

@@ -594,8 +594,11 @@ class _Decomposer:
                 continue
             support, voxels, fit, ratio = self._grow(self._seed(component))
             # Step d: accepted if it encloses at least min_voxels occupied voxels, which become
-            # assigned; otherwise they are only marked analyzed (they never seed again).
-            if len(voxels) >= self.p.min_voxels:
+            # assigned; otherwise they are only marked analyzed (they never seed again). The
+            # ratio test matters for the seed's own lone-voxel shape, kept when the very first
+            # expansion is invalid: with a min_semi_axis above half a voxel it spans
+            # neighbours, and may be emptier than max_empty_ratio allows.
+            if len(voxels) >= self.p.min_voxels and ratio <= self.p.max_empty_ratio:
                 self.labels[voxels] = len(out)
                 self.state[voxels] = kernels.ASSIGNED
                 self.bfs_mark[voxels] = kernels.NOT_FREE
