@@ -7,7 +7,7 @@ topic stays latched and a sensor stream stays best-effort through a record → p
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Iterable, Sequence
 
 from rclpy.duration import Duration, Infinite
 from rclpy.qos import (
@@ -137,17 +137,7 @@ def adapt_qos(offered: Sequence[QoSProfile], *, min_depth: int = 1) -> QoSProfil
     (a stricter request would not match the others); keep-last with the largest offered depth,
     at least ``min_depth``.
     """
-    if not offered:
-        raise ValueError("adapt_qos: no offered profile to adapt to")
-    offered = [settle_history(p) for p in offered]
-    reliable = all(p.reliability == ReliabilityPolicy.RELIABLE for p in offered)
-    latched = all(p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in offered)
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST,
-        depth=max(min_depth, *(p.depth for p in offered)),
-        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
-    )
+    return _combined(offered, all, min_depth, "adapt_qos")
 
 
 def publisher_qos(offered: Sequence[QoSProfile]) -> QoSProfile:
@@ -158,14 +148,25 @@ def publisher_qos(offered: Sequence[QoSProfile]) -> QoSProfile:
     matches every subscriber, including the latched or reliable subscriptions that the
     recorded strongest publisher served, which a weaker one would not match.
     """
+    return _combined(offered, any, 1, "publisher_qos")
+
+
+def _combined(
+    offered: Sequence[QoSProfile],
+    every_or_any: Callable[[Iterable[bool]], bool],
+    min_depth: int,
+    caller: str,
+) -> QoSProfile:
+    """Keep-last with the largest depth (at least ``min_depth``), reliable and transient local
+    when ``every_or_any`` of the (history-settled) profiles are."""
     if not offered:
-        raise ValueError("publisher_qos: no offered profile")
+        raise ValueError(f"{caller}: no offered profile")
     offered = [settle_history(p) for p in offered]
-    reliable = any(p.reliability == ReliabilityPolicy.RELIABLE for p in offered)
-    latched = any(p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in offered)
+    reliable = every_or_any(p.reliability == ReliabilityPolicy.RELIABLE for p in offered)
+    latched = every_or_any(p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in offered)
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST,
-        depth=max(1, *(p.depth for p in offered)),
+        depth=max(min_depth, *(p.depth for p in offered)),
         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
         durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
     )
