@@ -155,9 +155,16 @@ class CameraIngestNode(Node):
         stage = self.stage
         if stage is None:
             return
+        try:
+            self._handle(stage, camera, msg)
+        finally:
+            # Every image counts, bad ones too, once handled and its sets published: a reader
+            # of `received` (the test harness) then sees them in `sets_published` too.
+            self.received[camera] = self.received.get(camera, 0) + 1
+
+    def _handle(self, stage: IngestStage, camera: str, msg: Image) -> None:
         stamp = received_stamp(self.problems, f"{camera}/image_raw", msg.header.stamp)
         if stamp is None:
-            self.received[camera] = self.received.get(camera, 0) + 1  # bad ones count too
             return
         verdict = check_stamp(
             self, self.stamps, self.problems, camera, stamp,
@@ -166,13 +173,8 @@ class CameraIngestNode(Node):
         if verdict is StampVerdict.RESTART:
             stage.reset()
             self.resets += 1
-        try:
-            if verdict is not StampVerdict.STALE:
-                self._take(stage, camera, stamp, msg)
-        finally:
-            # Counted once handled, its sets published: a reader of `received` (the test
-            # harness) then sees them in `sets_published` too.
-            self.received[camera] = self.received.get(camera, 0) + 1
+        if verdict is not StampVerdict.STALE:
+            self._take(stage, camera, stamp, msg)
 
     def _take(self, stage: IngestStage, camera: str, stamp: int, msg: Image) -> None:
         topic = f"{camera}/image_raw"
