@@ -44,8 +44,8 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from vgd_ros.core.decomposition import decompose  # noqa: E402
-from vgd_ros.core.metrics import (  # noqa: E402
+from vgd_ros.core.decomposition.vgd import decompose  # noqa: E402
+from vgd_ros.core.evaluation.metrics import (  # noqa: E402
     coverage,
     gmm_baseline,
     kmeans_baseline,
@@ -155,7 +155,7 @@ def numpy_decompose(revision: str) -> Callable[[OccupancyGrid], object] | None:
 _COMPILE_PROBE = """
 import time
 import numpy as np
-from vgd_ros.core.decomposition import decompose
+from vgd_ros.core.decomposition.vgd import decompose
 from vgd_ros.core.types import GridGeometry, OccupancyGrid
 m = np.zeros((24, 24, 24), np.float32)
 m[4:20, 6:14, 5:19] = 1

@@ -27,8 +27,8 @@ import time  # noqa: E402
 import numpy as np  # noqa: E402
 from scipy.spatial.transform import Rotation  # noqa: E402
 
-from vgd_ros.core.loose_limbed import LooseLimbedModel, LooseLimbedParams  # noqa: E402
-from vgd_ros.core.motion_labels import LabelledVoxels, MotionLabeller, part_voxels  # noqa: E402
+from vgd_ros.core.model.loose_limbed import LooseLimbedModel, LooseLimbedParams  # noqa: E402
+from vgd_ros.core.model.motion_labels import LabelledVoxels, MotionLabeller, part_voxels  # noqa: E402
 from vgd_ros.core.types import Ellipsoid, Joint  # noqa: E402
 
 N_PARTS = 30

@@ -27,8 +27,8 @@ from collections.abc import Callable  # noqa: E402
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
-from vgd_ros.core.background import BackgroundModel, BackgroundParams  # noqa: E402
-from vgd_ros.core.occupancy import FusionParams, OccupancyFusion, grid_from_bounds  # noqa: E402
+from vgd_ros.core.fusion.occupancy import FusionParams, OccupancyFusion, grid_from_bounds  # noqa: E402
+from vgd_ros.core.ingest.background import BackgroundModel, BackgroundParams  # noqa: E402
 from vgd_ros.core.types import CameraModel, Rig, Silhouettes  # noqa: E402
 
 W, H = 640, 480

@@ -23,8 +23,8 @@ import dataclasses
 
 import numpy as np
 
-from vgd_ros.core.ingest import IngestParams, IngestStage
-from vgd_ros.core.occupancy import FusionParams, OccupancyFusion, grid_from_bounds
+from vgd_ros.core.fusion.occupancy import FusionParams, OccupancyFusion, grid_from_bounds
+from vgd_ros.core.ingest.silhouettes import IngestParams, IngestStage
 from vgd_ros.core.synthetic import (
     Realism,
     build_scene,

@@ -22,11 +22,11 @@ from typing import Any, TypeVar
 
 import yaml
 
-from vgd_ros.core.decomposition import DecompositionParams
-from vgd_ros.core.ingest import IngestParams
-from vgd_ros.core.loose_limbed import LooseLimbedParams
-from vgd_ros.core.motion_labels import MotionLabelParams
-from vgd_ros.core.occupancy import FusionParams, grid_from_bounds
+from vgd_ros.core.decomposition.vgd import DecompositionParams
+from vgd_ros.core.fusion.occupancy import FusionParams, grid_from_bounds
+from vgd_ros.core.ingest.silhouettes import IngestParams
+from vgd_ros.core.model.loose_limbed import LooseLimbedParams
+from vgd_ros.core.model.motion_labels import MotionLabelParams
 from vgd_ros.core.types import GridGeometry
 from vgd_ros.errors import ConfigError
 

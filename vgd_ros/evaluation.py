@@ -22,10 +22,10 @@ import numpy as np
 from vgd_ros.config import PipelineConfig
 from vgd_ros.conversions.grid import occupancy_from_msg
 from vgd_ros.conversions.ground_truth import ground_truth_from_msg
-from vgd_ros.core import metrics, sequence_metrics
-from vgd_ros.core.decomposition import decompose
-from vgd_ros.core.loose_limbed import LooseLimbedModel
-from vgd_ros.core.motion_labels import (
+from vgd_ros.core.decomposition.vgd import decompose
+from vgd_ros.core.evaluation import metrics, sequence_metrics
+from vgd_ros.core.model.loose_limbed import LooseLimbedModel
+from vgd_ros.core.model.motion_labels import (
     MotionLabeller,
     ellipsoid_voxels,
     refine_part_voxels,

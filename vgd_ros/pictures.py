@@ -11,8 +11,8 @@ import cv2
 import numpy as np
 
 from vgd_ros.conversions.parts import PALETTE
-from vgd_ros.core.loose_limbed import ModelState
-from vgd_ros.core.motion_labels import LabelledVoxels
+from vgd_ros.core.model.loose_limbed import ModelState
+from vgd_ros.core.model.motion_labels import LabelledVoxels
 from vgd_ros.core.types import CameraModel, Ellipsoid, Joint, OccupancyGrid
 
 __all__ = ["caption", "contact_sheet", "draw_model", "draw_overlay", "draw_volume"]

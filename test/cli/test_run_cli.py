@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from vgd_ros.cli.main import main
-from vgd_ros.core.sequence_metrics import joint_motion_range
+from vgd_ros.core.evaluation.sequence_metrics import joint_motion_range
 from vgd_ros.core.synthetic.scenes import build_scene
 from vgd_ros.io.bag import BagReader
 from vgd_ros.io.synth_bag import write_scene_bag

@@ -7,7 +7,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from vgd_ros.conversions.model import model_from_msg, model_to_msg
-from vgd_ros.core.loose_limbed import ConnectionState, ModelState
+from vgd_ros.core.model.loose_limbed import ConnectionState, ModelState
 
 pytestmark = pytest.mark.ros
 
@@ -64,7 +64,7 @@ def test_a_thin_rod_s_equal_semi_axes_survive_the_message() -> None:
     # A one-voxel rod along a face diagonal: its two thin semi-axes are equal, and the fit's
     # unit directions give them lengths a last bit apart, in either order.
     from vgd_ros.conversions.parts import ellipsoids_from_msg, ellipsoids_to_msg
-    from vgd_ros.core.decomposition import DecompositionParams, decompose
+    from vgd_ros.core.decomposition.vgd import DecompositionParams, decompose
     from vgd_ros.core.types import GridGeometry, OccupancyGrid
 
     read = 0

@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from vgd_ros.core.background import (
+from vgd_ros.core.ingest.background import (
     BackgroundModel,
     BackgroundParams,
     as_image,

@@ -12,8 +12,8 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from vgd_ros.config import load_config
-from vgd_ros.core import decomposition_kernels as kernels
-from vgd_ros.core.decomposition import (
+from vgd_ros.core.decomposition import kernels
+from vgd_ros.core.decomposition.vgd import (
     DecompositionParams,
     _contacts,
     _Decomposer,
@@ -24,9 +24,9 @@ from vgd_ros.core.decomposition import (
     find_joints,
     fit_ellipsoid,
 )
-from vgd_ros.core.ingest import IMAGE_KIND_SILHOUETTES, IngestStage
-from vgd_ros.core.metrics import adjusted_rand_index, coverage
-from vgd_ros.core.occupancy import OccupancyFusion, grid_from_bounds
+from vgd_ros.core.evaluation.metrics import adjusted_rand_index, coverage
+from vgd_ros.core.fusion.occupancy import OccupancyFusion, grid_from_bounds
+from vgd_ros.core.ingest.silhouettes import IMAGE_KIND_SILHOUETTES, IngestStage
 from vgd_ros.core.synthetic.labels import ground_truth_labels
 from vgd_ros.core.synthetic.render import Renderer
 from vgd_ros.core.synthetic.rig import camera_ring
@@ -556,7 +556,7 @@ def test_a_voxel_exactly_at_a_float64_threshold_is_occupied() -> None:
 
 
 def test_find_joints_refuses_labels_that_do_not_fit_its_grid() -> None:
-    from vgd_ros.core.decomposition import find_joints
+    from vgd_ros.core.decomposition.vgd import find_joints
 
     geometry = GridGeometry(origin=np.zeros(3), resolution=0.1, shape=(3, 3, 3))
     labels = np.zeros((3, 3, 3), np.int32)

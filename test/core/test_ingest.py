@@ -8,7 +8,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from vgd_ros.core.ingest import (
+from vgd_ros.core.ingest.silhouettes import (
     IMAGE_KIND_FRAMES,
     IMAGE_KIND_SILHOUETTES,
     IngestParams,

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from vgd_ros.core.loose_limbed import LooseLimbedModel, LooseLimbedParams, ModelState
+from vgd_ros.core.model.loose_limbed import LooseLimbedModel, LooseLimbedParams, ModelState
 from vgd_ros.core.types import Ellipsoid, Joint
 
 FRAME_NS = 33_333_333  # 30 Hz

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vgd_ros.core.motion_labels import (
+from vgd_ros.core.model.motion_labels import (
     LabelledVoxels,
     MotionLabeller,
     MotionLabelParams,

@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
-from vgd_ros.core.occupancy import FusionParams, OccupancyFusion, grid_from_bounds
+from vgd_ros.core.fusion.occupancy import FusionParams, OccupancyFusion, grid_from_bounds
 from vgd_ros.core.types import CameraModel, GridGeometry, Rig, Silhouettes
 
 WIDTH, HEIGHT = 320, 240

@@ -7,7 +7,7 @@ import itertools
 import numpy as np
 import pytest
 
-from vgd_ros.core.sequence_metrics import (
+from vgd_ros.core.evaluation.sequence_metrics import (
     PartMapping,
     articulated_groups,
     edge_precision_recall,

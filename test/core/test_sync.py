@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from vgd_ros.core.sync import MultiViewSynchronizer, SyncedSet
+from vgd_ros.core.ingest.sync import MultiViewSynchronizer, SyncedSet
 
 PERIOD = 33_333_333  # 30 Hz, ns
 NAMES = ("cam0", "cam1", "cam2")

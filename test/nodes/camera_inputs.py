@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from vgd_ros.conversions.camera import array_to_image, rig_to_msg
-from vgd_ros.core.ingest import IMAGE_KIND_SILHOUETTES
+from vgd_ros.core.ingest.silhouettes import IMAGE_KIND_SILHOUETTES
 from vgd_ros.core.synthetic.rig import camera_ring
 from vgd_ros.core.types import Rig
 

@@ -67,7 +67,7 @@ class Probe:
 
 @pytest.fixture
 def graph(ros_context, spin_until):
-    from vgd_ros.core.decomposition import decompose
+    from vgd_ros.core.decomposition.vgd import decompose
     from vgd_ros.nodes.decomposition import DecompositionNode
 
     # Compile the kernels here: with a cold numba cache that takes longer than a spin's timeout.

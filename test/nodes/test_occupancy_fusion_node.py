@@ -21,7 +21,7 @@ from camera_inputs import (
 from rclpy.parameter import Parameter
 
 from vgd_ros.config import FusionSettings
-from vgd_ros.core.occupancy import OccupancyFusion
+from vgd_ros.core.fusion.occupancy import OccupancyFusion
 from vgd_ros.core.types import Silhouettes
 
 pytestmark = pytest.mark.ros

@@ -297,8 +297,8 @@ def silhouettes_from_msg(msg: MultiViewSilhouettes, *, levels: bool = False) -> 
     Args:
         msg: the message.
         levels: keep mono8 images as their uint8 levels (P × 255) instead of dividing them by
-            255: :class:`~vgd_ros.core.occupancy.OccupancyFusion` reads both to the same grid
-            (bit for bit), the levels without a float32 round trip (about 0.2 ms per 640×480
+            255: :class:`~vgd_ros.core.fusion.occupancy.OccupancyFusion` reads both to the same
+            grid (bit for bit), the levels without a float32 round trip (about 0.2 ms per 640×480
             image). 32FC1 images are float32 either way.
     """
     if len(msg.silhouettes) != len(msg.camera_names):

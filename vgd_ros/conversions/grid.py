@@ -10,7 +10,7 @@ from sensor_msgs.msg import PointCloud2, PointField
 from vgd_msgs.msg import OccupancyGrid3D
 
 from vgd_ros.conversions.camera import ns_to_time, time_to_ns
-from vgd_ros.core.motion_labels import LabelledVoxels, voxel_points
+from vgd_ros.core.model.motion_labels import LabelledVoxels, voxel_points
 from vgd_ros.core.types import GridGeometry, OccupancyGrid
 from vgd_ros.errors import MessageError
 

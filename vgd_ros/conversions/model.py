@@ -9,7 +9,7 @@ from visualization_msgs.msg import MarkerArray
 
 from vgd_ros.conversions.camera import ns_to_time, time_to_ns
 from vgd_ros.conversions.parts import part_markers
-from vgd_ros.core.loose_limbed import ConnectionState, ModelState, PartState
+from vgd_ros.core.model.loose_limbed import ConnectionState, ModelState, PartState
 from vgd_ros.core.rotations import matrix_to_quaternion, quaternion_to_matrix
 
 __all__ = ["model_from_msg", "model_markers", "model_to_msg"]

@@ -118,7 +118,8 @@ class Silhouettes:
         names: camera names, in the same order as ``probabilities``.
         probabilities: one (H, W) float32 image per camera, values in [0, 1]; or uint8 levels
             (P × 255, as mono8 carries them) where a producer keeps them, which
-            :class:`~vgd_ros.core.occupancy.OccupancyFusion` reads without a float round trip.
+            :class:`~vgd_ros.core.fusion.occupancy.OccupancyFusion` reads without a float round
+            trip.
         source_stamps_ns: capture stamp of each camera's source image, nanoseconds, same order
             (they differ from ``stamp_ns`` by up to the synchronizer's tolerance); empty where
             the producer does not know them (the fusion does not need them).

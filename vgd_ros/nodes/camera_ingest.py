@@ -3,7 +3,7 @@
 Subscribes to ``rig_calibration`` (latched) and, once it arrives, to ``<cam>/image_raw`` of each
 served camera (sensor-data QoS); publishes ``silhouettes`` (MultiViewSilhouettes) with the capture
 stamp. Several instances may each serve a subset of the cameras (parameter ``ingest.cameras``).
-Runs :class:`vgd_ros.core.ingest.IngestStage`.
+Runs :class:`vgd_ros.core.ingest.silhouettes.IngestStage`.
 
 Bad input is logged once per cause (the field and its value), counted in ``problems.counts``, and
 skipped: an image whose size, encoding or data length is wrong (an encoding the calibration's
@@ -34,7 +34,7 @@ from vgd_ros.conversions.camera import (
     rig_from_msg,
     silhouettes_to_msg,
 )
-from vgd_ros.core.ingest import IngestStage
+from vgd_ros.core.ingest.silhouettes import IngestStage
 from vgd_ros.core.stamps import StampOrder, StampVerdict
 from vgd_ros.errors import ImageMismatchError, VgdError
 from vgd_ros.nodes.common import (

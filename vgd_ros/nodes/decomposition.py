@@ -4,7 +4,7 @@ Subscribes to ``occupancy``; publishes ``ellipsoids`` (EllipsoidArray), ``joints
 and ``labelled_voxels`` (PointCloud2: x, y, z and the ``ellipsoid`` id of every occupied voxel,
 -1 for none) with the source stamp for every grid — empty arrays for an empty grid — and
 ``markers`` (MarkerArray). A malformed grid is logged once per cause and skipped.
-Runs :func:`vgd_ros.core.decomposition.decompose`.
+Runs :func:`vgd_ros.core.decomposition.vgd.decompose`.
 """
 
 from __future__ import annotations
@@ -17,8 +17,8 @@ from visualization_msgs.msg import MarkerArray
 from vgd_ros.config import DecompositionSettings
 from vgd_ros.conversions.grid import labelled_voxels_to_cloud, occupancy_from_msg
 from vgd_ros.conversions.parts import decomposition_markers, ellipsoids_to_msg, joints_to_msg
-from vgd_ros.core.decomposition import decompose
-from vgd_ros.core.motion_labels import ellipsoid_voxels
+from vgd_ros.core.decomposition.vgd import decompose
+from vgd_ros.core.model.motion_labels import ellipsoid_voxels
 from vgd_ros.errors import MessageError
 from vgd_ros.nodes.common import (
     RELIABLE_QOS,

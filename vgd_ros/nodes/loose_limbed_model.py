@@ -9,8 +9,8 @@ backwards (a bag loop) restarts the model. The model does not wait for the voxel
 whose labelled voxels are malformed, never come (a decomposition that publishes none) or come
 after a later frame's still updates the model and publishes it, only not its ``part_voxels``
 (a malformed, late or missing cloud is logged once per cause). Runs
-:class:`vgd_ros.core.loose_limbed.LooseLimbedModel` and
-:class:`vgd_ros.core.motion_labels.MotionLabeller`.
+:class:`vgd_ros.core.model.loose_limbed.LooseLimbedModel` and
+:class:`vgd_ros.core.model.motion_labels.MotionLabeller`.
 """
 
 from __future__ import annotations
@@ -26,9 +26,9 @@ from vgd_ros.config import ModelSettings
 from vgd_ros.conversions.grid import labelled_voxels_from_cloud, labelled_voxels_to_cloud
 from vgd_ros.conversions.model import model_markers, model_to_msg
 from vgd_ros.conversions.parts import ellipsoids_from_msg, joints_from_msg
-from vgd_ros.core.loose_limbed import LooseLimbedModel as Model
-from vgd_ros.core.loose_limbed import ModelState
-from vgd_ros.core.motion_labels import MotionLabeller, refine_part_voxels
+from vgd_ros.core.model.loose_limbed import LooseLimbedModel as Model
+from vgd_ros.core.model.loose_limbed import ModelState
+from vgd_ros.core.model.motion_labels import MotionLabeller, refine_part_voxels
 from vgd_ros.core.stamps import StampOrder, StampVerdict
 from vgd_ros.errors import MessageError
 from vgd_ros.nodes.common import (

@@ -3,7 +3,7 @@
 Subscribes to ``rig_calibration`` (latched) and to the silhouette topics of parameter ``inputs``
 (one per camera_ingest instance; with several, their sets are synchronized by stamp and merged);
 publishes ``occupancy`` (OccupancyGrid3D) and ``occupied_voxels`` (PointCloud2) with the capture
-stamp. Runs :class:`vgd_ros.core.occupancy.OccupancyFusion`.
+stamp. Runs :class:`vgd_ros.core.fusion.occupancy.OccupancyFusion`.
 
 Bad input is logged once per cause (the field and its value), counted in ``problems.counts``, and
 skipped: a silhouette message that cannot be decoded, a set stamped no later than the previous
@@ -26,9 +26,9 @@ from vgd_msgs.msg import MultiViewSilhouettes, OccupancyGrid3D, RigCalibration
 from vgd_ros.config import FusionSettings
 from vgd_ros.conversions.camera import rig_from_msg, silhouettes_from_msg
 from vgd_ros.conversions.grid import occupancy_to_cloud, occupancy_to_msg
-from vgd_ros.core.occupancy import OccupancyFusion
+from vgd_ros.core.fusion.occupancy import OccupancyFusion
+from vgd_ros.core.ingest.sync import MultiViewSynchronizer
 from vgd_ros.core.stamps import StampOrder, StampVerdict
-from vgd_ros.core.sync import MultiViewSynchronizer
 from vgd_ros.core.types import Silhouettes
 from vgd_ros.errors import VgdError
 from vgd_ros.nodes.common import (

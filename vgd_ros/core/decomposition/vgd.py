@@ -42,7 +42,7 @@ Implementation notes:
 * The per-voxel loops (the labelling of the objects, the component search, the seed, the
   expansion with its refits and inside tests, the contacts between ellipsoids, the pair loop of
   ``move_cuts`` and its refits) are compiled with numba in
-  :mod:`vgd_ros.core.decomposition_kernels`; this module keeps the loop over components, the
+  :mod:`vgd_ros.core.decomposition.kernels`; this module keeps the loop over components, the
   acceptance and the joints. The kernels evaluate every float expression in the order written
   (no fastmath): results are bit-reproducible on one machine and LAPACK build (the SVD's
   kernels, OpenBLAS's, are chosen per CPU: other CPUs may differ in the last bits of an axis).
@@ -68,7 +68,7 @@ from typing import Literal
 
 import numpy as np
 
-from vgd_ros.core import decomposition_kernels as kernels
+from vgd_ros.core.decomposition import kernels
 from vgd_ros.core.types import DecompositionResult, Ellipsoid, GridGeometry, Joint, OccupancyGrid
 
 __all__ = [

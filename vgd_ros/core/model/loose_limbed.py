@@ -6,7 +6,7 @@ nodes are *parts* and whose edges are *connections*:
 
 * a part has a shape (semi-axes smoothed over its observations) and a Gaussian belief over its
   pose (position, orientation; 6×6 covariance over x, y, z and the rotation vector about the
-  world x, y, z, see :mod:`vgd_ros.core.loose_limbed_geometry`) with a velocity;
+  world x, y, z, see :mod:`vgd_ros.core.model.geometry`) with a velocity;
 * a connection has the pairwise potential of Sigal et al. (2003): the joint point, fixed in each
   part's body frame, must coincide in the world (Gaussian, ``joint_std``), and the relative
   orientation follows a Gaussian learned over frames (mean relative rotation and covariance of
@@ -51,7 +51,7 @@ messages are exact for it (on a tree, after as many sweeps as its diameter) and 
 solves per edge. Non-parametric BP (Sudderth et al. 2003) and PAMPAS (Isard 2003) represent
 messages by particles / kernel mixtures, which is what multimodal evidence (several candidate
 ellipsoids per part, occlusions, image likelihoods) needs, at hundreds of times the cost. The
-message-passing structure is kept separate (:func:`~vgd_ros.core.loose_limbed_geometry.gaussian_bp`
+message-passing structure is kept separate (:func:`~vgd_ros.core.model.geometry.gaussian_bp`
 takes node potentials and pairwise factors), so a particle version can replace it.
 
 The joint least squares and the relative-pose statistics use the Kalman (pre-BP) poses, so the
@@ -84,7 +84,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from vgd_ros.core.loose_limbed_geometry import (
+from vgd_ros.core.model.geometry import (
     chordal_mean,
     combined_shape,
     exp_so3,

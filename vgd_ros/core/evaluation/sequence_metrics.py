@@ -1,7 +1,7 @@
 """Quality of a part model over a sequence, against ground truth (DESIGN §6, "over time").
 
 The functions take plain arrays and ids, so they work with any tracker, not only
-:class:`vgd_ros.core.loose_limbed.LooseLimbedModel`:
+:class:`vgd_ros.core.model.loose_limbed.LooseLimbedModel`:
 
 * :func:`identity_switches` — how often the model part matched to each true part changes;
 * :func:`joint_centre_errors` — model joint centres vs true joints, matched one-to-one;

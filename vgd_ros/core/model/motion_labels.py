@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vgd_ros.core.loose_limbed import ModelState
+from vgd_ros.core.model.loose_limbed import ModelState
 from vgd_ros.core.types import DecompositionResult, GridGeometry, OccupancyGrid
 
 __all__ = [

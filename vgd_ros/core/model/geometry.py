@@ -2,7 +2,7 @@
 
 Pose perturbations are *left* (world-frame) perturbations: a 6-vector ``x = (dc, dθ)`` moves a
 pose ``(c, R)`` to ``(c + dc, exp(dθ) R)``. This is the parameterization of every 6×6
-covariance in :mod:`vgd_ros.core.loose_limbed` (x, y, z in metres, rotation vector about the
+covariance in :mod:`vgd_ros.core.model.loose_limbed` (x, y, z in metres, rotation vector about the
 world x, y, z in radians).
 
 References:

@@ -24,7 +24,7 @@ level, a table entry carries an offset above its pixel index (``pixel | offset <
 LUT index is the pixel's level + the offset; the sentinel entries point at a pixel kept at level
 0 after each image.
 
-The gather and sum run in a compiled kernel (:mod:`vgd_ros.core.occupancy_kernels`) or, with
+The gather and sum run in a compiled kernel (:mod:`vgd_ros.core.fusion.kernels`) or, with
 ``compiled=False``, in numpy; both do the same float32 operations in the same order and give
 bit-identical grids.
 
@@ -40,7 +40,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vgd_ros.core import occupancy_kernels
+from vgd_ros.core.fusion import kernels as occupancy_kernels
 from vgd_ros.core.types import CameraModel, GridGeometry, OccupancyGrid, Rig, Silhouettes
 
 __all__ = ["FusionParams", "OccupancyFusion", "grid_from_bounds"]

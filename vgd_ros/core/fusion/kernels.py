@@ -1,7 +1,7 @@
-"""Compiled (numba) voxel kernels of :mod:`vgd_ros.core.occupancy`.
+"""Compiled (numba) voxel kernels of :mod:`vgd_ros.core.fusion.occupancy`.
 
 Each kernel does exactly the float32 operations of the numpy reference path in
-:class:`~vgd_ros.core.occupancy.OccupancyFusion`, in the same order and without fastmath, so
+:class:`~vgd_ros.core.fusion.occupancy.OccupancyFusion`, in the same order and without fastmath, so
 both paths give bit-identical grids (``test/core/test_occupancy.py`` checks it).
 
 Indices are cast to unsigned before indexing: numba then drops the negative-index wrap-around

@@ -1,8 +1,9 @@
 """Compiled inner loops of the Volume Geometric Decomposition (numba).
 
-:mod:`vgd_ros.core.decomposition` keeps the algorithm's outer structure (cropping, the loop over
-components, acceptance, joints) in numpy; the sequential loops that run per voxel or per BFS level
-live here: the labelling of the objects, the component search (step a), the seed (step b), the
+:mod:`vgd_ros.core.decomposition.vgd` keeps the algorithm's outer structure (cropping, the loop
+over components, acceptance, joints) in numpy; the sequential loops that run per voxel or per BFS
+level live here: the labelling of the objects, the component search (step a), the seed (step b),
+the
 expansion with its refits, inside tests and stop rules (step c), the contacts between labels
 (joints and ``move_cuts``), the pair loop of ``move_cuts`` and its refits, and
 the geometry they share with the public helpers (the fit of c.1, c.2 and
@@ -102,7 +103,7 @@ def correct_axes(
     directions: np.ndarray, lengths: np.ndarray, min_length: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """Step c.2: replace the axes shorter than ``min_length`` (see the public
-    :func:`vgd_ros.core.decomposition.correct_axes`)."""
+    :func:`vgd_ros.core.decomposition.vgd.correct_axes`)."""
     out_len = np.empty(3)
     n_short = 0
     for i in range(3):
@@ -397,7 +398,7 @@ def contacts(
     flat_labels: np.ndarray, idx: np.ndarray, offsets: np.ndarray, shape: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The pairs of labels whose voxels are neighbours (see
-    :func:`vgd_ros.core.decomposition._contacts`): ``flat_labels`` C-order over an array of
+    :func:`vgd_ros.core.decomposition.vgd._contacts`): ``flat_labels`` C-order over an array of
     ``shape`` whose border is unlabelled, ``idx`` the flat indices of its labelled voxels,
     ``offsets`` (K, 3) the half of the neighbourhood that visits each voxel pair once.
 
@@ -714,7 +715,7 @@ def move_cuts(
 ) -> np.ndarray:
     """The pair loop of ``DecompositionParams.move_cuts``: for each pair ``(a, b)`` of touching
     ellipsoids in order, move the voxels of the tube between their centres to the side of the
-    narrowest slice they lie on (see :func:`vgd_ros.core.decomposition._move_cuts`).
+    narrowest slice they lie on (see :func:`vgd_ros.core.decomposition.vgd._move_cuts`).
 
     ``xyz`` (N, 3) are the coordinates of the labelled voxels, ``lab`` (N,) int64 their
     ellipsoid ids, relabelled in place; ``pairs`` (K, 2) the touching ids ``a < b``;

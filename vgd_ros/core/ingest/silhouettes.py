@@ -12,8 +12,12 @@ from dataclasses import dataclass, field
 import numba
 import numpy as np
 
-from vgd_ros.core.background import BackgroundModel, BackgroundParams, silhouette_to_probability
-from vgd_ros.core.sync import MultiViewSynchronizer, SyncedSet, SyncStats
+from vgd_ros.core.ingest.background import (
+    BackgroundModel,
+    BackgroundParams,
+    silhouette_to_probability,
+)
+from vgd_ros.core.ingest.sync import MultiViewSynchronizer, SyncedSet, SyncStats
 from vgd_ros.core.types import Rig, Silhouettes
 from vgd_ros.errors import ImageMismatchError
 
@@ -256,8 +260,8 @@ class IngestStage:
     def flush(self) -> list[Silhouettes]:
         """End of input: the silhouette sets still queued that no later image could change.
 
-        See :meth:`~vgd_ros.core.sync.MultiViewSynchronizer.flush`; ``vgd run`` calls it at the
-        end of the bag so that the last capture instant is not lost.
+        See :meth:`~vgd_ros.core.ingest.sync.MultiViewSynchronizer.flush`; ``vgd run`` calls it at
+        the end of the bag so that the last capture instant is not lost.
         """
         return self._silhouettes(self._sync.flush())
 
