@@ -3,13 +3,11 @@
 :mod:`vgd_ros.core.decomposition.vgd` keeps the algorithm's outer structure (cropping, the loop
 over components, acceptance, joints) in numpy; the sequential loops that run per voxel or per BFS
 level live here: the labelling of the objects, the component search (step a), the seed (step b),
-the
-expansion with its refits, inside tests and stop rules (step c), the contacts between labels
-(joints and ``move_cuts``), the pair loop of ``move_cuts`` and its refits, and
-the geometry they share with the public helpers (the fit of c.1, c.2 and
-eq. (1)-(2), an ellipsoid's bounding box and quadratic form). In numpy these loops cost a dozen
-small array calls per BFS level or per pair, and per-call overhead dominated the
-decomposition; compiled, the cost follows the voxels.
+the expansion with its refits, inside tests and stop rules (step c), the contacts between labels
+(joints and ``move_cuts``), the pair loop of ``move_cuts`` and its refits, and the geometry they
+share with the public helpers (the fit of c.1, c.2 and eq. (1)-(2), an ellipsoid's bounding box and
+quadratic form). In numpy these loops cost a dozen small array calls per BFS level or per pair, and
+per-call overhead dominated the decomposition; compiled, the cost follows the voxels.
 
 The grids the kernels work on are the decomposer's: cropped to the occupied box, padded with
 empty voxels and flattened in C order, so a voxel's neighbours are ``flat + offset`` with no
