@@ -28,8 +28,8 @@ import numpy as np  # noqa: E402
 from scipy.spatial.transform import Rotation  # noqa: E402
 
 from vgd_ros.core.model.loose_limbed import LooseLimbedModel, LooseLimbedParams  # noqa: E402
-from vgd_ros.core.model.motion_labels import LabelledVoxels, MotionLabeller, part_voxels  # noqa: E402
-from vgd_ros.core.types import Ellipsoid, Joint  # noqa: E402
+from vgd_ros.core.model.motion_labels import MotionLabeller, part_voxels  # noqa: E402
+from vgd_ros.core.types import Ellipsoid, Joint, LabelledVoxels  # noqa: E402
 
 N_PARTS = 30
 N_FRAMES = 80

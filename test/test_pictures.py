@@ -7,8 +7,7 @@ from scipy.spatial.transform import Rotation
 
 from vgd_ros.conversions.model import model_from_msg, model_to_msg
 from vgd_ros.core.model.loose_limbed import ConnectionState, ModelState, PartState
-from vgd_ros.core.model.motion_labels import LabelledVoxels
-from vgd_ros.core.types import GridGeometry, OccupancyGrid
+from vgd_ros.core.types import GridGeometry, LabelledVoxels, OccupancyGrid
 from vgd_ros.pictures import caption, contact_sheet, draw_model
 
 

@@ -22,14 +22,11 @@ import numpy as np
 from vgd_ros.config import PipelineConfig
 from vgd_ros.conversions.grid import occupancy_from_msg
 from vgd_ros.conversions.ground_truth import ground_truth_from_msg
+from vgd_ros.core.decomposition.labels import ellipsoid_voxels
 from vgd_ros.core.decomposition.vgd import decompose
 from vgd_ros.core.evaluation import metrics, sequence_metrics
 from vgd_ros.core.model.loose_limbed import LooseLimbedModel
-from vgd_ros.core.model.motion_labels import (
-    MotionLabeller,
-    ellipsoid_voxels,
-    refine_part_voxels,
-)
+from vgd_ros.core.model.motion_labels import MotionLabeller, refine_part_voxels
 from vgd_ros.core.synthetic.labels import ground_truth_labels
 from vgd_ros.errors import BagError
 from vgd_ros.io.bag import BagReader

@@ -24,17 +24,13 @@ from vgd_ros.conversions.grid import (
 )
 from vgd_ros.conversions.model import model_markers, model_to_msg
 from vgd_ros.conversions.parts import decomposition_markers, ellipsoids_to_msg, joints_to_msg
+from vgd_ros.core.decomposition.labels import ellipsoid_voxels
 from vgd_ros.core.decomposition.vgd import decompose
 from vgd_ros.core.fusion.occupancy import OccupancyFusion
 from vgd_ros.core.ingest.silhouettes import IngestStage
 from vgd_ros.core.model.loose_limbed import LooseLimbedModel, ModelState
-from vgd_ros.core.model.motion_labels import (
-    LabelledVoxels,
-    MotionLabeller,
-    ellipsoid_voxels,
-    refine_part_voxels,
-)
-from vgd_ros.core.types import DecompositionResult, OccupancyGrid, Rig, Silhouettes
+from vgd_ros.core.model.motion_labels import MotionLabeller, refine_part_voxels
+from vgd_ros.core.types import DecompositionResult, LabelledVoxels, OccupancyGrid, Rig, Silhouettes
 from vgd_ros.errors import BagError, CalibrationError, VgdError
 from vgd_ros.io.bag import QOS_LATCHED, QOS_RELIABLE, BagReader, BagWriter
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from vgd_ros.conversions.grid import labelled_voxels_from_cloud, labelled_voxels_to_cloud
-from vgd_ros.core.model.motion_labels import LabelledVoxels
+from vgd_ros.core.types import LabelledVoxels
 from vgd_ros.errors import MessageError
 
 pytestmark = pytest.mark.ros

@@ -5,15 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from vgd_ros.core.decomposition.labels import ellipsoid_voxels, voxel_points
 from vgd_ros.core.model.motion_labels import (
-    LabelledVoxels,
     MotionLabeller,
     MotionLabelParams,
-    ellipsoid_voxels,
     part_voxels,
-    voxel_points,
 )
-from vgd_ros.core.types import DecompositionResult, GridGeometry, OccupancyGrid
+from vgd_ros.core.types import DecompositionResult, GridGeometry, LabelledVoxels, OccupancyGrid
 
 SIZE = 0.02  # voxel edge, metres
 EYE = np.eye(3)

@@ -19,8 +19,8 @@ def frame_msgs(stamp_ns: int, shift: int):
     """The decomposition's three messages of two balls moved ``shift`` voxels along x."""
     from vgd_ros.conversions.grid import labelled_voxels_to_cloud
     from vgd_ros.conversions.parts import ellipsoids_to_msg, joints_to_msg
+    from vgd_ros.core.decomposition.labels import ellipsoid_voxels
     from vgd_ros.core.decomposition.vgd import decompose
-    from vgd_ros.core.model.motion_labels import ellipsoid_voxels
 
     idx = np.indices((40, 20, 20)).reshape(3, -1).T
     mask = (np.linalg.norm(idx - (8 + shift, 10, 10), axis=1) <= 5.5) | (

@@ -10,8 +10,8 @@ from sensor_msgs.msg import PointCloud2, PointField
 from vgd_msgs.msg import OccupancyGrid3D
 
 from vgd_ros.conversions.camera import ns_to_time, time_to_ns
-from vgd_ros.core.model.motion_labels import LabelledVoxels, voxel_points
-from vgd_ros.core.types import GridGeometry, OccupancyGrid
+from vgd_ros.core.decomposition.labels import voxel_points
+from vgd_ros.core.types import GridGeometry, LabelledVoxels, OccupancyGrid
 from vgd_ros.errors import MessageError
 
 __all__ = [

@@ -268,3 +268,21 @@ class DecompositionResult:
     ellipsoids: tuple[Ellipsoid, ...]
     joints: tuple[Joint, ...]
     labels: np.ndarray = field(repr=False)
+
+
+@dataclass(frozen=True)
+class LabelledVoxels:
+    """Voxel centres of one frame with a label each (an ellipsoid or a part id).
+
+    Attributes:
+        stamp_ns: capture stamp, nanoseconds.
+        points: (n, 3) voxel centres, world frame, metres (float32 values, as a PointCloud2
+            carries them).
+        labels: (n,) int64 label of each voxel, -1 for none.
+        voxel_size: voxel edge, metres.
+    """
+
+    stamp_ns: int
+    points: np.ndarray
+    labels: np.ndarray
+    voxel_size: float

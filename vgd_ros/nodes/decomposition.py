@@ -17,8 +17,8 @@ from visualization_msgs.msg import MarkerArray
 from vgd_ros.config import DecompositionSettings
 from vgd_ros.conversions.grid import labelled_voxels_to_cloud, occupancy_from_msg
 from vgd_ros.conversions.parts import decomposition_markers, ellipsoids_to_msg, joints_to_msg
+from vgd_ros.core.decomposition.labels import ellipsoid_voxels
 from vgd_ros.core.decomposition.vgd import decompose
-from vgd_ros.core.model.motion_labels import ellipsoid_voxels
 from vgd_ros.errors import MessageError
 from vgd_ros.nodes.common import (
     RELIABLE_QOS,
