@@ -1,18 +1,18 @@
-"""Benchmark of the Loose-Limbed model update, single-threaded.
+"""Benchmark of the Loose-Limbed model update on a real pipeline's frames, single-threaded.
 
-Run: ``python bench/bench_loose_limbed.py``. A chain of 30 ellipsoids joined end to end (a
-"snake" whose joints bend about varying axes) is fed to :class:`LooseLimbedModel`; after a
-warm-up that creates the parts and connections (and lets them reach the BP thresholds), the
-median per-frame update time (each frame's fastest of three runs) is printed for:
+Run: ``python bench/bench_loose_limbed.py [--data BAG] [--baseline REV]``. The dancer capture
+(synthesized with the default settings, or ``--data``) goes through ingest, fusion and the
+decomposition at the default 64³ grid once; the frames' ellipsoids, joints and labelled voxels are
+kept in memory, and each model is timed on them (each frame's fastest of ``--repeats`` runs of
+the whole sequence, median over frames):
 
-* the full update (association, Kalman, joint least squares, Gaussian BP, structure checks);
-* the same sequence with ``enable_bp=False`` — the baseline the full update is compared with;
-* the same ellipsoids without joints (tracking only: no connections at all);
-* the motion refinement of the voxel labels (:class:`MotionLabeller`) on the chain's voxels
-  (1 cm lattice points inside the ellipsoids, about 10 000 a frame, each labelled with its part
-  through the association), which the model node runs after the update.
+* the model-driven tracker of this checkout (:class:`LooseLimbedModel`: predict, E/M on the
+  voxels, detection, structure; its part voxels included);
+* the association tracker it replaced, loaded from the repository's history at ``REV`` (default:
+  the commit before ``motion_labels.py`` was removed), with its motion refinement of the voxel
+  labels (``refine_part_voxels``), which together gave the same outputs;
 
-Target: full update <= 20 ms per frame for 30 parts on one core.
+and their ratio. Target: the new update <= 15 ms per frame at 64³ on one core.
 """
 
 from __future__ import annotations
@@ -22,137 +22,128 @@ import os
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ[_var] = "1"
 
+import argparse  # noqa: E402
+import importlib  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
 import time  # noqa: E402
+from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
-from scipy.spatial.transform import Rotation  # noqa: E402
 
-from vgd_ros.core.model.loose_limbed import LooseLimbedModel, LooseLimbedParams  # noqa: E402
-from vgd_ros.core.model.motion_labels import MotionLabeller, part_voxels  # noqa: E402
-from vgd_ros.core.types import Ellipsoid, Joint, LabelledVoxels  # noqa: E402
+from vgd_ros.config import load_config  # noqa: E402
+from vgd_ros.conversions.grid import occupancy_from_msg  # noqa: E402
+from vgd_ros.core.decomposition.labels import ellipsoid_voxels  # noqa: E402
+from vgd_ros.core.decomposition.vgd import decompose  # noqa: E402
+from vgd_ros.core.model.loose_limbed import LooseLimbedModel  # noqa: E402
+from vgd_ros.io.bag import BagReader  # noqa: E402
+from vgd_ros.io.synth_bag import write_scene_bag  # noqa: E402
+from vgd_ros.runner import run_bag  # noqa: E402
 
-N_PARTS = 30
-N_FRAMES = 80
-WARM_UP = 20
-REPEATS = 3
-FRAME_NS = 33_333_333
-VOXEL = 0.01
+REPO = Path(__file__).resolve().parents[1]
+OLD_MODULES = ("geometry", "loose_limbed", "motion_labels")
 
 
-def chain_frames(seed: int = 0) -> list[tuple[list[Ellipsoid], list[Joint]]]:
-    """Frames of a 30-part chain; ellipsoid order shuffled per frame."""
-    rng = np.random.default_rng(seed)
-    lengths = 0.1 + 0.02 * rng.random(N_PARTS)
-    phases = rng.uniform(0, 2 * np.pi, (N_PARTS, 3))
+def pipeline_frames(bag: Path, work: Path) -> list[tuple]:
+    """``(stamp, ellipsoids, joints, labelled voxels)`` of every non-empty frame of the bag:
+    the pipeline's run, then its recorded grids decomposed again (as ``vgd eval`` does)."""
+    config = load_config()
+    run_bag(bag, work / "run", config, overwrite=True, progress=False)
     frames = []
-    for t in range(N_FRAMES):
-        s = t / 30.0
-        r = Rotation.from_rotvec([0.0, 0.0, 0.2 * s]).as_matrix()
-        tip = np.array([0.5 * s, 0.0, 1.0])
-        poses, joints = [], []
-        for k in range(N_PARTS):
-            bend = 0.3 * np.sin(2.0 * s + phases[k])
-            r = r @ Rotation.from_rotvec(bend * np.array([0.3, 0.6, 1.0]) / 1.2).as_matrix()
-            center = tip + r @ np.array([lengths[k], 0.0, 0.0])
-            poses.append((center, r))
-            if k:
-                joints.append((k - 1, k, tip.copy()))
-            tip = center + r @ np.array([lengths[k], 0.0, 0.0])
-        order = rng.permutation(N_PARTS)
-        ids = np.empty(N_PARTS, dtype=int)
-        ids[order] = np.arange(N_PARTS)
-        ellipsoids = []
-        for k in order:
-            c, rk = poses[k]
-            c = c + rng.normal(0, 0.001, 3)
-            axes = (rk * np.array([lengths[k], 0.03, 0.025])).T
-            ellipsoids.append(Ellipsoid(int(ids[k]), c, axes, 200, 0.1, 0))
-        frame_joints = []
-        for n, (a, b, p) in enumerate(joints):
-            ia, ib = sorted((int(ids[a]), int(ids[b])))
-            frame_joints.append(Joint(n, ia, ib, p, np.zeros(3), np.zeros(3), 8))
-        frames.append((ellipsoids, frame_joints))
+    with BagReader(work / "run") as out:
+        for _, msg in out.read(["occupancy"]):
+            grid = occupancy_from_msg(msg)
+            result = decompose(grid, config.decomposition.decomposition)
+            if result.ellipsoids:
+                voxels = ellipsoid_voxels(result, grid)
+                frames.append((grid.stamp_ns, result.ellipsoids, result.joints, voxels))
     return frames
 
 
-def per_frame_ms(
-    frames, params: LooseLimbedParams, *, with_joints: bool = True
-) -> tuple[float, int, int]:
-    """Median over the timed frames of each frame's fastest update in ``REPEATS`` runs, ms; and
-    the final part / connection counts (the model is deterministic: every run is the same).
-
-    The minimum over repeats filters out the other processes sharing the cores.
-    """
-    best = np.full(len(frames) - WARM_UP, np.inf)
-    state = None
-    for _ in range(REPEATS):
-        model = LooseLimbedModel(params)
-        for t, (ellipsoids, joints) in enumerate(frames):
-            t0 = time.perf_counter()
-            state = model.update((t + 1) * FRAME_NS, ellipsoids, joints if with_joints else [])
-            if t >= WARM_UP:
-                best[t - WARM_UP] = min(best[t - WARM_UP], time.perf_counter() - t0)
-    assert state is not None
-    return 1e3 * float(np.median(best)), len(state.parts), len(state.connections)
+def baseline_revision() -> str:
+    """The parent of the last commit that touched the old model's voxel labeller."""
+    last = subprocess.run(
+        ["git", "rev-list", "-n", "1", "HEAD", "--", "vgd_ros/core/model/motion_labels.py"],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.strip()
+    return f"{last}^"
 
 
-def chain_voxels(ellipsoids: list[Ellipsoid]) -> LabelledVoxels:
-    """Lattice points inside the ellipsoids, each labelled with its ellipsoid's id (a point in
-    two ellipsoids is kept for the first)."""
-    points, labels, seen = [], [], set()
-    for e in ellipsoids:
-        r = int(np.ceil(e.semi_axes.max() / VOXEL))
-        steps = np.arange(-r, r + 1)
-        cube = np.stack(np.meshgrid(steps, steps, steps, indexing="ij"), axis=-1).reshape(-1, 3)
-        ijk = cube + np.rint(np.asarray(e.center) / VOXEL).astype(int)
-        local = (ijk * VOXEL - e.center) @ e.rotation / e.semi_axes
-        for key in map(tuple, ijk[np.sum(local**2, axis=1) <= 1]):
-            if key not in seen:
-                seen.add(key)
-                points.append(key)
-                labels.append(e.id)
-    return LabelledVoxels(0, np.array(points) * VOXEL, np.array(labels), VOXEL)
+def load_old_model(revision: str, folder: Path):
+    """The old model's modules at ``revision`` as a package ``old_model`` in ``folder``."""
+    package = folder / "old_model"
+    package.mkdir()
+    (package / "__init__.py").write_text("")
+    for name in OLD_MODULES:
+        source = subprocess.run(
+            ["git", "show", f"{revision}:vgd_ros/core/model/{name}.py"],
+            cwd=REPO,
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout
+        (package / f"{name}.py").write_text(source.replace("vgd_ros.core.model.", "old_model."))
+    sys.path.insert(0, str(folder))
+    return importlib.import_module("old_model.loose_limbed"), importlib.import_module(
+        "old_model.motion_labels"
+    )
 
 
-def labelling_ms(frames) -> tuple[float, int]:
-    """Median per-frame :meth:`MotionLabeller.update` time (best of ``REPEATS``), ms, and the
-    median voxel count; the model's states are computed once, outside the timing."""
-    model = LooseLimbedModel(LooseLimbedParams())
-    inputs = []
-    for t, (ellipsoids, joints) in enumerate(frames):
-        state = model.update((t + 1) * FRAME_NS, ellipsoids, joints)
-        voxels = part_voxels(
-            chain_voxels(ellipsoids), [e.id for e in ellipsoids], state.association
-        )
-        inputs.append((voxels, {p.id: (p.position, p.rotation) for p in state.parts}))
-    best = np.full(len(frames) - WARM_UP, np.inf)
-    for _ in range(REPEATS):
-        labeller = MotionLabeller()
-        for t, (voxels, poses) in enumerate(inputs):
-            t0 = time.perf_counter()
-            labeller.update(voxels.points, voxels.labels, poses, VOXEL)
-            if t >= WARM_UP:
-                best[t - WARM_UP] = min(best[t - WARM_UP], time.perf_counter() - t0)
-    counts = [len(v.labels) for v, _ in inputs]
-    return 1e3 * float(np.median(best)), int(np.median(counts))
+def time_sequence(update, frames: list[tuple], repeats: int) -> np.ndarray:
+    """Per-frame fastest of ``repeats`` runs of the whole sequence, ms; ``update()`` gives a
+    fresh model's per-frame callable for each run."""
+    best = np.full(len(frames), np.inf)
+    for _ in range(repeats):
+        step = update()
+        for i, frame in enumerate(frames):
+            start = time.perf_counter()
+            step(frame)
+            best[i] = min(best[i], (time.perf_counter() - start) * 1e3)
+    return best
 
 
 def main() -> None:
-    frames = chain_frames()
-    full, n_parts, n_conn = per_frame_ms(frames, LooseLimbedParams())
-    no_bp, _, _ = per_frame_ms(frames, LooseLimbedParams(enable_bp=False))
-    tracking, _, _ = per_frame_ms(frames, LooseLimbedParams(), with_joints=False)
-    print(f"{N_PARTS}-part chain, {N_FRAMES - WARM_UP} timed frames, best of {REPEATS}, one core")
-    print(f"  final model: {n_parts} parts, {n_conn} connections")
-    print(f"  full update              {full:5.2f} ms/frame   (target <= 20 ms)")
-    print(f"  update, BP disabled      {no_bp:5.2f} ms/frame   full / this = {full / no_bp:5.2f}")
-    ratio = full / tracking
-    print(f"  tracking only, no joints {tracking:5.2f} ms/frame   full / this = {ratio:5.2f}")
-    labels, voxels = labelling_ms(frames)
-    print(
-        f"  motion labels            {labels:5.2f} ms/frame   ({voxels} voxels; update + "
-        f"labels {full + labels:5.2f} ms)"
-    )
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--data", type=Path, help="a dancer bag (default: synthesize one)")
+    parser.add_argument("--baseline", help="git revision of the old model (default: see above)")
+    parser.add_argument("--repeats", type=int, default=3)
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        bag = args.data
+        if bag is None:
+            bag = Path(tmp) / "dancer"
+            write_scene_bag("dancer", bag, frames=36, overwrite=True)
+        frames = pipeline_frames(bag, Path(tmp))
+        config = load_config()
+
+        def new_model():
+            model = LooseLimbedModel(config.model.model)
+            return lambda f: model.update(f[0], f[1], f[3])
+
+        revision = args.baseline or baseline_revision()
+        old_ll, old_labels = load_old_model(revision, Path(tmp))
+
+        def old_model():
+            model = old_ll.LooseLimbedModel()
+            labeller = old_labels.MotionLabeller()
+
+            def step(f: tuple) -> None:
+                state = model.update(f[0], f[1], f[2])
+                old_labels.refine_part_voxels(labeller, f[3], [e.id for e in f[1]], state)
+
+            return step
+
+        new = time_sequence(new_model, frames, args.repeats)
+        old = time_sequence(old_model, frames, args.repeats)
+    voxels = np.median([len(f[3].points) for f in frames])
+    print(f"{len(frames)} frames of the dancer at 64³, median {voxels:.0f} occupied voxels")
+    print(f"model-driven tracker (this checkout): {np.median(new):6.2f} ms per frame")
+    print(f"association tracker ({revision}):   {np.median(old):6.2f} ms per frame")
+    print(f"ratio new / old: {np.median(new) / np.median(old):.2f}")
 
 
 if __name__ == "__main__":

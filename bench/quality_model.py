@@ -8,9 +8,8 @@ Printed per scene, as a Markdown table:
 
 * identity switches of the true parts over the sequence: of the model part holding most of each
   true part's ellipsoids (weighted by their voxels), and of the one holding most of its voxels
-  in the model's own labels (``part_voxels``);
-* ARI of the model's voxel labels (``part_voxels``: the decomposition's labels mapped through
-  the association, refined by the parts' motion) and of the per-frame decomposition, both
+  in the model's own labels (``part_voxels``, what a tracker follows);
+* ARI of the model's voxel labels (``part_voxels``) and of the per-frame decomposition, both
   averaged over every frame;
 * at the last frame: parts, published connections, edge precision / recall against the true
   kinematic tree, joint-centre error (voxels, joints matched within 4 voxels), the
@@ -18,7 +17,10 @@ Printed per scene, as a Markdown table:
   across every joint that moves less than 5° over the sequence; number of rigid bodies in
   brackets). Each distance comes with its floor in brackets: the least any model could score
   whose every part, in each frame it is seen, is one of the decomposition's ellipsoids (a true
-  part, or body, that was the majority of no ellipsoid so far is missing, with its edges).
+  part, or body, that was the majority of no ellipsoid so far is missing, with its edges);
+* the articulated distance averaged over the frames from 2 s on (over the second half of a
+  shorter sequence; the column says from when), and how many frames changed the published
+  tree. The structure metrics count the confirmed parts (a tracker's view).
 
 Everything is deterministic: the same code and config give the same table.
 """
@@ -76,6 +78,9 @@ def scene_row(scene: str, data: Path | None, work: Path, config_path: Path) -> s
         f"{model['tree_edit_distance']} ({model['tree_edit_distance_floor']})",
         f"{model['tree_edit_distance_articulated']} "
         f"({model['tree_edit_distance_articulated_floor']}; {model['articulated_bodies']})",
+        f"{_number(model['tree_edit_distance_articulated_mean'], 1)} "
+        f"(from {model['tree_edit_distance_articulated_mean_from_s']} s)",
+        str(model["tree_changes"]),
     ]
     print(f"  {scene}: evaluated in {elapsed:.0f} s", flush=True)
     return "| " + " | ".join(cells) + " |"
@@ -90,7 +95,7 @@ def main() -> None:
         "| scene | frames | id switches | id switches (voxels) | ARI model | ARI per frame "
         "| parts | connections "
         "| edge precision | edge recall | joint error (vox) | tree-edit distance (floor) "
-        "| articulated (floor; bodies) |"
+        "| articulated (floor; bodies) | articulated, mean | tree changes |"
     )
     rows = []
     with tempfile.TemporaryDirectory() as tmp:

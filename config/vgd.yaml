@@ -153,191 +153,87 @@
 
 /**/loose_limbed_model:
   ros__parameters:
-    # an ellipsoid array waits this long (stamp time) for its joint array, and a frame's model for
-    # its labelled voxels
+    # an ellipsoid array waits this long (stamp time) for the labelled voxels of its frame (the model
+    # explains the voxels, so a frame needs both).
     pair_timeout_s: 1.0
-    # also subscribe to the decomposition's `labelled_voxels` (paired by stamp with the frame's
-    # model) and publish `part_voxels`, the part of every occupied voxel refined by the parts'
-    # motion (`voxel_labels`). The model never waits for the voxels; false: no subscription, no
-    # part voxels, no warning that none arrive
+    # publish ``part_voxels``, the model's part of every occupied voxel.
     part_voxels: true
-    # earlier frames whose labels vote (3; 0: the labels pass through unchanged)
-    voxel_labels.history_frames: 3
-    # a voxel may take a part that labels a voxel within this many steps of the 6-neighbourhood
-    # (1: only across the cut it lies on)
-    voxel_labels.reach_voxels: 1
-    # votes a part needs above the voxel's current label to take it (1); a voxel in no ellipsoid
-    # (or in a tentative track, which has no pose) has 0 votes for its label
-    voxel_labels.min_vote_margin: 1
-    # std of an observed ellipsoid centre, metres (0.005)
-    model.position_std: 0.005
-    # std of an observed ellipsoid orientation, radians (0.03)
-    model.rotation_std: 0.03
-    # white-noise acceleration density of the constant-velocity model, m/s^1.5 (2.0)
-    model.acceleration_noise: 2.0
-    # random-walk density of the orientation, rad/s^0.5 (1.0)
-    model.rotation_noise: 1.0
-    # std of a new part's velocity, m/s (0.5)
-    model.initial_velocity_std: 0.5
-    # position difference costing 1 in the association, metres, added in quadrature to the
-    # predicted position std (0.05)
-    model.association_position_scale: 0.05
-    # difference of log semi-axes (sorted) costing 1 (0.3)
-    model.association_shape_scale: 0.3
-    # fraction of a predicted sub-volume's semi-axis added in quadrature to the position scale
-    # along that axis (0.0: isotropic). Where the cut between two parts moves, an ellipsoid's
-    # centre slides along its long axis, not across it; this makes that slide cheaper than a move
-    # sideways (0.0: off by default; with the axis term, 0.3 and 0.6 moved the identity switches by
-    # -10 % to +10 % from scene to scene, no gain overall)
-    model.association_extent_scale: 0.0
-    # cost of an observed long axis perpendicular to the predicted one, scaled by how elongated the
-    # rounder of the two is (1 - second / first semi-axis), so near-spherical pieces, whose long
-    # axis is arbitrary, pay nothing (20.0; 0: orientation not used; 5 to 20 lowered the switches
-    # on the three human scenes, 20 most)
-    model.association_axis_weight: 20.0
-    # largest association cost of an accepted match (25.0)
-    model.gate_cost: 25.0
-    # relative length difference under which two axes may come in either order (0.1)
-    model.axis_swap_tolerance: 0.1
-    # frames a part may go unobserved before its track is removed (5)
+    # E/M rounds per frame: voxels to the most likely predicted part, then each part's pose refitted
+    # to its voxels (3).
+    model.em_iterations: 3
+    # normalized ellipsoid distance (1: on the surface) beyond which a voxel is explained by no part
+    # and left to the detector (1.6).
+    model.outlier_radius: 1.6
+    # smallest semi-axis a part uses to claim voxels, in voxels, so that a thin part still reaches
+    # the voxels along its sides (1.0).
+    model.min_semi_axis_voxels: 1.0
+    # relative difference of two axes' spread from which a rotation about the third axis is fully
+    # taken from the voxels; below it, only in proportion (about the long axis of a round limb the
+    # rotation is not observable and stays predicted) (0.3).
+    model.observable_gap: 0.3
+    # weight of a frame's fitted semi-axes in a confirmed part's shape (0.2): the shape adapts
+    # slowly, so a cut misplaced for a frame does not reshape the part.
+    model.shape_rate: 0.2
+    # share of the turn towards the voxels' principal axes taken in each E/M round (0.5): the axes of
+    # a frame's voxels jitter with the cuts by several degrees, more than a limb turns in a frame at
+    # 30 Hz.
+    model.rotation_rate: 0.5
+    # weight of a frame's measured velocity in the velocity that predicts the next frame's centres
+    # (0.5).
+    model.velocity_rate: 0.5
+    # pull of a connected pair's joint points towards each other in the centre fit, in voxels: a part
+    # with this many voxels weighs as much as one joint (20.0; 0: the parts are fitted
+    # independently).
+    model.joint_weight: 20.0
+    # voxels a part needs in a frame to be fitted (seen); with fewer it keeps its prediction (and its
+    # joints) (5).
+    model.min_fit_voxels: 5
+    # unexplained voxels of one of the frame's ellipsoids that start a new part (15, the
+    # decomposition's min_voxels).
+    model.new_part_voxels: 15
+    # share of an ellipsoid's voxels that must be unexplained for them to start a new part (0.5):
+    # matter the model covers is refitted, not detected again.
+    model.new_part_share: 0.5
+    # share of the frame's voxels left unexplained at which the model has lost its data and restarts
+    # from the frame's decomposition (new ids) (0.6).
+    model.reinit_unexplained: 0.6
+    # frames in which a new part must be seen before it is confirmed (3); until then it is published
+    # with ``tentative`` set, and leaves the model at its first frame unseen. A connection needs as
+    # many frames of contact to be published.
+    model.confirm_frames: 3
+    # consecutive frames a confirmed part may go unseen before it is removed (5).
     model.max_missing: 5
-    # frames in which a new track must be matched before it is confirmed, i.e. published as a part
-    # and in the structure (3); until then it is tentative and only takes part in the association.
-    # A sliver or phantom that the decomposition cuts off for a frame or two then never shows up in
-    # the model
-    model.confirm_part_frames: 3
-    # a confirmed part unseen for more than this many consecutive frames is left out of the
-    # published model (2); its track stays internal, for the association to pick it up again, until
-    # ``max_missing``
+    # a part unseen for more consecutive frames than this is left out of the published model (2)
+    # while its track waits for its data.
     model.published_missing: 2
-    # a confirmed part unseen this frame is also left out of the published model while a confirmed
-    # part seen this frame occupies its last seen place: a sub-volume centre of either within this
-    # multiple of a sub-volume of the other (1.0; 0: off). Such a part is mostly the same piece
-    # under a second id (its track lost the piece and another took it over). The association is
-    # unchanged
-    model.replaced_region_scale: 1.0
-    # publish a part unseen this frame at its pose of the last frame it was seen (after that
-    # frame's refinement), not at its prediction (true). The track itself still predicts with its
-    # velocity, for the association. Why: a velocity estimated from a frame or two of jumping
-    # ellipsoid centres (a part picked up again after frames unseen, or a fragment taking its
-    # place) reaches several m/s, and the prediction carries the published part tens of
-    # centimetres off the body within ``published_missing`` frames; holding the pose keeps the
-    # association (switches, ARI) as it was. The published covariance and velocity stay the
-    # track's
-    model.hold_unseen_pose: true
-    # association cost added to matching an ellipsoid to a tentative track (1.0), so that of two
-    # tracks on one part the confirmed one continues; a cost, not a separate pass, so a tentative
-    # track still wins a clearly better match
-    model.tentative_cost: 1.0
-    # smallest weight of a new observation in the running mean of the semi-axes (0.1; the first
-    # 1/0.1 observations are averaged equally)
-    model.shape_smoothing: 0.1
-    # std of the joint-coincidence potential, metres (0.01)
-    model.joint_std: 0.01
-    # std added in quadrature to the learned relative-rotation covariance, radians (0.05)
-    model.relative_rotation_floor: 0.05
-    # smallest weight of a new frame in the relative-pose statistics (0.05)
-    model.relative_smoothing: 0.05
-    # per-frame decay of the joint-centre least-squares sums (0.98)
-    model.joint_forgetting: 0.98
-    # weight of the observed joint positions against the fixed-point residuals in the joint-centre
-    # least squares, per frame of contact (0.3). Not only for the directions the motion leaves
-    # undetermined: the parts' orientations are noisy (small pieces are near-spherical and their
-    # axes flip), so the fixed point alone drifts, while the decomposition's contact points stay
-    # near the joint. 0.3 against 0.01 lowered the mean joint-centre error from frame 10 on by 0.3
-    # to 0.4 voxels on each human scene (0.0 to 0.3 on a second seed; 0.1 to 1 all lowered it) at
-    # a cost of 0.03 to 0.09 edge recall, which a lower `confirm_frames` wins back
-    model.joint_prior_weight: 0.3
-    # accumulate the joint-centre least squares only over the frames in which the two parts were
-    # seen in contact (False: over every frame in which both were observed). The rotation centre
-    # stays fixed in both parts whether or not the decomposition sees them touch, so every frame is
-    # evidence; on the synthetic scenes contact-only frames gave no consistent gain (mean joint
-    # error from frame 10 on: dancer 2.15 against 2.26 voxels, protocol 2.19 against 2.08, dog_man
-    # 2.39 / 2.38)
-    model.joint_contact_only: false
-    # joint residual (distance between the joint point seen from the two parts) under which a
-    # frame supports a connection, metres (0.03)
-    model.residual_threshold: 0.03
-    # P(residual below threshold | connection real) (0.8)
-    model.hit_rate: 0.8
-    # P(residual below threshold | connection not real) (0.5)
-    model.false_hit_rate: 0.5
-    # probability of a new connection (0.5)
-    model.initial_probability: 0.5
-    # probabilities are kept in [clip, 1 - clip] so evidence can always change them (0.02)
-    model.probability_clip: 0.02
-    # a connection whose probability falls below this is dropped (0.05)
-    model.drop_probability: 0.05
-    # frames with an observed contact before a connection is confirmed, i.e. published and used by
-    # BP (1: from its first contact); a connection the joint residuals contradict is dropped by its
-    # probability instead, and the spanning forest over support keeps a one-frame contact only
-    # where nothing better supported joins the two parts. 1 against 3, means from frame 10 on:
-    # edge recall +0.08 to +0.19 on each human scene, precision -0.02 to 0, tree-edit distance
-    # lower on every scene and both grids
-    model.confirm_frames: 1
-    # a connection whose parts were not seen in contact for this many frames is dropped (3; with
-    # 10 the mean tree-edit distance from frame 10 on was 0.3-1.5 higher on each human scene and
-    # both grids, and edge precision and recall a little lower)
+    # recent frames over which the decomposition's cuts are counted for splits and merges (10).
+    model.vote_window: 10
+    # frames of the window in which the decomposition cut a confirmed part into two pieces or more
+    # before it is split where the frame cuts it (6): a cut that the per-frame decomposition keeps
+    # making is where the part bends.
+    model.split_frames: 6
+    # share of the part's voxels an ellipsoid of the frame must hold to be a piece of it (0.3).
+    model.split_piece_share: 0.3
+    # frames of the window in which one ellipsoid of the frame held most of two touching parts before
+    # they are merged (6).
+    model.merge_frames: 6
+    # share of each part's voxels that ellipsoid must hold (0.5).
+    model.merge_share: 0.5
+    # largest change of the two parts' distance over the window for a merge, in voxels (3.0): they
+    # move as one body.
+    model.merge_translation_voxels: 3.0
+    # share of the ellipsoid of their moments that the union of two parts' voxels must fill to be
+    # merged (1: a solid ellipsoid, ~0.9 a cylinder, low for a bent or branching set) (0.65).
+    model.merge_fill: 0.65
+    # frames without contact after which a connection is dropped (3).
     model.contact_window: 3
-    # an ellipsoid (not a fragment) left over by the assignment whose centre lies within this
-    # multiple of a part's sub-volume (refined pose) takes that part's id instead of starting a new
-    # part (0.0: never). Off by default: absorbing is a relabelling on one frame's evidence, and on
-    # a decomposition with about one ellipsoid per true part a left-over ellipsoid inside a part's
-    # region is mostly a neighbouring true part (a shank inside a thigh grown by an under-segmented
-    # frame), so absorbing it joins two parts and lowers the model's ARI below the per-frame one
-    model.absorb_region_scale: 0.0
-    # two parts overlap when a sub-volume centre of one lies within this multiple of a sub-volume
-    # of the other (1.0; 0 disables the overlap merge)
-    model.overlap_scale: 1.0
-    # consecutive frames of overlap after which two parts are merged: two tracks that keep
-    # occupying the same volume are one rigid part (10, a third of a second at 30 Hz; with 3,
-    # neighbouring true parts that overlapped for a few frames of under-segmentation were merged)
-    model.overlap_frames: 10
-    # an ellipsoid of fewer occupied voxels is a fragment (40, about 1.2 litres at 3.1 cm voxels;
-    # 0: none): it is matched to a part only after the larger ellipsoids (second pass, parts not
-    # yet seen this frame), is never composed into a part, and is absorbed within
-    # ``fragment_region_scale``. Phantom volumes (visual-hull ghosts) and slivers cut off limbs are
-    # that small, but on a tight grid so are hands, feet and heads, so a fragment is not assumed to
-    # belong to a larger part
-    model.fragment_voxels: 40
-    # ``absorb_region_scale`` for fragments (0.5: only a fragment whose centre lies deep inside a
-    # part's sub-volume takes its id; 0.0: never)
-    model.fragment_region_scale: 0.5
-    # frames of constant relative pose (and contact), while the pair moves, before two parts
-    # merge (15)
-    model.merge_window: 15
-    # largest deviation of the relative translation from its window mean for a merge, metres
-    # (0.01)
-    model.merge_translation_tolerance: 0.01
-    # largest deviation of the relative rotation from its window mean for a merge, radians (0.05)
-    model.merge_rotation_tolerance: 0.05
-    # a merge also needs the pair to have moved over the window: one of the two centres this far
-    # from its window mean, metres (0.03; 0 leaves translation out), or the orientation as far as
-    # merge_min_rotation; parts at rest keep a constant relative pose whatever joins them
-    model.merge_min_translation: 0.03
-    # the orientation's largest angle from its window mean that counts as motion for a merge,
-    # radians (0.15; 0 leaves rotation out; both 0: a constant relative pose alone merges)
-    model.merge_min_rotation: 0.15
-    # composition takes the ellipsoids whose centres lie within this multiple of a one-ellipsoid
-    # part's ellipsoid as that part's sub-volumes (0.0: no composition). Off by default: a part
-    # matched to an under-segmented ellipsoid (two true parts in one) would compose the two true
-    # parts when they separate again and keep them one part until criterion D splits them; 1.0
-    # composes (Kakadiaris & Metaxas' parametric composition) for decompositions that do not
-    # under-segment
-    model.compose_region_scale: 0.0
-    # relative translation change of two sub-volumes that counts as relative motion (criterion D),
-    # metres (0.02)
-    model.split_translation_tolerance: 0.02
-    # relative rotation change of two sub-volumes that counts as relative motion (criteria C/D),
-    # radians (0.15)
-    model.split_rotation_tolerance: 0.15
-    # consecutive frames of relative motion before a split (3)
-    model.split_frames: 3
-    # refine the poses by belief propagation (True)
-    model.enable_bp: true
-    # message-passing sweeps per frame (3)
-    model.bp_iterations: 3
-    # connections below this probability are left out of BP (0.5)
-    model.bp_min_probability: 0.5
-    # connections observed fewer frames are left out of BP (5)
-    model.bp_min_observations: 5
+    # factor by which a connection's earlier frames weigh less each frame in the least-squares joint
+    # centre (0.95).
+    model.joint_forgetting: 0.95
+    # pull of the joint centre towards the frame's contact point in the least squares, against one
+    # frame's rigid constraint (0.1): the point fixed in both parts is ill-defined while they do not
+    # rotate relative to each other.
+    model.joint_prior_weight: 0.1
+    # a gap between frames above this many seconds (or time going backwards) is not bridged by the
+    # velocities: the parts are predicted where they were (1.0).
+    model.max_gap_s: 1.0

@@ -28,7 +28,8 @@ def test_fine_profile_halves_the_voxel_and_scales_the_voxel_counts():
     # the same volumes: 8 voxels of the fine grid fill one of the default grid
     d_min = default.decomposition.decomposition.min_voxels
     assert fine.decomposition.decomposition.min_voxels == 8 * d_min
-    assert fine.model.model.fragment_voxels == 8 * default.model.model.fragment_voxels
+    for name in ("new_part_voxels", "min_fit_voxels"):
+        assert getattr(fine.model.model, name) == 8 * getattr(default.model.model, name)
     rescaled = dataclasses.replace(
         fine,
         fusion=dataclasses.replace(fine.fusion, resolution=default.fusion.resolution),
@@ -39,7 +40,9 @@ def test_fine_profile_halves_the_voxel_and_scales_the_voxel_counts():
         model=dataclasses.replace(
             fine.model,
             model=dataclasses.replace(
-                fine.model.model, fragment_voxels=default.model.model.fragment_voxels
+                fine.model.model,
+                new_part_voxels=default.model.model.new_part_voxels,
+                min_fit_voxels=default.model.model.min_fit_voxels,
             ),
         ),
         source=default.source,

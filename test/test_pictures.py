@@ -6,7 +6,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from vgd_ros.conversions.model import model_from_msg, model_to_msg
-from vgd_ros.core.model.loose_limbed import ConnectionState, ModelState, PartState
+from vgd_ros.core.model.state import ConnectionState, ModelState, PartState
 from vgd_ros.core.types import GridGeometry, LabelledVoxels, OccupancyGrid
 from vgd_ros.pictures import caption, contact_sheet, draw_model
 

@@ -25,8 +25,7 @@ import yaml
 from vgd_ros.core.decomposition.vgd import DecompositionParams
 from vgd_ros.core.fusion.occupancy import FusionParams, grid_from_bounds
 from vgd_ros.core.ingest.silhouettes import IngestParams
-from vgd_ros.core.model.loose_limbed import LooseLimbedParams
-from vgd_ros.core.model.motion_labels import MotionLabelParams
+from vgd_ros.core.model.params import LooseLimbedParams
 from vgd_ros.core.types import GridGeometry
 from vgd_ros.errors import ConfigError
 
@@ -191,19 +190,14 @@ class ModelSettings:
     """Settings of the ``loose_limbed_model`` node.
 
     Attributes:
-        pair_timeout_s: an ellipsoid array waits this long (stamp time) for its joint array,
-            and a frame's model for its labelled voxels.
-        part_voxels: also subscribe to the decomposition's ``labelled_voxels`` (paired by stamp
-            with the frame's model) and publish ``part_voxels``, the part of every occupied voxel
-            refined by the parts' motion (``voxel_labels``). The model never waits for the
-            voxels; false: no subscription, no part voxels, no warning that none arrive.
-        voxel_labels: the motion refinement of the voxels' part labels.
+        pair_timeout_s: an ellipsoid array waits this long (stamp time) for the labelled voxels
+            of its frame (the model explains the voxels, so a frame needs both).
+        part_voxels: publish ``part_voxels``, the model's part of every occupied voxel.
         model: the Loose-Limbed model over time.
     """
 
     pair_timeout_s: float = 1.0
     part_voxels: bool = True
-    voxel_labels: MotionLabelParams = field(default_factory=MotionLabelParams)
     model: LooseLimbedParams = field(default_factory=LooseLimbedParams)
 
 

@@ -10,6 +10,7 @@ for the part associations the sequence metrics need.
 from __future__ import annotations
 
 import bisect
+import dataclasses
 import math
 import tempfile
 import time
@@ -26,7 +27,7 @@ from vgd_ros.core.decomposition.labels import ellipsoid_voxels
 from vgd_ros.core.decomposition.vgd import decompose
 from vgd_ros.core.evaluation import metrics, sequence_metrics
 from vgd_ros.core.model.loose_limbed import LooseLimbedModel
-from vgd_ros.core.model.motion_labels import MotionLabeller, refine_part_voxels
+from vgd_ros.core.model.state import ModelState
 from vgd_ros.core.synthetic.labels import ground_truth_labels
 from vgd_ros.errors import BagError
 from vgd_ros.io.bag import BagReader
@@ -174,7 +175,6 @@ def _evaluate_output(
 ) -> Evaluation:
     params = config.decomposition.decomposition
     model = LooseLimbedModel(config.model.model)
-    labeller = MotionLabeller(config.model.voxel_labels)
     rows: list[dict] = []
     reproduced = True
     seq_true, seq_model, seq_weights = [], [], []
@@ -182,6 +182,9 @@ def _evaluate_output(
     voxel_true, voxel_model = [], []
     ari_frame, ari_model = [], []
     last_state = last_mapping = last_articulated = last_gt = None
+    # Published trees: how often the edge set changes; the articulated distance per frame.
+    tree_changes, last_edges = 0, None
+    articulated_ted: list[tuple[int, int]] = []
     part_mapping = sequence_metrics.PartMapping()
     # The same, against the true parts joined into the rigid bodies their motion shows.
     articulated_mapping = sequence_metrics.PartMapping()
@@ -203,8 +206,11 @@ def _evaluate_output(
             ms = (time.perf_counter() - start) * 1e3
             reproduced &= recorded.get(message.log_time_ns) == len(result.ellipsoids)
             voxels = ellipsoid_voxels(result, grid)
-            state = model.update(result.stamp_ns, result.ellipsoids, result.joints)
-            parts = refine_part_voxels(labeller, voxels, [e.id for e in result.ellipsoids], state)
+            state = _confirmed(model.update(result.stamp_ns, result.ellipsoids, voxels))
+            parts = state.part_voxels
+            edges = frozenset((c.part_a, c.part_b) for c in state.connections)
+            tree_changes += last_edges is not None and edges != last_edges
+            last_edges = edges
             if index % every:
                 continue
             truth_stamp = truth_of(grid.stamp_ns)
@@ -248,6 +254,12 @@ def _evaluate_output(
                     known_parts, body_of[known_truth], [p.id for p in state.parts]
                 )
                 last_state, last_gt = state, gt
+                articulated_ted.append(
+                    (
+                        grid.stamp_ns,
+                        _articulated_distance(state, last_articulated, articulation),
+                    )
+                )
                 if baselines and n > 0:
                     for name, fn in (
                         ("kmeans", metrics.kmeans_baseline),
@@ -270,6 +282,8 @@ def _evaluate_output(
                 last_state, last_mapping, last_gt, grid.geometry.resolution, reached
             ),
             **_articulated_scores(last_state, last_articulated, articulation, reached_bodies),
+            **_settled_distance(articulated_ted),
+            "tree_changes": int(tree_changes),
         }
     return Evaluation(rows, summary)
 
@@ -307,6 +321,50 @@ def _structure_scores(
     }
 
 
+def _confirmed(state: ModelState) -> ModelState:
+    """The state a tracker follows: its confirmed parts (tentative ones may still vanish)."""
+    return dataclasses.replace(state, parts=tuple(p for p in state.parts if not p.tentative))
+
+
+#: The articulated tree-edit distance is averaged from this far into the sequence on (the parts
+#: need motion to be revealed; the issue's target counts from 2 s of motion).
+SETTLED_S = 2.0
+
+
+def _settled_distance(per_frame: list[tuple[int, int]]) -> dict:
+    """Mean articulated tree-edit distance over the frames from ``SETTLED_S`` on, or over the
+    second half of a shorter sequence (``from_s`` says which)."""
+    if not per_frame:
+        return {}
+    start = per_frame[0][0]
+    late = [d for stamp, d in per_frame if stamp - start >= SETTLED_S * 1e9]
+    from_s = SETTLED_S
+    if not late:
+        half = per_frame[len(per_frame) // 2 :]
+        late = [d for _, d in half]
+        from_s = (half[0][0] - start) * 1e-9
+    return {
+        "tree_edit_distance_articulated_mean": float(np.mean(late)),
+        "tree_edit_distance_articulated_mean_from_s": round(from_s, 2),
+    }
+
+
+def _articulated_distance(state, mapping: dict[int, int], articulation: _Articulation) -> int:
+    """Tree-edit distance of a frame's model to the articulated tree."""
+    groups = articulation.groups
+    bodies = sorted(set(groups.values()))
+    edges = [(groups[a], groups[b]) for a, b in articulation.edges if groups[a] != groups[b]]
+    return int(
+        sequence_metrics.tree_edit_distance(
+            [p.id for p in state.parts],
+            [(c.part_a, c.part_b) for c in state.connections],
+            bodies,
+            edges,
+            mapping,
+        )
+    )
+
+
 def _articulated_scores(
     state, mapping: dict[int, int], articulation: _Articulation, reached_bodies: set[int]
 ) -> dict:
@@ -315,13 +373,7 @@ def _articulated_scores(
     groups = articulation.groups
     bodies = sorted(set(groups.values()))
     edges = [(groups[a], groups[b]) for a, b in articulation.edges if groups[a] != groups[b]]
-    ted = sequence_metrics.tree_edit_distance(
-        [p.id for p in state.parts],
-        [(c.part_a, c.part_b) for c in state.connections],
-        bodies,
-        edges,
-        mapping,
-    )
+    ted = _articulated_distance(state, mapping, articulation)
     return {
         "articulated_bodies": len(bodies),
         "rigid_joints": {

@@ -11,7 +11,7 @@ import cv2
 import numpy as np
 
 from vgd_ros.conversions.parts import PALETTE
-from vgd_ros.core.model.loose_limbed import ModelState
+from vgd_ros.core.model.state import ModelState
 from vgd_ros.core.types import CameraModel, Ellipsoid, Joint, LabelledVoxels, OccupancyGrid
 
 __all__ = ["caption", "contact_sheet", "draw_model", "draw_overlay", "draw_volume"]

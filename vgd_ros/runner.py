@@ -28,8 +28,8 @@ from vgd_ros.core.decomposition.labels import ellipsoid_voxels
 from vgd_ros.core.decomposition.vgd import decompose
 from vgd_ros.core.fusion.occupancy import OccupancyFusion
 from vgd_ros.core.ingest.silhouettes import IngestStage
-from vgd_ros.core.model.loose_limbed import LooseLimbedModel, ModelState
-from vgd_ros.core.model.motion_labels import MotionLabeller, refine_part_voxels
+from vgd_ros.core.model.loose_limbed import LooseLimbedModel
+from vgd_ros.core.model.state import ModelState
 from vgd_ros.core.types import DecompositionResult, LabelledVoxels, OccupancyGrid, Rig, Silhouettes
 from vgd_ros.errors import BagError, CalibrationError, VgdError
 from vgd_ros.io.bag import QOS_LATCHED, QOS_RELIABLE, BagReader, BagWriter
@@ -83,7 +83,6 @@ class Pipeline:
         )
         self.fusion = OccupancyFusion(rig, config.fusion.geometry(), config.fusion.fusion)
         self.model = LooseLimbedModel(config.model.model)
-        self.labeller = MotionLabeller(config.model.voxel_labels)
         self.seconds = dict.fromkeys(STAGES, 0.0)
 
     def add_image(self, camera: str, stamp_ns: int, pixels) -> list[FrameResult]:
@@ -106,13 +105,12 @@ class Pipeline:
         result = decompose(grid, self.config.decomposition.decomposition)
         voxels = ellipsoid_voxels(result, grid)
         t3 = time.perf_counter()
-        state = self.model.update(result.stamp_ns, result.ellipsoids, result.joints)
-        parts = refine_part_voxels(self.labeller, voxels, [e.id for e in result.ellipsoids], state)
+        state = self.model.update(result.stamp_ns, result.ellipsoids, voxels)
         t4 = time.perf_counter()
         self.seconds["fusion"] += t1 - t0
         self.seconds["decomposition"] += t3 - t1
         self.seconds["model"] += t4 - t3
-        return FrameResult(silhouettes, grid, result, voxels, state, parts)
+        return FrameResult(silhouettes, grid, result, voxels, state, state.part_voxels)
 
 
 @dataclass

@@ -22,3 +22,12 @@ uint32 observation_count
 
 # Number of consecutive frames, up to this one, in which the part was not observed.
 uint32 frames_missing
+
+# True while the part is new and not yet confirmed (seen in fewer frames than the model's
+# confirm_frames): a tracker may wait for it to clear. A tentative part may vanish at its first
+# frame without voxels; a confirmed one keeps its id.
+bool tentative
+
+# Ids (Ellipsoid.id) of the ellipsoids of the same stamp's EllipsoidArray whose voxels this part
+# holds most of: the frame's decomposition pieces the part explains.
+uint32[] ellipsoid_ids

@@ -7,7 +7,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from vgd_ros.conversions.model import model_from_msg, model_to_msg
-from vgd_ros.core.model.loose_limbed import ConnectionState, ModelState
+from vgd_ros.core.model.state import ConnectionState, ModelState
 
 pytestmark = pytest.mark.ros
 
@@ -77,3 +77,21 @@ def test_a_thin_rod_s_equal_semi_axes_survive_the_message() -> None:
         result = decompose(grid, DecompositionParams(min_voxels=5))
         read += len(ellipsoids_from_msg(ellipsoids_to_msg(result, frame_id="world"))[1])
     assert read >= 3
+
+
+def test_a_part_s_tentative_flag_and_ellipsoids_survive_the_message() -> None:
+    from vgd_ros.core.model.state import PartState
+
+    def part(pid: int, tentative: bool, ellipsoids: tuple[int, ...]) -> PartState:
+        return PartState(
+            id=pid, group=0, semi_axes=np.array([0.2, 0.1, 0.05]), position=np.zeros(3),
+            rotation=np.eye(3), covariance=np.eye(6) * 1e-4, velocity=np.zeros(3),
+            observation_count=1, frames_missing=0, tentative=tentative, ellipsoid_ids=ellipsoids,
+        )  # fmt: skip
+
+    parts = (part(3, True, (0,)), part(5, False, (1, 4)), part(6, False, ()))
+    state = ModelState(stamp_ns=1, frame_count=1, parts=parts, connections=(), association=())
+    back = model_from_msg(model_to_msg(state, frame_id="world"))
+    assert [(p.id, p.tentative, p.ellipsoid_ids) for p in back.parts] == [
+        (3, True, (0,)), (5, False, (1, 4)), (6, False, ()),
+    ]  # fmt: skip

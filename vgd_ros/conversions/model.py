@@ -9,7 +9,7 @@ from visualization_msgs.msg import MarkerArray
 
 from vgd_ros.conversions.camera import ns_to_time, time_to_ns
 from vgd_ros.conversions.parts import part_markers
-from vgd_ros.core.model.loose_limbed import ConnectionState, ModelState, PartState
+from vgd_ros.core.model.state import ConnectionState, ModelState, PartState
 from vgd_ros.core.rotations import matrix_to_quaternion, quaternion_to_matrix
 
 __all__ = ["model_from_msg", "model_markers", "model_to_msg"]
@@ -50,6 +50,8 @@ def model_to_msg(state: ModelState, *, frame_id: str) -> LooseLimbedModel:
         part.velocity.x, part.velocity.y, part.velocity.z = (float(v) for v in p.velocity)
         part.observation_count = int(p.observation_count)
         part.frames_missing = int(p.frames_missing)
+        part.tentative = bool(p.tentative)
+        part.ellipsoid_ids = [int(e) for e in p.ellipsoid_ids]
         msg.parts.append(part)
     for c, quat in zip(state.connections, quats[len(state.parts) :]):
         conn = LimbConnection()
@@ -90,7 +92,7 @@ def model_from_msg(msg: LooseLimbedModel) -> ModelState:
     """The model state a message carries, for pictures and offline tools.
 
     What the message does not carry is left empty: ``association`` (the input ellipsoids are
-    not in the message) and each connection's ``support`` (0).
+    not in the message), ``part_voxels`` (None) and each connection's ``support`` (0).
     """
     parts = tuple(
         PartState(
@@ -103,6 +105,8 @@ def model_from_msg(msg: LooseLimbedModel) -> ModelState:
             velocity=_vector(p.velocity),
             observation_count=int(p.observation_count),
             frames_missing=int(p.frames_missing),
+            tentative=bool(p.tentative),
+            ellipsoid_ids=tuple(int(e) for e in p.ellipsoid_ids),
         )
         for p in msg.parts
     )

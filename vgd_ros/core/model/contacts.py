@@ -1,0 +1,129 @@
+"""Where the parts' voxels touch: the contacts behind the model's connections and objects.
+
+Two parts are in contact in a frame when a voxel of one is a 26-neighbour of a voxel of the
+other (the decomposition's rule for its joints, here applied to the model's own labels). The
+contact point of a pair is the mean of the midpoints of its touching voxel pairs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["Contacts", "count_pairs", "label_contacts", "objects"]
+
+# Largest bounding box of one frame's voxels, in cells (a 400³ box).
+_MAX_GRID_CELLS = 64_000_000
+# Half of the 26-neighbourhood: each touching pair is found once.
+_HALF_NEIGHBOURHOOD = np.array(
+    [
+        (dx, dy, dz)
+        for dx in (-1, 0, 1)
+        for dy in (-1, 0, 1)
+        for dz in (-1, 0, 1)
+        if (dx, dy, dz) > (0, 0, 0)
+    ],
+    dtype=np.int64,
+)
+
+
+@dataclass(frozen=True)
+class Contacts:
+    """The label pairs of one frame whose voxels touch.
+
+    Attributes:
+        pairs: (m, 2) label pairs, ``a < b``, sorted.
+        counts: (m,) touching voxel pairs of each.
+        points: (m, 3) mean midpoint of those voxel pairs, metres.
+    """
+
+    pairs: np.ndarray
+    counts: np.ndarray
+    points: np.ndarray
+
+    def as_dict(self) -> dict[tuple[int, int], np.ndarray]:
+        """``{(a, b): contact point}``."""
+        return {(int(a), int(b)): p for (a, b), p in zip(self.pairs, self.points)}
+
+
+def label_contacts(points: np.ndarray, labels: np.ndarray, voxel_size: float) -> Contacts:
+    """The touching label pairs of voxels on one lattice.
+
+    Args:
+        points: (n, 3) voxel centres of one grid, metres.
+        labels: (n,) label of each voxel; negative labels take no part.
+        voxel_size: the grid's voxel edge, metres.
+    """
+    keep = labels >= 0
+    pts, lab = points[keep], labels[keep].astype(np.int64)
+    empty = Contacts(np.zeros((0, 2), np.int64), np.zeros(0, np.int64), np.zeros((0, 3)))
+    if len(pts) == 0:
+        return empty
+    # The voxels' bounding box as a dense label grid (-1: empty), one voxel of padding.
+    ijk = np.rint((pts - pts.min(axis=0)) / voxel_size).astype(np.int64) + 1
+    shape = tuple(int(s) for s in ijk.max(axis=0) + 2)
+    if int(np.prod(shape)) > _MAX_GRID_CELLS:
+        raise ValueError(f"voxels span a {shape} box, over {_MAX_GRID_CELLS} cells")
+    grid = np.full(shape, -1, dtype=np.int64)
+    position = np.full(shape, -1, dtype=np.int64)
+    grid[ijk[:, 0], ijk[:, 1], ijk[:, 2]] = lab
+    position[ijk[:, 0], ijk[:, 1], ijk[:, 2]] = np.arange(len(lab))
+    found_a, found_b = [], []
+    nx, ny, nz = shape
+    for dx, dy, dz in _HALF_NEIGHBOURHOOD:
+        here = (slice(1, nx - 1), slice(1, ny - 1), slice(1, nz - 1))
+        there = (
+            slice(1 + dx, nx - 1 + dx),
+            slice(1 + dy, ny - 1 + dy),
+            slice(1 + dz, nz - 1 + dz),
+        )
+        a, b = grid[here], grid[there]
+        touch = (a >= 0) & (b >= 0) & (a != b)
+        found_a.append(position[here][touch])
+        found_b.append(position[there][touch])
+    ia, ib = np.concatenate(found_a), np.concatenate(found_b)
+    if len(ia) == 0:
+        return empty
+    la, lb = lab[ia], lab[ib]
+    lo, hi = np.minimum(la, lb), np.maximum(la, lb)
+    pairs, counts, inverse = count_pairs(lo, hi)
+    midpoints = 0.5 * (pts[ia] + pts[ib])
+    sums = np.zeros((len(pairs), 3))
+    np.add.at(sums, inverse, midpoints)
+    return Contacts(pairs, counts, sums / counts[:, None])
+
+
+def count_pairs(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The distinct ``(a, b)`` pairs of two (n,) non-negative int arrays, sorted.
+
+    Returns:
+        ``(pairs, counts, inverse)``: (m, 2) pairs, (m,) occurrences of each, (n,) the pair of
+        each input row.
+    """
+    span = int(b.max()) + 1 if len(b) else 1
+    keys, inverse, counts = np.unique(
+        a.astype(np.int64) * span + b, return_inverse=True, return_counts=True
+    )
+    return np.stack([keys // span, keys % span], axis=1), counts, inverse
+
+
+def objects(labels: list[int], pairs: np.ndarray) -> dict[int, int]:
+    """The connected object of each label over the contact pairs: ``{label: object index}``,
+    objects numbered 0, 1, ... in the order of their smallest label."""
+    parent = {label: label for label in labels}
+
+    def root(x: int) -> int:
+        while parent[x] != x:
+            parent[x] = parent[parent[x]]
+            x = parent[x]
+        return x
+
+    for a, b in pairs.tolist():
+        if a in parent and b in parent:
+            ra, rb = root(a), root(b)
+            if ra != rb:
+                parent[max(ra, rb)] = min(ra, rb)
+    roots = sorted({root(label) for label in labels})
+    number = {r: i for i, r in enumerate(roots)}
+    return {label: number[root(label)] for label in labels}

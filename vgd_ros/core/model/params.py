@@ -1,0 +1,148 @@
+"""Parameters of the Loose-Limbed model (:mod:`vgd_ros.core.model.loose_limbed`)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["LooseLimbedParams"]
+
+
+@dataclass(frozen=True)
+class LooseLimbedParams:
+    """Every parameter of the Loose-Limbed model, with its unit.
+
+    Attributes:
+        em_iterations: E/M rounds per frame: voxels to the most likely predicted part, then each
+            part's pose refitted to its voxels (3).
+        outlier_radius: normalized ellipsoid distance (1: on the surface) beyond which a voxel
+            is explained by no part and left to the detector (1.6).
+        min_semi_axis_voxels: smallest semi-axis a part uses to claim voxels, in voxels, so that
+            a thin part still reaches the voxels along its sides (1.0).
+        observable_gap: relative difference of two axes' spread from which a rotation about the
+            third axis is fully taken from the voxels; below it, only in proportion (about the
+            long axis of a round limb the rotation is not observable and stays predicted) (0.3).
+        shape_rate: weight of a frame's fitted semi-axes in a confirmed part's shape (0.2): the
+            shape adapts slowly, so a cut misplaced for a frame does not reshape the part.
+        rotation_rate: share of the turn towards the voxels' principal axes taken in each E/M
+            round (0.5): the axes of a frame's voxels jitter with the cuts by several degrees,
+            more than a limb turns in a frame at 30 Hz.
+        velocity_rate: weight of a frame's measured velocity in the velocity that predicts the
+            next frame's centres (0.5).
+        joint_weight: pull of a connected pair's joint points towards each other in the centre
+            fit, in voxels: a part with this many voxels weighs as much as one joint (20.0; 0:
+            the parts are fitted independently).
+        min_fit_voxels: voxels a part needs in a frame to be fitted (seen); with fewer it keeps
+            its prediction (and its joints) (5).
+        new_part_voxels: unexplained voxels of one of the frame's ellipsoids that start a new
+            part (15, the decomposition's min_voxels).
+        new_part_share: share of an ellipsoid's voxels that must be unexplained for them to start
+            a new part (0.5): matter the model covers is refitted, not detected again.
+        reinit_unexplained: share of the frame's voxels left unexplained at which the model has
+            lost its data and restarts from the frame's decomposition (new ids) (0.6).
+        confirm_frames: frames in which a new part must be seen before it is confirmed (3); until
+            then it is published with ``tentative`` set, and leaves the model at its first frame
+            unseen. A connection needs as many frames of contact to be published.
+        max_missing: consecutive frames a confirmed part may go unseen before it is removed (5).
+        published_missing: a part unseen for more consecutive frames than this is left out of the
+            published model (2) while its track waits for its data.
+        vote_window: recent frames over which the decomposition's cuts are counted for splits
+            and merges (10).
+        split_frames: frames of the window in which the decomposition cut a confirmed part into
+            two pieces or more before it is split where the frame cuts it (6): a cut that the
+            per-frame decomposition keeps making is where the part bends.
+        split_piece_share: share of the part's voxels an ellipsoid of the frame must hold to be a
+            piece of it (0.3).
+        merge_frames: frames of the window in which one ellipsoid of the frame held most of two
+            touching parts before they are merged (6).
+        merge_share: share of each part's voxels that ellipsoid must hold (0.5).
+        merge_translation_voxels: largest change of the two parts' distance over the window for
+            a merge, in voxels (3.0): they move as one body.
+        merge_fill: share of the ellipsoid of their moments that the union of two parts' voxels
+            must fill to be merged (1: a solid ellipsoid, ~0.9 a cylinder, low for a bent or
+            branching set) (0.65).
+        contact_window: frames without contact after which a connection is dropped (3).
+        joint_forgetting: factor by which a connection's earlier frames weigh less each frame
+            in the least-squares joint centre (0.95).
+        joint_prior_weight: pull of the joint centre towards the frame's contact point in the
+            least squares, against one frame's rigid constraint (0.1): the point fixed in both
+            parts is ill-defined while they do not rotate relative to each other.
+        max_gap_s: a gap between frames above this many seconds (or time going backwards) is
+            not bridged by the velocities: the parts are predicted where they were (1.0).
+    """
+
+    em_iterations: int = 3
+    outlier_radius: float = 1.6
+    min_semi_axis_voxels: float = 1.0
+    observable_gap: float = 0.3
+    shape_rate: float = 0.2
+    rotation_rate: float = 0.5
+    velocity_rate: float = 0.5
+    joint_weight: float = 20.0
+    min_fit_voxels: int = 5
+    new_part_voxels: int = 15
+    new_part_share: float = 0.5
+    reinit_unexplained: float = 0.6
+    confirm_frames: int = 3
+    max_missing: int = 5
+    published_missing: int = 2
+    vote_window: int = 10
+    split_frames: int = 6
+    split_piece_share: float = 0.3
+    merge_frames: int = 6
+    merge_share: float = 0.5
+    merge_translation_voxels: float = 3.0
+    merge_fill: float = 0.65
+    contact_window: int = 3
+    joint_forgetting: float = 0.95
+    joint_prior_weight: float = 0.1
+    max_gap_s: float = 1.0
+
+    def __post_init__(self) -> None:
+        counts = {
+            "em_iterations": 1,
+            "min_fit_voxels": 1,
+            "new_part_voxels": 1,
+            "confirm_frames": 1,
+            "max_missing": 0,
+            "published_missing": 0,
+            "vote_window": 1,
+            "split_frames": 1,
+            "merge_frames": 1,
+            "contact_window": 1,
+        }
+        for name, low in counts.items():
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < low:
+                raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+        positive = (
+            "outlier_radius",
+            "min_semi_axis_voxels",
+            "observable_gap",
+            "merge_translation_voxels",
+            "joint_prior_weight",
+            "max_gap_s",
+        )
+        for name in positive:
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a positive number, got {value!r}")
+        if not (np.isfinite(self.joint_weight) and self.joint_weight >= 0):
+            raise ValueError(f"joint_weight must be a number >= 0, got {self.joint_weight!r}")
+        unit = ("shape_rate", "rotation_rate", "velocity_rate", "joint_forgetting")
+        for name in unit:
+            value = getattr(self, name)
+            if not 0 < value <= 1:
+                raise ValueError(f"{name} must be in (0, 1], got {value!r}")
+        shares = (
+            "new_part_share",
+            "reinit_unexplained",
+            "merge_share",
+            "split_piece_share",
+            "merge_fill",
+        )
+        for name in shares:
+            value = getattr(self, name)
+            if not 0 < value <= 1:
+                raise ValueError(f"{name} must be in (0, 1], got {value!r}")
