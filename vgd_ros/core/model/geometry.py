@@ -1,12 +1,11 @@
-"""Rotation helpers of the Loose-Limbed model: batched exponential and logarithm maps of SO(3)
-and the chordal mean."""
+"""Rotation helpers of the Loose-Limbed model: batched exponential and logarithm maps of SO(3)."""
 
 from __future__ import annotations
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-__all__ = ["chordal_mean", "exp_so3_batch", "log_so3_batch"]
+__all__ = ["exp_so3_batch", "log_so3_batch"]
 
 
 def exp_so3_batch(w: np.ndarray) -> np.ndarray:
@@ -49,11 +48,3 @@ def log_so3_batch(rotations: np.ndarray) -> np.ndarray:
     if np.any(near_pi):
         out[near_pi] = Rotation.from_matrix(rotations[near_pi]).as_rotvec()
     return out
-
-
-def chordal_mean(rotations: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """Weighted chordal L2 mean of (K, 3, 3) rotations: the rotation nearest Σ w_k R_k."""
-    total = np.einsum("k,kij->ij", weights, rotations)
-    u, _, vt = np.linalg.svd(total)
-    d = np.sign(np.linalg.det(u @ vt)) or 1.0
-    return u @ np.diag([1.0, 1.0, d]) @ vt

@@ -56,7 +56,7 @@ import numpy as np
 
 from vgd_ros.core.model.contacts import count_pairs, label_contacts, objects
 from vgd_ros.core.model.fitting import assign_voxels, constrain_centres, fit_moments
-from vgd_ros.core.model.geometry import chordal_mean, exp_so3_batch, log_so3_batch
+from vgd_ros.core.model.geometry import exp_so3_batch, log_so3_batch
 from vgd_ros.core.model.params import LooseLimbedParams
 from vgd_ros.core.model.state import ConnectionState, ModelState, PartState
 from vgd_ros.core.types import Ellipsoid, LabelledVoxels
@@ -156,12 +156,15 @@ class LooseLimbedModel:
         self._settle(labels, before, dt, size)
         labels = np.where(np.isin(labels, list(self._parts)), labels, -1)
         overlap = _Overlap(labels, voxels.labels)
-        self._update_connections(label_contacts(points, labels, size).as_dict(), overlap)
-        self._vote_cuts(overlap)
-        labels = self._restructure(points, size, labels, voxels.labels, overlap)
         contacts = label_contacts(points, labels, size)
-        final = _Overlap(labels, voxels.labels)
-        return self._state(stamp_ns, ellipsoids, voxels, labels, contacts.pairs, final)
+        self._update_connections(contacts.as_dict(), overlap)
+        self._vote_cuts(overlap)
+        settled = labels
+        labels = self._restructure(points, size, labels.copy(), voxels.labels, overlap)
+        if not np.array_equal(labels, settled):
+            contacts = label_contacts(points, labels, size)
+            overlap = _Overlap(labels, voxels.labels)
+        return self._state(stamp_ns, ellipsoids, voxels, labels, contacts.pairs, overlap)
 
     # -- per-frame fit -----------------------------------------------------------------------
 
@@ -492,9 +495,8 @@ class LooseLimbedModel:
             )
             for pid in published
         )
-        connections = tuple(
-            self._connection_state(key, frames, voxels.voxel_size)
-            for key in self._published_tree(set(published))
+        connections = self._connection_states(
+            self._published_tree(set(published)), frames, voxels.voxel_size
         )
         return ModelState(
             stamp_ns=stamp_ns,
@@ -562,44 +564,72 @@ class LooseLimbedModel:
             ellipsoid_ids=explains,
         )
 
-    def _connection_state(
-        self, key: tuple[int, int], frames: dict[int, np.ndarray], size: float
-    ) -> ConnectionState:
-        conn = self._connections[key]
-        a, b = self._parts[key[0]], self._parts[key[1]]
-        pa, pb = frames[key[0]], frames[key[1]]
-        world_a = a.centre + a.rotation @ conn.joint_in_a
-        world_b = b.centre + b.rotation @ conn.joint_in_b
-        window = conn.window or [(a.rotation.T @ (b.centre - a.centre), a.rotation.T @ b.rotation)]
-        translations = np.array([t for t, _ in window])
-        rotations = np.array([r for _, r in window])
-        mean_r = chordal_mean(rotations, np.ones(len(rotations)))
-        mean_t = translations.mean(axis=0)
+    def _connection_states(
+        self, keys: list[tuple[int, int]], frames: dict[int, np.ndarray], size: float
+    ) -> tuple[ConnectionState, ...]:
+        """The published connections, their relative-pose statistics over their windows in one
+        batch (a chordal mean and the deviations' covariance each)."""
+        if not keys:
+            return ()
+        windows = []
+        for a_id, b_id in keys:
+            conn, a, b = self._connections[(a_id, b_id)], self._parts[a_id], self._parts[b_id]
+            now = (a.rotation.T @ (b.centre - a.centre), a.rotation.T @ b.rotation)
+            windows.append(list(conn.window) or [now])
+        owner = np.repeat(np.arange(len(keys)), [len(w) for w in windows])
+        translations = np.array([t for w in windows for t, _ in w])
+        rotations = np.array([r for w in windows for _, r in w])
+        counts = np.bincount(owner).astype(float)
+        total = np.zeros((len(keys), 3, 3))
+        np.add.at(total, owner, rotations)
+        u, _, vt = np.linalg.svd(total)
+        # The chordal mean: the rotation nearest the sum, right-handed.
+        fix = np.ones((len(keys), 3))
+        fix[:, 2] = np.sign(np.linalg.det(u @ vt))
+        mean_r = (u * fix[:, None, :]) @ vt
+        mean_t = (
+            np.stack([np.bincount(owner, translations[:, k]) for k in range(3)], axis=1)
+            / counts[:, None]
+        )
         deviation = np.concatenate(
-            [translations - mean_t, log_so3_batch(np.einsum("ji,kjl->kil", mean_r, rotations))],
+            [
+                translations - mean_t[owner],
+                log_so3_batch(np.einsum("kji,kjl->kil", mean_r[owner], rotations)),
+            ],
             axis=1,
         )
+        cov = np.zeros((len(keys), 6, 6))
+        np.add.at(cov, owner, deviation[:, :, None] * deviation[:, None, :])
         # Floored at the jitter of the moment fits (a voxel, 0.1 rad): a short window would
         # otherwise claim a certainty the cuts do not have.
-        floor = np.diag([size**2] * 3 + [0.1**2] * 3)
-        cov = deviation.T @ deviation / len(deviation) + floor
-        # Into the published axes: translations along a's, rotations about b's.
-        to_pub = np.zeros((6, 6))
-        to_pub[:3, :3], to_pub[3:, 3:] = pa.T, pb.T
-        return ConnectionState(
-            part_a=key[0],
-            part_b=key[1],
-            joint_in_a=pa.T @ conn.joint_in_a,
-            joint_in_b=pb.T @ conn.joint_in_b,
-            joint_world=0.5 * (world_a + world_b),
-            joint_residual=float(np.linalg.norm(world_a - world_b)),
-            relative_rotation=pa.T @ mean_r @ pb,
-            relative_translation=pa.T @ mean_t,
-            relative_covariance=to_pub @ cov @ to_pub.T,
-            probability=(conn.support + 1) / (self._frame - conn.created + 3),
-            observation_count=self._frame - conn.created + 1,
-            support=conn.support,
-        )
+        cov = cov / counts[:, None, None] + np.diag([size**2] * 3 + [0.1**2] * 3)
+        states = []
+        for k, key in enumerate(keys):
+            conn = self._connections[key]
+            a, b = self._parts[key[0]], self._parts[key[1]]
+            pa, pb = frames[key[0]], frames[key[1]]
+            world_a = a.centre + a.rotation @ conn.joint_in_a
+            world_b = b.centre + b.rotation @ conn.joint_in_b
+            # Into the published axes: translations along a's, rotations about b's.
+            to_pub = np.zeros((6, 6))
+            to_pub[:3, :3], to_pub[3:, 3:] = pa.T, pb.T
+            states.append(
+                ConnectionState(
+                    part_a=key[0],
+                    part_b=key[1],
+                    joint_in_a=pa.T @ conn.joint_in_a,
+                    joint_in_b=pb.T @ conn.joint_in_b,
+                    joint_world=0.5 * (world_a + world_b),
+                    joint_residual=float(np.linalg.norm(world_a - world_b)),
+                    relative_rotation=pa.T @ mean_r[k] @ pb,
+                    relative_translation=pa.T @ mean_t[k],
+                    relative_covariance=to_pub @ cov[k] @ to_pub.T,
+                    probability=(conn.support + 1) / (self._frame - conn.created + 3),
+                    observation_count=self._frame - conn.created + 1,
+                    support=conn.support,
+                )
+            )
+        return tuple(states)
 
 
 def _published_axes(part: _Part) -> np.ndarray:
