@@ -237,7 +237,7 @@ def _evaluate_output(
                 ari_frame.append(
                     metrics.adjusted_rand_index(truth[occupied], result.labels[occupied])
                 )
-                # The model's labels: every occupied voxel's part, refined by the parts' motion.
+                # The model's labels: every occupied voxel's part, as the model explains it.
                 # In the voxels' order: the occupied ones, x fastest (voxel_points). They score
                 # the model's ARI and map its parts to true parts for the structure metrics.
                 voxel_truth = truth.ravel(order="F")[grid.occupied.ravel(order="F")]

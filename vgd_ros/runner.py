@@ -63,7 +63,7 @@ class FrameResult:
     #: The occupied voxels labelled with their ellipsoid (the decomposition's labels).
     ellipsoid_voxels: LabelledVoxels
     model: ModelState
-    #: The occupied voxels labelled with their part, refined by the parts' motion.
+    #: The occupied voxels labelled with the model's part (-1: explained by none).
     part_voxels: LabelledVoxels
 
 
