@@ -212,8 +212,14 @@
     # before it is split where the frame cuts it (6): a cut that the per-frame decomposition keeps
     # making is where the part bends.
     model.split_frames: 6
-    # share of the part's voxels an ellipsoid of the frame must hold to be a piece of it (0.3).
-    model.split_piece_share: 0.3
+    # share of the part's voxels an ellipsoid of the frame must hold to be a piece of it (0.15; 0.3
+    # and 0.2 left parts that the first frame under-segmented whole: protocol model ARI 0.68 and 0.70
+    # against 0.78).
+    model.split_piece_share: 0.15
+    # voxels each piece must hold, at least (30): the decomposition keeps cutting some small parts (a
+    # foot, an upper arm of 45 voxels) where they do not bend, and a split pair is never merged
+    # again.
+    model.split_piece_voxels: 30
     # frames of the window in which one ellipsoid of the frame held most of two touching parts before
     # they are merged (6).
     model.merge_frames: 6

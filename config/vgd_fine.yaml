@@ -26,6 +26,7 @@
 
 /**/loose_limbed_model:
   ros__parameters:
-    # the defaults' 15 and 5 voxels of 3.1 cm: the same volumes
+    # the defaults' 15, 5 and 30 voxels of 3.1 cm: the same volumes
     model.new_part_voxels: 120
     model.min_fit_voxels: 40
+    model.split_piece_voxels: 240

@@ -28,7 +28,7 @@ def test_fine_profile_halves_the_voxel_and_scales_the_voxel_counts():
     # the same volumes: 8 voxels of the fine grid fill one of the default grid
     d_min = default.decomposition.decomposition.min_voxels
     assert fine.decomposition.decomposition.min_voxels == 8 * d_min
-    for name in ("new_part_voxels", "min_fit_voxels"):
+    for name in ("new_part_voxels", "min_fit_voxels", "split_piece_voxels"):
         assert getattr(fine.model.model, name) == 8 * getattr(default.model.model, name)
     rescaled = dataclasses.replace(
         fine,
@@ -43,6 +43,7 @@ def test_fine_profile_halves_the_voxel_and_scales_the_voxel_counts():
                 fine.model.model,
                 new_part_voxels=default.model.model.new_part_voxels,
                 min_fit_voxels=default.model.model.min_fit_voxels,
+                split_piece_voxels=default.model.model.split_piece_voxels,
             ),
         ),
         source=default.source,

@@ -294,7 +294,7 @@ class LooseLimbedModel:
     def _pieces(self, pid: int, overlap: _Overlap) -> list[int]:
         """The frame's ellipsoids that hold a piece of the part (largest first)."""
         p = self.params
-        least = max(p.new_part_voxels, p.split_piece_share * overlap.part_size(pid))
+        least = max(p.split_piece_voxels, p.split_piece_share * overlap.part_size(pid))
         return [e for e, n in overlap.of_part(pid) if n >= least]
 
     def _restructure(

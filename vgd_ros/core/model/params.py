@@ -53,7 +53,11 @@ class LooseLimbedParams:
             two pieces or more before it is split where the frame cuts it (6): a cut that the
             per-frame decomposition keeps making is where the part bends.
         split_piece_share: share of the part's voxels an ellipsoid of the frame must hold to be a
-            piece of it (0.3).
+            piece of it (0.15; 0.3 and 0.2 left parts that the first frame under-segmented whole:
+            protocol model ARI 0.68 and 0.70 against 0.78).
+        split_piece_voxels: voxels each piece must hold, at least (30): the decomposition keeps
+            cutting some small parts (a foot, an upper arm of 45 voxels) where they do not bend,
+            and a split pair is never merged again.
         merge_frames: frames of the window in which one ellipsoid of the frame held most of two
             touching parts before they are merged (6).
         merge_share: share of each part's voxels that ellipsoid must hold (0.5).
@@ -89,7 +93,8 @@ class LooseLimbedParams:
     published_missing: int = 2
     vote_window: int = 10
     split_frames: int = 6
-    split_piece_share: float = 0.3
+    split_piece_share: float = 0.15
+    split_piece_voxels: int = 30
     merge_frames: int = 6
     merge_share: float = 0.5
     merge_translation_voxels: float = 3.0
@@ -104,6 +109,7 @@ class LooseLimbedParams:
             "em_iterations": 1,
             "min_fit_voxels": 1,
             "new_part_voxels": 1,
+            "split_piece_voxels": 1,
             "confirm_frames": 1,
             "max_missing": 0,
             "published_missing": 0,
