@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from vgd_ros.config import load_config
-from vgd_ros.core.decomposition import kernels
+from vgd_ros.core.decomposition import label_kernels
 from vgd_ros.core.decomposition.vgd import (
     DecompositionParams,
     _contacts,
@@ -494,7 +494,7 @@ def test_move_cuts_kernel_matches_the_numpy_loop(connectivity: int) -> None:
         lab = dec.labels[idx].astype(np.int64)
         middle_semi = np.array([fit[2][1] for _, fit, _, _ in found])
         expected_lab, expected_changed = numpy_pair_loop(xyz, lab, pairs, middle_semi, params)
-        changed = kernels.move_cuts(
+        changed = label_kernels.move_cuts(
             xyz, lab, pairs, middle_semi, params.cut_radius_scale, params.cut_min_depth, 10
         )
         np.testing.assert_array_equal(lab, expected_lab)

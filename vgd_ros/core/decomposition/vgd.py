@@ -41,9 +41,10 @@ Implementation notes:
   checks.
 * The per-voxel loops (the labelling of the objects, the component search, the seed, the
   expansion with its refits and inside tests, the contacts between ellipsoids, the pair loop of
-  ``move_cuts`` and its refits) are compiled with numba in
-  :mod:`vgd_ros.core.decomposition.kernels`; this module keeps the loop over components, the
-  acceptance and the joints. The kernels evaluate every float expression in the order written
+  ``move_cuts`` and its refits) are compiled with numba: an ellipsoid's in
+  :mod:`vgd_ros.core.decomposition.ellipsoid_kernels`, the searches and loops over labels in
+  :mod:`vgd_ros.core.decomposition.label_kernels`; this module keeps the loop over components,
+  the acceptance and the joints. The kernels evaluate every float expression in the order written
   (no fastmath): results are bit-reproducible on one machine and LAPACK build (the SVD's
   kernels, OpenBLAS's, are chosen per CPU: other CPUs may differ in the last bits of an axis).
 * Step a's scan for "the first occupied voxel neither analyzed nor assigned" keeps a position in
@@ -68,7 +69,7 @@ from typing import Literal
 
 import numpy as np
 
-from vgd_ros.core.decomposition import kernels
+from vgd_ros.core.decomposition import ellipsoid_kernels, label_kernels
 from vgd_ros.core.types import DecompositionResult, Ellipsoid, GridGeometry, Joint, OccupancyGrid
 
 __all__ = [
@@ -251,7 +252,7 @@ def correct_axes(
     References:
         Simas et al. 2013, §5 c.2 ("Check Ellipsoid's Validity").
     """
-    return kernels.correct_axes(
+    return ellipsoid_kernels.correct_axes(
         np.ascontiguousarray(directions, dtype=float),
         np.ascontiguousarray(lengths, dtype=float),
         float(min_length),
@@ -289,7 +290,7 @@ def _fit(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`fit_ellipsoid` on the first ``n`` columns of (3, N) points given their sum (3,)
     and moment matrix (3, 3)."""
-    return kernels.fit(
+    return ellipsoid_kernels.fit(
         pts,
         n,
         s1,
@@ -307,10 +308,10 @@ def _inside_box_of(
     """``(lo, inside)``: the lattice points of an ellipsoid's integer bounding box that lie
     inside it, as a boolean mask over the box whose voxel (0, 0, 0) is ``lo`` (3,)."""
     center = np.ascontiguousarray(center, dtype=float)
-    lo, hi, m = kernels.box_quadratic(
+    lo, hi, m = ellipsoid_kernels.box_quadratic(
         center, np.ascontiguousarray(dirs, dtype=float), np.ascontiguousarray(semi, dtype=float)
     )
-    return lo, kernels.inside_box(lo, hi, center, m)
+    return lo, ellipsoid_kernels.inside_box(lo, hi, center, m)
 
 
 def _clipped(
@@ -446,7 +447,7 @@ def _contacts(
     offs = _offsets(connectivity)
     # Half of the neighbourhood (lexicographically positive offsets) visits each pair once.
     offs = offs[[tuple(o) > (0, 0, 0) for o in offs]]
-    return kernels.contacts(
+    return label_kernels.contacts(
         flat_labels, np.asarray(idx, dtype=np.int64), offs, np.array(shape, dtype=np.int64)
     )
 
@@ -502,16 +503,16 @@ class _Decomposer:
         self.occupied_idx = np.flatnonzero(occ)
         # The arrays over the box are filled through these indices: np.where over the box
         # took 2 ms a frame on the 128³ dancer.
-        self.state = np.full(occ.size, kernels.EMPTY, dtype=np.uint8)
-        self.state[self.occupied_idx] = kernels.FREE
+        self.state = np.full(occ.size, ellipsoid_kernels.EMPTY, dtype=np.uint8)
+        self.state[self.occupied_idx] = ellipsoid_kernels.FREE
         self.comp_buffer = np.empty(len(self.occupied_idx), dtype=np.int64)
         self.obj = np.zeros(occ.size, dtype=np.int32)
-        n_obj = kernels.label_objects(
+        n_obj = ellipsoid_kernels.label_objects(
             self.state, self.occupied_idx, self.offs, self.obj, self.comp_buffer
         )
         # Step a's marks: NOT_FREE for the voxels that may not seed a component (empty,
         # assigned or analyzed), else the stamp of the last component search that visited it.
-        self.seed_mark = np.full(occ.size, kernels.NOT_FREE, dtype=np.int32)
+        self.seed_mark = np.full(occ.size, label_kernels.NOT_FREE, dtype=np.int32)
         self.seed_mark[self.occupied_idx] = 0
         # Free voxels left in each object: an object with fewer than min_voxels of them cannot
         # yield an accepted ellipsoid any more, so its components are marked analyzed at once
@@ -520,7 +521,7 @@ class _Decomposer:
         self.labels = np.full(occ.size, -1, dtype=np.int32)
         # Visit stamps (an int stamp avoids clearing arrays between searches): of the voxels
         # gathered per expansion, and of the expansion's BFS, where voxels that are not free
-        # carry kernels.NOT_FREE.
+        # carry label_kernels.NOT_FREE.
         self.work_idx = np.empty((5, len(self.occupied_idx)), dtype=np.int64)
         self.work_xyz = np.empty((3, len(self.occupied_idx)))
         self.in_v = np.zeros(occ.size, dtype=np.int32)
@@ -528,15 +529,15 @@ class _Decomposer:
         self.counters = np.zeros(2, dtype=np.int64)  # [expansion stamp, BFS id]
         self.n_components = 0
         self.tie_break = {
-            "lowest": kernels.TIE_LOWEST,
-            "middle": kernels.TIE_MIDDLE,
-            "highest": kernels.TIE_HIGHEST,
+            "lowest": label_kernels.TIE_LOWEST,
+            "middle": label_kernels.TIE_MIDDLE,
+            "highest": label_kernels.TIE_HIGHEST,
         }[params.mode_tie_break]
 
     def _component(self, first: int) -> np.ndarray:
         """Step a: flat indices of the seedable voxels connected to ``first``."""
         self.n_components += 1
-        n = kernels.component(
+        n = label_kernels.component(
             self.seed_mark, self.offs, first, self.n_components, self.comp_buffer
         )
         return self.comp_buffer[:n]
@@ -544,14 +545,14 @@ class _Decomposer:
     def _seed(self, component: np.ndarray) -> int:
         # Step b: the mode of the voxel positions, computed separately per axis (footnote 1),
         # then the component voxel nearest to it.
-        return int(kernels.seed_voxel(component, self.shape_arr, self.tie_break))
+        return int(label_kernels.seed_voxel(component, self.shape_arr, self.tie_break))
 
     def _grow(self, seed: int) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, ...], float]:
         """Expand an ellipsoid from ``seed`` (step c). Returns the voxels it was fitted to and
         the free voxels it encloses (flat indices), its ``(center, directions, semi_axes)`` in
         padded voxel coordinates, and its empty ratio."""
         p = self.p
-        support, enclosed, center, dirs, semi, ratio = kernels.grow(
+        support, enclosed, center, dirs, semi, ratio = ellipsoid_kernels.grow(
             seed,
             self.state,
             self.obj,
@@ -583,14 +584,14 @@ class _Decomposer:
         position = 0
         # "The process is repeated until all voxels have been analyzed" (Algorithm 1).
         while True:
-            position = kernels.first_seedable(self.seed_mark, self.occupied_idx, position)
+            position = label_kernels.first_seedable(self.seed_mark, self.occupied_idx, position)
             if position == len(self.occupied_idx):
                 return out
             first = int(self.occupied_idx[position])
             group = self.obj[first]
             component = self._component(first)
             if self.obj_free[group] < self.p.min_voxels:
-                self.seed_mark[component] = kernels.NOT_FREE
+                self.seed_mark[component] = label_kernels.NOT_FREE
                 continue
             support, voxels, fit, ratio = self._grow(self._seed(component))
             # Step d: accepted if it encloses at least min_voxels occupied voxels, which become
@@ -600,13 +601,13 @@ class _Decomposer:
             # neighbours, and may be emptier than max_empty_ratio allows.
             if len(voxels) >= self.p.min_voxels and ratio <= self.p.max_empty_ratio:
                 self.labels[voxels] = len(out)
-                self.state[voxels] = kernels.ASSIGNED
-                self.bfs_mark[voxels] = kernels.NOT_FREE
-                self.seed_mark[voxels] = kernels.NOT_FREE
+                self.state[voxels] = ellipsoid_kernels.ASSIGNED
+                self.bfs_mark[voxels] = label_kernels.NOT_FREE
+                self.seed_mark[voxels] = label_kernels.NOT_FREE
                 self.obj_free[group] -= len(voxels)
                 out.append((int(group), fit, len(voxels), ratio))
             else:
-                self.seed_mark[support] = kernels.NOT_FREE
+                self.seed_mark[support] = label_kernels.NOT_FREE
 
 
 def _move_cuts(
@@ -628,7 +629,7 @@ def _move_cuts(
     # The pair loop is sequential (a moved cut changes the next pair's voxels) and costs a few
     # dozen small array calls per pair in numpy: compiled, with the same float expressions.
     middle_semi = np.array([fit[2][1] for _, fit, _, _ in found])
-    changed = kernels.move_cuts(
+    changed = label_kernels.move_cuts(
         xyz,
         lab,
         np.ascontiguousarray(pairs, dtype=np.int64),
@@ -642,7 +643,7 @@ def _move_cuts(
     labels[idx] = lab
     out = list(found)
     for e in np.flatnonzero(changed):
-        center, dirs, semi, n_vox, ratio = kernels.refit_enclosing(
+        center, dirs, semi, n_vox, ratio = ellipsoid_kernels.refit_enclosing(
             xyz,
             lab,
             e,

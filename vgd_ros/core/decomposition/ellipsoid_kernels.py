@@ -1,13 +1,13 @@
-"""Compiled inner loops of the Volume Geometric Decomposition (numba).
+"""Compiled kernels of one ellipsoid in the Volume Geometric Decomposition (numba).
 
-:mod:`vgd_ros.core.decomposition.vgd` keeps the algorithm's outer structure (cropping, the loop
-over components, acceptance, joints) in numpy; the sequential loops that run per voxel or per BFS
-level live here: the labelling of the objects, the component search (step a), the seed (step b),
-the expansion with its refits, inside tests and stop rules (step c), the contacts between labels
-(joints and ``move_cuts``), the pair loop of ``move_cuts`` and its refits, and the geometry they
-share with the public helpers (the fit of c.1, c.2 and eq. (1)-(2), an ellipsoid's bounding box and
-quadratic form). In numpy these loops cost a dozen small array calls per BFS level or per pair, and
-per-call overhead dominated the decomposition; compiled, the cost follows the voxels.
+The objects an ellipsoid may grow in (the labelling of the occupied cells), its fit (c.1, c.2),
+the inside tests of eq. (1)-(2) and an ellipsoid's bounding box and quadratic form, the expansion
+with its refits and stop rules (step c), and the refits and empty ratio of ``move_cuts``. The
+search for a component and its seed, and the loops over labels, are in
+:mod:`vgd_ros.core.decomposition.label_kernels`; :mod:`vgd_ros.core.decomposition.vgd` keeps the
+algorithm's outer structure in numpy. In numpy these loops cost a dozen small array calls per BFS
+level or per pair, and per-call overhead dominated the decomposition; compiled, the cost follows
+the voxels.
 
 The grids the kernels work on are the decomposer's: cropped to the occupied box, padded with
 empty voxels and flattened in C order, so a voxel's neighbours are ``flat + offset`` with no
@@ -17,9 +17,12 @@ Floating point: no ``fastmath``, so LLVM neither reassociates nor fuses multiply
 expression is evaluated in the order written, which makes the results bit-reproducible for a
 given machine and LAPACK build. The singular value decomposition is LAPACK's ``gesdd``, the
 routine ``numpy.linalg.svd`` calls, whose OpenBLAS kernels are chosen per CPU: on another CPU an
-axis may differ in its last bits (2e-16 measured; the labels the same). Compiled code is cached
-next to this file (``cache=True``), so only the first process after a change pays the compile
-time.
+axis may differ in its last bits (2e-16 measured; the labels the same).
+
+Compiled code is cached next to this file (``cache=True``), so only the first process after a
+change pays the compile time. Numba's cache is keyed on the file of the compiled function only:
+no kernel here calls a kernel or reads a constant of another module, so an edit anywhere still
+recompiles what it changes.
 
 References:
     Simas, G. M., de Bem, R. A., Botelho, S. S. C. (2013). 3D Representation Models Construction
@@ -38,30 +41,20 @@ __all__ = [
     "EMPTY",
     "FREE",
     "INSIDE_EPS",
-    "NOT_FREE",
     "box_quadratic",
-    "component",
-    "contacts",
     "correct_axes",
     "empty_ratio",
     "enclosing_scale",
-    "first_seedable",
     "fit",
     "grow",
     "inside_box",
     "label_objects",
-    "move_cuts",
     "refit_enclosing",
-    "seed_voxel",
 ]
 
 # Cell states of the decomposer's state array: empty, occupied and assigned to an ellipsoid, or
 # free (occupied and not yet assigned: the voxels a BFS may traverse and an ellipsoid may take).
 EMPTY, ASSIGNED, FREE = 0, 1, 2
-
-# BFS visit stamp of the voxels that are not free: larger than any BFS id, so one comparison
-# (mark < current BFS id) tests "free and not yet visited".
-NOT_FREE = np.iinfo(np.int32).max
 
 # Tolerance of the inside test q <= 1: a voxel centre lying exactly on the surface (common for
 # axis-aligned shapes with integer semi-axes) must not flip in or out with rounding.
@@ -70,9 +63,6 @@ INSIDE_EPS = 1e-9
 # Squared distances (voxels²) closer than this to the nearest are ties in the centre move of
 # step c: far above the rounding of a computed centre, far below any real lattice difference.
 CENTER_TIE_EPS = 1e-9
-
-# Mode tie-break codes (DecompositionParams.mode_tie_break).
-TIE_LOWEST, TIE_MIDDLE, TIE_HIGHEST = 0, 1, 2
 
 
 @numba.njit(cache=True)
@@ -322,17 +312,6 @@ def _enclosed(
 
 
 @numba.njit(cache=True)
-def first_seedable(seed_mark: np.ndarray, occupied_idx: np.ndarray, start: int) -> int:
-    """Position in ``occupied_idx`` (flat indices, raster order) of the first voxel at or after
-    ``start`` that may still seed (``seed_mark`` below NOT_FREE); ``len(occupied_idx)`` when
-    none is left."""
-    k = start
-    while k < occupied_idx.shape[0] and seed_mark[occupied_idx[k]] == NOT_FREE:
-        k += 1
-    return k
-
-
-@numba.njit(cache=True)
 def label_objects(
     state: np.ndarray,
     occupied_idx: np.ndarray,
@@ -364,152 +343,6 @@ def label_objects(
                     queue[n] = nb
                     n += 1
     return n_obj
-
-
-@numba.njit(cache=True)
-def component(
-    seed_mark: np.ndarray, offsets: np.ndarray, first: int, stamp: int, out: np.ndarray
-) -> int:
-    """Step a: the voxels connected to ``first`` through voxels that may still seed (BFS over
-    the neighbour ``offsets``), written to ``out`` (flat indices; room for every occupied
-    voxel); returns their count. ``seed_mark`` holds NOT_FREE for the voxels that may not seed
-    and a visit stamp below ``stamp`` for the others: one comparison tests both, and the
-    visits are marked with ``stamp``."""
-    out[0] = first
-    seed_mark[first] = stamp
-    n, head = 1, 0
-    while head < n:
-        v = out[head]
-        head += 1
-        # Indexed loops: iterating over an array directly compiles to slower code.
-        for k in range(offsets.shape[0]):
-            nb = v + offsets[k]
-            if seed_mark[nb] < stamp:
-                seed_mark[nb] = stamp
-                out[n] = nb
-                n += 1
-    return n
-
-
-@numba.njit(cache=True)
-def contacts(
-    flat_labels: np.ndarray, idx: np.ndarray, offsets: np.ndarray, shape: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The pairs of labels whose voxels are neighbours (see
-    :func:`vgd_ros.core.decomposition.vgd._contacts`): ``flat_labels`` C-order over an array of
-    ``shape`` whose border is unlabelled, ``idx`` the flat indices of its labelled voxels,
-    ``offsets`` (K, 3) the half of the neighbourhood that visits each voxel pair once.
-
-    Returns ``(pairs, counts, midpoints)``. The midpoints are sums of half-integers, exact in
-    any order, divided by the counts: the same numbers as numpy's gather, ``unique`` and
-    ``add.at`` gave, without their arrays of every voxel times every offset."""
-    flat_offsets = (offsets[:, 0] * shape[1] + offsets[:, 1]) * shape[2] + offsets[:, 2]
-    # First pass: which offsets of each voxel touch another label (a bit each, at most 13),
-    # so that the second pass, which records the contacts, visits only the boundary voxels.
-    hit_bits = np.zeros(idx.shape[0], dtype=np.uint16)
-    n_hits, top = 0, -1
-    for v in range(idx.shape[0]):
-        la = flat_labels[idx[v]]
-        bits = 0
-        for o in range(flat_offsets.shape[0]):
-            lb = flat_labels[idx[v] + flat_offsets[o]]
-            if lb >= 0 and lb != la:
-                bits |= 1 << o
-                n_hits += 1
-                top = max(top, la, lb)
-        hit_bits[v] = bits
-    n = np.int64(top) + 1
-    keys = np.empty(n_hits, dtype=np.int64)
-    mids = np.empty((n_hits, 3))
-    h = 0
-    for v in range(idx.shape[0]):
-        if hit_bits[v] == 0:
-            continue
-        i = idx[v]
-        la = np.int64(flat_labels[i])
-        x, y, z = i // (shape[1] * shape[2]), (i // shape[2]) % shape[1], i % shape[2]
-        for o in range(flat_offsets.shape[0]):
-            if hit_bits[v] & (1 << o):
-                lb = np.int64(flat_labels[i + flat_offsets[o]])
-                keys[h] = min(la, lb) * n + max(la, lb)
-                mids[h, 0] = x + offsets[o, 0] / 2.0
-                mids[h, 1] = y + offsets[o, 1] / 2.0
-                mids[h, 2] = z + offsets[o, 2] / 2.0
-                h += 1
-    order = np.argsort(keys, kind="mergesort")
-    n_pairs = 0
-    for h in range(n_hits):
-        if h == 0 or keys[order[h]] != keys[order[h - 1]]:
-            n_pairs += 1
-    pairs = np.empty((n_pairs, 2), dtype=np.int64)
-    counts = np.zeros(n_pairs, dtype=np.int64)
-    sums = np.zeros((n_pairs, 3))
-    k = -1
-    for h in range(n_hits):
-        key = keys[order[h]]
-        if h == 0 or key != keys[order[h - 1]]:
-            k += 1
-            pairs[k, 0], pairs[k, 1] = key // n, key % n
-        counts[k] += 1
-        for d in range(3):
-            sums[k, d] += mids[order[h], d]
-    for k in range(n_pairs):
-        for d in range(3):
-            sums[k, d] = sums[k, d] / counts[k]
-    return pairs, counts, sums
-
-
-@numba.njit(cache=True)
-def _mode(values: np.ndarray, tie_break: int) -> int:
-    """Most frequent of the non-negative ints ``values``; ties broken by ``tie_break``."""
-    counts = np.zeros(values.max() + 1, dtype=np.int64)
-    for j in range(values.shape[0]):
-        counts[values[j]] += 1
-    top, n_tied = 0, 0
-    for v in range(counts.shape[0]):
-        c = counts[v]
-        if c > top:
-            top, n_tied = c, 1
-        elif c == top:
-            n_tied += 1
-    if tie_break == TIE_LOWEST:
-        pick = 0
-    elif tie_break == TIE_MIDDLE:
-        pick = (n_tied - 1) // 2
-    else:
-        pick = n_tied - 1
-    for v in range(counts.shape[0]):
-        if counts[v] == top:
-            if pick == 0:
-                return v
-            pick -= 1
-    return -1  # unreachable: values is not empty
-
-
-@numba.njit(cache=True)
-def seed_voxel(voxels: np.ndarray, shape: np.ndarray, tie_break: int) -> int:
-    """Step b: the voxel of a component (flat indices) nearest to the per-axis mode of its
-    voxel positions (footnote 1 of the paper); the lowest flat index on ties."""
-    n = voxels.shape[0]
-    xyz = np.empty((3, n), dtype=np.int64)
-    for j in range(n):
-        v = voxels[j]
-        xyz[0, j] = v // (shape[1] * shape[2])
-        xyz[1, j] = (v // shape[2]) % shape[1]
-        xyz[2, j] = v % shape[2]
-    mode = np.empty(3, dtype=np.int64)
-    for k in range(3):
-        lo = xyz[k].min()
-        mode[k] = _mode(xyz[k] - lo, tie_break) + lo
-    best, best_d2 = -1, -1
-    for j in range(n):
-        d2 = 0
-        for k in range(3):
-            d = xyz[k, j] - mode[k]
-            d2 += d * d
-        if best < 0 or d2 < best_d2 or (d2 == best_d2 and voxels[j] < best):
-            best, best_d2 = voxels[j], d2
-    return best
 
 
 @numba.njit(cache=True)
@@ -702,113 +535,6 @@ def _append(
 
 
 @numba.njit(cache=True)
-def move_cuts(
-    xyz: np.ndarray,
-    lab: np.ndarray,
-    pairs: np.ndarray,
-    middle_semi: np.ndarray,
-    radius_scale: float,
-    min_depth: float,
-    min_voxels: int,
-) -> np.ndarray:
-    """The pair loop of ``DecompositionParams.move_cuts``: for each pair ``(a, b)`` of touching
-    ellipsoids in order, move the voxels of the tube between their centres to the side of the
-    narrowest slice they lie on (see :func:`vgd_ros.core.decomposition.vgd._move_cuts`).
-
-    ``xyz`` (N, 3) are the coordinates of the labelled voxels, ``lab`` (N,) int64 their
-    ellipsoid ids, relabelled in place; ``pairs`` (K, 2) the touching ids ``a < b``;
-    ``middle_semi`` the middle semi-axis of each ellipsoid. Returns which ellipsoids changed.
-    Each ellipsoid's voxels are kept as a list (ascending positions) updated as voxels move, so
-    a pair costs its own voxels rather than a pass over all of them.
-    """
-    n_ell = middle_semi.shape[0]
-    # Counting sort of the positions by label: each list ascending.
-    start = np.zeros(n_ell + 1, dtype=np.int64)
-    for j in range(lab.shape[0]):
-        start[lab[np.uint64(j)] + 1] += 1
-    for e in range(n_ell):
-        start[e + 1] += start[e]
-    order = np.empty(lab.shape[0], dtype=np.int64)
-    fill = start[:-1].copy()
-    for j in range(lab.shape[0]):
-        e = lab[np.uint64(j)]
-        order[fill[e]] = j
-        fill[e] += 1
-    members = [order[start[e] : start[e + 1]] for e in range(n_ell)]
-    changed = np.zeros(n_ell, dtype=np.bool_)
-    tube = np.empty(lab.shape[0], dtype=np.int64)
-    slice_of = np.empty(lab.shape[0], dtype=np.int64)
-    for i in range(pairs.shape[0]):
-        a, b = pairs[i, 0], pairs[i, 1]
-        ma, mb = members[a], members[b]
-        ca = _mean_of(xyz, ma)
-        cb = _mean_of(xyz, mb)
-        d0, d1, d2 = cb[0] - ca[0], cb[1] - ca[1], cb[2] - ca[2]
-        length = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
-        n_slices = math.floor(length)
-        if n_slices < 3:
-            continue
-        ax0, ax1, ax2 = d0 / length, d1 / length, d2 / length
-        sel = _merged(ma, mb)
-        radius = radius_scale * min(middle_semi[a], middle_semi[b])
-        r2 = radius * radius
-        count = np.zeros(n_slices, dtype=np.int64)
-        n_tube = 0
-        for j in range(sel.shape[0]):
-            p = np.uint64(sel[j])
-            rel0, rel1, rel2 = xyz[p, 0] - ca[0], xyz[p, 1] - ca[1], xyz[p, 2] - ca[2]
-            t = rel0 * ax0 + rel1 * ax1 + rel2 * ax2
-            off0, off1, off2 = rel0 - t * ax0, rel1 - t * ax1, rel2 - t * ax2
-            radial2 = off0 * off0 + off1 * off1 + off2 * off2
-            if radial2 <= r2 and t >= 0.0 and t < n_slices:
-                k = math.floor(t)  # slice k holds t in [k, k + 1)
-                tube[n_tube] = sel[j]
-                slice_of[n_tube] = k
-                n_tube += 1
-                count[k] += 1
-        m = np.argmin(count)  # the narrowest slice, the first on ties
-        # Only a narrowing moves the cut: wider slices on both sides of it.
-        if m == 0 or m == n_slices - 1:
-            continue
-        wide = min(count[:m].max(), count[m + 1 :].max())
-        if count[m] > (1.0 - min_depth) * wide:
-            continue
-        # The narrowest slice's own voxels keep their ellipsoid: the cut runs through it.
-        gain_a, moved = 0, False
-        for j in range(n_tube):
-            k = slice_of[j]
-            old = lab[np.uint64(tube[j])]
-            new = a if k < m else (b if k > m else old)
-            if new != old:
-                moved = True
-                gain_a += 1 if new == a else -1
-        if not moved:
-            continue
-        if min(ma.shape[0] + gain_a, mb.shape[0] - gain_a) < min_voxels:
-            continue
-        for j in range(n_tube):
-            k = slice_of[j]
-            if k < m:
-                lab[np.uint64(tube[j])] = a
-            elif k > m:
-                lab[np.uint64(tube[j])] = b
-        new_a = np.empty(ma.shape[0] + gain_a, dtype=np.int64)
-        new_b = np.empty(mb.shape[0] - gain_a, dtype=np.int64)
-        n_a, n_b = 0, 0
-        for j in range(sel.shape[0]):
-            if lab[np.uint64(sel[j])] == a:
-                new_a[n_a] = sel[j]
-                n_a += 1
-            else:
-                new_b[n_b] = sel[j]
-                n_b += 1
-        members[a], members[b] = new_a, new_b
-        changed[a] = True
-        changed[b] = True
-    return changed
-
-
-@numba.njit(cache=True)
 def refit_enclosing(
     xyz: np.ndarray,
     lab: np.ndarray,
@@ -866,35 +592,6 @@ def refit_enclosing(
         center, dirs, semi, math.sqrt(q_max), state, shape, max_empty_ratio
     )
     return center, dirs, semi * scale, n, ratio
-
-
-@numba.njit(cache=True)
-def _mean_of(xyz: np.ndarray, rows: np.ndarray) -> np.ndarray:
-    """Mean of the rows ``rows`` of ``xyz`` (N, 3), summed in order then divided (exact for
-    integer coordinates, as numpy's ``mean``)."""
-    s0, s1, s2 = 0.0, 0.0, 0.0
-    for j in range(rows.shape[0]):
-        p = np.uint64(rows[j])
-        s0 += xyz[p, 0]
-        s1 += xyz[p, 1]
-        s2 += xyz[p, 2]
-    n = rows.shape[0]
-    return np.array([s0 / n, s1 / n, s2 / n])
-
-
-@numba.njit(cache=True)
-def _merged(first: np.ndarray, second: np.ndarray) -> np.ndarray:
-    """The ascending union of two disjoint ascending int arrays."""
-    out = np.empty(first.shape[0] + second.shape[0], dtype=np.int64)
-    i, j = 0, 0
-    for k in range(out.shape[0]):
-        if j == second.shape[0] or (i < first.shape[0] and first[i] < second[j]):
-            out[k] = first[i]
-            i += 1
-        else:
-            out[k] = second[j]
-            j += 1
-    return out
 
 
 @numba.njit(cache=True)
