@@ -8,8 +8,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import sys
 from pathlib import Path
+from typing import Any
 
 from vgd_ros.cli.render import render
 from vgd_ros.cli.synth import text_progress
@@ -30,16 +32,29 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="params file")
 
 
+def synthesize_capture(data: Path, **options: Any) -> Path:
+    """The default capture written as the bag ``data``, which must not hold a complete bag.
+
+    The bag is written into a hidden folder beside ``data`` and moved into place once complete,
+    so an interrupted synthesis never leaves a folder that reads as the capture; it is written
+    under ``data``'s own name there, as the bag writer names its ``.mcap`` file after the
+    folder. ``options``: keywords of :func:`~vgd_ros.io.synth_bag.write_scene_bag` (``frames``
+    defaults to :data:`DEMO_FRAMES`).
+    """
+    staging = data.parent / f".{data.name}.partial"
+    shutil.rmtree(staging, ignore_errors=True)
+    options.setdefault("frames", DEMO_FRAMES)
+    bag = write_scene_bag(DEMO_SCENE, staging / data.name, **options)
+    bag.rename(data)
+    staging.rmdir()
+    return data
+
+
 def run(args: argparse.Namespace) -> int:
     config = load_config(args.config)
     if not (args.data / "metadata.yaml").is_file():
         print(f"[1/4] synthesizing the default capture into {args.data}", file=sys.stderr)
-        partial = args.data.with_name(args.data.name + ".partial")
-        write_scene_bag(
-            DEMO_SCENE, partial, frames=DEMO_FRAMES, overwrite=True,
-            progress=text_progress("vgd synth"),
-        )  # fmt: skip
-        partial.rename(args.data)
+        synthesize_capture(args.data, progress=text_progress("vgd synth"))
     else:
         print(f"[1/4] reusing the default capture {args.data}", file=sys.stderr)
     args.out.mkdir(parents=True, exist_ok=True)
