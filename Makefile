@@ -28,15 +28,18 @@ $(VENV)/.stamp-deps: requirements.txt constraints.txt $(VENV)/.stamp-python
 
 # The interface package is built with plain cmake against the venv as prefix and installed
 # into it: its libraries land in .venv/lib, which the ROS wheels' start-up hook puts on the
-# library path, and its Python package in site-packages.
+# library path, and its Python package in site-packages. Only the C and Python interfaces
+# (VGD_MSGS_PYTHON_ONLY: rclpy is their only client here; a colcon build makes the C++ ones
+# too), on every core.
 $(VENV)/.stamp-msgs: $(MSG_SOURCES) $(VENV)/.stamp-deps
 	rm -rf $(MSG_BUILD) && mkdir -p $(MSG_BUILD)
 	cd $(MSG_BUILD) && \
 	  export CMAKE_PREFIX_PATH=$(VENV) AMENT_PREFIX_PATH=$(VENV) PATH=$(VENV)/bin:$$PATH \
 	    LD_LIBRARY_PATH=$(VENV)/lib:$$(ls -d $(SITE)/ros_*.libs | tr '\n' ':') && \
 	  cmake $(CURDIR)/msg_defs -DCMAKE_INSTALL_PREFIX=$(VENV) -DPython3_EXECUTABLE=$(VPY) \
-	    -DBUILD_TESTING=OFF > cmake.log 2>&1 || { tail -30 cmake.log; exit 1; } ; \
-	  $(MAKE) -j2 install > build.log 2>&1 || { tail -30 build.log; exit 1; }
+	    -DBUILD_TESTING=OFF -DVGD_MSGS_PYTHON_ONLY=ON > cmake.log 2>&1 \
+	    || { tail -30 cmake.log; exit 1; } ; \
+	  $(MAKE) -j$$(nproc) install > build.log 2>&1 || { tail -30 build.log; exit 1; }
 	touch $@
 
 # setup.cfg puts the executables in .venv/lib/vgd_ros, where `ros2 run vgd_ros <node>` looks;

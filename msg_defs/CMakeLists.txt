@@ -22,6 +22,16 @@ endforeach()
 file(GLOB msg_paths RELATIVE "${CMAKE_CURRENT_SOURCE_DIR}" "${CMAKE_CURRENT_SOURCE_DIR}/msg/*.msg")
 list(SORT msg_paths)
 
+# VGD_MSGS_PYTHON_ONLY (`make setup`, whose only client is rclpy): the C++ generator and type
+# supports are left out, the C and Python ones built. The C++ ones are registered by the
+# dependencies' packages as well, so they are taken off the generators' extension list.
+option(VGD_MSGS_PYTHON_ONLY "generate the C and Python interfaces only" OFF)
+if(VGD_MSGS_PYTHON_ONLY)
+  list(FILTER AMENT_EXTENSIONS_rosidl_generate_idl_interfaces
+    EXCLUDE REGEX "^rosidl_[a-z_]*_cpp:")
+  message(STATUS "vgd_msgs generators: ${AMENT_EXTENSIONS_rosidl_generate_idl_interfaces}")
+endif()
+
 rosidl_generate_interfaces(${PROJECT_NAME}
   ${msg_paths}
   DEPENDENCIES builtin_interfaces std_msgs geometry_msgs sensor_msgs
