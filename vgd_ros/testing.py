@@ -7,6 +7,9 @@ Usage (pytest)::
             outputs = graph.replay(bag_path)
         assert outputs.ellipsoids  # {stamp_ns: EllipsoidArray}
 
+A node of your own (a tracker) joins with ``graph.add_node(MyNode(context=graph.context))``
+before the replay.
+
 The harness owns an rclpy Context on its own domain id and a single-threaded executor spinning the
 nodes of :mod:`vgd_ros.graph`. It replays the bag's rig calibration (latched) and its images
 through a publisher node with the recorded (sensor-data) QoS, after the subscriptions have
@@ -32,6 +35,7 @@ from typing import Any
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image, PointCloud2
 from vgd_msgs.msg import (
@@ -80,6 +84,7 @@ class GraphHarness:
         self.config = config
         self.timeout_s = timeout_s
         self.outputs = GraphOutputs()
+        self.added: list[Node] = []
         self._lock = threading.Lock()
 
     def __enter__(self) -> GraphHarness:
@@ -117,9 +122,17 @@ class GraphHarness:
         # handles in a wait set (destroying them under it raises in that thread).
         self.executor.shutdown()
         self._spinner.join(timeout=5)
-        for node in (*self.nodes, self.player, self.probe):
+        for node in (*self.nodes, self.player, self.probe, *self.added):
             node.destroy_node()
         self.context.try_shutdown()
+
+    def add_node(self, node: Node) -> Node:
+        """Spin a node of your own (created in :attr:`context`) with the graph, e.g. a tracker
+        subscribing to its outputs; :meth:`replay` waits for its subscriptions to match too, and
+        the harness destroys it on exit."""
+        self.added.append(node)
+        self.executor.add_node(node)
+        return node
 
     def _store(self, store: dict[int, Any], msg: Any) -> None:
         with self._lock:
@@ -171,7 +184,7 @@ class GraphHarness:
         """Until every publisher of the graph has matched every subscription to its topic here:
         a message written before its reader matched is lost (a set whose model never comes)."""
         readers: dict[str, int] = defaultdict(int)
-        for node in (*self.nodes, self.probe):
+        for node in (*self.nodes, self.probe, *self.added):
             for sub in node.subscriptions:
                 readers[sub.topic_name] += 1
         for node in self.nodes:
