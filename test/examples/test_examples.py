@@ -12,9 +12,11 @@ import numpy as np
 import pytest
 from conftest import next_domain_id
 
+from vgd_ros.config import load_config
 from vgd_ros.core.synthetic.rig import camera_ring
 from vgd_ros.errors import DatasetError
 from vgd_ros.io.synth_bag import write_scene_bag
+from vgd_ros.runner import run_bag
 from vgd_ros.testing import GraphHarness
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
@@ -40,6 +42,9 @@ def wait_for(condition, what: str, timeout_s: float = 30.0) -> None:
 def small_bag(tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp("examples") / "dancer"
     write_scene_bag("dancer", path, cameras=4, frames=3, size=(160, 120), background_frames=3)
+    # The offline run compiles the kernels in this process: with a cold numba cache that takes
+    # longer than the harness waits for a frame.
+    run_bag(path, path.parent / "offline", load_config(), progress=False)
     return path
 
 
