@@ -1,4 +1,4 @@
-"""Per-scene quality and time of VGD against k-means and a Gaussian mixture (the README table).
+"""Per-scene quality and time of VGD against k-means and a Gaussian mixture (docs/quality.md).
 
 Run: ``python bench/bench_scene_table.py [--frames N] [--every K] [--config FILE] [--work DIR]
 [--reuse-bags] [--scenes NAME ...]``.

@@ -1,4 +1,4 @@
-"""Quality of the Loose-Limbed model over the moving synthetic scenes (the README's model table).
+"""Quality of the Loose-Limbed model over the moving synthetic scenes (docs/quality.md).
 
 Run: ``python bench/quality_model.py [--data DIR] [--config FILE]``. For each scene (dancer,
 protocol, dog_man, balls) it synthesizes the capture with the default settings and seed

@@ -29,7 +29,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--threads", type=int, default=1, metavar="N",
         help="executor threads of the one-process graph (default 1: rclpy's multi-threaded "
-        "executor fell behind 8 cameras at 10 Hz where one thread keeps up; see the README)",
+        "executor fell behind 8 cameras at 10 Hz where one thread keeps up; docs/performance.md)",
     )  # fmt: skip
 
 

@@ -159,7 +159,7 @@ class DecompositionParams:
             synthetic scenes (36 frames, every 4th): mean ARI 0.700 -> 0.726 (dancer 0.689 ->
             0.716, protocol 0.559 -> 0.623, child_ball 0.690 -> 0.696, dog_man 0.571 -> 0.603,
             balls unchanged), coverage up on every scene; on the frames in between (every 4th
-            from the 3rd) 0.654 -> 0.684 over the four human scenes; every 6th (the README's
+            from the 3rd) 0.654 -> 0.684 over the four human scenes; every 6th (docs/quality.md's
             table) 0.704 -> 0.732. Costs a third more decomposition time on the demo's 64³
             dancer grids (4.3 -> 5.8 ms per frame; the numpy pair loop took 8.2).
         cut_radius_scale: radius of the tube around the axis between two centres in which
