@@ -6,8 +6,9 @@ Run it beside the graph, on the same ROS domain and in the same namespace::
     .venv/bin/python examples/tracker_client.py                       # graph in the root namespace
     .venv/bin/python examples/tracker_client.py --ros-args -r __ns:=/lab
 
-and it prints, per frame, the model's part ids and connections (with their joint centres) and
-the decomposition's joints.
+and it prints, per frame, the model's parts (each with the ids of the frame's ellipsoids it
+explains, and whether it is still tentative), its connections with their joint centres, and the
+decomposition's joints.
 
 QoS: ``loose_limbed_model`` is latched (reliable, transient local, depth 1), so it is subscribed
 with transient-local durability too: a tracker that joins late gets the latest model at once
@@ -99,12 +100,16 @@ class TrackerClient(Node):
 
 
 def describe(frame: Frame) -> str:
-    """A few lines on a frame: the model's parts and connections, the decomposition's joints."""
+    """A few lines on a frame: the model's parts (with the frame's ellipsoids each explains) and
+    connections, the decomposition's joints."""
     model = frame.model
     lines = [
         f"{frame.stamp_ns / 1e9:.6f} s: {len(model.parts)} parts "
         f"{[part.id for part in model.parts]}, {len(frame.ellipsoids.ellipsoids)} ellipsoids"
     ]
+    for part in model.parts:
+        status = " (tentative)" if part.tentative else ""
+        lines.append(f"  part {part.id}{status}: ellipsoids {list(part.ellipsoid_ids)}")
     for c in model.connections:
         p = c.joint_world
         lines.append(

@@ -73,6 +73,9 @@ def test_tracker_client_pairs_every_frame_and_gets_the_latched_model(small_bag) 
     text = tracker.describe(last)
     assert f"{len(last.model.parts)} parts {[p.id for p in last.model.parts]}" in text
     assert text.count("joint of ellipsoids") == len(last.joints.joints)
+    for part in last.model.parts:
+        assert f"  part {part.id}" in text
+        assert set(part.ellipsoid_ids) <= {e.id for e in last.ellipsoids.ellipsoids}
 
 
 def write_calibration_list(path: Path, *, with_size: bool) -> list[str]:
