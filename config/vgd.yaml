@@ -121,6 +121,11 @@
     # minimum number of occupied voxels an ellipsoid must enclose to be accepted as a part (step
     # d); the paper's 15 would keep the hands and feet of the 64³ grid from being parts
     decomposition.min_voxels: 10
+    # consecutive rejected ellipsoids (step d) after which the rest of the current component is
+    # marked analyzed (100). Paper silent: its loop searches the component again after every
+    # rejection, quadratic on a large sparse component of noise (a random 20 % fill: 26 s at 48³);
+    # the synthetic scenes never reject more than 23 in a row, so their decompositions are unchanged
+    decomposition.max_rejections: 100
     # largest accepted fraction of the grid cells inside an ellipsoid that are not occupied by any
     # object; an expansion step that exceeds it ends the expansion and the last valid ellipsoid is
     # kept (step c)

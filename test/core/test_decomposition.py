@@ -579,3 +579,28 @@ def test_no_accepted_ellipsoid_is_emptier_than_the_threshold_even_a_lone_seed_s(
         result = decompose(OccupancyGrid(0, geometry, mask.astype(np.float32), 0.5), params)
         assert bool(result.ellipsoids) == some, thickness
         assert all(e.empty_ratio <= params.max_empty_ratio for e in result.ellipsoids)
+
+
+def test_a_sparse_component_of_noise_is_given_up_after_max_rejections(monkeypatch):
+    # A random 20 % fill is one large component where no ellipsoid is valid: the paper's loop
+    # searches it again after every rejection (quadratic); max_rejections bounds the searches.
+    from vgd_ros.core.decomposition import vgd
+
+    rng = np.random.default_rng(0)
+    occupancy = (rng.random((24, 24, 24)) < 0.2).astype(np.float32)
+    grid = OccupancyGrid(0, GridGeometry(np.zeros(3), 0.03, (24, 24, 24)), occupancy, 0.5)
+    searches = []
+    original = vgd._Decomposer._component
+
+    def counted(self, first):
+        searches.append(first)
+        return original(self, first)
+
+    monkeypatch.setattr(vgd._Decomposer, "_component", counted)
+    bounded = decompose(grid, DecompositionParams(max_rejections=5))
+    n_bounded = len(searches)
+    searches.clear()
+    unbounded = decompose(grid, DecompositionParams(max_rejections=10**9))
+    assert n_bounded * 10 < len(searches)
+    # What it gives up is noise: at most a stray small ellipsoid the unbounded search finds.
+    assert len(bounded.ellipsoids) <= len(unbounded.ellipsoids) <= 1

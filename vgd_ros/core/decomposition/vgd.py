@@ -101,6 +101,11 @@ class DecompositionParams:
             default 64³ grid (3.1 cm voxels) a person's hands and feet hold 10-14 voxels, so at
             15 they can never be parts: on the fused grids of the five synthetic scenes 10 raises
             the coverage (dancer 0.95 -> 0.96, child_ball 0.90 -> 0.93) at the same ARI.
+        max_rejections: consecutive rejected ellipsoids (step d) after which the rest of the
+            current component is marked analyzed (100). Paper silent: its loop searches the
+            component again after every rejection, which is quadratic on a large sparse
+            component of noise (a random 20 % fill: 26 s at 48³); the synthetic scenes never
+            reject more than 23 in a row, so their decompositions are unchanged.
         max_empty_ratio: largest accepted fraction of the grid cells inside an ellipsoid that are
             not occupied by any object; an expansion step that exceeds it ends the expansion and
             the last valid ellipsoid is kept (step c). Default 0.3 (paper §6).
@@ -177,6 +182,7 @@ class DecompositionParams:
 
     connectivity: int = 26
     min_voxels: int = 10
+    max_rejections: int = 100
     max_empty_ratio: float = 0.3
     patience: int = 3
     sigma_scale: float = float(np.sqrt(5.0))
@@ -193,6 +199,10 @@ class DecompositionParams:
             raise ValueError(f"connectivity must be 6, 18 or 26, got {self.connectivity!r}")
         if int(self.min_voxels) != self.min_voxels or self.min_voxels < 1:
             raise ValueError(f"min_voxels must be an integer >= 1, got {self.min_voxels!r}")
+        if int(self.max_rejections) != self.max_rejections or self.max_rejections < 1:
+            raise ValueError(
+                f"max_rejections must be an integer >= 1, got {self.max_rejections!r}"
+            )
         if not 0.0 <= self.max_empty_ratio <= 1.0:
             raise ValueError(f"max_empty_ratio must be in [0, 1], got {self.max_empty_ratio!r}")
         if int(self.patience) != self.patience or self.patience < 1:
@@ -582,6 +592,7 @@ class _Decomposer:
         ``self.labels``."""
         out = []
         position = 0
+        rejected = 0
         # "The process is repeated until all voxels have been analyzed" (Algorithm 1).
         while True:
             position = label_kernels.first_seedable(self.seed_mark, self.occupied_idx, position)
@@ -606,8 +617,15 @@ class _Decomposer:
                 self.seed_mark[voxels] = label_kernels.NOT_FREE
                 self.obj_free[group] -= len(voxels)
                 out.append((int(group), fit, len(voxels), ratio))
+                rejected = 0
             else:
                 self.seed_mark[support] = label_kernels.NOT_FREE
+                rejected += 1
+                if rejected >= self.p.max_rejections:
+                    # A sparse component (noise) where no ellipsoid is valid: the paper's loop
+                    # would re-search all of it after every rejection, quadratic in its size.
+                    self.seed_mark[component] = label_kernels.NOT_FREE
+                    rejected = 0
 
 
 def _move_cuts(
