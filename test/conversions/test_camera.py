@@ -130,3 +130,24 @@ def test_a_pinhole_under_any_name_and_an_old_8_coefficient_plumb_bob_are_taken()
     assert not np.any(pinhole.D)
     assert rational.distortion_model == "rational_polynomial"
     assert rational.D.tolist() == [0.1, 0.01, 0.0, 0.0, 0.0, 0.02, 0.0, 0.0]
+
+
+@pytest.mark.parametrize("name", ["cam 01", "1cam", "", "cam/", "/cam", "a//b", "~/cam", "{node}"])
+def test_a_camera_name_that_is_no_topic_name_refuses_the_calibration_naming_it(name) -> None:
+    from vgd_ros.errors import CalibrationError
+
+    msg = rig_to_msg(camera_ring(2, size=(32, 24), center=np.zeros(3), radius=1.0), stamp_ns=0)
+    msg.camera_names = [name, "cam01"]
+    with pytest.raises(CalibrationError, match=rf"camera {re.escape(repr(name))}: camera_names"):
+        rig_from_msg(msg)
+
+
+@pytest.mark.parametrize("name", ["cam00", "_c", "left/cam_1", "Cam__X", "a/b/c"])
+def test_a_camera_name_taken_is_one_rclpy_subscribes_to(name) -> None:
+    from rclpy.expand_topic_name import expand_topic_name
+    from rclpy.validate_full_topic_name import validate_full_topic_name
+
+    from vgd_ros.conversions.camera import check_camera_name
+
+    check_camera_name(name)
+    validate_full_topic_name(expand_topic_name(f"{name}/image_raw", "node", "/"))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
@@ -61,4 +63,29 @@ def test_a_probability_outside_0_1_is_named(value) -> None:
     grid = OccupancyGrid(0, GridGeometry(np.zeros(3), 0.1, (2, 3, 4)), probability, 0.5)
     msg = occupancy_to_msg(grid, frame_id="world")
     with pytest.raises(MessageError, match=rf"probability {value!r} is not in \[0, 1\]"):
+        occupancy_from_msg(msg)
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "needle"),
+    [
+        ("resolution", 1e-300, "resolution 1e-300 m is not in [1e-06, 1000] m"),
+        ("resolution", 1e160, "resolution 1e+160 m is not in"),
+        ("origin", 1e300, "origin [1e+300, 0.0, 0.0] is not finite or beyond"),
+        ("origin", 999_999.99, "far corner"),
+    ],
+)
+def test_a_grid_whose_geometry_would_overflow_is_refused_naming_the_field(field, value, needle):
+    from vgd_ros.conversions.grid import occupancy_from_msg, occupancy_to_msg
+    from vgd_ros.core.types import GridGeometry, OccupancyGrid
+
+    geometry = GridGeometry(origin=np.zeros(3), resolution=0.02, shape=(4, 3, 2))
+    msg = occupancy_to_msg(
+        OccupancyGrid(0, geometry, np.zeros((4, 3, 2), np.float32), 0.5), frame_id="world"
+    )
+    if field == "origin":
+        msg.origin.x = value
+    else:
+        msg.resolution = value
+    with pytest.raises(MessageError, match=re.escape(needle)):
         occupancy_from_msg(msg)

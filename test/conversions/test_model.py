@@ -95,3 +95,30 @@ def test_a_part_s_tentative_flag_and_ellipsoids_survive_the_message() -> None:
     assert [(p.id, p.tentative, p.ellipsoid_ids) for p in back.parts] == [
         (3, True, (0,)), (5, False, (1, 4)), (6, False, ()),
     ]  # fmt: skip
+
+
+def test_a_joint_or_ellipsoid_beyond_a_thousand_kilometres_is_named() -> None:
+    # inf and 1e300 reached the model's norms and fits (overflow) before being refused.
+    from vgd_ros.conversions.parts import (
+        ellipsoids_from_msg,
+        ellipsoids_to_msg,
+        joints_from_msg,
+        joints_to_msg,
+    )
+    from vgd_ros.core.types import DecompositionResult, Ellipsoid, GridGeometry, Joint
+    from vgd_ros.errors import MessageError
+
+    ellipsoid = Ellipsoid(0, np.zeros(3), np.diag([0.3, 0.2, 0.05]), 10, 0.1)
+    joint = Joint(0, 0, 1, np.zeros(3), np.ones(3), -np.ones(3), 4)
+    result = DecompositionResult(
+        stamp_ns=1, geometry=GridGeometry(np.zeros(3), 0.1, (2, 2, 2)), ellipsoids=(ellipsoid,),
+        joints=(joint,), labels=np.full((2, 2, 2), -1, np.int32),
+    )  # fmt: skip
+    ellipsoids = ellipsoids_to_msg(result, frame_id="w")
+    joints = joints_to_msg(result, frame_id="w")
+    ellipsoids.ellipsoids[0].axis_a.x = 1e300
+    joints.joints[0].position.y = np.inf
+    with pytest.raises(MessageError, match=r"ellipsoids\[0\]\.axis_a/b/c .* beyond 1e\+06 m"):
+        ellipsoids_from_msg(ellipsoids)
+    with pytest.raises(MessageError, match=r"joints\[0\]\.position \[0\.0, inf, 0\.0\] is not"):
+        joints_from_msg(joints)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Pose
@@ -14,8 +16,11 @@ from vgd_ros.errors import CalibrationError, MessageError
 
 __all__ = [
     "IMAGE_ENCODINGS",
+    "MAX_COORDINATE_M",
     "array_to_image",
     "camera_info_to_model",
+    "check_camera_name",
+    "check_coordinates",
     "check_distortion",
     "image_to_array",
     "ns_to_time",
@@ -33,6 +38,44 @@ IMAGE_ENCODINGS: dict[str, tuple[int, np.dtype]] = {
     "mono8": (1, np.dtype(np.uint8)),
     "32FC1": (1, np.dtype(np.float32)),
 }
+
+#: A camera's images come on the relative topic ``<name>/image_raw``: its name is one or more
+#: ROS name tokens (a letter or underscore, then letters, digits, underscores) joined by single
+#: slashes, the rule rclpy applies to a topic name, without its substitutions (``~``, ``{}``).
+_CAMERA_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*")
+
+
+def check_camera_name(name: str) -> None:
+    """Refuse a camera name that cannot prefix a topic name (rclpy would raise on subscribing).
+
+    Raises:
+        CalibrationError: naming the camera, e.g. ``"cam 01"`` (a space) or ``"1cam"`` (a
+            leading digit).
+    """
+    if not _CAMERA_NAME.fullmatch(name):
+        raise CalibrationError(
+            f"camera {name!r}: camera_names entry is not a valid ROS topic name (letters, "
+            "digits and underscores, not starting with a digit, '/' between parts): its images "
+            f"would come on {name + '/image_raw'!r}"
+        )
+
+
+#: Largest coordinate or length a message of the pipeline may carry, metres (a thousand
+#: kilometres): beyond it squares and norms overflow float64 in the fits (1e300 m did) and
+#: float32 clouds lose every digit of a voxel.
+MAX_COORDINATE_M = 1e6
+
+
+def check_coordinates(field: str, values: np.ndarray) -> None:
+    """Refuse a position or vector that is not finite or beyond :data:`MAX_COORDINATE_M`.
+
+    Raises:
+        MessageError: naming ``field`` and quoting its values.
+    """
+    if not np.all(np.abs(values) <= MAX_COORDINATE_M):  # NaN fails too
+        raise MessageError(
+            f"{field} {np.asarray(values).tolist()} is not finite or beyond {MAX_COORDINATE_M:g} m"
+        )
 
 
 def time_to_ns(stamp: Time) -> int:
@@ -193,8 +236,8 @@ def rig_from_msg(msg: RigCalibration) -> tuple[Rig, int, int]:
     """The rig of a calibration message, with its ``image_kind`` and ``background_until`` (ns).
 
     Raises:
-        CalibrationError: no camera, array lengths that differ, duplicate names or an invalid
-            camera.
+        CalibrationError: no camera, array lengths that differ, duplicate names, a name that
+            is not a valid topic name or an invalid camera.
     """
     n = len(msg.camera_names)
     if n == 0:
@@ -206,6 +249,8 @@ def rig_from_msg(msg: RigCalibration) -> tuple[Rig, int, int]:
         )
     if len(set(msg.camera_names)) != n:
         raise CalibrationError(f"rig calibration repeats a camera name: {list(msg.camera_names)}")
+    for name in msg.camera_names:
+        check_camera_name(name)
     cameras = tuple(
         camera_info_to_model(info, pose, name)
         for name, info, pose in zip(msg.camera_names, msg.camera_infos, msg.camera_poses)

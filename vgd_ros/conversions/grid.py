@@ -3,24 +3,29 @@
 from __future__ import annotations
 
 import array
-import math
 
 import numpy as np
 from sensor_msgs.msg import PointCloud2, PointField
 from vgd_msgs.msg import OccupancyGrid3D
 
-from vgd_ros.conversions.camera import ns_to_time, time_to_ns
+from vgd_ros.conversions.camera import check_coordinates, ns_to_time, time_to_ns
 from vgd_ros.core.decomposition.labels import voxel_points
 from vgd_ros.core.types import GridGeometry, LabelledVoxels, OccupancyGrid
 from vgd_ros.errors import MessageError
 
 __all__ = [
+    "RESOLUTION_RANGE_M",
     "labelled_voxels_from_cloud",
     "labelled_voxels_to_cloud",
     "occupancy_from_msg",
     "occupancy_to_cloud",
     "occupancy_to_msg",
 ]
+
+#: Voxel edge lengths a grid message may carry, metres. Outside them the decomposition's
+#: geometry under- or overflows float64 (1e-300 m ended the model's SVD, 1e160 m gave infinite
+#: axes); no rig measures below a micrometre or above a kilometre a voxel.
+RESOLUTION_RANGE_M = (1e-6, 1e3)
 
 
 def occupancy_to_msg(grid: OccupancyGrid, *, frame_id: str) -> OccupancyGrid3D:
@@ -43,9 +48,10 @@ def occupancy_from_msg(msg: OccupancyGrid3D) -> OccupancyGrid:
     """The grid of a message.
 
     Raises:
-        MessageError: a size that does not match the number of values, a resolution that is not
-            a positive finite number, a non-finite origin, a threshold or a probability outside
-            [0, 1] (or NaN).
+        MessageError: a size that does not match the number of values, a resolution outside
+            :data:`RESOLUTION_RANGE_M` (or NaN), an origin or far corner beyond
+            :data:`~vgd_ros.conversions.camera.MAX_COORDINATE_M` (or not finite), a threshold
+            or a probability outside [0, 1] (or NaN).
     """
     shape = (int(msg.size_x), int(msg.size_y), int(msg.size_z))
     n = shape[0] * shape[1] * shape[2]
@@ -54,11 +60,14 @@ def occupancy_from_msg(msg: OccupancyGrid3D) -> OccupancyGrid:
             f"occupancy: probability has {len(msg.probability)} values, size_x × size_y × "
             f"size_z = {shape[0]} × {shape[1]} × {shape[2]} = {n}"
         )
-    if not (math.isfinite(msg.resolution) and msg.resolution > 0):
-        raise MessageError(f"occupancy: resolution {msg.resolution!r} is not a positive number")
+    low, high = RESOLUTION_RANGE_M
+    if not low <= msg.resolution <= high:  # NaN fails both
+        raise MessageError(
+            f"occupancy: resolution {msg.resolution!r} m is not in [{low:g}, {high:g}] m"
+        )
     origin = np.array([msg.origin.x, msg.origin.y, msg.origin.z])
-    if not np.all(np.isfinite(origin)):
-        raise MessageError(f"occupancy: origin {origin.tolist()} is not finite")
+    check_coordinates("occupancy: origin", origin)
+    check_coordinates("occupancy: far corner", origin + msg.resolution * np.array(shape))
     if not 0.0 <= msg.threshold <= 1.0:
         raise MessageError(f"occupancy: threshold {msg.threshold!r} is not in [0, 1]")
     flat = np.frombuffer(msg.probability, dtype=np.float32) if n else np.zeros(0, np.float32)

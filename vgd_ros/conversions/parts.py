@@ -13,7 +13,7 @@ from vgd_msgs.msg import EllipsoidArray, JointArray
 from vgd_msgs.msg import Joint as JointMsg
 from visualization_msgs.msg import Marker, MarkerArray
 
-from vgd_ros.conversions.camera import ns_to_time, time_to_ns
+from vgd_ros.conversions.camera import check_coordinates, ns_to_time, time_to_ns
 from vgd_ros.core.rotations import matrix_to_quaternion
 from vgd_ros.core.types import DecompositionResult, Ellipsoid, Joint
 from vgd_ros.errors import MessageError
@@ -89,15 +89,17 @@ def ellipsoids_from_msg(msg: EllipsoidArray) -> tuple[int, tuple[Ellipsoid, ...]
     """The stamp (ns) and ellipsoids of a message.
 
     Raises:
-        MessageError: a non-finite centre or axis, or axes that are not a right-handed,
-            orthogonal frame of positive lengths, longest first (EllipsoidArray.msg).
+        MessageError: a centre or axis not finite or beyond
+            :data:`~vgd_ros.conversions.camera.MAX_COORDINATE_M`, or axes that are not a
+            right-handed, orthogonal frame of positive lengths, longest first
+            (EllipsoidArray.msg).
     """
     ellipsoids = []
     for e in msg.ellipsoids:
         axes = np.stack([_vec(e.axis_a), _vec(e.axis_b), _vec(e.axis_c)])
         center = np.array([e.center.x, e.center.y, e.center.z])
-        if not (np.all(np.isfinite(axes)) and np.all(np.isfinite(center))):
-            raise MessageError(f"ellipsoids[{e.id}]: centre or axes not finite")
+        check_coordinates(f"ellipsoids[{e.id}].center", center)
+        check_coordinates(f"ellipsoids[{e.id}].axis_a/b/c", axes)
         _check_axes(e.id, axes)
         ellipsoids.append(
             Ellipsoid(
@@ -156,20 +158,30 @@ def joints_to_msg(result: DecompositionResult, *, frame_id: str) -> JointArray:
 
 
 def joints_from_msg(msg: JointArray) -> tuple[int, tuple[Joint, ...]]:
-    """The stamp (ns) and joints of a message."""
-    joints = tuple(
-        Joint(
-            id=int(j.id),
-            ellipsoid_a=int(j.ellipsoid_a),
-            ellipsoid_b=int(j.ellipsoid_b),
-            position=np.array([j.position.x, j.position.y, j.position.z]),
-            v1=_vec(j.v1),
-            v2=_vec(j.v2),
-            n_contacts=int(j.n_contacts),
+    """The stamp (ns) and joints of a message.
+
+    Raises:
+        MessageError: a position, v1 or v2 not finite or beyond
+            :data:`~vgd_ros.conversions.camera.MAX_COORDINATE_M`.
+    """
+    joints = []
+    for j in msg.joints:
+        position = np.array([j.position.x, j.position.y, j.position.z])
+        v1, v2 = _vec(j.v1), _vec(j.v2)
+        for name, value in (("position", position), ("v1", v1), ("v2", v2)):
+            check_coordinates(f"joints[{j.id}].{name}", value)
+        joints.append(
+            Joint(
+                id=int(j.id),
+                ellipsoid_a=int(j.ellipsoid_a),
+                ellipsoid_b=int(j.ellipsoid_b),
+                position=position,
+                v1=v1,
+                v2=v2,
+                n_contacts=int(j.n_contacts),
+            )
         )
-        for j in msg.joints
-    )
-    return time_to_ns(msg.header.stamp), joints
+    return time_to_ns(msg.header.stamp), tuple(joints)
 
 
 def ellipsoid_marker(

@@ -24,7 +24,6 @@ import dataclasses
 import time
 
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
 from sensor_msgs.msg import Image
 from vgd_msgs.msg import MultiViewSilhouettes, RigCalibration
 
@@ -41,6 +40,7 @@ from vgd_ros.nodes.common import (
     LATCHED_QOS,
     RELIABLE_QOS,
     SENSOR_QOS,
+    GuardedNode,
     ProblemLog,
     check_stamp,
     declare_settings,
@@ -53,7 +53,7 @@ from vgd_ros.nodes.common import (
 MIN_IMAGES_FOR_DROP_RATE = 10
 
 
-class CameraIngestNode(Node):
+class CameraIngestNode(GuardedNode):
     def __init__(self, **kwargs) -> None:
         super().__init__("camera_ingest", **kwargs)
         self.settings = declare_settings(self, IngestSettings)

@@ -1,11 +1,14 @@
-"""What every vgd_ros node shares: QoS, typed parameters, once-per-cause logging, main()."""
+"""What every vgd_ros node shares: QoS, typed parameters, once-per-cause logging, a guard that
+keeps a failing callback from ending the node, main()."""
 
 from __future__ import annotations
 
+import functools
 import re
 import signal
 import sys
 import threading
+import traceback
 from collections.abc import Callable, Sequence
 from typing import Any, TypeVar
 
@@ -33,6 +36,7 @@ __all__ = [
     "LATCHED_QOS",
     "RELIABLE_QOS",
     "SENSOR_QOS",
+    "GuardedNode",
     "ProblemLog",
     "check_stamp",
     "declare_settings",
@@ -112,6 +116,45 @@ class ProblemLog:
     @property
     def total(self) -> int:
         return sum(self.counts.values())
+
+
+class GuardedNode(Node):
+    """A node whose subscription and timer callbacks cannot end it.
+
+    An exception that a callback lets out would stop the executor, and with it every node it
+    spins (``vgd graph`` runs them all in one). Here it is reported through the node's
+    ``problems`` (a :class:`ProblemLog` the subclass creates first) once per topic, exception
+    type and place in the code, with the topic and the error's text (which names the field where
+    the raiser knows it), and the node goes on with the next message. The callbacks still check
+    what they can and say why they refuse a message; this guard is for what they did not foresee.
+    """
+
+    def create_subscription(self, msg_type, topic: str, callback: Callable, *args, **kwargs):
+        guarded = self._guard(callback, label=topic, skipped="message skipped")
+        return super().create_subscription(msg_type, topic, guarded, *args, **kwargs)
+
+    def create_timer(self, timer_period_sec: float, callback: Callable, *args, **kwargs):
+        label = f"timer {getattr(callback, '__name__', 'callback')}"
+        guarded = self._guard(callback, label=label, skipped="this run skipped")
+        return super().create_timer(timer_period_sec, guarded, *args, **kwargs)
+
+    def _guard(self, callback: Callable, *, label: str, skipped: str) -> Callable:
+        # wraps(): rclpy reads the callback's signature to decide whether it wants MessageInfo.
+        @functools.wraps(callback)
+        def guarded(*args: Any) -> None:
+            try:
+                callback(*args)
+            except Exception as err:  # any: no message may end the node
+                frame = traceback.extract_tb(err.__traceback__)[-1]
+                where = f"{frame.filename.rsplit('/', 1)[-1]}:{frame.lineno} in {frame.name}"
+                kind = type(err).__name__
+                text = " ".join(str(err).split())  # rclpy's messages span several lines
+                self.problems.report(
+                    f"failed:{label}:{kind}:{where}",
+                    f"{label}: {kind}: {text} (at {where}): {skipped}, the node goes on",
+                )
+
+        return guarded
 
 
 def error_cause(err: Exception) -> str:

@@ -9,7 +9,6 @@ Runs :func:`vgd_ros.core.decomposition.vgd.decompose`.
 
 from __future__ import annotations
 
-from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 from vgd_msgs.msg import EllipsoidArray, JointArray, OccupancyGrid3D
 from visualization_msgs.msg import MarkerArray
@@ -22,6 +21,7 @@ from vgd_ros.core.decomposition.vgd import decompose
 from vgd_ros.errors import MessageError
 from vgd_ros.nodes.common import (
     RELIABLE_QOS,
+    GuardedNode,
     ProblemLog,
     declare_settings,
     received_stamp,
@@ -29,7 +29,7 @@ from vgd_ros.nodes.common import (
 )
 
 
-class DecompositionNode(Node):
+class DecompositionNode(GuardedNode):
     def __init__(self, **kwargs) -> None:
         super().__init__("decomposition", **kwargs)
         self.settings = declare_settings(self, DecompositionSettings)

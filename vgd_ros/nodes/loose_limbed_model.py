@@ -13,7 +13,6 @@ loop) restarts the model. A frame whose two messages do not both arrive within
 
 from __future__ import annotations
 
-from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 from vgd_msgs.msg import EllipsoidArray, LooseLimbedModel
 from visualization_msgs.msg import MarkerArray
@@ -28,6 +27,7 @@ from vgd_ros.errors import MessageError
 from vgd_ros.nodes.common import (
     LATCHED_QOS,
     RELIABLE_QOS,
+    GuardedNode,
     ProblemLog,
     check_stamp,
     declare_settings,
@@ -37,7 +37,7 @@ from vgd_ros.nodes.common import (
 )
 
 
-class LooseLimbedModelNode(Node):
+class LooseLimbedModelNode(GuardedNode):
     def __init__(self, **kwargs) -> None:
         super().__init__("loose_limbed_model", **kwargs)
         self.settings = declare_settings(self, ModelSettings)

@@ -19,7 +19,6 @@ inputs.
 
 from __future__ import annotations
 
-from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 from vgd_msgs.msg import MultiViewSilhouettes, OccupancyGrid3D, RigCalibration
 
@@ -34,6 +33,7 @@ from vgd_ros.errors import VgdError
 from vgd_ros.nodes.common import (
     LATCHED_QOS,
     RELIABLE_QOS,
+    GuardedNode,
     ProblemLog,
     check_stamp,
     declare_settings,
@@ -42,7 +42,7 @@ from vgd_ros.nodes.common import (
 )
 
 
-class OccupancyFusionNode(Node):
+class OccupancyFusionNode(GuardedNode):
     def __init__(self, **kwargs) -> None:
         super().__init__("occupancy_fusion", **kwargs)
         self.settings = declare_settings(self, FusionSettings)
