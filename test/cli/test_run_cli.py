@@ -104,17 +104,12 @@ def test_existing_output_is_refused_without_overwrite(balls_bag, tmp_path, capsy
     assert (out / "keep.txt").read_text() == "precious"
 
 
-@pytest.mark.parametrize("damage", ["missing", "no_metadata", "truncated", "no_camera"])
+@pytest.mark.parametrize("damage", ["missing", "no_camera"])
 def test_bad_bags_give_one_line_and_exit_2(balls_bag, tmp_path, capsys, damage):
     bag = tmp_path / "bag"
     if damage != "missing":
         shutil.copytree(balls_bag, bag)
-    if damage == "no_metadata":
-        (bag / "metadata.yaml").unlink()
-    elif damage == "truncated":
-        (mcap,) = bag.glob("*.mcap")
-        mcap.write_bytes(mcap.read_bytes()[: mcap.stat().st_size // 2])
-    elif damage == "no_camera":
+    if damage == "no_camera":
         text = (bag / "metadata.yaml").read_text()
         (bag / "metadata.yaml").write_text(text.replace("cam01/image_raw", "camXX/image_raw"))
     code = main(["run", str(bag), "--out", str(tmp_path / "o"), "--quiet"])
@@ -123,6 +118,28 @@ def test_bad_bags_give_one_line_and_exit_2(balls_bag, tmp_path, capsys, damage):
     assert err.startswith("vgd run: error:"), err
     assert len(err.strip().splitlines()) == 1, err
     assert "Traceback" not in err
+
+
+@pytest.mark.parametrize("damage", ["no_metadata", "truncated"])
+def test_a_damaged_bag_is_run_as_far_as_it_is_readable(balls_bag, tmp_path, capsys, damage):
+    bag = tmp_path / "bag"
+    shutil.copytree(balls_bag, bag)
+    (mcap,) = bag.glob("*.mcap")
+    if damage == "no_metadata":
+        (bag / "metadata.yaml").unlink()
+    else:
+        mcap.write_bytes(mcap.read_bytes()[:-100])  # into the summary: every chunk is whole
+    code = main(["run", str(bag), "--out", str(tmp_path / "o"), "--quiet"])
+    report = json.loads(capsys.readouterr().out)
+    assert code == 0
+    assert report["frames"] > 0
+    with BagReader(bag) as damaged:
+        (line,) = damaged.damage[-1:]
+    if damage == "truncated":
+        assert f"{mcap.name}: offset " in line, line
+        assert "bytes skipped" in line
+    else:
+        assert "no metadata.yaml" in damaged.damage[0]
 
 
 def _files(folder) -> dict[str, bytes]:

@@ -8,7 +8,6 @@ from pathlib import Path
 
 import yaml
 
-from vgd_ros.errors import BagError
 from vgd_ros.io.qos import describe_qos
 
 HELP = "summarize a bag: duration, topics with types, counts and QoS, the rig calibration"
@@ -18,6 +17,11 @@ _KIND = {0: "frames", 1: "silhouettes"}
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("bag", type=Path, help="rosbag2 folder")
+    parser.add_argument(
+        "--repair", action="store_true",
+        help="rebuild a damaged bag in place first (a killed writer's, a truncated or corrupted "
+        "copy): every readable message kept, summary and metadata.yaml rebuilt",
+    )  # fmt: skip
 
 
 def _stamp(ns: int) -> str:
@@ -45,21 +49,24 @@ def _size(path: Path) -> str:
 
 def run(args: argparse.Namespace) -> int:
     from vgd_ros.conversions.camera import rig_from_msg
-    from vgd_ros.io.bag import BagReader
+    from vgd_ros.io.bag import BagReader, repair_bag
 
+    if args.repair:
+        for line in repair_bag(args.bag) or [f"bag {str(args.bag)!r}: sound, nothing repaired"]:
+            print(f"repaired: {line}")
     with BagReader(args.bag) as bag:
-        try:
-            meta = yaml.safe_load((args.bag / "metadata.yaml").read_text())
-            info = meta["rosbag2_bagfile_information"]
-        except (OSError, yaml.YAMLError, KeyError, TypeError) as err:
-            raise BagError(f"bag {str(args.bag)!r}: metadata.yaml unreadable: {err}") from None
+        # BagReader checked metadata.yaml (or found none: then the bag is read rebuilt).
+        metadata = args.bag / "metadata.yaml"
+        meta = yaml.safe_load(metadata.read_text()) if metadata.is_file() else {}
+        info = meta.get("rosbag2_bagfile_information", {})
+        files = [p.name for p in sorted(args.bag.glob("*.mcap"))]
         topics = bag.topics()
         total = sum(t.count for t in topics.values())
         # rosbags' end time is exclusive (last log time + 1 ns); show the last message's.
         start, end = bag.start_ns, max(bag.start_ns, bag.end_ns - 1)
         lines = [
             f"Path:              {args.bag}",
-            f"Files:             {', '.join(info.get('relative_file_paths') or [])}",
+            f"Files:             {', '.join(info.get('relative_file_paths') or files)}",
             f"Bag size:          {_size(args.bag)}",
             f"Storage id:        {info.get('storage_identifier', '?')}",
             f"Duration:          {(end - start) / 1e9:.9f}s",
@@ -68,6 +75,7 @@ def run(args: argparse.Namespace) -> int:
             f"Messages:          {total}",
             f"Topics:            {len(topics)}",
         ]
+        lines += [f"Damaged:           {line} (vgd info --repair)" for line in bag.damage]
         width = max((len(n) for n in topics), default=0)
         type_width = max((len(t.msgtype) for t in topics.values()), default=0)
         for name, t in topics.items():

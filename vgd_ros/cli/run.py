@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 from pathlib import Path
 
@@ -35,15 +36,28 @@ def run(args: argparse.Namespace) -> int:
     if args.max_frames is not None and args.max_frames < 1:
         raise ConfigError(f"--max-frames must be >= 1, got {args.max_frames}")
     config = load_config(args.config)
-    summary = run_bag(
-        args.bag,
-        args.out,
-        config,
-        overwrite=args.overwrite,
-        write_silhouettes=args.silhouettes,
-        progress=not args.quiet,
-        max_frames=args.max_frames,
-    )
+    # A service manager's SIGTERM (or a closed terminal's SIGHUP) stops the run as Ctrl-C does:
+    # the frame in hand is finished and the output bag closed, summary and metadata written.
+    received: list[int] = []
+
+    def interrupt(signum: int, frame: object) -> None:
+        received.append(signum)
+        raise KeyboardInterrupt
+
+    previous = {s: signal.signal(s, interrupt) for s in (signal.SIGTERM, signal.SIGHUP)}
+    try:
+        summary = run_bag(
+            args.bag,
+            args.out,
+            config,
+            overwrite=args.overwrite,
+            write_silhouettes=args.silhouettes,
+            progress=not args.quiet,
+            max_frames=args.max_frames,
+        )
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     per_frame = {
         stage: round(1000 * s / max(summary.frames, 1), 2) for stage, s in summary.stage_s.items()
     }
@@ -73,4 +87,6 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
     print(json.dumps(report, indent=2))
-    return 130 if summary.interrupted else 0
+    if not summary.interrupted:
+        return 0
+    return 128 + (received[0] if received else signal.SIGINT)

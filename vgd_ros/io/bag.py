@@ -4,21 +4,35 @@ Bags written here are what ``ros2 bag record`` writes (DESIGN §8): a folder wit
 (version 9, storage ``mcap``, the offered QoS of every topic) and one ``.mcap`` file whose schemas
 carry the full message definitions, so ``rosbags.highlevel.AnyReader``, the ``mcap`` library and
 ``ros2 bag play`` all read them.
+
+Nothing written is lost to a kill or a full disk: the writer puts out a chunk (with its CRC) at
+least every :data:`CHUNK_BYTES` or :data:`FLUSH_INTERVAL_S` and keeps ``metadata.yaml`` current
+from the start. A reader finds the damage of a file (no footer, truncated, a CRC mismatch, a
+schema of another encoding: :mod:`vgd_ros.io.mcap_file`), says once what it skips, and reads the
+rest from a recovered copy; :func:`repair_bag` rebuilds the bag in place (``vgd info --repair``).
 """
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import importlib
+import logging
+import os
 import shutil
+import tempfile
+import time
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
+from io import StringIO
 from pathlib import Path
 from types import TracebackType
 from typing import Any
 
+from mcap.writer import CompressionType
+from mcap.writer import Writer as McapWriter
 from rosbags.highlevel import AnyReader
 from rosbags.interfaces import (
-    Connection,
     Qos,
     QosDurability,
     QosHistory,
@@ -26,9 +40,18 @@ from rosbags.interfaces import (
     QosReliability,
     QosTime,
 )
-from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.rosbag2.metadata import dump_qos_v9
+from ruamel.yaml import YAML
 
 from vgd_ros.errors import BagError
+from vgd_ros.io.bag_metadata import (
+    TopicRecord,
+    check_metadata,
+    metadata_yaml,
+    serialized_metadata,
+    write_metadata,
+)
+from vgd_ros.io.mcap_file import McapScan, recover, scan
 from vgd_ros.io.typestore import vgd_typestore
 
 __all__ = [
@@ -41,7 +64,16 @@ __all__ = [
     "TopicSummary",
     "find_topic",
     "message_class",
+    "repair_bag",
 ]
+
+_log = logging.getLogger(__name__)
+
+#: A chunk is written out (and ``metadata.yaml`` brought up to date) once it holds this many
+#: bytes of messages, or ...
+CHUNK_BYTES = 1 << 20
+#: ... this many seconds after the previous one: a kill loses at most that much.
+FLUSH_INTERVAL_S = 1.0
 
 _NO_TIME = QosTime(sec=0, nsec=0)
 
@@ -91,8 +123,12 @@ class TopicSummary:
 class BagWriter:
     """Writes a rosbag2 MCAP bag (metadata version 9) with recorded QoS.
 
-    Use as a context manager. The bag is closed — index and ``metadata.yaml`` written — on every
-    exit, including Ctrl-C and errors, so what was written until then stays readable.
+    Use as a context manager. The bag is closed — summary and ``metadata.yaml`` written — on
+    every exit, including Ctrl-C and errors. Before that, every chunk put out (at least every
+    :data:`CHUNK_BYTES` or :data:`FLUSH_INTERVAL_S`) is in the file with its CRC and counted in
+    ``metadata.yaml``, so a kill or a full disk loses at most the chunk being filled. A write
+    that fails (ENOSPC) raises :class:`~vgd_ros.errors.BagError` in one line; what was written
+    stays readable.
 
     Args:
         path: the bag folder to create.
@@ -111,16 +147,29 @@ class BagWriter:
         except OSError as err:
             raise BagError(f"cannot create output bag {str(self.path)!r}: {err}") from None
         self._typestore = vgd_typestore()
-        self._writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
-        self._connections: dict[str, Connection] = {}
-        self._open = False
+        self._file_name = f"{self.path.name}.mcap"
+        self._topics: dict[str, TopicRecord] = {}
+        self._channels: dict[str, int] = {}
+        self._schemas: dict[str, int] = {}
+        self._start_ns: int | None = None
+        self._end_ns = 0
+        self._pending_bytes = 0
+        self._last_flush = time.monotonic()
+        self._stream = None
+        self._mcap: McapWriter | None = None
+        self._failed = False
 
     def __enter__(self) -> BagWriter:
         try:
-            self._writer.open()
+            self.path.mkdir()
+            self._stream = open(self.path / self._file_name, "xb")
+            self._mcap = McapWriter(
+                self._stream, chunk_size=2 * CHUNK_BYTES, compression=CompressionType.NONE
+            )
+            self._mcap.start(profile="ros2", library="vgd_ros")
+            self._write_metadata()
         except OSError as err:
             raise BagError(f"cannot create output bag {str(self.path)!r}: {err}") from None
-        self._open = True
         return self
 
     def __exit__(
@@ -132,22 +181,43 @@ class BagWriter:
         self.close()
 
     def close(self) -> None:
-        """Finish the bag; safe to call twice."""
-        if self._open:
-            self._open = False
-            self._writer.close()
+        """Finish the bag; safe to call twice. After a failed write it adds nothing (the disk
+        is full: the summary would not fit either) and keeps the last ``metadata.yaml``."""
+        writer, self._mcap = self._mcap, None
+        if writer is None:
+            return
+        try:
+            if not self._failed:
+                writer.add_metadata("rosbag2", {"serialized_metadata": self._serialized()})
+                writer.finish()
+            self._stream.close()
+            if not self._failed:
+                self._write_metadata()
+        except OSError as err:
+            with contextlib.suppress(OSError):  # the buffered tail did not fit either
+                self._stream.close()
+            if not self._failed:
+                self._failed = True
+                raise self._error(err) from None
 
     def add_topic(self, topic: str, msgtype: str, qos: Qos = QOS_RELIABLE) -> None:
         """Declare a topic before writing to it (a second call with the same topic is ignored)."""
-        if topic in self._connections:
+        if topic in self._topics:
             return
-        self._connections[topic] = self._writer.add_connection(
-            topic, msgtype, typestore=self._typestore, offered_qos_profiles=[qos]
+        writer = self._open_writer()
+        if msgtype not in self._schemas:
+            msgdef, _ = self._typestore.generate_msgdef(msgtype, ros_version=2)
+            self._schemas[msgtype] = writer.register_schema(msgtype, "ros2msg", msgdef.encode())
+        self._channels[topic] = writer.register_channel(
+            topic, "cdr", self._schemas[msgtype], {"offered_qos_profiles": _qos_text(qos)}
+        )
+        self._topics[topic] = TopicRecord(
+            topic, msgtype, [qos], self._typestore.hash_rihs01(msgtype)
         )
 
     @property
     def topics(self) -> tuple[str, ...]:
-        return tuple(self._connections)
+        return tuple(self._topics)
 
     def write(self, topic: str, log_time_ns: int, message: Any) -> None:
         """Serialize an rclpy message object to CDR (as a publisher would) and write it.
@@ -158,23 +228,87 @@ class BagWriter:
         """
         from rclpy.serialization import serialize_message
 
-        connection = self._connection(topic)
+        msgtype = self._record(topic).msgtype
         store = self._typestore
         canonical = store.serialize_cdr(
-            store.deserialize_cdr(serialize_message(message), connection.msgtype),
-            connection.msgtype,
+            store.deserialize_cdr(serialize_message(message), msgtype), msgtype
         )
-        self._writer.write(connection, log_time_ns, canonical)
+        self.write_raw(topic, log_time_ns, canonical)
 
     def write_raw(self, topic: str, log_time_ns: int, data: bytes | memoryview) -> None:
         """Write already serialized CDR bytes."""
-        self._writer.write(self._connection(topic), log_time_ns, data)
-
-    def _connection(self, topic: str) -> Connection:
+        record = self._record(topic)
+        writer = self._open_writer()
         try:
-            return self._connections[topic]
+            writer.add_message(self._channels[topic], log_time_ns, bytes(data), log_time_ns)
+        except OSError as err:
+            self._failed = True
+            raise self._error(err) from None
+        record.count += 1
+        start = self._start_ns
+        self._start_ns = log_time_ns if start is None else min(start, log_time_ns)
+        self._end_ns = max(self._end_ns, log_time_ns)
+        self._pending_bytes += len(data)
+        self.flush_if_due()
+
+    def flush_if_due(self) -> None:
+        """Put out the chunk being filled if it is :data:`CHUNK_BYTES` large or older than
+        :data:`FLUSH_INTERVAL_S` (a recorder calls this while waiting for messages)."""
+        if self._mcap is None or self._failed or not self._pending_bytes:
+            return
+        if (
+            self._pending_bytes < CHUNK_BYTES
+            and time.monotonic() - self._last_flush < FLUSH_INTERVAL_S
+        ):
+            return
+        try:
+            self._mcap.flush()
+            self._write_metadata()
+        except OSError as err:
+            self._failed = True
+            raise self._error(err) from None
+        self._pending_bytes = 0
+        self._last_flush = time.monotonic()
+
+    def _open_writer(self) -> McapWriter:
+        if self._mcap is None:
+            raise BagError(f"bag {str(self.path)!r} is not open for writing")
+        if self._failed:
+            raise BagError(f"bag {str(self.path)!r}: an earlier write failed, no more is written")
+        return self._mcap
+
+    def _record(self, topic: str) -> TopicRecord:
+        try:
+            return self._topics[topic]
         except KeyError:
             raise BagError(f"topic {topic!r} was not added to bag {str(self.path)!r}") from None
+
+    def _error(self, err: OSError) -> BagError:
+        name = errno.errorcode.get(err.errno or 0, "error")
+        written = sum(t.count for t in self._topics.values())
+        return BagError(
+            f"output bag {str(self.path)!r}: {err.strerror or err} ({name}) after {written} "
+            "messages: writing stopped, the chunks written before are readable"
+        )
+
+    def _times(self) -> tuple[int, int]:
+        return (self._start_ns or 0), self._end_ns
+
+    def _serialized(self) -> str:
+        return serialized_metadata(self._file_name, list(self._topics.values()), *self._times())
+
+    def _write_metadata(self) -> None:
+        text = metadata_yaml(self._file_name, list(self._topics.values()), *self._times())
+        write_metadata(self.path, text)
+
+
+def _qos_text(qos: Qos) -> str:
+    """A QoS profile list as rosbag2 stores it in an MCAP channel's metadata (YAML text)."""
+    yaml = YAML(typ="safe")
+    yaml.default_flow_style = False
+    stream = StringIO()
+    yaml.dump(dump_qos_v9([qos]), stream)
+    return stream.getvalue().strip()
 
 
 def find_topic(wanted: str, names: Iterable[str]) -> str | None:
@@ -208,21 +342,40 @@ def _check_replaceable(path: Path) -> None:
 class BagReader:
     """Reads a rosbag2 bag (MCAP or SQLite 3), deserializing with the vgd_ros typestore.
 
-    Use as a context manager. Opening checks that the bag exists and is complete, and raises
-    :class:`~vgd_ros.errors.BagError` with one clear line otherwise.
+    Use as a context manager. A missing bag or a bad ``metadata.yaml`` raises
+    :class:`~vgd_ros.errors.BagError` with one line naming the file and the field. A damaged
+    MCAP file (no footer, truncated, a chunk whose CRC fails, a topic of a non-ROS 2 schema) or
+    a missing ``metadata.yaml`` is read from a recovered copy: everything readable, with one
+    warning per damage (file, offset, bytes skipped) logged and kept in :attr:`damage`.
     """
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
         if not self.path.exists():
             raise BagError(f"bag {str(self.path)!r} does not exist")
-        if not self.path.is_dir() or not (self.path / "metadata.yaml").is_file():
+        files = sorted(self.path.glob("*.mcap")) if self.path.is_dir() else []
+        has_metadata = (self.path / "metadata.yaml").is_file()
+        if not has_metadata and not files:
             raise BagError(
                 f"bag {str(self.path)!r} is not a rosbag2 folder (no metadata.yaml in it)"
             )
+        if has_metadata:
+            check_metadata(self.path)
         self._typestore = vgd_typestore()
+        #: One line per part of the bag that could not be read (empty for a sound bag).
+        self.damage: list[str] = []
+        self._recovered: tempfile.TemporaryDirectory | None = None
+        source = self.path
+        if not has_metadata or not all(scan(f).clean for f in files):
+            self._recovered = tempfile.TemporaryDirectory(prefix="vgd-recovered-")
+            source = Path(self._recovered.name) / self.path.name
+            self.damage = _rebuild(self.path, files, source, self._typestore)
+            if not has_metadata:
+                self.damage.insert(0, f"bag {str(self.path)!r}: no metadata.yaml: rebuilt")
+            for line in self.damage:
+                _log.warning("%s", line)
         try:
-            self._reader = AnyReader([self.path], default_typestore=self._typestore)
+            self._reader = AnyReader([source], default_typestore=self._typestore)
         except Exception as err:  # rosbags raises several unrelated types for broken bags
             raise BagError(f"bag {str(self.path)!r} cannot be read: {err}") from None
 
@@ -240,6 +393,8 @@ class BagReader:
         traceback: TracebackType | None,
     ) -> None:
         self._reader.close()
+        if self._recovered is not None:
+            self._recovered.cleanup()
 
     @property
     def start_ns(self) -> int:
@@ -311,3 +466,76 @@ def message_class(msgtype: str) -> type:
         return getattr(importlib.import_module(f"{package}.msg"), name)
     except (ImportError, AttributeError, ValueError):
         raise BagError(f"message type {msgtype!r} is not installed") from None
+
+
+def _rebuild(folder: Path, files: list[Path], out: Path, typestore) -> list[str]:
+    """Write the readable part of the bag ``folder`` as a complete bag ``out``; return one line
+    per damage found."""
+    if len(files) != 1:
+        raise BagError(
+            f"bag {str(folder)!r} holds {len(files)} .mcap files: a damaged bag can be read "
+            "only with one"
+        )
+    (file,) = files
+    out.mkdir(parents=True)
+    topics: list[TopicRecord] = []
+
+    def metadata(found: McapScan) -> str:
+        topics.extend(_topic_records(found, typestore))
+        return serialized_metadata(file.name, topics, found.start_ns, found.end_ns)
+
+    found = recover(file, out / file.name, metadata)
+    write_metadata(out, metadata_yaml(file.name, topics, found.start_ns, found.end_ns))
+    lines = [f"bag {str(folder)!r}: {file.name}: {d.describe()}" for d in found.damage]
+    lines += [
+        f"bag {str(folder)!r}: {file.name}: topic {topic!r} skipped: {why}"
+        for topic, why in found.skipped_topics.items()
+    ]
+    read = sum(found.counts.values())
+    if lines:
+        lines[-1] += f"; {read} messages in {found.chunks} chunks read"
+    return lines
+
+
+def _topic_records(found: McapScan, typestore) -> list[TopicRecord]:
+    records = []
+    for channel in found.channels.values():
+        msgtype = found.schemas[channel.schema_id].name
+        qos = YAML(typ="safe").load(channel.metadata.get("offered_qos_profiles", "")) or []
+        known = msgtype in typestore.fielddefs
+        records.append(
+            TopicRecord(
+                channel.topic,
+                msgtype,
+                qos if isinstance(qos, list) else [],
+                typestore.hash_rihs01(msgtype) if known else "",
+                found.counts.get(channel.id, 0),
+            )
+        )
+    return records
+
+
+def repair_bag(path: str | Path) -> list[str]:
+    """Rebuild a damaged bag in place, as ``mcap recover`` and ``ros2 bag reindex`` do: its
+    MCAP file rewritten from every readable message with a fresh summary, and
+    ``metadata.yaml`` rebuilt from it. What could not be read is dropped; returns one line per
+    damage found (empty: the bag was sound and is left as it is)."""
+    folder = Path(path)
+    files = sorted(folder.glob("*.mcap")) if folder.is_dir() else []
+    if not files:
+        raise BagError(f"bag {str(folder)!r} has no .mcap file to repair")
+    try:
+        check_metadata(folder)
+        sound = all(scan(f).clean for f in files)
+    except BagError:
+        sound = False  # a missing or bad metadata.yaml: rebuilt below
+    if sound:
+        return []
+    work = Path(tempfile.mkdtemp(prefix=f".{folder.name}.repair-", dir=folder.parent))
+    try:
+        lines = _rebuild(folder, files, work / folder.name, vgd_typestore())
+        os.replace(work / folder.name / files[0].name, files[0])
+        os.replace(work / folder.name / "metadata.yaml", folder / "metadata.yaml")
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    return lines or [f"bag {str(folder)!r}: metadata.yaml rebuilt"]

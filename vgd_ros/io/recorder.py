@@ -152,6 +152,8 @@ class TopicRecorder:
                         on_added(topic)
                 next_discovery = now + DISCOVERY_PERIOD_S
             executor.spin_once(timeout_sec=0.05)
+            # A quiet topic still gets its last messages into the file within the interval.
+            self.writer.flush_if_due()
             if on_tick is not None:
                 on_tick()
         # Drain: each step takes one ready message; stop at the first step that took none.
