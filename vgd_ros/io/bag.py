@@ -526,10 +526,10 @@ def repair_bag(path: str | Path) -> list[str]:
         raise BagError(f"bag {str(folder)!r} has no .mcap file to repair")
     try:
         check_metadata(folder)
-        sound = all(scan(f).clean for f in files)
-    except BagError:
-        sound = False  # a missing or bad metadata.yaml: rebuilt below
-    if sound:
+        problem = None
+    except BagError as err:
+        problem = str(err)  # a missing or bad metadata.yaml: rebuilt below
+    if problem is None and all(scan(f).clean for f in files):
         return []
     work = Path(tempfile.mkdtemp(prefix=f".{folder.name}.repair-", dir=folder.parent))
     try:
@@ -538,4 +538,4 @@ def repair_bag(path: str | Path) -> list[str]:
         os.replace(work / folder.name / "metadata.yaml", folder / "metadata.yaml")
     finally:
         shutil.rmtree(work, ignore_errors=True)
-    return lines or [f"bag {str(folder)!r}: metadata.yaml rebuilt"]
+    return ([f"{problem}: rebuilt"] if problem else []) + lines
