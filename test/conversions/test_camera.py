@@ -151,3 +151,43 @@ def test_a_camera_name_taken_is_one_rclpy_subscribes_to(name) -> None:
 
     check_camera_name(name)
     validate_full_topic_name(expand_topic_name(f"{name}/image_raw", "node", "/"))
+
+
+def _set(field: str, index: int, value: float):
+    def edit(info) -> None:
+        values = list(getattr(info, field))
+        values[index] = value
+        setattr(info, field, values)
+
+    return edit
+
+
+@pytest.mark.parametrize(
+    ("edit", "needle"),
+    [
+        (_set("k", 2, 5000.0), "k's principal point (5000, 11.5) lies outside the 32x24 image"),
+        (_set("k", 5, -3.0), "k's principal point (15.5, -3) lies outside"),
+        (lambda i: setattr(i, "r", list(2 * np.eye(3).ravel())), "is not a rotation"),
+        (_set("r", 4, np.nan), "is not a rotation"),
+        (_set("p", 3, np.nan), "0.0, 15.5, nan, 0.0"),
+    ],
+    ids=["cx-5000", "cy-negative", "r-2I", "r-nan", "p-nan"],
+)
+def test_an_impossible_principal_point_or_rectification_is_refused(edit, needle) -> None:
+    # These were accepted silently: r and p are not used, but what they hold must be what
+    # they claim.
+    from vgd_ros.errors import CalibrationError
+
+    rig = camera_ring(2, size=(32, 24), center=np.array([0.0, 0.0, 1.0]), radius=1.0)
+    msg = rig_to_msg(rig, stamp_ns=0)
+    edit(msg.camera_infos[1])
+    with pytest.raises(CalibrationError, match=rf"camera 'cam01': .*{re.escape(needle)}"):
+        rig_from_msg(msg)
+
+
+def test_an_unset_rectification_is_taken() -> None:
+    rig = camera_ring(2, size=(32, 24), center=np.array([0.0, 0.0, 1.0]), radius=1.0)
+    msg = rig_to_msg(rig, stamp_ns=0)
+    msg.camera_infos[0].r = [0.0] * 9
+    msg.camera_infos[0].p = [0.0] * 12
+    assert rig_from_msg(msg)[0].names == ("cam00", "cam01")

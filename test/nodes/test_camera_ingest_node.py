@@ -583,3 +583,18 @@ def test_a_bad_parameter_value_ends_the_executable_with_one_line(capfd) -> None:
     assert main(["camera_ingest", "--ros-args", "-p", "idle_flush_s:=0.01"]) == 2
     err = capfd.readouterr().err.strip().splitlines()
     assert err == ["error: camera_ingest: idle_flush_s must be 0 (never) or >= 0.05, got 0.01"]
+
+
+def test_images_that_name_another_camera_s_frame_are_reported_once_and_kept(make_node, capfd):
+    node = make_node()
+    node._on_calibration(calibration(small_rig()))
+    for i in range(3):
+        for name in ("cam00", "cam01", "cam02"):
+            image = mask_image(i * FRAME)
+            image.header.frame_id = "cam02_optical" if name == "cam01" else ""
+            node._on_image(name, image)
+    assert node.problems.counts == {"frame_id:cam01": 3}
+    (line,) = warnings_about(capfd.readouterr().err, "header.frame_id")
+    assert "cam01/image_raw.header.frame_id 'cam02_optical' is camera 'cam02'" in line
+    assert "swapped" in line
+    assert published_stamps(node) == [0, FRAME, 2 * FRAME]  # every image kept

@@ -142,8 +142,9 @@ def camera_info_to_model(info: CameraInfo, pose: Pose, name: str) -> CameraModel
     The model's ``frame_id`` is the CameraInfo's ``header.frame_id``: the optical frame.
 
     Raises:
-        CalibrationError: zero, NaN or infinite intrinsics, a zero image size, or a pose with a
-            non-unit quaternion.
+        CalibrationError: zero, NaN or infinite intrinsics, a principal point outside the
+            image, a zero image size, an ``r`` that is neither a rotation nor unset, a
+            non-finite ``p``, or a pose with a non-unit quaternion.
     """
     K = np.array(info.k, dtype=float).reshape(3, 3)
     if not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0 or K[2, 2] != 1:
@@ -152,6 +153,14 @@ def camera_info_to_model(info: CameraInfo, pose: Pose, name: str) -> CameraModel
         )
     if info.width == 0 or info.height == 0:
         raise CalibrationError(f"camera {name!r}: image size {info.width}x{info.height}")
+    cx, cy = K[0, 2], K[1, 2]
+    if not (0 <= cx <= info.width and 0 <= cy <= info.height):
+        # A lens shifted off its sensor is possible in principle, a typing error far likelier.
+        raise CalibrationError(
+            f"camera {name!r}: k's principal point ({cx:g}, {cy:g}) lies outside the "
+            f"{info.width}x{info.height} image"
+        )
+    _check_rectification(name, info)
     # The images are taken as the full, unbinned sensor that K describes.
     if info.binning_x > 1 or info.binning_y > 1:
         raise CalibrationError(
@@ -204,6 +213,25 @@ def camera_info_to_model(info: CameraInfo, pose: Pose, name: str) -> CameraModel
 # The lens models the projection implements, and how many coefficients each has (k1, k2, p1, p2,
 # k3[, k4, k5, k6]); fewer are the leading ones, the rest zero.
 _DISTORTION_COEFFICIENTS = {"plumb_bob": 5, "rational_polynomial": 8}
+
+
+def _check_rectification(name: str, info: CameraInfo) -> None:
+    """``r`` and ``p`` describe the rectified image, which vgd_ros does not use (it projects
+    with ``k`` and ``d``). All zeros (unset, as many drivers leave them) is taken; anything
+    else must be what it claims: ``r`` a rotation, ``p`` finite."""
+    R = np.array(info.r, dtype=float).reshape(3, 3)
+    P = np.array(info.p, dtype=float)
+    if np.any(R) and not (
+        np.all(np.isfinite(R))
+        and np.allclose(R @ R.T, np.eye(3), atol=1e-6)
+        and np.linalg.det(R) > 0
+    ):
+        raise CalibrationError(
+            f"camera {name!r}: r {R.ravel().tolist()} is not a rotation (identity for a "
+            "monocular camera, all zeros if unknown)"
+        )
+    if not np.all(np.isfinite(P)):
+        raise CalibrationError(f"camera {name!r}: p {P.tolist()} is not finite")
 
 
 def check_distortion(name: str, model: str, D: np.ndarray) -> None:

@@ -192,7 +192,23 @@ class CameraIngestNode(GuardedNode):
             self.problems.report(f"image:{topic}.{err.cause}", f"image dropped: {field}: {err}")
             return
         self._idle_since = time.monotonic()
+        self._check_frame_id(stage, camera, msg.header.frame_id)
         self._publish(stage, sets)
+
+    def _check_frame_id(self, stage: IngestStage, camera: str, frame: str) -> None:
+        """Say once per camera when its images carry another camera's optical frame: swapped
+        topics, most likely. The image is kept (the topic it came on names its camera). Any
+        other frame_id, empty included, is taken without a word: drivers name their frames
+        freely, and the silhouettes carry the calibration's frame anyway."""
+        frames = {cam.name: cam.optical_frame_id for cam in stage.rig.cameras}
+        owner = next((name for name, f in frames.items() if f == frame), camera)
+        if owner != camera:
+            self.problems.report(
+                f"frame_id:{camera}",
+                f"{camera}/image_raw.header.frame_id {frame!r} is camera {owner!r}'s optical "
+                f"frame in rig_calibration, not {camera!r}'s {frames[camera]!r}: are the "
+                "topics swapped? Images kept (the topic names the camera)",
+            )
 
     def _publish(self, stage: IngestStage, sets: list) -> None:
         frame_id = stage.rig.frame_id
