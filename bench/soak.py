@@ -8,11 +8,12 @@ them), on a ROS domain of its own. A player node replays the bag's images pass a
 restamped so that time keeps growing, at ``--fps`` instants a second; each image is dropped with
 probability ``--drop`` and its stamp moved by up to ``--jitter-ms`` (seeded). Once a second a
 bad message goes out, in turn: an image of the wrong size, one of an unknown encoding, a
-calibration with a camera named ``"cam 01"``, a grid of resolution 1e-300 m, ellipsoids with an
-infinite axis. Every ``--report-s`` seconds and at the end it prints one JSON line: the RSS of
-this process, instants published (all cameras / fewer), silhouette sets and models out, and
-every node's problem counters and resets. The last line adds the RSS growth from the first
-report (after the warm-up pass) to the last. Without ``--bag`` it synthesizes a small scene
+calibration with a camera named ``"cam 01"``, a grid of resolution 1e-300 m. (A bad frame for
+the model is left out: any stamp it carries takes a place in the model's stamp order and makes
+a real frame in flight stale; the fuzz tests cover that node.) Every ``--report-s`` seconds
+and at the end it prints one JSON line: the RSS of this process, instants published (all
+cameras / fewer), silhouette sets and models out, and every node's problem counters and resets.
+The last line adds the RSS growth from the first report to the last. Without ``--bag`` it synthesizes a small scene
 (``balls``, 4 cameras, 160x120, 30 frames).
 
 Targets (issue 19): RSS grows under 5 % over 30 minutes; no set lost that had all cameras.
@@ -58,7 +59,7 @@ def bad_messages(calibration, sample_image):
     """One bad message of each kind, as (topic, message)."""
     import copy
 
-    from vgd_msgs.msg import EllipsoidArray, JointArray, OccupancyGrid3D
+    from vgd_msgs.msg import OccupancyGrid3D
 
     from vgd_ros.conversions.camera import array_to_image
 
@@ -70,24 +71,12 @@ def bad_messages(calibration, sample_image):
     renamed.camera_names[0] = "cam 01"
     grid = OccupancyGrid3D(resolution=1e-300, size_x=1, size_y=1, size_z=1, threshold=0.5)
     grid.probability = [1.0]
-    ellipsoids = EllipsoidArray()
-    ellipsoids.ellipsoids = [_infinite_ellipsoid()]
     return [
-        [(f"{camera}/image_raw", small)],
-        [(f"{camera}/image_raw", odd)],
-        [("rig_calibration", renamed)],
-        [("occupancy", grid)],
-        # A frame the model pairs (ellipsoids and joints of one stamp), one axis infinite.
-        [("ellipsoids", ellipsoids), ("joints", JointArray())],
+        (f"{camera}/image_raw", small),
+        (f"{camera}/image_raw", odd),
+        ("rig_calibration", renamed),
+        ("occupancy", grid),
     ]
-
-
-def _infinite_ellipsoid():
-    from vgd_msgs.msg import Ellipsoid
-
-    e = Ellipsoid()
-    e.axis_a.x, e.axis_b.y, e.axis_c.z = float("inf"), 0.2, 0.1
-    return e
 
 
 def main() -> int:
@@ -106,15 +95,13 @@ def main() -> int:
     from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import Image
     from vgd_msgs.msg import (
-        EllipsoidArray,
-        JointArray,
         LooseLimbedModel,
         MultiViewSilhouettes,
         OccupancyGrid3D,
         RigCalibration,
     )
 
-    from vgd_ros.conversions.camera import ns_to_time, time_to_ns
+    from vgd_ros.conversions.camera import ns_to_time
     from vgd_ros.graph import create_nodes
     from vgd_ros.io.synth_bag import write_scene_bag
     from vgd_ros.nodes.common import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS
@@ -127,6 +114,7 @@ def main() -> int:
             )
         calibration, instants, stamps = load(bag)
     period_ns = round(1e9 / args.fps)
+    half_gap_ns = int(np.min(np.diff(stamps))) // 2
     span_ns = stamps[-1] - stamps[0] + period_ns
     rng = np.random.default_rng(args.seed)
 
@@ -135,8 +123,7 @@ def main() -> int:
     nodes = create_nodes(context)
     player = rclpy.create_node("soak_player", context=context)
     faults = rclpy.create_node("soak_faults", context=context)
-    types = {"rig_calibration": RigCalibration, "occupancy": OccupancyGrid3D,
-             "ellipsoids": EllipsoidArray, "joints": JointArray}  # fmt: skip
+    types = {"rig_calibration": RigCalibration, "occupancy": OccupancyGrid3D}
     cameras = list(calibration.camera_names)
     image_pubs = {f"{c}/image_raw": player.create_publisher(Image, f"{c}/image_raw", SENSOR_QOS)
                   for c in cameras}  # fmt: skip
@@ -148,16 +135,12 @@ def main() -> int:
     }  # fmt: skip
     fault_pubs.update({t: faults.create_publisher(Image, t, SENSOR_QOS) for t in image_pubs})
     outputs = Counter()
-    last_model_ns = [0]
-
-    def on_model(msg) -> None:
-        outputs["models"] += 1
-        last_model_ns[0] = time_to_ns(msg.header.stamp)
-
     player.create_subscription(
         MultiViewSilhouettes, "silhouettes", lambda m: outputs.update(["sets"]), RELIABLE_QOS
     )
-    player.create_subscription(LooseLimbedModel, "loose_limbed_model", on_model, LATCHED_QOS)
+    player.create_subscription(
+        LooseLimbedModel, "loose_limbed_model", lambda m: outputs.update(["models"]), LATCHED_QOS
+    )
     executor = SingleThreadedExecutor(context=context)
     for node in (*nodes, player, faults):
         executor.add_node(node)
@@ -192,16 +175,11 @@ def main() -> int:
                 sent["instants"] += 1
                 sent["complete" if kept == len(instant) else "partial"] += 1
                 if now >= next_fault:
-                    # Stamped to come in order, so each is refused for its content, not its
-                    # stamp: an image between two instants, a grid or frame just after the
-                    # newest model.
-                    between = stamps[i] + base + period_ns // 2
-                    after_model = max(last_model_ns[0], stamps[i] + base - span_ns // 2) + 1
-                    for topic, msg in bad[sent["faults"] % len(bad)]:
-                        if hasattr(msg, "header"):
-                            fault_ns = between if topic in image_pubs else after_model
-                            msg.header.stamp = ns_to_time(fault_ns)
-                        fault_pubs[topic].publish(msg)
+                    # Stamped between this instant and the next (after its jitter), so that
+                    # it is refused for its content, not its stamp, and delays no real image.
+                    topic, msg = bad[sent["faults"] % len(bad)]
+                    msg.header.stamp = ns_to_time(stamps[i] + base + half_gap_ns)
+                    fault_pubs[topic].publish(msg)
                     sent["faults"] += 1
                     next_fault += 1.0
                 if now >= next_report:
