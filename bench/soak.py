@@ -13,8 +13,8 @@ the model is left out: any stamp it carries takes a place in the model's stamp o
 a real frame in flight stale; the fuzz tests cover that node.) Every ``--report-s`` seconds
 and at the end it prints one JSON line: the RSS of this process, instants published (all
 cameras / fewer), silhouette sets and models out, and every node's problem counters and resets.
-The last line adds the RSS growth from the first report to the last. Without ``--bag`` it synthesizes a small scene
-(``balls``, 4 cameras, 160x120, 30 frames).
+The last line adds the RSS growth from the first report to the last. Without ``--bag`` it
+synthesizes a small scene (``balls``, 4 cameras, 160x120, 30 frames).
 
 Targets (issue 19): RSS grows under 5 % over 30 minutes; no set lost that had all cameras.
 """
