@@ -89,3 +89,51 @@ def test_a_skewed_stream_is_not_stale_for_a_whole_pass_after_a_loop(first, skew)
     verdicts = _verdicts(order, looped)
     assert verdicts[0] == RESTART
     assert verdicts[1:] == [NEW] * (len(looped) - 1)
+
+
+HELD = StampVerdict.HELD
+HOUR = 3_600_000
+
+
+@pytest.mark.parametrize("wild", [0, 5000 + HOUR], ids=["zero", "an-hour-ahead"])
+def test_one_stream_s_wild_stamp_is_held_then_dropped_never_a_restart(wild) -> None:
+    order = StampOrder(jump_ns=1000 * MS, confirm_jumps=True)
+    normal = [(s, t) for t in (5000, 5100) for s in ("a", "b", "c")]
+    assert _verdicts(order, normal) == [NEW] * 6
+    events = [("a", 5200), ("b", wild), ("c", 5200), ("b", 5200), ("a", 5300)]
+    assert _verdicts(order, events) == [NEW, HELD, NEW, NEW, NEW]
+    assert order.outliers == {"b": 1}
+    assert order.last_ns("b") == 5200 * MS
+
+
+def test_a_loop_of_the_rig_restarts_at_the_second_stream_with_the_first_replayed() -> None:
+    order = StampOrder(jump_ns=1000 * MS, confirm_jumps=True)
+    _verdicts(order, [(s, t) for t in (5000, 5100) for s in ("a", "b", "c")])
+    assert _verdicts(order, [("a", 0)]) == [HELD]
+    assert _verdicts(order, [("b", 0)]) == [RESTART]
+    assert order.confirmed == ["a"]  # the caller replays a's held image before b's
+    assert _verdicts(order, [("c", 0), ("a", 100)]) == [NEW, NEW]
+    assert order.outliers == {}
+
+
+def test_one_stream_s_jump_that_its_next_stamp_follows_is_taken() -> None:
+    # The rig's only camera on a second host restarted alone, or its clock was stepped.
+    order = StampOrder(jump_ns=1000 * MS, confirm_jumps=True)
+    _verdicts(order, [(s, t) for t in (5000, 5100) for s in ("a", "b")])
+    assert _verdicts(order, [("a", 9000), ("a", 9100)]) == [HELD, NEW]
+    assert order.confirmed == ["a"]
+    assert _verdicts(order, [("b", 200), ("b", 300)]) == [HELD, RESTART]
+    assert order.confirmed == ["b"]
+
+
+def test_a_forward_gap_of_the_whole_source_is_taken_at_its_second_stream() -> None:
+    order = StampOrder(jump_ns=1000 * MS, confirm_jumps=True)
+    _verdicts(order, [(s, t) for t in (5000, 5100) for s in ("a", "b")])
+    assert _verdicts(order, [("a", 9000), ("b", 9000)]) == [HELD, NEW]
+    assert order.confirmed == ["a"]
+    assert order.newest_ns == 9000 * MS
+
+
+def test_with_one_stream_a_jump_back_is_a_restart_at_once() -> None:
+    order = StampOrder(jump_ns=1000 * MS, confirm_jumps=True)
+    assert _verdicts(order, [("a", 5000), ("a", 100)]) == [NEW, RESTART]

@@ -293,22 +293,18 @@ def test_a_camera_whose_clock_lags_is_reported_not_taken_for_restarts(make_node,
     assert f"cam02/image_raw: header.stamp {10 * FRAME} ns is 2.000 s behind" in line
 
 
-def test_an_image_of_the_pass_before_a_loop_is_dropped_without_a_second_reset(
-    make_node, capfd
-) -> None:
+def test_an_image_of_the_pass_before_a_loop_causes_no_second_reset(make_node) -> None:
     node = make_node()
     node._on_calibration(calibration(small_rig()))
     for i in range(30, 33):
         feed(node, i * FRAME)
-    node._on_image("cam00", mask_image(2 * FRAME))  # the bag looped on cam00 first
+    node._on_image("cam00", mask_image(2 * FRAME))  # the bag looped on cam00 first: held
     node._on_image("cam01", mask_image(33 * FRAME))  # still in flight from the first pass
-    node._on_image("cam01", mask_image(2 * FRAME))
+    node._on_image("cam01", mask_image(2 * FRAME))  # a second camera looped: the restart
     node._on_image("cam02", mask_image(2 * FRAME))
     assert node.resets == 1
-    assert published_stamps(node)[-1] == 2 * FRAME  # the loop's first set is kept
-    assert node.problems.counts == {"stamp-late:cam01": 1}
-    (line,) = warnings_about(capfd.readouterr().err, "before the source restarted")
-    assert f"cam01/image_raw: header.stamp {33 * FRAME} ns" in line
+    assert published_stamps(node)[-1] == 2 * FRAME  # the loop's first set is kept, cam00's too
+    assert node.problems.counts == {}
 
 
 def test_end_to_end_through_dds(ros_context, spin_until) -> None:
@@ -598,3 +594,20 @@ def test_images_that_name_another_camera_s_frame_are_reported_once_and_kept(make
     assert "cam01/image_raw.header.frame_id 'cam02_optical' is camera 'cam02'" in line
     assert "swapped" in line
     assert published_stamps(node) == [0, FRAME, 2 * FRAME]  # every image kept
+
+
+@pytest.mark.parametrize("wild", [0, 3600 * SECOND], ids=["zero", "an-hour-ahead"])
+def test_one_image_with_a_wild_stamp_is_dropped_never_a_reset(make_node, capfd, wild) -> None:
+    node = make_node()
+    node._on_calibration(calibration(small_rig()))
+    feed(node, 30 * FRAME)
+    feed(node, 31 * FRAME, cameras=("cam00", "cam02"))
+    node._on_image("cam01", mask_image(wild + 31 * FRAME if wild else 0))
+    node._on_image("cam01", mask_image(31 * FRAME))
+    for i in (32, 33):
+        feed(node, i * FRAME)
+    assert node.resets == 0
+    assert node.problems.counts == {"stamp-wild:cam01": 1}
+    assert published_stamps(node) == [30 * FRAME, 31 * FRAME, 32 * FRAME, 33 * FRAME]
+    (line,) = warnings_about(capfd.readouterr().err, "wild stamp")
+    assert line.split("]: ")[1].startswith("cam01/image_raw: header.stamp ")

@@ -22,6 +22,15 @@ as new would make the stream's first stamp of the new pass look like a second ju
 reset would drop the first sets of the pass. It is judged against the stream's own stamps so
 that a camera whose clock runs seconds ahead of or behind the others' is not taken for one. Once
 a stream has a stamp in the new pass, its gaps are its own (a forward jump is new).
+
+With ``confirm_jumps`` (several streams of one source, as the cameras of a rig), a single stream
+cannot restart the source, nor jump it forward, on its own: a stamp more than ``jump_ns`` before
+its stream's previous one, or more than ``jump_ns`` after it and after every other stream's
+newest, is HELD. It is taken (the caller replays the held message, before the current one) when
+another stream makes the same jump, or when its own stream's next stamp follows it within
+``jump_ns``; otherwise it was a wild stamp on one camera (0, an hour ahead), and is dropped and
+counted in :attr:`StampOrder.outliers`. A loop of the rig thus restarts at the second camera's
+first looped image, with nothing lost, and one camera's bad stamp never resets the node.
 """
 
 from __future__ import annotations
@@ -35,6 +44,8 @@ class StampVerdict(Enum):
     NEW = "new"
     STALE = "stale"
     RESTART = "restart"
+    #: A jump of one stream, not yet confirmed (``confirm_jumps`` only): hold the message.
+    HELD = "held"
 
 
 class StampOrder:
@@ -43,9 +54,13 @@ class StampOrder:
     Args:
         jump_ns: a stamp this much older than its stream's previous one means a restart.
         stale_run: this many stale stamps in a row on one stream mean a restart.
+        confirm_jumps: a jump of one stream waits for a second stream's, or its own next stamp,
+            before it is taken (see the module's docstring).
     """
 
-    def __init__(self, *, jump_ns: int = 1_000_000_000, stale_run: int = 3) -> None:
+    def __init__(
+        self, *, jump_ns: int = 1_000_000_000, stale_run: int = 3, confirm_jumps: bool = False
+    ) -> None:
         if jump_ns <= 0 or stale_run < 1:
             raise ValueError(f"need jump_ns > 0 and stale_run >= 1, got {jump_ns}, {stale_run}")
         self.jump_ns = jump_ns
@@ -55,6 +70,14 @@ class StampOrder:
         self._newest = -1
         # Each stream's last stamp of the pass before the last restart.
         self._before: dict[str, int] = {}
+        self.confirm_jumps = confirm_jumps
+        # Held jumps: stream → (stamp, "back" or "ahead").
+        self._held: dict[str, tuple[int, str]] = {}
+        #: Streams whose held stamp the last :meth:`classify` took, in order: the caller
+        #: replays their held messages before the current one.
+        self.confirmed: list[str] = []
+        #: Held stamps dropped per stream: no other stamp confirmed their jump.
+        self.outliers: dict[str, int] = {}
 
     @property
     def newest_ns(self) -> int:
@@ -69,8 +92,78 @@ class StampOrder:
         """How far ``stamp_ns`` is behind the newest stamp of any stream (0 if it is not)."""
         return max(0, self._newest - stamp_ns)
 
+    def held_ns(self, stream: str) -> int | None:
+        """The stream's held stamp, None if none is held."""
+        held = self._held.get(stream)
+        return None if held is None else held[0]
+
     def classify(self, stream: str, stamp_ns: int) -> StampVerdict:
         """The verdict on ``stamp_ns`` of ``stream``; NEW and RESTART accept it as the latest."""
+        self.confirmed = []
+        if self.confirm_jumps and any(s != stream for s in self._last):
+            verdict = self._confirm(stream, stamp_ns)
+            if verdict is not None:
+                return verdict
+        return self._classify(stream, stamp_ns)
+
+    def _confirm(self, stream: str, stamp_ns: int) -> StampVerdict | None:
+        """The verdict of a jump held or confirmed here; None: classify as usual."""
+        held = self._held.pop(stream, None)
+        if held is not None:
+            held_ns, kind = held
+            if 0 < stamp_ns - held_ns <= self.jump_ns:
+                return self._take_jump(kind, [(stream, held_ns), (stream, stamp_ns)])
+            self.outliers[stream] = self.outliers.get(stream, 0) + 1
+        kind = self._jump(stream, stamp_ns)
+        if kind is None:
+            return None
+        partner = next(
+            (s for s, (t, k) in self._held.items()
+             if k == kind and abs(t - stamp_ns) <= self.jump_ns),
+            None,
+        )  # fmt: skip
+        if partner is None:
+            self._held[stream] = (stamp_ns, kind)
+            return StampVerdict.HELD
+        partner_ns, _ = self._held.pop(partner)
+        return self._take_jump(kind, [(partner, partner_ns), (stream, stamp_ns)])
+
+    def _jump(self, stream: str, stamp_ns: int) -> str | None:
+        last = self._last.get(stream)
+        if last is None:
+            return None
+        if stamp_ns + self.jump_ns < last:
+            return "back"
+        others = max((t for s, t in self._last.items() if s != stream), default=-1)
+        if stamp_ns - last > self.jump_ns and stamp_ns > others + self.jump_ns:
+            return "ahead"
+        return None
+
+    def _take_jump(self, kind: str, taken: list[tuple[str, int]]) -> StampVerdict:
+        """Accept a confirmed jump: ``taken`` are (stream, stamp) in the order the caller
+        replays them; the last is the current message."""
+        (first, first_ns), *rest = taken
+        if kind == "back":
+            self._restart(first, first_ns)
+            # Every other stream held back as well started the new pass too.
+            for s, (t, k) in list(self._held.items()):
+                if k == "back":
+                    del self._held[s]
+                    self._accept(s, t)
+                    self.confirmed.append(s)
+        else:
+            self._accept(first, first_ns)
+        self.confirmed.insert(0, first)
+        for s, t in rest:
+            self._accept(s, t)
+        return StampVerdict.RESTART if kind == "back" else StampVerdict.NEW
+
+    def _accept(self, stream: str, stamp_ns: int) -> None:
+        self._stale[stream] = 0
+        self._last[stream] = max(stamp_ns, self._last.get(stream, stamp_ns))
+        self._newest = max(self._newest, stamp_ns)
+
+    def _classify(self, stream: str, stamp_ns: int) -> StampVerdict:
         last = self._last.get(stream)
         if last is not None and stamp_ns + self.jump_ns < last:
             return self._restart(stream, stamp_ns)

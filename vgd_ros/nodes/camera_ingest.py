@@ -65,8 +65,11 @@ class CameraIngestNode(GuardedNode):
         self.calibration_warnings = 0
         self._calibration: RigCalibration | None = None
         self._image_subs: list = []
-        #: Stamp order of the served cameras (duplicates, reordering, restarts).
-        self.stamps = StampOrder()
+        #: Stamp order of the served cameras (duplicates, reordering, restarts); a jump of one
+        #: camera waits for confirmation, so one wild stamp never resets the node.
+        self.stamps = StampOrder(confirm_jumps=True)
+        #: Per camera, the image whose stamp jump is held: (stamp, message).
+        self._held: dict[str, tuple[int, Image]] = {}
         #: Images taken per camera, bad ones included (health checks; the test harness).
         self.received: dict[str, int] = {}
         #: Silhouette sets published so far (the test harness).
@@ -170,9 +173,24 @@ class CameraIngestNode(GuardedNode):
             self, self.stamps, self.problems, camera, stamp,
             label=f"{camera}/image_raw", what="image",
         )  # fmt: skip
+        if verdict is StampVerdict.HELD:
+            self._held[camera] = (stamp, msg)
+            return
+        replay = [(c, *self._held.pop(c)) for c in self.stamps.confirmed if c in self._held]
+        wild = self._held.pop(camera, None)
+        if wild is not None:
+            # Neither another camera nor this one's next image followed its jump.
+            self.problems.report(
+                f"stamp-wild:{camera}",
+                f"{camera}/image_raw: header.stamp {wild[0]} ns jumped more than "
+                f"{self.stamps.jump_ns / 1e9:g} s from the camera's previous image and no "
+                "other camera, nor its next image, followed: a wild stamp, image dropped",
+            )
         if verdict is StampVerdict.RESTART:
             stage.reset()
             self.resets += 1
+        for held_camera, held_stamp, held_msg in replay:
+            self._take(stage, held_camera, held_stamp, held_msg)
         if verdict is not StampVerdict.STALE:
             self._take(stage, camera, stamp, msg)
 
