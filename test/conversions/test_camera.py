@@ -191,3 +191,14 @@ def test_an_unset_rectification_is_taken() -> None:
     msg.camera_infos[0].r = [0.0] * 9
     msg.camera_infos[0].p = [0.0] * 12
     assert rig_from_msg(msg)[0].names == ("cam00", "cam01")
+
+
+def test_a_huge_quaternion_component_is_refused_without_an_overflow() -> None:
+    # Found by the fuzz: its norm overflowed (a RuntimeWarning) before the refusal.
+    from vgd_ros.errors import CalibrationError
+
+    rig = camera_ring(2, size=(32, 24), center=np.array([0.0, 0.0, 1.0]), radius=1.0)
+    msg = rig_to_msg(rig, stamp_ns=0)
+    msg.camera_poses[0].orientation.w = 1e300
+    with pytest.raises(CalibrationError, match=r"camera 'cam00': orientation .* unit quaternion"):
+        rig_from_msg(msg)

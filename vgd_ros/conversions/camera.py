@@ -189,7 +189,8 @@ def camera_info_to_model(info: CameraInfo, pose: Pose, name: str) -> CameraModel
     q = pose.orientation
     quat = np.array([q.x, q.y, q.z, q.w])
     position = np.array([pose.position.x, pose.position.y, pose.position.z])
-    if not np.all(np.isfinite(quat)) or abs(np.linalg.norm(quat) - 1) > 1e-3:
+    # Bounded before the norm: a component of 1e300 would overflow it.
+    if not np.all(np.abs(quat) <= 1 + 1e-3) or abs(np.linalg.norm(quat) - 1) > 1e-3:
         raise CalibrationError(
             f"camera {name!r}: orientation {quat.tolist()} is not a unit quaternion"
         )
