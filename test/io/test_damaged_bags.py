@@ -260,3 +260,15 @@ def test_a_full_disk_during_vgd_run_is_one_line_and_exit_2(
     assert line.startswith(f"vgd run: error: output bag {str(out)!r}: No space left on device")
     with BagReader(out) as written:
         assert written.topics()["rig_calibration"].count == 1
+
+
+def test_a_flipped_opcode_loses_only_its_chunk_and_says_so(tmp_path, small_chunks):
+    path = write_bag(tmp_path / "b")
+    mcap = path / "b.mcap"
+    offsets = chunk_offsets(mcap)
+    data = bytearray(mcap.read_bytes())
+    data[offsets[1]] = 0x42
+    mcap.write_bytes(bytes(data))
+    stamps, (line,) = read_all(path)
+    assert stamps == [s for s in range(1_000, 1_020) if not 1_004 <= s < 1_008]
+    assert f"offset {offsets[1]}: no record starts here (opcode 0x42)" in line

@@ -30,6 +30,8 @@ __all__ = ["MAGIC", "Damage", "McapScan", "recover", "scan"]
 MAGIC = b"\x89MCAP0\r\n"
 #: Opcodes of the records the scan reads (the MCAP specification's).
 _SCHEMA, _CHANNEL, _MESSAGE, _CHUNK, _DATA_END, _FOOTER = 0x03, 0x04, 0x05, 0x06, 0x0F, 0x02
+#: Every opcode the specification defines (0x01 header ... 0x0F data end).
+_OPCODES = frozenset(range(0x01, 0x10))
 #: Message encodings of the schemas a ROS 2 bag's messages can be deserialized with.
 ROS2_SCHEMA_ENCODINGS = ("ros2msg", "ros2idl")
 _RECORD_HEADER = 9  # opcode and length
@@ -103,22 +105,34 @@ def _walk(data: mmap.mmap, result: McapScan, sink: Sink | None) -> None:
         opcode = data[pos]
         length = int.from_bytes(data[pos + 1 : pos + _RECORD_HEADER], "little")
         end = pos + _RECORD_HEADER + length
-        if end > size:
-            resume = _next_good_chunk(data, pos + 1)
-            if resume is None:
-                what = f"the file ends inside a record of {length} bytes (truncated)"
-                result.damage.append(Damage(pos, size - pos, what))
+        if end > size or opcode not in _OPCODES:
+            what = (
+                f"the file ends inside a record of {length} bytes (truncated)"
+                if opcode in _OPCODES
+                else f"no record starts here (opcode {opcode:#04x})"
+            )
+            pos = _resume(data, pos, what, result)
+            if pos is None:
                 return
-            what = f"a record length {length} that runs past the end of the file"
-            result.damage.append(Damage(pos, resume - pos, what))
-            pos = resume
             continue
         body = data[pos + _RECORD_HEADER : end]
+        try:
+            records = _records(opcode, body, in_summary)
+        except _CrcMismatchError as err:
+            # The record's length held, so the walk goes on right after it.
+            result.damage.append(Damage(pos, _RECORD_HEADER + length, str(err)))
+            records = []
+        except Exception as err:  # the mcap library raises several types for a bad record
+            what = f"a record that cannot be parsed ({type(err).__name__}: {err})"
+            pos = _resume(data, pos, what, result)
+            if pos is None:
+                return
+            continue
         if opcode == _CHUNK:
-            _read_chunk(pos, body, result, sink)
-        elif opcode in (_SCHEMA, _CHANNEL, _MESSAGE) and not in_summary:
-            _take(_parse(opcode, body), result, sink)
-        elif opcode == _DATA_END:
+            result.chunks += 1
+        for record in records:
+            _take(record, result, sink)
+        if opcode == _DATA_END:
             in_summary = True
         elif opcode == _FOOTER:
             footer = Footer.read(ReadDataStream(BytesIO(body)))
@@ -126,6 +140,22 @@ def _walk(data: mmap.mmap, result: McapScan, sink: Sink | None) -> None:
             return
         pos = end
     result.damage.append(Damage(size, 0, "no footer: the writer did not finish (killed?)"))
+
+
+def _resume(data: mmap.mmap, pos: int, what: str, result: McapScan) -> int | None:
+    """Record the damage at ``pos`` and return the offset of the next chunk whose CRC holds
+    (a record's length or opcode cannot be trusted: the next record is searched for), or None
+    when there is none: the rest of the file is skipped."""
+    resume = _next_good_chunk(data, pos + 1)
+    if resume is not None and "truncated" in what:
+        what = what.replace("the file ends inside a record of", "a record length of")
+        what = what.replace("(truncated)", "that runs past the end of the file")
+    result.damage.append(Damage(pos, (len(data) if resume is None else resume) - pos, what))
+    return resume
+
+
+class _CrcMismatchError(ValueError):
+    """A chunk whose data does not give its stored CRC."""
 
 
 def _parse(opcode: int, body: bytes):
@@ -137,21 +167,16 @@ def _parse(opcode: int, body: bytes):
     return Message.read(stream, len(body))
 
 
-def _read_chunk(pos: int, body: bytes, result: McapScan, sink: Sink | None) -> None:
-    try:
+def _records(opcode: int, body: bytes, in_summary: bool) -> list:
+    """The schemas, channels and messages of a data-section record (none of other records)."""
+    if opcode == _CHUNK:
         chunk = Chunk.read(ReadDataStream(BytesIO(body)))
         if chunk.uncompressed_crc and _crc(chunk) != chunk.uncompressed_crc:
-            what = f"chunk CRC mismatch (stored {chunk.uncompressed_crc:#010x})"
-            result.damage.append(Damage(pos, _RECORD_HEADER + len(body), what))
-            return
-        records = breakup_chunk(chunk)
-    except Exception as err:  # the mcap library raises several types for a malformed chunk
-        what = f"chunk cannot be parsed ({type(err).__name__}: {err})"
-        result.damage.append(Damage(pos, _RECORD_HEADER + len(body), what))
-        return
-    result.chunks += 1
-    for record in records:
-        _take(record, result, sink)
+            raise _CrcMismatchError(f"chunk CRC mismatch (stored {chunk.uncompressed_crc:#010x})")
+        return breakup_chunk(chunk)
+    if opcode in (_SCHEMA, _CHANNEL, _MESSAGE) and not in_summary:
+        return [_parse(opcode, body)]
+    return []
 
 
 def _crc(chunk: Chunk) -> int:
