@@ -611,3 +611,15 @@ def test_one_image_with_a_wild_stamp_is_dropped_never_a_reset(make_node, capfd, 
     assert published_stamps(node) == [30 * FRAME, 31 * FRAME, 32 * FRAME, 33 * FRAME]
     (line,) = warnings_about(capfd.readouterr().err, "wild stamp")
     assert line.split("]: ")[1].startswith("cam01/image_raw: header.stamp ")
+
+
+def test_the_camera_that_drops_is_blamed_not_those_left_without_a_set(make_node, capfd) -> None:
+    node = make_node()
+    node._on_calibration(calibration(small_rig(4)))
+    for i in range(40):
+        everyone = ("cam00", "cam01", "cam02", "cam03")
+        feed(node, 30 * SECOND + i * FRAME, cameras=everyone if i % 3 else everyone[:3])
+    node._check_health()
+    assert set(node.problems.counts) == {"dropping:cam03"}  # and no good camera
+    (line,) = warnings_about(capfd.readouterr().err, "drops frames")
+    assert "camera 'cam03' drops frames: 26 images" in line

@@ -286,11 +286,30 @@ class CameraIngestNode(GuardedNode):
                 and s.received >= MIN_IMAGES_FOR_DROP_RATE
                 and (s.dropped > fraction * s.received)
             ):
-                self.problems.report(
-                    f"unmatched:{name}",
-                    f"camera {name!r}: {s.dropped} of {s.received} images could not be matched "
-                    "into a synchronized set",
-                )
+                self._report_unmatched(name, s.received, s.dropped)
+
+    def _report_unmatched(self, name: str, received: int, dropped: int) -> None:
+        """A camera's images that found no set: blame the cameras that sent fewer images (an
+        instant one camera misses leaves every other camera's image of it unmatched), and
+        this camera only when none did."""
+        short = {
+            other: self.received.get(other, 0)
+            for other in self.stage.names
+            if other != name and self.received.get(other, 0) < received - dropped // 2
+        }
+        for other, count in short.items():
+            self.problems.report(
+                f"dropping:{other}",
+                f"camera {other!r} drops frames: {count} images on {other}/image_raw, "
+                f"{received} on {name}/image_raw; the other cameras' images of the instants it "
+                "misses find no set",
+            )
+        if not short:
+            self.problems.report(
+                f"unmatched:{name}",
+                f"camera {name!r}: {dropped} of {received} images could not be matched into a "
+                "synchronized set",
+            )
 
 
 def main(args=None) -> int:
