@@ -67,7 +67,7 @@ def two_balls_grid(stamp_ns: int):
 
 def decomposition_msgs(stamp_ns: int):
     from vgd_ros.conversions.grid import labelled_voxels_to_cloud, occupancy_from_msg
-    from vgd_ros.conversions.parts import ellipsoids_to_msg, joints_to_msg
+    from vgd_ros.conversions.parts import ellipsoids_to_msg
     from vgd_ros.core.decomposition.labels import ellipsoid_voxels
     from vgd_ros.core.decomposition.vgd import decompose
 
@@ -76,7 +76,6 @@ def decomposition_msgs(stamp_ns: int):
     voxels = ellipsoid_voxels(result, grid)
     return {
         "ellipsoids": ellipsoids_to_msg(result, frame_id="world"),
-        "joints": joints_to_msg(result, frame_id="world"),
         "labelled_voxels": labelled_voxels_to_cloud(voxels, frame_id="world", field="ellipsoid"),
     }
 
@@ -172,14 +171,14 @@ def test_fuzzed_occupancy(nodes, data) -> None:
         check_survives(node, on_grid, two_balls_grid(next_stamp()))
 
 
-@pytest.mark.parametrize("topic", ["ellipsoids", "joints", "labelled_voxels"])
+@pytest.mark.parametrize("topic", ["ellipsoids", "labelled_voxels"])
 @FUZZ
 @given(data=st.data())
 def test_fuzzed_decomposition_outputs(nodes, topic, data) -> None:
     from vgd_ros.nodes.loose_limbed_model import LooseLimbedModelNode
 
     with nodes(LooseLimbedModelNode) as node:
-        topics = ("ellipsoids", "joints", "labelled_voxels")
+        topics = ("ellipsoids", "labelled_voxels")
         on = {t: subscription_callback(node, t) for t in topics}
         msgs = decomposition_msgs(next_stamp())
         mutate(msgs[topic], data.draw(mutations(msgs[topic]), label="mutation"))
