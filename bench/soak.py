@@ -119,7 +119,8 @@ def main() -> int:
     rng = np.random.default_rng(args.seed)
 
     context = Context()
-    rclpy.init(context=context, domain_id=90 + os.getpid() % 10)
+    # Above the test suite's domains (1-100): a test's calibration once reached a soak.
+    rclpy.init(context=context, domain_id=150 + os.getpid() % 50)
     nodes = create_nodes(context)
     player = rclpy.create_node("soak_player", context=context)
     faults = rclpy.create_node("soak_faults", context=context)
