@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Pose
@@ -14,8 +16,11 @@ from vgd_ros.errors import CalibrationError, MessageError
 
 __all__ = [
     "IMAGE_ENCODINGS",
+    "MAX_COORDINATE_M",
     "array_to_image",
     "camera_info_to_model",
+    "check_camera_name",
+    "check_coordinates",
     "check_distortion",
     "image_to_array",
     "ns_to_time",
@@ -33,6 +38,44 @@ IMAGE_ENCODINGS: dict[str, tuple[int, np.dtype]] = {
     "mono8": (1, np.dtype(np.uint8)),
     "32FC1": (1, np.dtype(np.float32)),
 }
+
+#: A camera's images come on the relative topic ``<name>/image_raw``: its name is one or more
+#: ROS name tokens (a letter or underscore, then letters, digits, underscores) joined by single
+#: slashes, the rule rclpy applies to a topic name, without its substitutions (``~``, ``{}``).
+_CAMERA_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*")
+
+
+def check_camera_name(name: str) -> None:
+    """Refuse a camera name that cannot prefix a topic name (rclpy would raise on subscribing).
+
+    Raises:
+        CalibrationError: naming the camera, e.g. ``"cam 01"`` (a space) or ``"1cam"`` (a
+            leading digit).
+    """
+    if not _CAMERA_NAME.fullmatch(name):
+        raise CalibrationError(
+            f"camera {name!r}: camera_names entry is not a valid ROS topic name (letters, "
+            "digits and underscores, not starting with a digit, '/' between parts): its images "
+            f"would come on {name + '/image_raw'!r}"
+        )
+
+
+#: Largest coordinate or length a message of the pipeline may carry, metres (a thousand
+#: kilometres): beyond it squares and norms overflow float64 in the fits (1e300 m did) and
+#: float32 clouds lose every digit of a voxel.
+MAX_COORDINATE_M = 1e6
+
+
+def check_coordinates(field: str, values: np.ndarray) -> None:
+    """Refuse a position or vector that is not finite or beyond :data:`MAX_COORDINATE_M`.
+
+    Raises:
+        MessageError: naming ``field`` and quoting its values.
+    """
+    if not np.all(np.abs(values) <= MAX_COORDINATE_M):  # NaN fails too
+        raise MessageError(
+            f"{field} {np.asarray(values).tolist()} is not finite or beyond {MAX_COORDINATE_M:g} m"
+        )
 
 
 def time_to_ns(stamp: Time) -> int:
@@ -99,8 +142,9 @@ def camera_info_to_model(info: CameraInfo, pose: Pose, name: str) -> CameraModel
     The model's ``frame_id`` is the CameraInfo's ``header.frame_id``: the optical frame.
 
     Raises:
-        CalibrationError: zero, NaN or infinite intrinsics, a zero image size, or a pose with a
-            non-unit quaternion.
+        CalibrationError: zero, NaN or infinite intrinsics, a principal point outside the
+            image, a zero image size, an ``r`` that is neither a rotation nor unset, a
+            non-finite ``p``, or a pose with a non-unit quaternion.
     """
     K = np.array(info.k, dtype=float).reshape(3, 3)
     if not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0 or K[2, 2] != 1:
@@ -109,6 +153,14 @@ def camera_info_to_model(info: CameraInfo, pose: Pose, name: str) -> CameraModel
         )
     if info.width == 0 or info.height == 0:
         raise CalibrationError(f"camera {name!r}: image size {info.width}x{info.height}")
+    cx, cy = K[0, 2], K[1, 2]
+    if not (0 <= cx <= info.width and 0 <= cy <= info.height):
+        # A lens shifted off its sensor is possible in principle, a typing error far likelier.
+        raise CalibrationError(
+            f"camera {name!r}: k's principal point ({cx:g}, {cy:g}) lies outside the "
+            f"{info.width}x{info.height} image"
+        )
+    _check_rectification(name, info)
     # The images are taken as the full, unbinned sensor that K describes.
     if info.binning_x > 1 or info.binning_y > 1:
         raise CalibrationError(
@@ -137,7 +189,8 @@ def camera_info_to_model(info: CameraInfo, pose: Pose, name: str) -> CameraModel
     q = pose.orientation
     quat = np.array([q.x, q.y, q.z, q.w])
     position = np.array([pose.position.x, pose.position.y, pose.position.z])
-    if not np.all(np.isfinite(quat)) or abs(np.linalg.norm(quat) - 1) > 1e-3:
+    # Bounded before the norm: a component of 1e300 would overflow it.
+    if not np.all(np.abs(quat) <= 1 + 1e-3) or abs(np.linalg.norm(quat) - 1) > 1e-3:
         raise CalibrationError(
             f"camera {name!r}: orientation {quat.tolist()} is not a unit quaternion"
         )
@@ -161,6 +214,25 @@ def camera_info_to_model(info: CameraInfo, pose: Pose, name: str) -> CameraModel
 # The lens models the projection implements, and how many coefficients each has (k1, k2, p1, p2,
 # k3[, k4, k5, k6]); fewer are the leading ones, the rest zero.
 _DISTORTION_COEFFICIENTS = {"plumb_bob": 5, "rational_polynomial": 8}
+
+
+def _check_rectification(name: str, info: CameraInfo) -> None:
+    """``r`` and ``p`` describe the rectified image, which vgd_ros does not use (it projects
+    with ``k`` and ``d``). All zeros (unset, as many drivers leave them) is taken; anything
+    else must be what it claims: ``r`` a rotation, ``p`` finite."""
+    R = np.array(info.r, dtype=float).reshape(3, 3)
+    P = np.array(info.p, dtype=float)
+    if np.any(R) and not (
+        np.all(np.isfinite(R))
+        and np.allclose(R @ R.T, np.eye(3), atol=1e-6)
+        and np.linalg.det(R) > 0
+    ):
+        raise CalibrationError(
+            f"camera {name!r}: r {R.ravel().tolist()} is not a rotation (identity for a "
+            "monocular camera, all zeros if unknown)"
+        )
+    if not np.all(np.isfinite(P)):
+        raise CalibrationError(f"camera {name!r}: p {P.tolist()} is not finite")
 
 
 def check_distortion(name: str, model: str, D: np.ndarray) -> None:
@@ -193,8 +265,8 @@ def rig_from_msg(msg: RigCalibration) -> tuple[Rig, int, int]:
     """The rig of a calibration message, with its ``image_kind`` and ``background_until`` (ns).
 
     Raises:
-        CalibrationError: no camera, array lengths that differ, duplicate names or an invalid
-            camera.
+        CalibrationError: no camera, array lengths that differ, duplicate names, a name that
+            is not a valid topic name or an invalid camera.
     """
     n = len(msg.camera_names)
     if n == 0:
@@ -206,6 +278,8 @@ def rig_from_msg(msg: RigCalibration) -> tuple[Rig, int, int]:
         )
     if len(set(msg.camera_names)) != n:
         raise CalibrationError(f"rig calibration repeats a camera name: {list(msg.camera_names)}")
+    for name in msg.camera_names:
+        check_camera_name(name)
     cameras = tuple(
         camera_info_to_model(info, pose, name)
         for name, info, pose in zip(msg.camera_names, msg.camera_infos, msg.camera_poses)

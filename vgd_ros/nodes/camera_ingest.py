@@ -24,7 +24,6 @@ import dataclasses
 import time
 
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
 from sensor_msgs.msg import Image
 from vgd_msgs.msg import MultiViewSilhouettes, RigCalibration
 
@@ -41,6 +40,7 @@ from vgd_ros.nodes.common import (
     LATCHED_QOS,
     RELIABLE_QOS,
     SENSOR_QOS,
+    GuardedNode,
     ProblemLog,
     check_stamp,
     declare_settings,
@@ -53,7 +53,7 @@ from vgd_ros.nodes.common import (
 MIN_IMAGES_FOR_DROP_RATE = 10
 
 
-class CameraIngestNode(Node):
+class CameraIngestNode(GuardedNode):
     def __init__(self, **kwargs) -> None:
         super().__init__("camera_ingest", **kwargs)
         self.settings = declare_settings(self, IngestSettings)
@@ -65,8 +65,11 @@ class CameraIngestNode(Node):
         self.calibration_warnings = 0
         self._calibration: RigCalibration | None = None
         self._image_subs: list = []
-        #: Stamp order of the served cameras (duplicates, reordering, restarts).
-        self.stamps = StampOrder()
+        #: Stamp order of the served cameras (duplicates, reordering, restarts); a jump of one
+        #: camera waits for confirmation, so one wild stamp never resets the node.
+        self.stamps = StampOrder(confirm_jumps=True)
+        #: Per camera, the image whose stamp jump is held: (stamp, message).
+        self._held: dict[str, tuple[int, Image]] = {}
         #: Images taken per camera, bad ones included (health checks; the test harness).
         self.received: dict[str, int] = {}
         #: Silhouette sets published so far (the test harness).
@@ -170,9 +173,24 @@ class CameraIngestNode(Node):
             self, self.stamps, self.problems, camera, stamp,
             label=f"{camera}/image_raw", what="image",
         )  # fmt: skip
+        if verdict is StampVerdict.HELD:
+            self._held[camera] = (stamp, msg)
+            return
+        replay = [(c, *self._held.pop(c)) for c in self.stamps.confirmed if c in self._held]
+        wild = self._held.pop(camera, None)
+        if wild is not None:
+            # Neither another camera nor this one's next image followed its jump.
+            self.problems.report(
+                f"stamp-wild:{camera}",
+                f"{camera}/image_raw: header.stamp {wild[0]} ns jumped more than "
+                f"{self.stamps.jump_ns / 1e9:g} s from the camera's previous image and no "
+                "other camera, nor its next image, followed: a wild stamp, image dropped",
+            )
         if verdict is StampVerdict.RESTART:
             stage.reset()
             self.resets += 1
+        for held_camera, held_stamp, held_msg in replay:
+            self._take(stage, held_camera, held_stamp, held_msg)
         if verdict is not StampVerdict.STALE:
             self._take(stage, camera, stamp, msg)
 
@@ -192,7 +210,23 @@ class CameraIngestNode(Node):
             self.problems.report(f"image:{topic}.{err.cause}", f"image dropped: {field}: {err}")
             return
         self._idle_since = time.monotonic()
+        self._check_frame_id(stage, camera, msg.header.frame_id)
         self._publish(stage, sets)
+
+    def _check_frame_id(self, stage: IngestStage, camera: str, frame: str) -> None:
+        """Say once per camera when its images carry another camera's optical frame: swapped
+        topics, most likely. The image is kept (the topic it came on names its camera). Any
+        other frame_id, empty included, is taken without a word: drivers name their frames
+        freely, and the silhouettes carry the calibration's frame anyway."""
+        frames = {cam.name: cam.optical_frame_id for cam in stage.rig.cameras}
+        owner = next((name for name, f in frames.items() if f == frame), camera)
+        if owner != camera:
+            self.problems.report(
+                f"frame_id:{camera}",
+                f"{camera}/image_raw.header.frame_id {frame!r} is camera {owner!r}'s optical "
+                f"frame in rig_calibration, not {camera!r}'s {frames[camera]!r}: are the "
+                "topics swapped? Images kept (the topic names the camera)",
+            )
 
     def _publish(self, stage: IngestStage, sets: list) -> None:
         frame_id = stage.rig.frame_id
@@ -252,11 +286,30 @@ class CameraIngestNode(Node):
                 and s.received >= MIN_IMAGES_FOR_DROP_RATE
                 and (s.dropped > fraction * s.received)
             ):
-                self.problems.report(
-                    f"unmatched:{name}",
-                    f"camera {name!r}: {s.dropped} of {s.received} images could not be matched "
-                    "into a synchronized set",
-                )
+                self._report_unmatched(name, s.received, s.dropped)
+
+    def _report_unmatched(self, name: str, received: int, dropped: int) -> None:
+        """A camera's images that found no set: blame the cameras that sent fewer images (an
+        instant one camera misses leaves every other camera's image of it unmatched), and
+        this camera only when none did."""
+        short = {
+            other: self.received.get(other, 0)
+            for other in self.stage.names
+            if other != name and self.received.get(other, 0) < received - dropped // 2
+        }
+        for other, count in short.items():
+            self.problems.report(
+                f"dropping:{other}",
+                f"camera {other!r} drops frames: {count} images on {other}/image_raw, "
+                f"{received} on {name}/image_raw; the other cameras' images of the instants it "
+                "misses find no set",
+            )
+        if not short:
+            self.problems.report(
+                f"unmatched:{name}",
+                f"camera {name!r}: {dropped} of {received} images could not be matched into a "
+                "synchronized set",
+            )
 
 
 def main(args=None) -> int:
