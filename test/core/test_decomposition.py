@@ -11,7 +11,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from vgd_ros.config import load_config
+from vgd_ros.config import DEFAULT_CONFIG, load_config
 from vgd_ros.core.decomposition import label_kernels
 from vgd_ros.core.decomposition.vgd import (
     DecompositionParams,
@@ -70,10 +70,11 @@ def check_invariants(result, grid, params: DecompositionParams) -> None:
         assert e.n_voxels == counts[e.id] >= params.min_voxels
         # The stored ratio is the one the world geometry gives.
         assert ellipsoid_empty_ratio(e, occ, grid.geometry) == pytest.approx(e.empty_ratio)
+        # The validity criterion of step c holds for every published ellipsoid, moved cuts too.
+        assert e.empty_ratio <= params.max_empty_ratio + 1e-12
         if not params.move_cuts:
-            # An ellipsoid's voxels are the ones it encloses, within the stop rule's ratio
-            # (an ellipsoid refitted after a moved cut need not keep either).
-            assert e.empty_ratio <= params.max_empty_ratio + 1e-12
+            # An ellipsoid's voxels are the ones it encloses (a refit after a moved cut need
+            # not enclose them all).
             assert np.all(ellipsoid_mask(e, grid.geometry)[labels == e.id])
         assert np.linalg.det(e.rotation) == pytest.approx(1.0)
         assert np.all(np.diff(e.semi_axes) <= 1e-12), "semi-axes not longest first"
@@ -394,6 +395,40 @@ def test_fused_dancer_grid_is_covered() -> None:
     truth = ground_truth_labels(truth_frame, grid.geometry)
     inside = grid.occupied & (truth >= 0)
     assert adjusted_rand_index(truth[inside], result.labels[inside]) >= 0.6
+
+
+@pytest.mark.parametrize(
+    ("scene_name", "profile"),
+    [
+        ("dancer", "vgd.yaml"),
+        ("protocol", "vgd.yaml"),
+        ("dog_man", "vgd.yaml"),
+        ("child_ball", "vgd.yaml"),
+        ("dancer", "vgd_fine.yaml"),
+    ],
+)
+def test_every_ellipsoid_of_the_scenes_keeps_the_validity_criterion(scene_name, profile):
+    # Fused grids of each scene at three moments (exact silhouettes at 160×120, the bundled
+    # profile's grid): every published ellipsoid, cuts moved, within max_empty_ratio as vgd eval
+    # measures it (a refit after a moved cut broke it: 0.38-0.48 on the dancer before).
+    from vgd_ros.core.evaluation.metrics import empty_ratios
+
+    config = load_config(DEFAULT_CONFIG.with_name(profile))
+    scene = build_scene(scene_name)
+    rig = camera_ring(8, size=(160, 120), center=scene.center, radius=scene.radius)
+    renderer = Renderer(rig, textured_background=False)
+    params = config.decomposition.decomposition
+    for k, time_s in enumerate((0.2, 0.6, 1.0)):
+        ingest = IngestStage(rig, config.ingest.ingest, image_kind=IMAGE_KIND_SILHOUETTES)
+        frame = scene.ground_truth(time_s, stamp_ns=k + 1)
+        sets = []
+        for index, camera in enumerate(rig.cameras):
+            _, part_ids = renderer.render(index, frame)
+            sets += ingest.add_image(camera.name, k + 1, ((part_ids >= 0) * 255).astype(np.uint8))
+        grid = OccupancyFusion(rig, config.fusion.geometry(), config.fusion.fusion).update(sets[0])
+        result = decompose(grid, params)
+        check_invariants(result, grid, params)
+        assert np.all(empty_ratios(result, grid) <= params.max_empty_ratio + 1e-12)
 
 
 @pytest.mark.parametrize("move_cuts", [False, True])

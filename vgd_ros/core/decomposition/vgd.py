@@ -658,23 +658,69 @@ def _move_cuts(
     )
     if not changed.any():
         return found
-    labels[idx] = lab
+    before = labels[idx].astype(np.int64)
     out = list(found)
-    for e in np.flatnonzero(changed):
-        center, dirs, semi, n_vox, ratio = ellipsoid_kernels.refit_enclosing(
-            xyz,
-            lab,
-            e,
-            dec.state,
-            dec.shape_arr,
-            p.sigma_scale,
-            p.min_semi_axis,
-            p.extent_padding,
-            p.center == "extent",
-            p.max_empty_ratio,
-        )
-        out[e] = (found[e][0], (center, dirs, semi), n_vox, ratio)
+    # A refit that breaks max_empty_ratio (step c's criterion) undoes that ellipsoid's moves:
+    # its voxels go back to it and the voxels it took to their owners; its partners are
+    # refitted, and may in turn be undone. Each round restores one ellipsoid at least.
+    while True:
+        for e in np.flatnonzero(changed):
+            out[e] = _refit(dec, xyz, lab, int(e), found[e][0])
+        broken = [e for e in np.flatnonzero(changed) if out[e][3] > p.max_empty_ratio]
+        if not broken:
+            break
+        for e in broken:
+            moved = (before == e) | (lab == e)
+            lab[moved] = before[moved]
+        changed = np.zeros(len(found), dtype=bool)
+        differs = lab != before
+        changed[lab[differs]] = True
+        changed[before[differs]] = True
+        for e in np.flatnonzero(~changed):
+            out[e] = found[e]
+    labels[idx] = lab
     return out
+
+
+def _refit(
+    dec: _Decomposer, xyz: np.ndarray, lab: np.ndarray, e: int, group: int
+) -> tuple[int, tuple[np.ndarray, ...], int, float]:
+    """Ellipsoid ``e`` refitted to its voxels after its cuts moved."""
+    p = dec.p
+    center, dirs, semi, n_vox, ratio = ellipsoid_kernels.refit_enclosing(
+        xyz,
+        lab,
+        e,
+        dec.state,
+        dec.shape_arr,
+        p.sigma_scale,
+        p.min_semi_axis,
+        p.extent_padding,
+        p.center == "extent",
+        p.max_empty_ratio,
+    )
+    if ratio > p.max_empty_ratio:
+        # The fit to the moved voxels is too empty even before it is scaled to enclose them:
+        # the largest smaller ellipsoid (down to half) that keeps the criterion, found by
+        # bisection; its voxels stay as the cut put them.
+        lo, hi = _MIN_SHRINK, 1.0
+        shrunk = None
+        for _ in range(6):
+            mid = 0.5 * (lo + hi)
+            mid_ratio = ellipsoid_kernels.empty_ratio(
+                center, dirs, semi * mid, dec.state, dec.shape_arr
+            )
+            if mid_ratio <= p.max_empty_ratio:
+                lo, shrunk = mid, (mid, mid_ratio)
+            else:
+                hi = mid
+        if shrunk is not None:
+            semi, ratio = semi * shrunk[0], shrunk[1]
+    return (group, (center, dirs, semi), n_vox, ratio)
+
+
+#: Smallest factor a refitted ellipsoid is shrunk by to keep max_empty_ratio.
+_MIN_SHRINK = 0.5
 
 
 def decompose(
