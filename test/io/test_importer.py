@@ -13,7 +13,8 @@ from vgd_ros.config import IngestSettings
 from vgd_ros.conversions.camera import image_to_array, rig_from_msg
 from vgd_ros.errors import CalibrationError, DatasetError
 from vgd_ros.io.bag import BagReader
-from vgd_ros.io.importer import decompose_projection, import_dataset, read_calibration
+from vgd_ros.io.calibration_files import decompose_projection, read_calibration
+from vgd_ros.io.importer import import_dataset
 from vgd_ros.io.synth_bag import write_scene_bag
 
 
@@ -57,7 +58,7 @@ def _export(bag: Path, folder: Path) -> None:
 
 def test_round_trip_projection_matrices(synth_bag: Path, tmp_path: Path) -> None:
     _export(synth_bag, tmp_path / "data")
-    out = import_dataset(tmp_path / "data", tmp_path / "imported", fps=30.0)
+    out = import_dataset(tmp_path / "data", tmp_path / "imported", fps=30.0).path
     rig0, kind0, until0, images0, stamps0 = _read_bag(synth_bag)
     rig1, kind1, until1, images1, stamps1 = _read_bag(out)
     assert rig1.names == rig0.names
@@ -126,7 +127,7 @@ def test_grey_binary_masks_are_detected_as_silhouettes(tmp_path: Path) -> None:
             mask = np.zeros((30, 40), np.uint8)
             mask[5:20, 10:30] = 255
             cv2.imwrite(str(f), mask)
-    _rig, kind, until, images, _ = _read_bag(import_dataset(root, tmp_path / "bag"))
+    _rig, kind, until, images, _ = _read_bag(import_dataset(root, tmp_path / "bag").path)
     assert kind == 1
     assert until == 0
     assert images["cam00"][0].ndim == 2
@@ -155,12 +156,12 @@ def test_camera_yaml_opencv_and_ros_styles(tmp_path: Path) -> None:
         "rotation_matrix: {rows: 3, cols: 3, data: [0, -1, 0, 1, 0, 0, 0, 0, 1]}\n"
         "translation_vector: {rows: 3, cols: 1, data: [0.1, 0, 2]}\n"
     )
-    cal = read_calibration(root / "calibration")
+    cal = read_calibration(root / "calibration").cameras
     assert sorted(cal) == ["cam00", "cam01"]
     np.testing.assert_allclose(cal["cam00"].D, [-0.1, 0.01, 0, 0, 0])
     assert cal["cam00"].distortion_model == "plumb_bob"
     assert cal["cam01"].D.size == 0
-    rig, *_ = _read_bag(import_dataset(root, tmp_path / "bag"))
+    rig, *_ = _read_bag(import_dataset(root, tmp_path / "bag").path)
     np.testing.assert_allclose(rig.cameras[1].R, [[0, -1, 0], [1, 0, 0], [0, 0, 1]], atol=1e-9)
 
 

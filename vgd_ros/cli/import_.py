@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
+
+from vgd_ros.io.calibration_files import UP_AXES
 
 HELP = "import a folder of calibrated multi-view images (frames or silhouettes) into a bag"
 
@@ -12,8 +15,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "directory",
         type=Path,
-        help="dataset folder: <camera>/<frame>.png|jpg|pbm, calibration.txt or "
-        "calibration/<camera>.yaml, optional <camera>/background/",
+        help="dataset folder: <camera>/<frame>.png|jpg|pbm or images named in a projection "
+        "list, with calibration.txt, calibration/<camera>.yaml or one .txt (docs/import.md)",
     )
     parser.add_argument("--out", type=Path, required=True, help="bag folder to write")
     parser.add_argument("--fps", type=float, default=30.0, help="frame rate (default 30)")
@@ -21,14 +24,37 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--calibration",
         type=Path,
         default=None,
-        help="calibration list file or YAML folder (default: in DIR)",
+        help="calibration list, dome file or YAML folder (default: found in DIR)",
     )
     parser.add_argument(
         "--silhouettes",
         action=argparse.BooleanOptionalAction,
         default=None,
-        help="the images are silhouettes / frames (default: detect binary masks)",
+        help="the images are silhouettes / frames (default: detect masks)",
     )
+    parser.add_argument(
+        "--scale",
+        type=float,
+        default=1.0,
+        help="metres per length unit of the calibration: 0.1 for decimetres, 0.001 for mm",
+    )
+    world = parser.add_mutually_exclusive_group()
+    world.add_argument(
+        "--up-axis", choices=UP_AXES, default=None,
+        help="the calibration world's axis that points up; turned to +z (REP 103)",
+    )  # fmt: skip
+    world.add_argument(
+        "--world-transform", type=float, nargs=12, default=None, metavar="V",
+        help="X' = R X + t applied after --scale: R row-major (9), t in metres (3)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--exclude-camera", action="append", default=[], metavar="NAME",
+        help="leave this camera out (repeatable)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--no-check-cameras", dest="check_cameras", action="store_false",
+        help="do not judge the cameras by the others' hull",
+    )  # fmt: skip
     parser.add_argument("--overwrite", action="store_true", help="replace an existing bag")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -37,14 +63,32 @@ def run(args: argparse.Namespace) -> int:
     from vgd_ros.cli.synth import text_progress
     from vgd_ros.io.importer import import_dataset
 
-    path = import_dataset(
+    result = import_dataset(
         args.directory,
         args.out,
         fps=args.fps,
         silhouettes=args.silhouettes,
         calibration=args.calibration,
+        scale=args.scale,
+        up_axis=args.up_axis,
+        world_transform=args.world_transform,
+        exclude_cameras=args.exclude_camera,
+        check_cameras=args.check_cameras,
         overwrite=args.overwrite,
         progress=None if args.quiet else text_progress("import"),
     )
-    print(f"wrote {path}")
+    for note in result.notes:
+        print(f"vgd import: {note}", file=sys.stderr)
+    print(f"wrote {result.path}")
+    if result.outside_default_grid:
+        where = ""
+        if result.subject_box is not None:
+            lo, hi = (", ".join(f"{v:.2f}" for v in corner) for corner in result.subject_box)
+            where = f" (subject within [{lo}] .. [{hi}] m)"
+        bounds = f"{result.path}-bounds.yaml"
+        print(
+            f"the subject lies outside the default grid{where}; find its bounds: vgd bounds "
+            f"{result.path} --voxel 0.03 --out {bounds}, then vgd run {result.path} "
+            f"--config {bounds} --out RUN"
+        )
     return 0

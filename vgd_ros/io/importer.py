@@ -1,308 +1,92 @@
 """Importing a folder of calibrated multi-view images into a bag (``vgd import``).
 
-Folder layout::
+Layouts (docs/import.md shows each with an example)::
 
-    DIR/
-      calibration.txt              one line per camera (or pass another file as ``calibration``)
-      calibration/<camera>.yaml    ... or one OpenCV / ROS camera YAML per camera
-      <camera>/<frame>.<ext>       the frames (png, jpg, jpeg, pbm, pgm, ppm, bmp, tif, tiff);
-                                   files of different cameras with the same stem are one instant,
-                                   instants in natural order of the stems
-      <camera>/background/<frame>.<ext>   optional frames of the empty scene (written first)
+    DIR/<camera>/<frame>.<ext>   one folder per camera; files of different cameras with the
+                                 same stem are one instant, instants in natural order of the
+                                 stems; <camera>/background/<frame>.<ext> optional frames of the
+                                 empty scene (written first)
+    DIR/<image>.<ext>            flat: one image per camera, named by the calibration list
+                                 (``dancer0001.pbm`` + its 12 numbers of P), one instant
 
-Calibration list (``calibration.txt``): ``#`` starts a comment; an optional first line holding a
-single integer (the image count of the Middlebury multi-view files) is skipped; every other line
-is ``NAME`` followed by either 12 numbers (the 3×4 projection matrix P = K [R | t], row-major) or
-21 numbers (K row-major 9, R row-major 9, t 3, as in the Middlebury ``*_par.txt`` files),
-optionally followed by the image width and height. ``NAME`` is the camera folder; an image file
-extension on it is dropped (``cam00.png`` → ``cam00``). P is decomposed by RQ into K (positive
-diagonal, K[2,2] = 1), R (det +1) and t.
+with the calibration (:mod:`vgd_ros.io.calibration_files`: a list, a dome file, camera YAML) in
+``DIR/calibration.txt``, ``DIR/calibration/``, the one ``*.txt`` file of DIR, or ``calibration``.
+A dome file's camera ``cam03`` reads the folder ``cam03``, else the one folder whose name holds
+the number 3 (``c3``, ``03``, ``camera_3``). Images: png, jpg, jpeg, pbm, pgm, ppm, bmp, tif, tiff.
 
-Camera YAML (``calibration/<camera>.yaml``; ROS ``camera_calibration`` files and OpenCV
-``FileStorage`` files with ``!!opencv-matrix`` both work): ``camera_matrix`` (3×3),
-``distortion_coefficients`` (optional), ``distortion_model`` (optional, default ``plumb_bob``),
-``image_width``/``image_height`` (optional), and the extrinsics ``rotation_matrix`` (3×3) and
-``translation_vector`` (3, metres), mapping a world point X to the camera's optical frame as
-``R X + t``. Matrices are ``{rows, cols, data}`` mappings or nested lists.
+Images are colour frames (written as bgr8; grey ones as mono8) or silhouettes (written as mono8,
+0 = background, 255 = foreground, grey = probability × 255). They are taken as silhouettes when
+every image is grey with at least :data:`SILHOUETTE_EXTREME_FRACTION` of its pixels black or
+white (masks, anti-aliased ones included) or holds only 0 and 1, unless ``silhouettes`` says;
+``RigCalibration.image_kind`` records which, and the import says which and why.
 
-Images may be colour frames (written as bgr8; grey ones as mono8) or silhouettes (written as
-mono8, 0 = background, 255 = foreground, grey = probability × 255). Silhouettes are detected
-when every frame is grey with only the values 0 and 255 (or 0 and 1), unless ``silhouettes`` is
-given; ``RigCalibration.image_kind`` records which. Stamps start at
-:data:`~vgd_ros.core.synthetic.EPOCH_NS` and step by 1 / fps; ``background_until`` is the stamp of
-the first non-background frame (0 without background frames).
+Before writing, every camera is judged by name: a listed image missing, a camera that lacks
+images the others have (a warning: those instants are fused without it), and for silhouettes one
+that sees none of the other cameras' hull or sees it mostly outside its silhouette (a typo in P,
+a flipped axis: an error naming it, ``exclude_cameras`` goes on without it). The lengths are
+scaled to metres and the world turned z up as asked, and the calibration written is in that
+world. Stamps start at :data:`~vgd_ros.core.synthetic.EPOCH_NS` and step by 1 / fps;
+``background_until`` is the stamp of the first non-background frame (0 without background
+frames).
 """
 
 from __future__ import annotations
 
 import re
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
-import scipy.linalg
-import yaml
 from sensor_msgs.msg import Image
 from vgd_msgs.msg import RigCalibration
 
-from vgd_ros.conversions.camera import array_to_image, camera_info, check_distortion, rig_to_msg
+from vgd_ros.config import FusionSettings
+from vgd_ros.conversions.camera import array_to_image, camera_info, rig_to_msg
+from vgd_ros.core.fusion.hull import judge_cameras, locate_and_carve, looked_at_point
 from vgd_ros.core.synthetic.render import EPOCH_NS
 from vgd_ros.core.types import CameraModel, Rig
-from vgd_ros.errors import CalibrationError, ConfigError, DatasetError
+from vgd_ros.errors import ConfigError, DatasetError
 from vgd_ros.io.bag import QOS_LATCHED, QOS_SENSOR, BagWriter
+from vgd_ros.io.calibration_files import (
+    IMAGE_EXTENSIONS,
+    Calibration,
+    CameraCalibration,
+    read_calibration,
+    transform_world,
+    up_axis_rotation,
+)
 
-__all__ = [
-    "IMAGE_EXTENSIONS",
-    "CameraCalibration",
-    "decompose_projection",
-    "import_dataset",
-    "read_calibration",
-]
+__all__ = ["SILHOUETTE_EXTREME_FRACTION", "ImportResult", "import_dataset"]
 
-IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".pbm", ".pgm", ".ppm", ".bmp", ".tif", ".tiff")
+#: Fraction of a grey image's pixels at 0 or 255 from which it is a mask, not a camera frame.
+SILHOUETTE_EXTREME_FRACTION = 0.9
+
+#: Instants whose silhouettes judge the cameras and locate the subject (evenly spread).
+JUDGED_INSTANTS = 5
+
+#: Fraction of the subject's box inside the default grid below which `vgd bounds` is suggested.
+MIN_BOX_INSIDE = 0.9
 
 
 @dataclass(frozen=True)
-class CameraCalibration:
-    """One camera as read from a calibration file.
+class ImportResult:
+    """What an import wrote and decided.
 
     Attributes:
-        name: camera (folder) name.
-        K: (3, 3) intrinsics, pixels, K[2, 2] = 1.
-        D: distortion coefficients (may be empty).
-        distortion_model: e.g. ``"plumb_bob"``, ``""`` for none.
-        R: (3, 3) world → optical rotation.
-        t: (3,) world → optical translation, metres.
-        size: (width, height) if the file gives it, else None.
-        source: where it was read (``file:line``), for error messages.
+        path: the bag written.
+        notes: one line each: the images' kind and why, repairs, missing images, the world.
+        subject_box: (lo, hi) of the subject's coarse hull in the written world, metres, when
+            the images are silhouettes; else None.
+        outside_default_grid: the subject (or the point the cameras look at) lies mostly outside
+            the default grid bounds: ``vgd bounds`` finds them.
     """
 
-    name: str
-    K: np.ndarray
-    D: np.ndarray
-    distortion_model: str
-    R: np.ndarray
-    t: np.ndarray
-    size: tuple[int, int] | None
-    source: str
-
-
-def decompose_projection(
-    P: np.ndarray, *, where: str
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """K, R, t of a 3×4 projection matrix ``P ~ K [R | t]``.
-
-    Args:
-        P: (3, 4) projection matrix (any non-zero scale, either sign).
-        where: the file/line/camera the matrix comes from, named in errors.
-
-    Returns:
-        ``(K, R, t)``: K upper triangular with a positive diagonal and K[2, 2] = 1, R a rotation
-        (det +1), t in the units of P's world.
-
-    Raises:
-        CalibrationError: a non-finite matrix, or one whose left 3×3 block has rank < 3.
-    """
-    P = np.asarray(P, dtype=float).reshape(3, 4)
-    if not np.all(np.isfinite(P)):
-        raise CalibrationError(f"{where}: P {P.ravel().tolist()} has non-finite values")
-    M = P[:, :3]
-    rank = int(np.linalg.matrix_rank(M, tol=1e-12 * max(1.0, float(np.abs(M).max()))))
-    if rank < 3:
-        raise CalibrationError(
-            f"{where}: P {P.ravel().tolist()} is not a camera (left 3x3 block has rank {rank})"
-        )
-    if np.linalg.det(M) < 0:
-        P = -P  # the same camera; makes det R = +1 below
-        M = P[:, :3]
-    K, R = scipy.linalg.rq(M)
-    signs = np.diag(np.sign(np.diag(K)))
-    K, R = K @ signs, signs @ R
-    t = np.linalg.solve(K, P[:, 3])
-    K = K / K[2, 2]
-    K[1, 0] = K[2, 0] = K[2, 1] = 0.0
-    K[2, 2] = 1.0
-    return K, R, t
-
-
-def _check_camera(name: str, K: np.ndarray, R: np.ndarray, t: np.ndarray, where: str) -> None:
-    for label, value in (("K", K), ("R", R), ("t", t)):
-        if not np.all(np.isfinite(value)):
-            raise CalibrationError(
-                f"{where}: {label} {value.ravel().tolist()} of camera "
-                f"{name!r} has non-finite values"
-            )
-    if K[0, 0] <= 0 or K[1, 1] <= 0:
-        raise CalibrationError(
-            f"{where}: K of camera {name!r} has focal lengths "
-            f"({float(K[0, 0])!r}, {float(K[1, 1])!r}): both must be > 0"
-        )
-    if np.linalg.matrix_rank(K) < 3:
-        raise CalibrationError(f"{where}: K {K.ravel().tolist()} of camera {name!r} is singular")
-    if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
-        raise CalibrationError(
-            f"{where}: R {R.ravel().tolist()} of camera {name!r} is not a "
-            "rotation (orthonormal, det +1)"
-        )
-
-
-def _stem(token: str) -> str:
-    p = Path(token)
-    return p.stem if p.suffix.lower() in IMAGE_EXTENSIONS else token
-
-
-def _read_list(path: Path) -> dict[str, CameraCalibration]:
-    cameras: dict[str, CameraCalibration] = {}
-    try:
-        lines = path.read_text().splitlines()
-    except (OSError, UnicodeDecodeError) as err:
-        raise DatasetError(f"cannot read calibration {str(path)!r}: {err}") from None
-    first = True
-    for number, raw in enumerate(lines, start=1):
-        tokens = raw.split("#", 1)[0].split()
-        if not tokens:
-            continue
-        if first and len(tokens) == 1 and tokens[0].isdigit():
-            first = False
-            continue  # Middlebury image count
-        first = False
-        where = f"{path}:{number}"
-        name, values = _stem(tokens[0]), tokens[1:]
-        try:
-            numbers = np.array([float(v) for v in values])
-        except ValueError:
-            bad = next(v for v in values if not _is_float(v))
-            raise DatasetError(f"{where}: camera {name!r}: {bad!r} is not a number") from None
-        size = None
-        if len(numbers) in (14, 23):
-            w, h = numbers[-2:]
-            if w != int(w) or h != int(h) or w < 1 or h < 1:
-                raise DatasetError(
-                    f"{where}: camera {name!r}: image size {float(w)!r} x {float(h)!r} invalid"
-                )
-            size, numbers = (int(w), int(h)), numbers[:-2]
-        if len(numbers) == 12:
-            K, R, t = decompose_projection(numbers.reshape(3, 4), where=f"{where} ({name!r})")
-        elif len(numbers) == 21:
-            K = numbers[:9].reshape(3, 3).copy()
-            R, t = numbers[9:18].reshape(3, 3), numbers[18:21]
-            if np.isfinite(K[2, 2]) and K[2, 2] > 0:
-                K = K / K[2, 2]
-            _check_camera(name, K, R, t, where)
-        else:
-            raise DatasetError(
-                f"{where}: camera {name!r} has {len(values)} numbers; expected 12 (P), 21 "
-                "(K R t), or either followed by width and height"
-            )
-        if name in cameras:
-            raise DatasetError(f"{where}: camera {name!r} is listed twice")
-        cameras[name] = CameraCalibration(name, K, np.zeros(0), "", R, t, size, where)
-    if not cameras:
-        raise DatasetError(f"calibration {str(path)!r} lists no camera")
-    return cameras
-
-
-def _is_float(text: str) -> bool:
-    try:
-        float(text)
-    except ValueError:
-        return False
-    return True
-
-
-class _OpenCVLoader(yaml.SafeLoader):
-    """PyYAML loader that accepts OpenCV FileStorage's ``!!opencv-matrix`` tags."""
-
-
-_OpenCVLoader.add_constructor(
-    "tag:yaml.org,2002:opencv-matrix",
-    lambda loader, node: loader.construct_mapping(node, deep=True),
-)
-
-
-def _matrix(doc: dict, key: str, shape: tuple[int, ...], where: str) -> np.ndarray:
-    if key not in doc:
-        raise DatasetError(f"{where}: key {key!r} is missing")
-    value = doc[key]
-    data = value.get("data") if isinstance(value, dict) else value
-    try:
-        array = np.array(data, dtype=float)
-    except (TypeError, ValueError):
-        raise DatasetError(f"{where}: {key} {value!r} is not a numeric matrix") from None
-    if shape and array.size != int(np.prod(shape)):
-        raise DatasetError(f"{where}: {key} has {array.size} values, expected {np.prod(shape)}")
-    return array.reshape(shape) if shape else array.ravel()
-
-
-def _read_yaml(path: Path) -> CameraCalibration:
-    where = str(path)
-    try:
-        text = path.read_text()
-    except (OSError, UnicodeDecodeError) as err:
-        raise DatasetError(f"cannot read calibration {where!r}: {err}") from None
-    if text.startswith("%YAML:1.0"):
-        text = text.split("\n", 1)[1] if "\n" in text else ""  # PyYAML rejects the 1.0 header
-    try:
-        doc = yaml.load(text, Loader=_OpenCVLoader)
-    except yaml.YAMLError as err:
-        raise DatasetError(f"{where}: not valid YAML: {str(err).splitlines()[0]}") from None
-    if not isinstance(doc, dict):
-        raise DatasetError(f"{where}: expected a mapping of calibration keys")
-    name = str(doc.get("camera_name") or path.stem)
-    K = _matrix(doc, "camera_matrix", (3, 3), where)
-    R = _matrix(doc, "rotation_matrix", (3, 3), where)
-    t = _matrix(doc, "translation_vector", (3,), where)
-    has_d = "distortion_coefficients" in doc
-    D = _matrix(doc, "distortion_coefficients", (), where) if has_d else np.zeros(0)
-    if np.isfinite(K[2, 2]) and K[2, 2] > 0:
-        K = K / K[2, 2]
-    _check_camera(name, K, R, t, where)
-    if not np.all(np.isfinite(D)):
-        raise CalibrationError(f"{where}: distortion_coefficients {D.tolist()} not finite")
-    D = D if np.any(D) else np.zeros(0)
-    size = None
-    if "image_width" in doc or "image_height" in doc:
-        try:
-            size = (int(doc["image_width"]), int(doc["image_height"]))
-        except (KeyError, TypeError, ValueError):
-            raise DatasetError(
-                f"{where}: image_width {doc.get('image_width')!r} / image_height "
-                f"{doc.get('image_height')!r} invalid"
-            ) from None
-    # OpenCV files name no model: 5 coefficients or fewer are plumb_bob, up to 8 rational.
-    default = "plumb_bob" if D.size <= 5 else "rational_polynomial"
-    model = str(doc.get("distortion_model") or default) if D.size else ""
-    check_distortion(where, model, D)
-    return CameraCalibration(name, K, D, model, R, t, size, where)
-
-
-def read_calibration(path: Path | str) -> dict[str, CameraCalibration]:
-    """Cameras of a calibration list file or of a folder of per-camera YAML files, by name.
-
-    Raises:
-        DatasetError: an unreadable or malformed file (naming the file, line and value).
-        CalibrationError: a matrix that is not a camera.
-    """
-    path = Path(path)
-    if path.is_dir():
-        files = sorted(p for p in path.iterdir() if p.suffix.lower() in (".yaml", ".yml"))
-        if not files:
-            raise DatasetError(f"calibration folder {str(path)!r} has no .yaml file")
-        cameras: dict[str, CameraCalibration] = {}
-        for f in files:
-            cam = _read_yaml(f)
-            if cam.name in cameras:
-                raise DatasetError(f"{f}: camera {cam.name!r} also in {cameras[cam.name].source}")
-            cameras[cam.name] = cam
-        return cameras
-    if not path.is_file():
-        raise DatasetError(f"calibration {str(path)!r} does not exist")
-    if path.suffix.lower() in (".yaml", ".yml"):
-        cam = _read_yaml(path)
-        return {cam.name: cam}
-    return _read_list(path)
+    path: Path
+    notes: tuple[str, ...]
+    subject_box: tuple[np.ndarray, np.ndarray] | None
+    outside_default_grid: bool
 
 
 def _natural(name: str) -> list[object]:
@@ -340,73 +124,81 @@ def _grey(image: np.ndarray) -> np.ndarray | None:
     return None
 
 
-def import_dataset(
-    directory: Path | str,
-    out: Path | str,
-    *,
-    fps: float = 30.0,
-    silhouettes: bool | None = None,
-    calibration: Path | str | None = None,
-    overwrite: bool = False,
-    progress: Callable[[int, int], None] | None = None,
-) -> Path:
-    """Write a folder of calibrated multi-view images as a bag (layout: module docstring).
+def _find_calibration(root: Path, notes: list[str]) -> Path:
+    for candidate in (root / "calibration.txt", root / "calibration"):
+        if candidate.exists():
+            return candidate
+    texts = sorted(p for p in root.iterdir() if p.is_file() and p.suffix.lower() == ".txt")
+    if len(texts) == 1:
+        notes.append(f"calibration: {texts[0].name} (the one .txt file of the folder)")
+        return texts[0]
+    found = f" ({', '.join(p.name for p in texts)}: pass one with --calibration)" if texts else ""
+    raise DatasetError(
+        f"dataset {str(root)!r} has no calibration.txt, calibration/ folder or single .txt "
+        f"file{found}"
+    )
 
-    Args:
-        directory: the dataset folder.
-        out: the bag folder to create.
-        fps: frame rate the frames were captured at, frames per second.
-        silhouettes: the images are silhouettes (True), frames (False), or detect (None).
-        calibration: a calibration file or YAML folder (default: ``DIR/calibration.txt``, else
-            ``DIR/calibration/``).
-        overwrite: replace an existing ``out``.
-        progress: called as ``progress(done, total)`` after each instant written.
 
-    Returns:
-        ``out`` as a Path.
+def _number(name: str) -> int | None:
+    digits = re.findall(r"\d+", name)
+    return int(digits[-1]) if len(digits) == 1 else None
 
-    Raises:
-        DatasetError: missing folder/camera/file, unreadable image, size mismatch.
-        CalibrationError: a calibration matrix that is not a camera.
-        BagError: ``out`` exists and ``overwrite`` is false.
-    """
-    root = Path(directory)
-    if root.is_file():
-        raise DatasetError(f"dataset folder {str(root)!r} is a file, not a folder")
-    if not root.is_dir():
-        raise DatasetError(f"dataset folder {str(root)!r} does not exist")
-    if not (fps > 0 and np.isfinite(fps)):
-        raise ConfigError(f"fps must be positive, got {fps!r}")
-    if calibration is None:
-        for candidate in (root / "calibration.txt", root / "calibration"):
-            if candidate.exists():
-                calibration = candidate
-                break
-        else:
-            raise DatasetError(
-                f"dataset {str(root)!r} has neither calibration.txt nor a calibration/ folder"
-            )
-    cal = read_calibration(calibration)
-    cal_path = Path(calibration)
+
+def _camera_folder(
+    name: str, layout: str, folders: dict[str, Path], taken: set[str]
+) -> Path | None:
+    if name in folders:
+        return folders[name]
+    if layout != "dome" or _number(name) is None:
+        return None
+    matches = [f for f in folders if f not in taken and _number(f) == _number(name)]
+    if len(matches) > 1:
+        raise DatasetError(
+            f"dome camera {name!r} could be any of the folders {sorted(matches)}: rename all "
+            f"but one, or name the folder {name!r}"
+        )
+    return folders[matches[0]] if matches else None
+
+
+def _sources(
+    root: Path, cal_path: Path, cal: Calibration, names: list[str], notes: list[str]
+) -> tuple[dict[str, dict[str, Path]], dict[str, dict[str, Path]]]:
+    """Each camera's frames (stem → file) and background frames, checked against the list."""
     folders = {
         p.name: p
         for p in root.iterdir()
         if p.is_dir() and p.resolve() != cal_path.resolve() and _images(p)
     }
-    for name, cam in cal.items():
-        if name not in folders:
+    frames: dict[str, dict[str, Path]] = {}
+    used: dict[str, str] = {}
+    for name in names:
+        cam = cal.cameras[name]
+        folder = _camera_folder(name, cal.layout, folders, set(used))
+        if folder is None and cam.image:
+            image = root / cam.image
+            if not image.is_file():
+                raise DatasetError(
+                    f"{cam.source}: camera {name!r}: image {cam.image!r} does not exist in "
+                    f"{str(root)!r}: restore it, or go on without it: --exclude-camera {name}"
+                )
+            frames[name] = {"0": image}
+            continue
+        if folder is None:
             raise DatasetError(
                 f"{cam.source}: camera {name!r} has no image folder "
                 f"{str(root / name)!r} (or it holds no image)"
             )
-    for name in folders:
-        if name not in cal:
+        if folder.name != name:
+            notes.append(f"dome camera {name!r}: images from folder {folder.name!r}")
+        used[folder.name] = name
+        frames[name] = _images(folder)
+    flat = {n for n, f in frames.items() if set(f) == {"0"} and cal.cameras[n].image}
+    for folder in folders:
+        if folder not in used and not flat:
             raise DatasetError(
-                f"image folder {str(folders[name])!r}: camera {name!r} is not in "
+                f"image folder {str(folders[folder])!r}: camera {folder!r} is not in "
                 f"calibration {str(cal_path)!r}"
             )
-    names = sorted(cal, key=_natural)
-    frames = {n: _images(folders[n]) for n in names}
     stems = {n: set(f) for n, f in frames.items() if f}
     for n, own in stems.items():
         others = set().union(*(s for m, s in stems.items() if m != n))
@@ -417,17 +209,204 @@ def import_dataset(
                 f"({n}/{next(iter(own))!r}, ...): the images of one instant are the files of "
                 "the same name (stem) in every camera folder, e.g. 000.png"
             )
-    backgrounds = {
-        n: (_images(folders[n] / "background") if (folders[n] / "background").is_dir() else {})
-        for n in names
-    }
+    instants = set().union(*stems.values())
+    for n in names:
+        missing = sorted(instants - stems[n], key=_natural)
+        if missing:
+            shown = ", ".join(missing[:3]) + (", ..." if len(missing) > 3 else "")
+            notes.append(
+                f"warning: camera {n!r} has no image for {len(missing)} of {len(instants)} "
+                f"instants ({shown}): they are fused without it (--exclude-camera {n} leaves "
+                "it out everywhere)"
+            )
+    backgrounds = {}
+    for n in names:
+        folder = root / used[n] / "background" if n in used else None
+        backgrounds[n] = _images(folder) if folder is not None and folder.is_dir() else {}
+    return frames, backgrounds
+
+
+def _world(
+    cameras: dict[str, CameraCalibration],
+    scale: float,
+    up_axis: str | None,
+    world_transform: Sequence[float] | None,
+    notes: list[str],
+) -> dict[str, CameraCalibration]:
+    if up_axis is not None and world_transform is not None:
+        raise ConfigError("give --up-axis or --world-transform, not both")
+    rotation = translation = None
+    if up_axis is not None:
+        rotation = up_axis_rotation(up_axis)
+    elif world_transform is not None:
+        values = np.asarray(world_transform, dtype=float)
+        if values.shape != (12,):
+            raise ConfigError(
+                f"world transform needs 12 numbers (R row-major, t in metres), got {values.size}"
+            )
+        rotation, translation = values[:9].reshape(3, 3), values[9:]
+    cameras = transform_world(cameras, scale=scale, rotation=rotation, translation=translation)
+    said = []
+    if scale != 1.0:
+        said.append(f"lengths x {scale:g} (to metres)")
+    if up_axis is not None:
+        said.append(f"the file's {up_axis} axis turned to +z")
+    if world_transform is not None:
+        said.append("the world transform applied")
+    if said:
+        notes.append("world: " + ", ".join(said))
+    elif len(cameras) >= 2:
+        notes.extend(_up_hint(cameras))
+    return cameras
+
+
+def _up_hint(cameras: dict[str, CameraCalibration]) -> list[str]:
+    """A hint when the cameras' image-up directions average away from +z (a world taken from a
+    camera: z forward, y down), so 3D views would show the scene lying down."""
+    up = -np.mean([cam.R[1] for cam in cameras.values()], axis=0)
+    if np.linalg.norm(up) < 1e-6 or up[2] >= 0.7 * np.linalg.norm(up):
+        return []
+    axis = int(np.argmax(np.abs(up)))
+    name = ("-" if up[axis] < 0 else "") + "xyz"[axis]
+    return [
+        f"note: the cameras' image-up directions average to the world's {name} axis, not +z "
+        f"(REP 103 is z up; 3D views would show the scene on its side): --up-axis {name}"
+    ]
+
+
+def _classify(
+    extremes: int, pixels: int, zero_one: bool, colour: str, silhouettes: bool | None
+) -> tuple[bool, str]:
+    """(silhouettes?, the one line that says why, with the flag that overrides it)."""
+    fraction = extremes / pixels if pixels else 0.0
+    if colour:
+        detected, why = False, f"camera frames: colour images ({colour})"
+    elif zero_one:
+        detected, why = True, "silhouettes: grey images holding only 0 and 1"
+    elif fraction >= SILHOUETTE_EXTREME_FRACTION:
+        detected = True
+        why = f"silhouettes: grey images, {100 * fraction:.1f} % of pixels at 0 or 255 (masks"
+        why += ")" if fraction == 1 else ", grey levels taken as probabilities)"
+    else:
+        detected = False
+        why = (
+            f"camera frames: grey images with only {100 * fraction:.1f} % of pixels at 0 or "
+            f"255 (masks have at least {100 * SILHOUETTE_EXTREME_FRACTION:.0f} %)"
+        )
+    if silhouettes is None:
+        flag = "--no-silhouettes" if detected else "--silhouettes"
+        return detected, f"images: {why}; {flag} if they are not"
+    told = "silhouettes" if silhouettes else "camera frames"
+    return silhouettes, f"images: {told} as told (detected {why})"
+
+
+def _judge(rig: Rig, masks: list[dict[str, np.ndarray]]) -> None:
+    verdicts = [v for v in judge_cameras(rig, masks) if v.problem]
+    if not verdicts:
+        return
+    worst = verdicts[0]
+    others = [v.name for v in verdicts[1:]]
+    also = f" (also {', '.join(repr(n) for n in others)})" if others else ""
+    if worst.problem == "sees-none":
+        where = "behind it" if worst.behind_fraction > 0.5 else "outside its image"
+        what = (
+            f"sees none of the subject: the other cameras' hull lies {where} (turned away, or "
+            "a wrong calibration?)"
+        )
+    else:
+        what = (
+            f"{100 * worst.outside_fraction:.0f} % of the other cameras' hull projects outside "
+            "its silhouettes (a typo in its calibration, a flipped image axis, the wrong "
+            "images?)"
+        )
+    raise DatasetError(
+        f"camera {worst.name!r} {what}{also}: --exclude-camera {worst.name} goes on without it "
+        "(--no-check-cameras imports as it is)"
+    )
+
+
+def _default_box() -> tuple[np.ndarray, np.ndarray]:
+    fusion = FusionSettings()
+    return np.array(fusion.grid_min), np.array(fusion.grid_max)
+
+
+def _inside_fraction(lo: np.ndarray, hi: np.ndarray) -> float:
+    dlo, dhi = _default_box()
+    overlap = np.clip(np.minimum(hi, dhi) - np.maximum(lo, dlo), 0.0, None)
+    return float(np.prod(overlap) / np.prod(hi - lo))
+
+
+def import_dataset(
+    directory: Path | str,
+    out: Path | str,
+    *,
+    fps: float = 30.0,
+    silhouettes: bool | None = None,
+    calibration: Path | str | None = None,
+    scale: float = 1.0,
+    up_axis: str | None = None,
+    world_transform: Sequence[float] | None = None,
+    exclude_cameras: Sequence[str] = (),
+    check_cameras: bool = True,
+    overwrite: bool = False,
+    progress: Callable[[int, int], None] | None = None,
+) -> ImportResult:
+    """Write a folder of calibrated multi-view images as a bag (layouts: module docstring).
+
+    Args:
+        directory: the dataset folder.
+        out: the bag folder to create.
+        fps: frame rate the frames were captured at, frames per second.
+        silhouettes: the images are silhouettes (True), frames (False), or detect (None).
+        calibration: a calibration file or YAML folder (default: found in ``directory``).
+        scale: metres per length unit of the calibration (0.1: decimetres, 0.001: mm).
+        up_axis: the calibration world's axis that points up (``"-y"``), turned to +z.
+        world_transform: 12 numbers (R row-major, t in metres): ``X' = R X + t`` after scaling.
+        exclude_cameras: cameras to leave out.
+        check_cameras: judge every camera by the others' hull (silhouettes).
+        overwrite: replace an existing ``out``.
+        progress: called as ``progress(done, total)`` after each instant written.
+
+    Raises:
+        DatasetError: missing folder/camera/file, unreadable image, size mismatch, a camera
+            the others' hull disagrees with.
+        CalibrationError: a calibration matrix that is not a camera.
+        ConfigError: a bad scale, up axis or world transform.
+        BagError: ``out`` exists and ``overwrite`` is false.
+    """
+    root = Path(directory)
+    if root.is_file():
+        raise DatasetError(f"dataset folder {str(root)!r} is a file, not a folder")
+    if not root.is_dir():
+        raise DatasetError(f"dataset folder {str(root)!r} does not exist")
+    if not (fps > 0 and np.isfinite(fps)):
+        raise ConfigError(f"fps must be positive, got {fps!r}")
+    notes: list[str] = []
+    cal_path = Path(calibration) if calibration is not None else _find_calibration(root, notes)
+    cal = read_calibration(cal_path)
+    notes.extend(f"calibration: {note}" for note in cal.notes)
+    unknown = [n for n in exclude_cameras if n not in cal.cameras]
+    if unknown:
+        raise DatasetError(
+            f"--exclude-camera {unknown[0]}: no such camera in {str(cal_path)!r} (cameras: "
+            f"{', '.join(list(cal.cameras)[:8])}{', ...' if len(cal.cameras) > 8 else ''})"
+        )
+    names = sorted((n for n in cal.cameras if n not in exclude_cameras), key=_natural)
+    if not names:
+        raise DatasetError("every camera is excluded: nothing to import")
+    frames, backgrounds = _sources(root, cal_path, cal, names, notes)
+    instants = sorted({s for f in frames.values() for s in f}, key=_natural)
+    step = max(1, -(-len(instants) // JUDGED_INSTANTS))
+    judged = set(instants[::step])
 
     # First pass: read and check every image before writing anything.
     sizes: dict[str, tuple[int, int]] = {}
-    binary = True
+    extremes = pixels = 0
+    zero_one, colour = True, ""
+    samples: dict[str, dict[str, np.ndarray]] = {}
     for n in names:
-        expected, origin = cal[n].size, cal[n].source
-        for path in [*backgrounds[n].values(), *frames[n].values()]:
+        expected, origin = cal.cameras[n].size, cal.cameras[n].source
+        for stem, path in [*((None, p) for p in backgrounds[n].values()), *frames[n].items()]:
             image = _load(path)
             size = (image.shape[1], image.shape[0])
             if expected is None:
@@ -437,32 +416,77 @@ def import_dataset(
                     f"image {str(path)!r} is {size[0]}x{size[1]} but "
                     f"{origin} says {expected[0]}x{expected[1]}"
                 )
-            if binary and path.parent == folders[n]:
-                grey = _grey(image)
-                binary = grey is not None and (
-                    bool(np.all((grey == 0) | (grey == 255))) or bool(np.all(grey <= 1))
-                )
+            if stem is None:
+                continue
+            grey = _grey(image)
+            if grey is None:
+                colour = colour or f"{path.parent.name}/{path.name}"
+                continue
+            extremes += int(np.count_nonzero((grey == 0) | (grey == 255)))
+            pixels += grey.size
+            zero_one = zero_one and bool(np.all(grey <= 1))
+            if stem in judged:
+                samples.setdefault(stem, {})[n] = grey
         sizes[n] = expected
-    as_silhouettes = binary if silhouettes is None else silhouettes
+    as_silhouettes, why = _classify(extremes, pixels, zero_one, colour, silhouettes)
+    notes.insert(0, why)
 
+    cameras = _world({n: cal.cameras[n] for n in names}, scale, up_axis, world_transform, notes)
     rig = Rig(
         "world",
         tuple(
             CameraModel(
-                n,
-                sizes[n][0],
-                sizes[n][1],
-                cal[n].K,
-                cal[n].D,
-                cal[n].distortion_model,
-                cal[n].R,
-                cal[n].t,
+                n, *sizes[n], cameras[n].K, cameras[n].D, cameras[n].distortion_model,
+                cameras[n].R, cameras[n].t,
             )
             for n in names
         ),
-    )
+    )  # fmt: skip
+    masks = []
+    if as_silhouettes:
+        level = 1 if zero_one else 128
+        masks = [{n: g >= level for n, g in s.items()} for _, s in sorted(samples.items())]
+    if check_cameras and masks:
+        _judge(rig, masks)
+    subject_box, outside = _subject(rig, masks)
+
     n_background = max((len(b) for b in backgrounds.values()), default=0)
-    instants = sorted({s for f in frames.values() for s in f}, key=_natural)
+    path = Path(out)
+    _write(path, rig, frames, backgrounds, instants, n_background, as_silhouettes, fps,
+           overwrite, progress)  # fmt: skip
+    return ImportResult(path, tuple(notes), subject_box, outside)
+
+
+def _subject(
+    rig: Rig, masks: list[dict[str, np.ndarray]]
+) -> tuple[tuple[np.ndarray, np.ndarray] | None, bool]:
+    """The subject's box (silhouettes) and whether it, or the point the cameras look at, lies
+    mostly outside the default grid."""
+    boxes = [b for b in (locate_and_carve(rig, m) for m in masks) if b is not None]
+    if boxes:
+        lo = np.min([b.lo for b in boxes], axis=0)
+        hi = np.max([b.hi for b in boxes], axis=0)
+        return (lo, hi), _inside_fraction(lo, hi) < MIN_BOX_INSIDE
+    point = looked_at_point(rig)
+    if point is None:
+        return None, False
+    dlo, dhi = _default_box()
+    return None, not bool(np.all((point >= dlo) & (point <= dhi)))
+
+
+def _write(
+    path: Path,
+    rig: Rig,
+    frames: dict[str, dict[str, Path]],
+    backgrounds: dict[str, dict[str, Path]],
+    instants: list[str],
+    n_background: int,
+    as_silhouettes: bool,
+    fps: float,
+    overwrite: bool,
+    progress: Callable[[int, int], None] | None,
+) -> None:
+    names = rig.names
 
     def stamp(i: int) -> int:
         return EPOCH_NS + round(i * 1e9 / fps)
@@ -473,7 +497,6 @@ def import_dataset(
         if as_silhouettes
         else RigCalibration.IMAGE_KIND_FRAMES
     )
-    path = Path(out)
     with BagWriter(path, overwrite=overwrite) as bag:
         bag.add_topic("rig_calibration", "vgd_msgs/msg/RigCalibration", QOS_LATCHED)
         for n in names:
@@ -512,7 +535,6 @@ def import_dataset(
                 )
             if progress is not None:
                 progress(done, total)
-    return path
 
 
 def _image_msg(image: np.ndarray, silhouettes: bool, stamp_ns: int, frame_id: str) -> Image:
