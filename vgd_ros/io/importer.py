@@ -188,10 +188,12 @@ def _sources(
                 f"{cam.source}: camera {name!r} has no image folder "
                 f"{str(root / name)!r} (or it holds no image)"
             )
-        if folder.name != name:
-            notes.append(f"dome camera {name!r}: images from folder {folder.name!r}")
         used[folder.name] = name
         frames[name] = _images(folder)
+    renamed = [f"{name} <- {folder}" for folder, name in used.items() if folder != name]
+    if renamed:
+        shown = ", ".join(renamed[:3]) + (", ..." if len(renamed) > 3 else "")
+        notes.append(f"dome cameras read the folders of their number: {shown}")
     flat = {n for n, f in frames.items() if set(f) == {"0"} and cal.cameras[n].image}
     for folder in folders:
         if folder not in used and not flat:
@@ -255,7 +257,7 @@ def _world(
         said.append("the world transform applied")
     if said:
         notes.append("world: " + ", ".join(said))
-    elif len(cameras) >= 2:
+    if up_axis is None and world_transform is None:
         notes.extend(_up_hint(cameras))
     return cameras
 

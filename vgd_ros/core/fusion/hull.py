@@ -168,6 +168,8 @@ def _views(
         seen[i] = ok
         mask = masks.get(cam.name)
         if mask is None:
+            # No image of this camera at this instant: it neither votes nor is judged.
+            seen[i] = behind[i] = False
             continue
         # Half a voxel's image at the median depth: a limb thinner than a voxel still counts.
         median_depth = float(np.median(depth[ok])) if ok.any() else 1.0
@@ -260,7 +262,8 @@ def judge_cameras(rig: Rig, mask_sets: Sequence[Masks]) -> list[CameraVerdict]:
         center, half = located
         resolution = 2 * half / COARSE_CELLS
         points = grid_from_bounds(center - half, center + half, resolution).all_centers()
-        views.append(_views(rig, masks, points, resolution))
+        present = np.array([c.name in masks for c in rig.cameras])
+        views.append((*_views(rig, masks, points, resolution), present))
     if not views:
         return []
     active = np.ones(n, dtype=bool)
@@ -306,7 +309,9 @@ def _fractions(views: list, active: np.ndarray, i: int) -> tuple[float, float, f
     others[i] = False
     tolerance = _tolerance(int(others.sum()))
     hull_total = seen_total = outside_total = behind_total = 0
-    for seen, inside, behind in views:
+    for seen, inside, behind, present in views:
+        if not present[i]:
+            continue
         hull = _hull(seen, inside, others, tolerance)
         hull_total += int(hull.sum())
         seen_total += int((hull & seen[i]).sum())
