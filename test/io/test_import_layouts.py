@@ -5,6 +5,7 @@ each layout, imported, and the calibration compared with the ring; every fault i
 
 from __future__ import annotations
 
+import json
 from dataclasses import replace
 from pathlib import Path
 
@@ -12,12 +13,14 @@ import cv2
 import numpy as np
 import pytest
 
+from vgd_ros.config import load_config
 from vgd_ros.conversions.camera import image_to_array, rig_from_msg
 from vgd_ros.core.synthetic.render import pixel_rays
 from vgd_ros.core.synthetic.rig import camera_ring
 from vgd_ros.core.types import CameraModel, Rig
-from vgd_ros.errors import CalibrationError, DatasetError
+from vgd_ros.errors import BagError, CalibrationError, DatasetError
 from vgd_ros.io.bag import BagReader
+from vgd_ros.io.bounds import find_bounds
 from vgd_ros.io.calibration_files import UP_AXES, up_axis_rotation
 from vgd_ros.io.importer import import_dataset
 
@@ -257,3 +260,38 @@ def test_up_axis_rotation_turns_that_axis_to_z(axis: str) -> None:
     np.testing.assert_allclose(A @ up, [0, 0, 1], atol=1e-12)
     np.testing.assert_allclose(A @ A.T, np.eye(3), atol=1e-12)
     assert np.linalg.det(A) == pytest.approx(1.0)
+
+
+def test_dome_imports_then_runs_in_the_bounds_vgd_bounds_finds(
+    rig: Rig, tmp_path: Path, capsys
+) -> None:
+    from vgd_ros.cli.main import main
+
+    root = _dome(tmp_path / "dome", rig)
+    bag = tmp_path / "bag"
+    assert main(["import", str(root), "--out", str(bag), "--scale", "0.1", "--quiet"]) == 0
+    printed = capsys.readouterr().out
+    assert "the subject lies outside the default grid (subject within [" in printed
+    assert f"vgd bounds {bag} --voxel 0.03 finds its bounds" in printed
+    assert main(["bounds", str(bag), "--voxel", "0.03"]) == 0
+    params = tmp_path / "bag-bounds.yaml"
+    config = load_config(params)
+    # The subject (two balls) in camera 0's frame, metres: about 2.9 to 4 m in front of it.
+    assert config.fusion.resolution == 0.03
+    assert 2.5 < config.fusion.grid_min[2] < 2.95
+    assert 4.0 < config.fusion.grid_max[2] < 4.4
+    capsys.readouterr()
+    run = ["run", str(bag), "--config", str(params), "--out", str(tmp_path / "run"), "--quiet"]
+    assert main(run) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["frames"] == 2
+    assert report["empty_frames"] == 0
+
+
+def test_bounds_of_a_bag_without_a_subject_say_so(rig: Rig, tmp_path: Path) -> None:
+    root = _dome(tmp_path / "dome", rig)
+    for f in root.glob("c*/*.png"):
+        cv2.imwrite(str(f), np.zeros(SIZE[::-1], np.uint8))
+    bag = import_dataset(root, tmp_path / "bag", scale=0.1, silhouettes=True).path
+    with pytest.raises(BagError, match=r"no instant's silhouettes locate a subject"):
+        find_bounds(bag, load_config(), voxel=0.03, margin=0.1)

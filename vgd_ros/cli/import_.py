@@ -85,10 +85,9 @@ def run(args: argparse.Namespace) -> int:
         if result.subject_box is not None:
             lo, hi = (", ".join(f"{v:.2f}" for v in corner) for corner in result.subject_box)
             where = f" (subject within [{lo}] .. [{hi}] m)"
-        bounds = f"{result.path}-bounds.yaml"
         print(
-            f"the subject lies outside the default grid{where}; find its bounds: vgd bounds "
-            f"{result.path} --voxel 0.03 --out {bounds}, then vgd run {result.path} "
-            f"--config {bounds} --out RUN"
+            f"the subject lies outside the default grid{where}: vgd bounds {result.path} "
+            f"--voxel 0.03 finds its bounds (writes {result.path}-bounds.yaml for vgd run "
+            "--config)"
         )
     return 0

@@ -29,6 +29,7 @@ ROS_ARGS_HELP = (
 COMMANDS: dict[str, str] = {
     "synth": "synth",
     "import": "import_",
+    "bounds": "bounds",
     "info": "info",
     "run": "run",
     "eval": "eval",
