@@ -15,7 +15,7 @@ import inspect
 import math
 import re
 import typing
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
@@ -38,6 +38,7 @@ __all__ = [
     "ModelSettings",
     "PipelineConfig",
     "build_settings",
+    "check_params_files",
     "flatten_fields",
     "load_config",
 ]
@@ -368,3 +369,38 @@ def _flatten_yaml(mapping: Mapping[str, Any], prefix: str = "") -> dict[str, Any
         else:
             flat[f"{prefix}{key}"] = value
     return flat
+
+
+def check_params_files(args: Sequence[str]) -> None:
+    """Check every ``--params-file PATH`` of a ROS command line before rcl reads it (rcl's own
+    refusal is a 20-line traceback).
+
+    Raises:
+        ConfigError: a params file that does not exist, cannot be read, is not YAML or not a
+            mapping of node names — naming the file.
+    """
+    args = list(args)
+    for i, arg in enumerate(args):
+        if arg != "--params-file":
+            continue
+        if i + 1 >= len(args):
+            raise ConfigError("--params-file is missing its file name")
+        path = Path(args[i + 1])
+        if not path.is_file():
+            raise ConfigError(f"params file {str(path)!r} does not exist")
+        try:
+            document = yaml.safe_load(path.read_text())
+        except (OSError, UnicodeDecodeError) as err:
+            raise ConfigError(f"params file {str(path)!r} cannot be read: {err}") from None
+        except yaml.YAMLError as err:
+            mark = getattr(err, "problem_mark", None)
+            where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+            problem = getattr(err, "problem", None) or "unreadable"
+            raise ConfigError(
+                f"params file {str(path)!r} is not valid YAML: {problem}{where}"
+            ) from None
+        if not isinstance(document, dict):
+            raise ConfigError(
+                f"params file {str(path)!r}: expected a mapping of node names "
+                "(`node: ros__parameters: {...}`)"
+            )

@@ -14,6 +14,7 @@ from typing import Any, TypeVar
 
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.context import Context
 from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.node import Node
@@ -27,7 +28,7 @@ from rclpy.qos import (
 )
 from rclpy.signals import SignalHandlerOptions
 
-from vgd_ros.config import build_settings, flatten_fields
+from vgd_ros.config import build_settings, check_params_files, flatten_fields
 from vgd_ros.conversions.camera import time_to_ns
 from vgd_ros.core.stamps import StampOrder, StampVerdict
 from vgd_ros.errors import ConfigError
@@ -232,6 +233,12 @@ def stop_on_signals() -> threading.Event:
     return stop
 
 
+def _rcl_reason(err: Exception) -> str:
+    """rcl's message on one line, without its source locations (``, at .../parser.c:271``)."""
+    text = " ".join(str(err).split())
+    return re.sub(r",? at \S+:\d+", "", text).removeprefix("failed to initialize rcl: ")
+
+
 def run_node(factory: Callable[..., Node], args: Sequence[str] | None = None) -> int:
     """``main()`` of a node executable: one node, spun until SIGINT or SIGTERM."""
     return run_nodes(lambda context: [factory(context=context)], args)
@@ -259,11 +266,14 @@ def run_nodes(
     # the imports waits for the handler above; a pending one lands here.
     signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
     context = Context()
-    rclpy.init(
-        args=list(sys.argv if args is None else args),
-        context=context,
-        signal_handler_options=SignalHandlerOptions.NO,
-    )
+    argv = list(sys.argv if args is None else args)
+    try:
+        # A bad params file: one line naming it, as for a bad value below.
+        check_params_files(argv)
+        rclpy.init(args=argv, context=context, signal_handler_options=SignalHandlerOptions.NO)
+    except (ConfigError, RCLError) as err:
+        print(f"error: {_rcl_reason(err)}", file=sys.stderr)
+        return 2
     nodes: list[Node] = []
     # One thread by default: the callbacks are Python and hold the interpreter lock anyway, and
     # rclpy's multi-threaded executor hands them over slowly enough that the graph fell behind
