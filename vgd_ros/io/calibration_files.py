@@ -25,6 +25,7 @@ exactly orthonormal, with a note; one further off is refused.
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -33,6 +34,7 @@ import scipy.linalg
 import yaml
 
 from vgd_ros.conversions.camera import check_distortion
+from vgd_ros.core.types import CameraModel, Rig
 from vgd_ros.errors import CalibrationError, ConfigError, DatasetError
 
 __all__ = [
@@ -43,6 +45,8 @@ __all__ = [
     "CameraCalibration",
     "decompose_projection",
     "read_calibration",
+    "rig_of",
+    "to_world",
     "transform_world",
     "up_axis_rotation",
 ]
@@ -489,6 +493,71 @@ _UP_ROTATIONS = {
 }
 
 
+def to_world(
+    cameras: dict[str, CameraCalibration],
+    *,
+    scale: float = 1.0,
+    up_axis: str | None = None,
+    world_transform: Sequence[float] | None = None,
+) -> tuple[dict[str, CameraCalibration], list[str]]:
+    """The cameras in metres and z up as the user asked, and the lines that say what was done.
+
+    Args:
+        cameras: as read.
+        scale: metres per length unit of the file.
+        up_axis: the file's axis that points up (one of :data:`UP_AXES`), turned to +z.
+        world_transform: 12 numbers, R row-major and t in metres: ``X' = R X + t`` after
+            scaling.
+
+    Returns:
+        The cameras, and notes: what was applied, or a hint when neither an up axis nor a
+        transform is given and the cameras' image-up directions average away from +z.
+
+    Raises:
+        ConfigError: both an up axis and a transform, or a bad value of either.
+    """
+    notes: list[str] = []
+    if up_axis is not None and world_transform is not None:
+        raise ConfigError("give --up-axis or --world-transform, not both")
+    rotation = translation = None
+    if up_axis is not None:
+        rotation = up_axis_rotation(up_axis)
+    elif world_transform is not None:
+        values = np.asarray(world_transform, dtype=float)
+        if values.shape != (12,):
+            raise ConfigError(
+                f"world transform needs 12 numbers (R row-major, t in metres), got {values.size}"
+            )
+        rotation, translation = values[:9].reshape(3, 3), values[9:]
+    cameras = transform_world(cameras, scale=scale, rotation=rotation, translation=translation)
+    said = []
+    if scale != 1.0:
+        said.append(f"lengths x {scale:g} (to metres)")
+    if up_axis is not None:
+        said.append(f"the file's {up_axis} axis turned to +z")
+    if world_transform is not None:
+        said.append("the world transform applied")
+    if said:
+        notes.append("world: " + ", ".join(said))
+    if up_axis is None and world_transform is None:
+        notes.extend(_up_hint(cameras))
+    return cameras, notes
+
+
+def _up_hint(cameras: dict[str, CameraCalibration]) -> list[str]:
+    """A hint when the cameras' image-up directions average away from +z (a world taken from a
+    camera: z forward, y down), so 3D views would show the scene lying down."""
+    up = -np.mean([cam.R[1] for cam in cameras.values()], axis=0)
+    if np.linalg.norm(up) < 1e-6 or up[2] >= 0.7 * np.linalg.norm(up):
+        return []
+    axis = int(np.argmax(np.abs(up)))
+    name = ("-" if up[axis] < 0 else "") + "xyz"[axis]
+    return [
+        f"note: the cameras' image-up directions average to the world's {name} axis, not +z "
+        f"(REP 103 is z up; 3D views would show the scene on its side): --up-axis {name}"
+    ]
+
+
 def transform_world(
     cameras: dict[str, CameraCalibration],
     *,
@@ -526,3 +595,35 @@ def transform_world(
         R = cam.R @ A.T
         out[name] = replace(cam, R=R, t=scale * cam.t - R @ b)
     return out
+
+
+def rig_of(
+    cameras: Mapping[str, CameraCalibration],
+    *,
+    sizes: Mapping[str, tuple[int, int]] | None = None,
+    size: tuple[int, int] | None = None,
+    frame_id: str = "world",
+) -> Rig:
+    """A rig of calibrated cameras, in the given order.
+
+    Args:
+        cameras: by name.
+        sizes: image (width, height) per camera, overriding what the file gives.
+        size: (width, height) of every camera the file and ``sizes`` give none.
+        frame_id: the world frame.
+
+    Raises:
+        ConfigError: a camera without image size.
+    """
+    out = []
+    for name, cam in cameras.items():
+        wh = (sizes or {}).get(name) or cam.size or size
+        if wh is None:
+            raise ConfigError(
+                f"{cam.source}: camera {name!r} has no image size: give --size WIDTHxHEIGHT"
+            )
+        out.append(
+            CameraModel(name, int(wh[0]), int(wh[1]), cam.K, cam.D, cam.distortion_model,
+                        cam.R, cam.t)
+        )  # fmt: skip
+    return Rig(frame_id, tuple(out))

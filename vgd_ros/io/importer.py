@@ -46,16 +46,15 @@ from vgd_ros.config import FusionSettings
 from vgd_ros.conversions.camera import array_to_image, camera_info, rig_to_msg
 from vgd_ros.core.fusion.hull import judge_cameras, locate_and_carve, looked_at_point
 from vgd_ros.core.synthetic.render import EPOCH_NS
-from vgd_ros.core.types import CameraModel, Rig
+from vgd_ros.core.types import Rig
 from vgd_ros.errors import ConfigError, DatasetError
 from vgd_ros.io.bag import QOS_LATCHED, QOS_SENSOR, BagWriter
 from vgd_ros.io.calibration_files import (
     IMAGE_EXTENSIONS,
     Calibration,
-    CameraCalibration,
     read_calibration,
-    transform_world,
-    up_axis_rotation,
+    rig_of,
+    to_world,
 )
 
 __all__ = ["SILHOUETTE_EXTREME_FRACTION", "ImportResult", "import_dataset"]
@@ -228,54 +227,6 @@ def _sources(
     return frames, backgrounds
 
 
-def _world(
-    cameras: dict[str, CameraCalibration],
-    scale: float,
-    up_axis: str | None,
-    world_transform: Sequence[float] | None,
-    notes: list[str],
-) -> dict[str, CameraCalibration]:
-    if up_axis is not None and world_transform is not None:
-        raise ConfigError("give --up-axis or --world-transform, not both")
-    rotation = translation = None
-    if up_axis is not None:
-        rotation = up_axis_rotation(up_axis)
-    elif world_transform is not None:
-        values = np.asarray(world_transform, dtype=float)
-        if values.shape != (12,):
-            raise ConfigError(
-                f"world transform needs 12 numbers (R row-major, t in metres), got {values.size}"
-            )
-        rotation, translation = values[:9].reshape(3, 3), values[9:]
-    cameras = transform_world(cameras, scale=scale, rotation=rotation, translation=translation)
-    said = []
-    if scale != 1.0:
-        said.append(f"lengths x {scale:g} (to metres)")
-    if up_axis is not None:
-        said.append(f"the file's {up_axis} axis turned to +z")
-    if world_transform is not None:
-        said.append("the world transform applied")
-    if said:
-        notes.append("world: " + ", ".join(said))
-    if up_axis is None and world_transform is None:
-        notes.extend(_up_hint(cameras))
-    return cameras
-
-
-def _up_hint(cameras: dict[str, CameraCalibration]) -> list[str]:
-    """A hint when the cameras' image-up directions average away from +z (a world taken from a
-    camera: z forward, y down), so 3D views would show the scene lying down."""
-    up = -np.mean([cam.R[1] for cam in cameras.values()], axis=0)
-    if np.linalg.norm(up) < 1e-6 or up[2] >= 0.7 * np.linalg.norm(up):
-        return []
-    axis = int(np.argmax(np.abs(up)))
-    name = ("-" if up[axis] < 0 else "") + "xyz"[axis]
-    return [
-        f"note: the cameras' image-up directions average to the world's {name} axis, not +z "
-        f"(REP 103 is z up; 3D views would show the scene on its side): --up-axis {name}"
-    ]
-
-
 def _classify(
     extremes: int, pixels: int, zero_one: bool, colour: str, silhouettes: bool | None
 ) -> tuple[bool, str]:
@@ -433,17 +384,14 @@ def import_dataset(
     as_silhouettes, why = _classify(extremes, pixels, zero_one, colour, silhouettes)
     notes.insert(0, why)
 
-    cameras = _world({n: cal.cameras[n] for n in names}, scale, up_axis, world_transform, notes)
-    rig = Rig(
-        "world",
-        tuple(
-            CameraModel(
-                n, *sizes[n], cameras[n].K, cameras[n].D, cameras[n].distortion_model,
-                cameras[n].R, cameras[n].t,
-            )
-            for n in names
-        ),
-    )  # fmt: skip
+    cameras, said = to_world(
+        {n: cal.cameras[n] for n in names},
+        scale=scale,
+        up_axis=up_axis,
+        world_transform=world_transform,
+    )
+    notes.extend(said)
+    rig = rig_of(cameras, sizes=sizes)
     masks = []
     if as_silhouettes:
         level = 1 if zero_one else 128
