@@ -18,7 +18,7 @@ from vgd_ros.errors import VgdError
 
 #: Subcommands that start ROS: they take ``--ros-args ...`` (remaps, a namespace, parameters,
 #: log levels) at the end of their command line, as ``ros2 run`` does.
-ROS_COMMANDS = ("graph", "play", "record")
+ROS_COMMANDS = ("calibration", "graph", "play", "record")
 ROS_ARGS_HELP = (
     "Arguments after --ros-args go to ROS, as with ros2 run: -r FROM:=TO remaps a topic, "
     "-r __ns:=/NS moves every topic into a namespace, -p NAME:=VALUE overrides a parameter "
@@ -38,7 +38,22 @@ COMMANDS: dict[str, str] = {
     "graph": "graph",
     "play": "play",
     "record": "record",
+    "calibration": "calibration",
 }
+
+
+#: Options whose values start with a dash (``--up-axis -y``), which argparse takes for an option.
+DASH_VALUE_OPTIONS = ("--up-axis",)
+
+
+def _join_dash_values(argv: list[str]) -> list[str]:
+    out: list[str] = []
+    for arg in argv:
+        if out and out[-1] in DASH_VALUE_OPTIONS and arg.startswith("-") and len(arg) == 2:
+            out[-1] = f"{out[-1]}={arg}"
+        else:
+            out.append(arg)
+    return out
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -64,6 +79,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     # Everything from --ros-args on is rcl's, not ours (argparse would refuse `-r a:=b`).
     split = argv.index("--ros-args") if "--ros-args" in argv else len(argv)
+    argv[:split] = _join_dash_values(argv[:split])
     try:
         parser = build_parser()  # imports every command's module: rclpy, numba, OpenCV
     except KeyboardInterrupt:

@@ -1,0 +1,126 @@
+"""``vgd calibration publish FILE``: a calibration file as the latched ``rig_calibration``.
+
+For live cameras: the drivers publish ``<cam>/image_raw``; this publishes the rig calibration
+that camera_ingest and occupancy_fusion wait for (reliable, transient local, depth 1, as
+tf_static), from any calibration file ``vgd import`` reads, until Ctrl-C or ``--duration``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+from pathlib import Path
+
+from vgd_ros.errors import ConfigError
+from vgd_ros.io.calibration_files import UP_AXES
+
+HELP = "publish a calibration file (list, dome or YAML) as the latched rig_calibration topic"
+
+
+def _size(text: str) -> tuple[int, int]:
+    match = re.fullmatch(r"(\d+)x(\d+)", text)
+    if not match or not int(match[1]) or not int(match[2]):
+        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT in pixels, got {text!r}")
+    return int(match[1]), int(match[2])
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    sub = parser.add_subparsers(dest="action", metavar="ACTION", required=True)
+    publish = sub.add_parser(
+        "publish", help="publish FILE latched on rig_calibration until Ctrl-C", description=HELP
+    )
+    publish.add_argument(
+        "file", type=Path, help="calibration list, dome file, camera YAML or folder of them"
+    )
+    publish.add_argument(
+        "--size", type=_size, default=None, metavar="WxH",
+        help="image size of the cameras whose file gives none (e.g. 1024x768)",
+    )  # fmt: skip
+    publish.add_argument(
+        "--scale", type=float, default=1.0, help="metres per length unit of the file"
+    )
+    world = publish.add_mutually_exclusive_group()
+    world.add_argument("--up-axis", choices=UP_AXES, default=None, help="the file's up axis")
+    world.add_argument(
+        "--world-transform", type=float, nargs=12, default=None, metavar="V",
+        help="X' = R X + t after --scale: R row-major (9), t in metres (3)",
+    )  # fmt: skip
+    publish.add_argument(
+        "--exclude-camera", action="append", default=[], metavar="NAME",
+        help="leave this camera out (repeatable)",
+    )  # fmt: skip
+    publish.add_argument(
+        "--silhouettes", action="store_true",
+        help="the cameras publish silhouettes, not frames (image_kind)",
+    )  # fmt: skip
+    publish.add_argument(
+        "--duration", type=float, default=None, metavar="S",
+        help="stop after S seconds (default: until Ctrl-C)",
+    )  # fmt: skip
+
+
+def calibration_message(args: argparse.Namespace, stamp_ns: int):
+    """The RigCalibration of the command's file and options, and the notes on its world."""
+    from vgd_msgs.msg import RigCalibration
+
+    from vgd_ros.conversions.camera import rig_to_msg
+    from vgd_ros.io.calibration_files import read_calibration, rig_of, to_world
+
+    cal = read_calibration(args.file)
+    unknown = [n for n in args.exclude_camera if n not in cal.cameras]
+    if unknown:
+        raise ConfigError(f"--exclude-camera {unknown[0]}: no such camera in {str(args.file)!r}")
+    cameras = {n: c for n, c in cal.cameras.items() if n not in args.exclude_camera}
+    cameras, notes = to_world(
+        cameras, scale=args.scale, up_axis=args.up_axis, world_transform=args.world_transform
+    )
+    kind = (
+        RigCalibration.IMAGE_KIND_SILHOUETTES if args.silhouettes
+        else RigCalibration.IMAGE_KIND_FRAMES
+    )  # fmt: skip
+    msg = rig_to_msg(rig_of(cameras, size=args.size), stamp_ns=stamp_ns, image_kind=kind)
+    return msg, [*cal.notes, *notes]
+
+
+def calibration_publisher(msg, *, context=None):
+    """A node ``vgd_calibration`` that has published ``msg`` latched on ``rig_calibration``."""
+    import rclpy
+    from vgd_msgs.msg import RigCalibration
+
+    from vgd_ros.nodes.common import LATCHED_QOS
+
+    node = rclpy.create_node("vgd_calibration", context=context, start_parameter_services=False)
+    node.create_publisher(RigCalibration, "rig_calibration", LATCHED_QOS).publish(msg)
+    return node
+
+
+def run(args: argparse.Namespace) -> int:
+    import time
+
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    from vgd_ros.nodes.common import stop_on_signals
+
+    if args.duration is not None and not args.duration > 0:
+        raise ConfigError(f"--duration must be > 0 seconds, got {args.duration!r}")
+    msg, notes = calibration_message(args, time.time_ns())
+    for note in notes:
+        print(f"vgd calibration: {note}", file=sys.stderr)
+    stop = stop_on_signals()
+    rclpy.init(args=args.ros_args, signal_handler_options=SignalHandlerOptions.NO)
+    node = calibration_publisher(msg)
+    try:
+        topic = node.resolve_topic_name("rig_calibration")
+        print(
+            f"publishing {len(msg.camera_names)} cameras on {topic} (latched): "
+            f"{', '.join(msg.camera_names[:6])}{', ...' if len(msg.camera_names) > 6 else ''}"
+        )
+        sys.stdout.flush()
+        # Latched: the middleware answers late subscribers; nothing to spin for.
+        stop.wait(args.duration)
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
