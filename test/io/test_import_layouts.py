@@ -273,6 +273,9 @@ def test_dome_imports_then_runs_in_the_bounds_vgd_bounds_finds(
     printed = capsys.readouterr().out
     assert "the subject lies outside the default grid (subject within [" in printed
     assert f"vgd bounds {bag} --voxel 0.03 finds its bounds" in printed
+    # In the default grid the run finds nothing, and says where to look.
+    assert main(["run", str(bag), "--out", str(tmp_path / "run0"), "--quiet"]) == 0
+    assert f"grid bounds miss the objects (`vgd bounds {bag} --voxel" in capsys.readouterr().err
     assert main(["bounds", str(bag), "--voxel", "0.03"]) == 0
     params = tmp_path / "bag-bounds.yaml"
     config = load_config(params)
@@ -295,3 +298,22 @@ def test_bounds_of_a_bag_without_a_subject_say_so(rig: Rig, tmp_path: Path) -> N
     bag = import_dataset(root, tmp_path / "bag", scale=0.1, silhouettes=True).path
     with pytest.raises(BagError, match=r"no instant's silhouettes locate a subject"):
         find_bounds(bag, load_config(), voxel=0.03, margin=0.1)
+
+
+def test_camera_frames_from_a_camera_turned_away_are_named(rig: Rig, tmp_path: Path) -> None:
+    cams = list(rig.cameras)
+    turn = np.diag([-1.0, 1.0, -1.0])
+    cams[4] = replace(cams[4], R=turn @ cams[4].R, t=-(turn @ cams[4].R) @ cams[4].center)
+    root = _flat(tmp_path / "flat", Rig("world", tuple(cams)))
+    for f in root.glob("*.pbm"):
+        grey = cv2.imread(str(f), cv2.IMREAD_GRAYSCALE)
+        cv2.imwrite(
+            str(f.with_suffix(".png")), np.dstack([grey // 2, grey, np.full_like(grey, 90)])
+        )
+        f.unlink()
+    listing = root / "dancer_par.txt"
+    listing.write_text(listing.read_text().replace(".pbm", ".png"))
+    with pytest.raises(
+        DatasetError, match=r"camera 'dancer0005' does not look where the others do: .* behind it"
+    ):
+        import_dataset(root, tmp_path / "bag")

@@ -82,8 +82,9 @@ def run(args: argparse.Namespace) -> int:
     if summary.frames and summary.empty_frames == summary.frames:
         print(
             f"vgd run: warning: no ellipsoid in any of the {summary.frames} frames: the occupancy "
-            "grid is empty (too few cameras see the volume for fusion.threshold, or the grid "
-            "bounds miss the objects?)",
+            "grid is empty: do the grid bounds miss the objects (`vgd bounds "
+            f"{args.bag} --voxel {config.fusion.resolution:g}` finds them), or do too few "
+            "cameras see the volume for fusion.threshold?",
             file=sys.stderr,
         )
     print(json.dumps(report, indent=2))

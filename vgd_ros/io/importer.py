@@ -175,6 +175,8 @@ def _sources(
         folder = _camera_folder(name, cal.layout, folders, set(used))
         if folder is None and cam.image:
             image = root / cam.image
+            if not image.is_file() and (cal_path.parent / cam.image).is_file():
+                image = cal_path.parent / cam.image
             if not image.is_file():
                 raise DatasetError(
                     f"{cam.source}: camera {name!r}: image {cam.image!r} does not exist in "
@@ -276,6 +278,27 @@ def _judge(rig: Rig, masks: list[dict[str, np.ndarray]]) -> None:
         f"camera {worst.name!r} {what}{also}: --exclude-camera {worst.name} goes on without it "
         "(--no-check-cameras imports as it is)"
     )
+
+
+def _judge_aim(rig: Rig) -> None:
+    """Without silhouettes: every camera must see the point the others' optical axes meet at."""
+    if len(rig.cameras) < 3:
+        return
+    point = looked_at_point(rig)
+    if point is None:
+        return
+    for cam in rig.cameras:
+        uv, depth = cam.project(point[None, :])
+        u, v = uv[0]
+        if depth[0] > 0 and 0 <= u < cam.width and 0 <= v < cam.height:
+            continue
+        where = "behind it" if depth[0] <= 0 else f"at pixel ({u:.0f}, {v:.0f}), outside its image"
+        raise DatasetError(
+            f"camera {cam.name!r} does not look where the others do: the point their optical "
+            f"axes meet, {np.round(point, 3).tolist()}, lies {where} (turned away, or a wrong "
+            f"calibration?): --exclude-camera {cam.name} goes on without it "
+            "(--no-check-cameras imports as it is)"
+        )
 
 
 def _default_box() -> tuple[np.ndarray, np.ndarray]:
@@ -398,6 +421,8 @@ def import_dataset(
         masks = [{n: g >= level for n, g in s.items()} for _, s in sorted(samples.items())]
     if check_cameras and masks:
         _judge(rig, masks)
+    elif check_cameras:
+        _judge_aim(rig)
     subject_box, outside = _subject(rig, masks)
 
     n_background = max((len(b) for b in backgrounds.values()), default=0)

@@ -83,15 +83,23 @@ def _ray(cam: CameraModel, u: float, v: float) -> np.ndarray:
     return direction / np.linalg.norm(direction)
 
 
-def _nearest_point(origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
-    """Least-squares point nearest to the lines ``origin + s direction``."""
+#: Smallest eigenvalue per line of the normal equations of :func:`_nearest_point`: lines closer
+#: to parallel than about 6 degrees of spread meet nowhere in particular.
+MIN_LINE_SPREAD = 0.01
+
+
+def _nearest_point(origins: np.ndarray, directions: np.ndarray) -> np.ndarray | None:
+    """Least-squares point nearest to the lines ``origin + s direction`` (None: near-parallel
+    lines)."""
     A = np.zeros((3, 3))
     b = np.zeros(3)
     for c, d in zip(origins, directions):
         M = np.eye(3) - np.outer(d, d)
         A += M
         b += M @ c
-    return np.linalg.lstsq(A, b, rcond=None)[0]
+    if np.linalg.eigvalsh(A)[0] < MIN_LINE_SPREAD * len(origins):
+        return None
+    return np.linalg.solve(A, b)
 
 
 def _robust_point(origins: np.ndarray, directions: np.ndarray) -> np.ndarray | None:
@@ -99,16 +107,17 @@ def _robust_point(origins: np.ndarray, directions: np.ndarray) -> np.ndarray | N
     camera with a wrong calibration looks elsewhere)."""
     if len(origins) < 2:
         return None
-    keep = np.ones(len(origins), dtype=bool)
     point = _nearest_point(origins, directions)
     for _ in range(3):
+        if point is None:
+            return None
         offset = point - origins
         along = np.sum(offset * directions, axis=1)
         distance = np.linalg.norm(offset - along[:, None] * directions, axis=1)
         keep = (distance <= 3.0 * np.median(distance) + 1e-9) & (along > 0)
         if keep.sum() < 2:
             return point
-        point = _nearest_point(origins[keep], directions[keep])
+        point = _nearest_point(origins[keep], directions[keep]) if keep.sum() > 1 else point
     return point
 
 
