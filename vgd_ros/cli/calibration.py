@@ -1,8 +1,9 @@
-"""``vgd calibration publish FILE``: a calibration file as the latched ``rig_calibration``.
+"""``vgd calibration publish FILE`` / ``assemble``: the latched rig_calibration of live cameras.
 
-For live cameras: the drivers publish ``<cam>/image_raw``; this publishes the rig calibration
-that camera_ingest and occupancy_fusion wait for (reliable, transient local, depth 1, as
-tf_static), from any calibration file ``vgd import`` reads, until Ctrl-C or ``--duration``.
+The drivers publish ``<cam>/image_raw``; camera_ingest and occupancy_fusion wait for the rig
+calibration (reliable, transient local, depth 1, as tf_static). ``publish`` sends it from any
+calibration file ``vgd import`` reads, until Ctrl-C or ``--duration``; ``assemble`` builds it from
+the drivers' ``<cam>/camera_info`` and the extrinsics on ``/tf_static``, and keeps it current.
 """
 
 from __future__ import annotations
@@ -15,7 +16,10 @@ from pathlib import Path
 from vgd_ros.errors import ConfigError
 from vgd_ros.io.calibration_files import UP_AXES
 
-HELP = "publish a calibration file (list, dome or YAML) as the latched rig_calibration topic"
+HELP = (
+    "publish the latched rig_calibration of live cameras: from a calibration file, or from "
+    "their camera_info and /tf_static"
+)
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -59,6 +63,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="stop after S seconds (default: until Ctrl-C)",
     )  # fmt: skip
 
+    assemble = sub.add_parser(
+        "assemble",
+        help="build rig_calibration from <cam>/camera_info and /tf_static, until Ctrl-C",
+        description=HELP,
+    )
+    assemble.add_argument(
+        "--cameras", nargs="+", required=True, metavar="NAME",
+        help="the cameras: their topics are NAME/camera_info (and NAME/image_raw)",
+    )  # fmt: skip
+    assemble.add_argument(
+        "--world", default="world", help="world frame of the camera poses (default world)"
+    )
+    assemble.add_argument(
+        "--silhouettes", action="store_true",
+        help="the cameras publish silhouettes, not frames (image_kind)",
+    )  # fmt: skip
+
 
 def calibration_message(args: argparse.Namespace, stamp_ns: int):
     """The RigCalibration of the command's file and options, and the notes on its world."""
@@ -96,6 +117,32 @@ def calibration_publisher(msg, *, context=None):
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.action == "assemble":
+        return _assemble(args)
+    return _publish(args)
+
+
+def _assemble(args: argparse.Namespace) -> int:
+    from vgd_msgs.msg import RigCalibration
+
+    from vgd_ros.nodes.common import run_nodes
+    from vgd_ros.nodes.rig_calibration import RigCalibrationAssembler
+
+    kind = (
+        RigCalibration.IMAGE_KIND_SILHOUETTES if args.silhouettes
+        else RigCalibration.IMAGE_KIND_FRAMES
+    )  # fmt: skip
+    return run_nodes(
+        lambda context: [
+            RigCalibrationAssembler(
+                args.cameras, world=args.world, image_kind=kind, context=context
+            )
+        ],
+        ["vgd", *args.ros_args],
+    )
+
+
+def _publish(args: argparse.Namespace) -> int:
     import time
 
     import rclpy
