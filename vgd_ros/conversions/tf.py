@@ -34,10 +34,13 @@ def part_frame_id(part_id: int) -> str:
 
 
 def parts_to_tf(parts: Sequence, *, frame_id: str, stamp_ns: int) -> TFMessage:
-    """One transform per part (``ModelState.parts``): ``frame_id`` → ``part_<id>``, the part's
-    body frame (origin ``position``, axes the columns of ``rotation``)."""
+    """One transform per confirmed part of ``ModelState.parts``: ``frame_id`` → ``part_<id>``,
+    the part's body frame (origin ``position``, axes the columns of ``rotation``). A tentative
+    part gets no frame until it is confirmed (TF cannot say that a frame is tentative)."""
     msg = TFMessage()
     for part in parts:
+        if getattr(part, "tentative", False):
+            continue
         tf = TransformStamped()
         tf.header.stamp = ns_to_time(stamp_ns)
         tf.header.frame_id = frame_id

@@ -8,12 +8,14 @@ voxels itself, and takes the frame's ellipsoids as its detector's candidates. Pu
 and the model's ``part`` id of every occupied voxel; -1 for none). Time jumping backwards (a bag
 loop) restarts the model. A frame whose two messages do not both arrive within
 ``pair_timeout_s``, or whose messages are malformed, is skipped and logged once per cause. Runs
-:class:`vgd_ros.core.model.loose_limbed.LooseLimbedModel`.
+:class:`vgd_ros.core.model.loose_limbed.LooseLimbedModel`. The confirmed parts' poses also go out
+on ``/tf``, as frames ``part_<id>`` under the model's frame, for RViz and Foxglove.
 """
 
 from __future__ import annotations
 
 from sensor_msgs.msg import PointCloud2
+from tf2_msgs.msg import TFMessage
 from vgd_msgs.msg import EllipsoidArray, LooseLimbedModel
 from visualization_msgs.msg import MarkerArray
 
@@ -21,6 +23,7 @@ from vgd_ros.config import ModelSettings
 from vgd_ros.conversions.grid import labelled_voxels_from_cloud, labelled_voxels_to_cloud
 from vgd_ros.conversions.model import model_markers, model_to_msg
 from vgd_ros.conversions.parts import ellipsoids_from_msg
+from vgd_ros.conversions.tf import parts_to_tf
 from vgd_ros.core.model.loose_limbed import LooseLimbedModel as Model
 from vgd_ros.core.stamps import StampOrder, StampVerdict
 from vgd_ros.errors import MessageError
@@ -50,6 +53,7 @@ class LooseLimbedModelNode(GuardedNode):
         self._confirmed: set[int] = set()
         self.model_pub = self.create_publisher(LooseLimbedModel, "loose_limbed_model", LATCHED_QOS)
         self.marker_pub = self.create_publisher(MarkerArray, "model_markers", RELIABLE_QOS)
+        self.tf_pub = self.create_publisher(TFMessage, "/tf", RELIABLE_QOS)  # part_<id> frames
         self.voxel_pub = None
         if self.settings.part_voxels:
             self.voxel_pub = self.create_publisher(PointCloud2, "part_voxels", RELIABLE_QOS)
@@ -106,6 +110,7 @@ class LooseLimbedModelNode(GuardedNode):
         self.marker_pub.publish(
             model_markers(state, frame_id=frame_id, voxel_size=ellipsoid_msg.voxel_size)
         )
+        self.tf_pub.publish(parts_to_tf(state.parts, frame_id=frame_id, stamp_ns=stamp))
         if self.voxel_pub is not None:
             self.voxel_pub.publish(
                 labelled_voxels_to_cloud(state.part_voxels, frame_id=frame_id, field="part")
