@@ -24,6 +24,7 @@ from vgd_ros.conversions.grid import (
 )
 from vgd_ros.conversions.model import model_markers, model_to_msg
 from vgd_ros.conversions.parts import decomposition_markers, ellipsoids_to_msg, joints_to_msg
+from vgd_ros.conversions.tf import parts_to_tf
 from vgd_ros.core.decomposition.labels import ellipsoid_voxels
 from vgd_ros.core.decomposition.vgd import decompose
 from vgd_ros.core.fusion.occupancy import OccupancyFusion
@@ -48,6 +49,7 @@ OUTPUT_TOPICS: dict[str, str] = {
     "loose_limbed_model": "vgd_msgs/msg/LooseLimbedModel",
     "model_markers": "visualization_msgs/msg/MarkerArray",
     "part_voxels": "sensor_msgs/msg/PointCloud2",
+    "/tf": "tf2_msgs/msg/TFMessage",
 }
 _LATCHED = {"rig_calibration", "loose_limbed_model"}
 STAGES = ("ingest", "fusion", "decomposition", "model")
@@ -321,3 +323,4 @@ def _write_frame(
         stamp,
         model_markers(r.model, frame_id=frame_id, voxel_size=r.grid.geometry.resolution),
     )
+    out.write("/tf", stamp, parts_to_tf(r.model.parts, frame_id=frame_id, stamp_ns=stamp))
