@@ -55,11 +55,16 @@ def _masks(silhouettes: Silhouettes) -> dict[str, np.ndarray]:
 
 
 def _instant_box(rig: Rig, masks: dict[str, np.ndarray], voxel: float):
-    coarse = locate_and_carve(rig, masks)
-    if coarse is None:
-        return None
-    pad = (coarse.hi - coarse.lo).max() / COARSE_CELLS
-    return carve_box(rig, masks, coarse.lo - pad, coarse.hi + pad, voxel)
+    # The strict hull first (every camera agrees): the tolerant one also keeps what a single
+    # camera rules out, and with few cameras that is metres of phantom volume. The tolerant
+    # hull where the strict one is empty (a camera that disagrees).
+    for tolerance in (0, None):
+        coarse = locate_and_carve(rig, masks, tolerance=tolerance)
+        if coarse is not None:
+            pad = (coarse.hi - coarse.lo).max() / COARSE_CELLS
+            lo, hi = coarse.lo - pad, coarse.hi + pad
+            return carve_box(rig, masks, lo, hi, voxel, tolerance=tolerance) or coarse
+    return None
 
 
 def find_bounds(

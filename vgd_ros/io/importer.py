@@ -437,7 +437,11 @@ def _subject(
 ) -> tuple[tuple[np.ndarray, np.ndarray] | None, bool]:
     """The subject's box (silhouettes) and whether it, or the point the cameras look at, lies
     mostly outside the default grid."""
-    boxes = [b for b in (locate_and_carve(rig, m) for m in masks) if b is not None]
+    boxes = [
+        b
+        for b in (locate_and_carve(rig, m, tolerance=0) or locate_and_carve(rig, m) for m in masks)
+        if b is not None
+    ]
     if boxes:
         lo = np.min([b.lo for b in boxes], axis=0)
         hi = np.max([b.hi for b in boxes], axis=0)

@@ -33,8 +33,10 @@ __all__ = [
     "looked_at_point",
 ]
 
-#: Cells along the longest side of the box that locates and judges the subject.
+#: Cells along the longest side of the cube that locates the subject.
 COARSE_CELLS = 40
+#: Cells along the longest side of the hull's box in which the cameras are judged.
+JUDGE_CELLS = 64
 
 #: A camera that sees less than this fraction of the others' hull "sees none of it".
 MIN_SEEN_FRACTION = 0.05
@@ -209,13 +211,21 @@ def carve_box(
     lo: Sequence[float] | np.ndarray,
     hi: Sequence[float] | np.ndarray,
     resolution: float,
+    *,
+    tolerance: int | None = None,
 ) -> HullBox | None:
-    """The hull's box within the box [lo, hi] at ``resolution`` metres (None: empty hull)."""
+    """The hull's box within the box [lo, hi] at ``resolution`` metres (None: empty hull).
+
+    ``tolerance``: cameras that may see a hull voxel outside their silhouette (default: 1 from
+    5 cameras on, else 0).
+    """
     geometry = grid_from_bounds(lo, hi, resolution)
     points = geometry.all_centers()
     seen, inside, _ = _views(rig, masks, points, resolution)
     active = np.ones(len(rig.cameras), dtype=bool)
-    hull = _hull(seen, inside, active, _tolerance(len(rig.cameras)))
+    if tolerance is None:
+        tolerance = _tolerance(len(rig.cameras))
+    hull = _hull(seen, inside, active, tolerance)
     if not hull.any():
         return None
     occupied = points[hull]
@@ -223,9 +233,10 @@ def carve_box(
     return HullBox(occupied.min(axis=0) - half, occupied.max(axis=0) + half, int(hull.sum()))
 
 
-def locate_and_carve(rig: Rig, masks: Masks) -> HullBox | None:
+def locate_and_carve(rig: Rig, masks: Masks, *, tolerance: int | None = None) -> HullBox | None:
     """The hull's box of one instant, at :data:`COARSE_CELLS` cells across the located cube,
-    the cube doubled (up to three times) while the hull touches its faces."""
+    the cube doubled (up to three times) while the hull touches its faces (``tolerance``: as
+    :func:`carve_box`'s)."""
     located = locate_subject(rig, masks)
     if located is None:
         return None
@@ -234,7 +245,7 @@ def locate_and_carve(rig: Rig, masks: Masks) -> HullBox | None:
     for _ in range(4):
         resolution = 2 * half / COARSE_CELLS
         lo, hi = center - half, center + half
-        box = carve_box(rig, masks, lo, hi, resolution)
+        box = carve_box(rig, masks, lo, hi, resolution, tolerance=tolerance)
         if box is None:
             return None
         if np.all(box.lo > lo + resolution / 2) and np.all(box.hi < hi - resolution / 2):
@@ -247,10 +258,10 @@ def judge_cameras(rig: Rig, mask_sets: Sequence[Masks]) -> list[CameraVerdict]:
     """Every camera judged by the hull of the others over some instants' masks.
 
     A camera disagrees when more of the others' hull that it sees falls outside its silhouette
-    than :data:`MAX_OUTSIDE_FRACTION`, or than both :data:`MIN_OUTSIDE_FRACTION` and
-    :data:`OUTSIDE_RATIO` times the median camera's fraction (a hull of fewer cameras is larger,
-    so every camera sees some of it outside). The worst camera is set aside and the rest judged
-    again, until all agree.
+    than :data:`MAX_OUTSIDE_FRACTION`, or than the median camera's fraction by more than
+    :data:`MIN_OUTSIDE_MARGIN` and :data:`OUTSIDE_MADS` median absolute deviations (a hull of
+    fewer cameras is larger, so every camera sees some of it outside). The worst camera is set
+    aside and the rest judged again (by the absolute test alone), until all agree.
 
     Args:
         rig: the cameras (at least 3).
@@ -269,8 +280,15 @@ def judge_cameras(rig: Rig, mask_sets: Sequence[Masks]) -> list[CameraVerdict]:
         if located is None:
             continue
         center, half = located
-        resolution = 2 * half / COARSE_CELLS
-        points = grid_from_bounds(center - half, center + half, resolution).all_centers()
+        lo, hi = center - half, center + half
+        # Judged in the hull's box at a finer grid than the search cube: more of the small
+        # hull's voxels, steadier fractions.
+        box = locate_and_carve(rig, masks)
+        if box is not None:
+            pad = (box.hi - box.lo).max() / COARSE_CELLS
+            lo, hi = box.lo - pad, box.hi + pad
+        resolution = float((hi - lo).max()) / JUDGE_CELLS
+        points = grid_from_bounds(lo, hi, resolution).all_centers()
         present = np.array([c.name in masks for c in rig.cameras])
         views.append((*_views(rig, masks, points, resolution), present))
     if not views:
@@ -278,7 +296,9 @@ def judge_cameras(rig: Rig, mask_sets: Sequence[Masks]) -> list[CameraVerdict]:
     active = np.ones(n, dtype=bool)
     verdicts: dict[int, CameraVerdict] = {}
     while True:
-        current = _verdicts(rig, views, active)
+        # Once a camera is set aside, the others' hulls lose a camera and its tolerance: their
+        # fractions no longer compare with the first judgement's, so only the absolute test.
+        current = _verdicts(rig, views, active, relative=bool(active.all()))
         bad = [v for i, v in current.items() if v.problem and active[i]]
         if not bad or active.sum() <= 3:
             verdicts.update(current)
@@ -290,16 +310,24 @@ def judge_cameras(rig: Rig, mask_sets: Sequence[Masks]) -> list[CameraVerdict]:
     return [verdicts[i] for i in range(n)]
 
 
-#: Fractions of :func:`judge_cameras`' relative test.
-MIN_OUTSIDE_FRACTION = 0.25
-OUTSIDE_RATIO = 3.0
+#: :func:`judge_cameras`' relative test: a camera disagrees whose outside fraction exceeds the
+#: median camera's by more than this, and by more than :data:`OUTSIDE_MADS` median absolute
+#: deviations.
+MIN_OUTSIDE_MARGIN = 0.1
+OUTSIDE_MADS = 6.0
 
 
-def _verdicts(rig: Rig, views: list, active: np.ndarray) -> dict[int, CameraVerdict]:
+def _verdicts(
+    rig: Rig, views: list, active: np.ndarray, *, relative: bool
+) -> dict[int, CameraVerdict]:
     """Verdicts of the active cameras (and of the others, against the active ones' hull)."""
     fractions = {i: _fractions(views, active, i) for i in range(len(rig.cameras))}
-    median = float(np.median([fractions[i][1] for i in np.flatnonzero(active)]))
-    limit = min(MAX_OUTSIDE_FRACTION, max(MIN_OUTSIDE_FRACTION, OUTSIDE_RATIO * median))
+    outside = np.array([fractions[i][1] for i in np.flatnonzero(active)])
+    median = float(np.median(outside))
+    spread = float(np.median(np.abs(outside - median)))
+    limit = MAX_OUTSIDE_FRACTION
+    if relative:
+        limit = min(limit, median + max(MIN_OUTSIDE_MARGIN, OUTSIDE_MADS * spread))
     out = {}
     for i, (seen, outside, behind, judged) in fractions.items():
         problem = ""
