@@ -175,7 +175,8 @@ def write_bounds_params(
         f"hull\n# spans {_corner(bounds.hull_min)} .. {_corner(bounds.hull_max)} m. "
         "`vgd run BAG --config THIS`, or the nodes' --params-file.\n"
     )
-    Path(path).write_text(header + yaml.safe_dump(document, sort_keys=False, default_flow_style=None))
+    body = yaml.safe_dump(document, sort_keys=False, default_flow_style=None)
+    Path(path).write_text(header + body)
 
 
 def _corner(values: np.ndarray) -> str:
