@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Publish your own rig's calibration as the latched ``rig_calibration`` the graph waits for.
 
-The calibration is read as ``vgd import`` reads it (see :mod:`vgd_ros.io.importer`): a
+The calibration is read as ``vgd import`` reads it (see :mod:`vgd_ros.io.calibration_files`): a
 ``calibration.txt`` list (a P matrix, or K, R, t, per camera) or a folder of OpenCV / ROS camera
 YAML files, one per camera. Each camera's name is the prefix of its topics
 (``<name>/image_raw``), so it must match your camera drivers' namespaces::
@@ -32,7 +32,7 @@ from vgd_msgs.msg import RigCalibration
 from vgd_ros.conversions.camera import rig_from_msg, rig_to_msg
 from vgd_ros.core.types import CameraModel, Rig
 from vgd_ros.errors import DatasetError, VgdError
-from vgd_ros.io.importer import read_calibration
+from vgd_ros.io.calibration_files import read_calibration
 from vgd_ros.nodes.common import LATCHED_QOS
 
 
@@ -51,7 +51,7 @@ def calibration_message(
         CalibrationError: a matrix that is not a camera.
     """
     cameras = []
-    for name, cam in sorted(read_calibration(calibration).items()):
+    for name, cam in sorted(read_calibration(calibration).cameras.items()):
         width, height = cam.size or size or (0, 0)
         if width <= 0 or height <= 0:
             raise DatasetError(
