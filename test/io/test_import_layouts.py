@@ -317,3 +317,12 @@ def test_camera_frames_from_a_camera_turned_away_are_named(rig: Rig, tmp_path: P
         DatasetError, match=r"camera 'dancer0005' does not look where the others do: .* behind it"
     ):
         import_dataset(root, tmp_path / "bag")
+
+
+def test_an_excluded_camera_s_folder_is_left_alone(rig: Rig, tmp_path: Path) -> None:
+    root = _dome(tmp_path / "dome", rig)
+    result = import_dataset(root, tmp_path / "bag", scale=0.1, exclude_cameras=["cam03"])
+    imported = _read(result.path)[0]
+    assert imported.names == tuple(n for n in rig.names if n != "cam03")
+    with pytest.raises(DatasetError, match=r"--exclude-camera cam3: no such camera in .*cam00"):
+        import_dataset(root, tmp_path / "bag2", scale=0.1, exclude_cameras=["cam3"])

@@ -140,7 +140,7 @@ def _find_calibration(root: Path, notes: list[str]) -> Path:
 
 def _number(name: str) -> int | None:
     digits = re.findall(r"\d+", name)
-    return int(digits[-1]) if len(digits) == 1 else None
+    return int(digits[0]) if len(digits) == 1 else None
 
 
 def _camera_folder(
@@ -168,6 +168,11 @@ def _sources(
         for p in root.iterdir()
         if p.is_dir() and p.resolve() != cal_path.resolve() and _images(p)
     }
+    # The folders of excluded cameras are left alone.
+    for name in cal.cameras:
+        folder = None if name in names else _camera_folder(name, cal.layout, folders, set())
+        if folder is not None:
+            del folders[folder.name]
     frames: dict[str, dict[str, Path]] = {}
     used: dict[str, str] = {}
     for name in names:
