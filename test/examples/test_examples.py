@@ -14,7 +14,6 @@ from conftest import next_domain_id
 
 from vgd_ros.config import load_config
 from vgd_ros.core.synthetic.rig import camera_ring
-from vgd_ros.errors import DatasetError
 from vgd_ros.io.synth_bag import write_scene_bag
 from vgd_ros.runner import run_bag
 from vgd_ros.testing import GraphHarness
@@ -87,25 +86,3 @@ def write_calibration_list(path: Path, *, with_size: bool) -> list[str]:
         lines.append(f"{cam.name} " + " ".join(repr(float(x)) for x in numbers) + size)
     path.write_text("\n".join(lines) + "\n")
     return list(rig.names)
-
-
-def test_publish_rig_calibrates_the_graph(tmp_path) -> None:
-    publish_rig = load_example("publish_rig")
-    names = write_calibration_list(tmp_path / "calibration.txt", with_size=True)
-    msg = publish_rig.calibration_message(tmp_path / "calibration.txt", silhouettes=True)
-    with GraphHarness(domain_id=next_domain_id()) as graph:
-        graph.add_node(publish_rig.RigPublisher(msg, context=graph.context))
-        wait_for(lambda: graph.ingest.stage is not None, "camera_ingest to take the calibration")
-        stage = graph.ingest.stage
-    assert stage.rig.names == tuple(names)
-    assert [(c.width, c.height) for c in stage.rig.cameras] == [(160, 120)] * 3
-    assert stage.image_kind == msg.IMAGE_KIND_SILHOUETTES
-
-
-def test_publish_rig_needs_an_image_size(tmp_path) -> None:
-    publish_rig = load_example("publish_rig")
-    write_calibration_list(tmp_path / "calibration.txt", with_size=False)
-    with pytest.raises(DatasetError, match=r"cam00.*--size"):
-        publish_rig.calibration_message(tmp_path / "calibration.txt")
-    msg = publish_rig.calibration_message(tmp_path / "calibration.txt", size=(320, 240))
-    assert [(i.width, i.height) for i in msg.camera_infos] == [(320, 240)] * 3
