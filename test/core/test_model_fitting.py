@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from vgd_ros.core.model.contacts import count_pairs, label_contacts, objects
+from vgd_ros.core.model.contacts import count_pairs, label_contacts, objects, spanning_forest
 from vgd_ros.core.model.fitting import assign_voxels, constrain_centres, fit_moments
 from vgd_ros.core.model.geometry import exp_so3_batch, log_so3_batch
 
@@ -132,3 +132,8 @@ def test_exp_and_log_are_inverse():
     assert np.allclose(log_so3_batch(exp_so3_batch(w)), w, atol=1e-9)
     expected = Rotation.from_rotvec(w).as_matrix()
     assert np.allclose(exp_so3_batch(w), expected, atol=1e-12)
+
+
+def test_the_spanning_forest_keeps_the_heaviest_edges_without_cycles():
+    edges = [(5, (0, 1)), (1, (0, 2)), (4, (1, 2)), (2, (3, 4)), (4, (0, 1))]
+    assert spanning_forest({0, 1, 2, 3, 4, 5}, edges) == [(0, 1), (1, 2), (3, 4)]

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Contacts", "count_pairs", "label_contacts", "objects"]
+__all__ = ["Contacts", "count_pairs", "label_contacts", "objects", "spanning_forest"]
 
 # Largest bounding box of one frame's voxels, in cells (a 400³ box).
 _MAX_GRID_CELLS = 64_000_000
@@ -111,19 +111,41 @@ def count_pairs(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, n
 def objects(labels: list[int], pairs: np.ndarray) -> dict[int, int]:
     """The connected object of each label over the contact pairs: ``{label: object index}``,
     objects numbered 0, 1, ... in the order of their smallest label."""
-    parent = {label: label for label in labels}
+    forest = _Forest(labels)
+    for a, b in pairs.tolist():
+        if a in forest.parent and b in forest.parent:
+            forest.join(a, b)
+    roots = sorted({forest.root(label) for label in labels})
+    number = {r: i for i, r in enumerate(roots)}
+    return {label: number[forest.root(label)] for label in labels}
 
-    def root(x: int) -> int:
-        while parent[x] != x:
-            parent[x] = parent[parent[x]]
-            x = parent[x]
+
+def spanning_forest(nodes: set[int], edges: list[tuple[int, tuple[int, int]]]) -> list:
+    """Kruskal's maximum spanning forest: ``edges`` are ``(weight, (a, b))``; the heaviest are
+    taken first (ties: the lower ids), each if it joins two trees. Returns the taken pairs,
+    sorted."""
+    forest = _Forest(nodes)
+    return sorted(
+        key for _, key in sorted(edges, key=lambda e: (-e[0], e[1])) if forest.join(*key)
+    )
+
+
+class _Forest:
+    """Union-find over integer labels; a tree is named by its smallest label."""
+
+    def __init__(self, labels) -> None:
+        self.parent = {label: label for label in labels}
+
+    def root(self, x: int) -> int:
+        while self.parent[x] != x:
+            self.parent[x] = self.parent[self.parent[x]]
+            x = self.parent[x]
         return x
 
-    for a, b in pairs.tolist():
-        if a in parent and b in parent:
-            ra, rb = root(a), root(b)
-            if ra != rb:
-                parent[max(ra, rb)] = min(ra, rb)
-    roots = sorted({root(label) for label in labels})
-    number = {r: i for i, r in enumerate(roots)}
-    return {label: number[root(label)] for label in labels}
+    def join(self, a: int, b: int) -> bool:
+        """Join the trees of ``a`` and ``b``; False if they were one already."""
+        ra, rb = self.root(a), self.root(b)
+        if ra == rb:
+            return False
+        self.parent[max(ra, rb)] = min(ra, rb)
+        return True

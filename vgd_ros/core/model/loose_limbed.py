@@ -54,7 +54,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from vgd_ros.core.model.contacts import count_pairs, label_contacts, objects
+from vgd_ros.core.model.contacts import count_pairs, label_contacts, objects, spanning_forest
 from vgd_ros.core.model.fitting import assign_voxels, constrain_centres, fit_moments
 from vgd_ros.core.model.geometry import exp_so3_batch, log_so3_batch
 from vgd_ros.core.model.params import LooseLimbedParams
@@ -511,32 +511,16 @@ class LooseLimbedModel:
         """The confirmed connections in contact now, as a maximum spanning forest over their
         frames of contact (ties: the lower ids first)."""
         p = self.params
-        candidates = sorted(
-            (
-                (-conn.support, key)
-                for key, conn in self._connections.items()
-                if conn.support >= p.confirm_frames
-                and conn.last_contact == self._frame
-                and set(key) <= published
-                and self._parts[key[0]].confirmed
-                and self._parts[key[1]].confirmed
-            ),
-        )
-        root = {pid: pid for pid in published}
-
-        def find(x: int) -> int:
-            while root[x] != x:
-                root[x] = root[root[x]]
-                x = root[x]
-            return x
-
-        tree = []
-        for _, (a, b) in candidates:
-            ra, rb = find(a), find(b)
-            if ra != rb:
-                root[max(ra, rb)] = min(ra, rb)
-                tree.append((a, b))
-        return sorted(tree)
+        candidates = [
+            (conn.support, key)
+            for key, conn in self._connections.items()
+            if conn.support >= p.confirm_frames
+            and conn.last_contact == self._frame
+            and set(key) <= published
+            and self._parts[key[0]].confirmed
+            and self._parts[key[1]].confirmed
+        ]
+        return spanning_forest(published, candidates)
 
     def _part_state(
         self, pid: int, group: int, axes: np.ndarray, explains: tuple[int, ...], size: float
