@@ -7,8 +7,6 @@ from pathlib import Path
 
 from vgd_ros.config import load_config
 
-HELP = "find the grid bounds of a bag's subject (coarse hull) and write a params file for vgd run"
-
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("bag", type=Path, help="input bag (rig calibration and images)")

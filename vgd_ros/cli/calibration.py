@@ -16,11 +16,6 @@ from pathlib import Path
 from vgd_ros.errors import ConfigError
 from vgd_ros.io.calibration_files import UP_AXES
 
-HELP = (
-    "publish the latched rig_calibration of live cameras: from a calibration file, or from "
-    "their camera_info and /tf_static"
-)
-
 
 def _size(text: str) -> tuple[int, int]:
     match = re.fullmatch(r"(\d+)x(\d+)", text)
@@ -31,9 +26,8 @@ def _size(text: str) -> tuple[int, int]:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest="action", metavar="ACTION", required=True)
-    publish = sub.add_parser(
-        "publish", help="publish FILE latched on rig_calibration until Ctrl-C", description=HELP
-    )
+    publish_help = "publish FILE latched on rig_calibration until Ctrl-C"
+    publish = sub.add_parser("publish", help=publish_help, description=publish_help)
     publish.add_argument(
         "file", type=Path, help="calibration list, dome file, camera YAML or folder of them"
     )
@@ -63,11 +57,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="stop after S seconds (default: until Ctrl-C)",
     )  # fmt: skip
 
-    assemble = sub.add_parser(
-        "assemble",
-        help="build rig_calibration from <cam>/camera_info and /tf_static, until Ctrl-C",
-        description=HELP,
-    )
+    assemble_help = "build rig_calibration from <cam>/camera_info and /tf_static, until Ctrl-C"
+    assemble = sub.add_parser("assemble", help=assemble_help, description=assemble_help)
     assemble.add_argument(
         "--cameras", nargs="+", required=True, metavar="NAME",
         help="the cameras: their topics are NAME/camera_info (and NAME/image_raw)",

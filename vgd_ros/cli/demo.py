@@ -20,8 +20,6 @@ from vgd_ros.evaluation import evaluate
 from vgd_ros.io.synth_bag import write_scene_bag
 from vgd_ros.runner import run_bag
 
-HELP = "synthesize the default capture (once), run the pipeline, evaluate, draw pictures"
-
 DEMO_SCENE = "dancer"
 DEMO_FRAMES = 36
 

@@ -12,8 +12,6 @@ from vgd_ros.config import DEFAULT_CONFIG, load_config
 from vgd_ros.errors import ConfigError
 from vgd_ros.evaluation import DEFAULT_MIN_ARTICULATION_DEG, evaluate
 
-HELP = "quality metrics of a run (or of a bag, run first) against the synthetic ground truth"
-
 _COLUMNS = (
     ("stamp_ns", "stamp", "{:d}"),
     ("n_ellipsoids", "ellipsoids", "{:d}"),

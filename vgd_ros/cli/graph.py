@@ -16,8 +16,6 @@ from vgd_ros.nodes.common import run_nodes, stop_on_signals
 #: How long a node process may take to stop before it is killed.
 SHUTDOWN_TIMEOUT_S = 10.0
 
-HELP = "start the node graph (all nodes in one process, or each in its own)"
-
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="params file")

@@ -8,8 +8,6 @@ from pathlib import Path
 
 from vgd_ros.io.calibration_files import UP_AXES
 
-HELP = "import a folder of calibrated multi-view images (frames or silhouettes) into a bag"
-
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(

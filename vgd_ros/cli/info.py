@@ -10,8 +10,6 @@ import yaml
 
 from vgd_ros.io.qos import describe_qos
 
-HELP = "summarize a bag: duration, topics with types, counts and QoS, the rig calibration"
-
 _KIND = {0: "frames", 1: "silhouettes"}
 
 

@@ -1,8 +1,8 @@
 """Entry point of the ``vgd`` command.
 
-Each subcommand lives in its own module of this package exposing ``HELP`` (one line),
-``add_arguments(parser)`` and ``run(args) -> int``. Errors that vgd_ros raises on purpose end the
-command with one clear line on stderr and exit code 2 — never a traceback.
+Each subcommand lives in its own module of this package exposing ``add_arguments(parser)`` and
+``run(args) -> int``; its help line is in :data:`COMMANDS`. Errors that vgd_ros raises on
+purpose end the command with one clear line on stderr and exit code 2 — never a traceback.
 """
 
 from __future__ import annotations
@@ -25,20 +25,52 @@ ROS_ARGS_HELP = (
     "(graph), --log-level LEVEL."
 )
 
-#: Subcommand name → module under vgd_ros.cli, in the order ``--help`` lists them.
-COMMANDS: dict[str, str] = {
-    "synth": "synth",
-    "import": "import_",
-    "bounds": "bounds",
-    "info": "info",
-    "run": "run",
-    "eval": "eval",
-    "render": "render",
-    "demo": "demo",
-    "graph": "graph",
-    "play": "play",
-    "record": "record",
-    "calibration": "calibration",
+#: Subcommand name → (module under vgd_ros.cli, one-line help), in the order ``--help`` lists
+#: them. The help lives here so that ``vgd --help`` imports no command's module (rclpy, numba
+#: and OpenCV take seconds to load); only the command that runs is imported.
+COMMANDS: dict[str, tuple[str, str]] = {
+    "synth": ("synth", "render a synthetic scene (cameras, images, ground truth) into a bag"),
+    "import": (
+        "import_",
+        "import a folder of calibrated multi-view images (frames or silhouettes) into a bag",
+    ),
+    "bounds": (
+        "bounds",
+        "find the grid bounds of a bag's subject (coarse hull) and write a params file for "
+        "vgd run",
+    ),
+    "info": (
+        "info",
+        "summarize a bag: duration, topics with types, counts and QoS, the rig calibration",
+    ),
+    "run": ("run", "run the whole pipeline over a bag, as fast as possible, into an output bag"),
+    "eval": (
+        "eval",
+        "quality metrics of a run (or of a bag, run first) against the synthetic ground truth",
+    ),
+    "render": (
+        "render",
+        "draw ellipsoids and joints over the camera images, 3D views of the decomposition and "
+        "the Loose-Limbed model, and a contact sheet",
+    ),
+    "demo": (
+        "demo",
+        "synthesize the default capture (once), run the pipeline, evaluate, draw pictures",
+    ),
+    "graph": ("graph", "start the node graph (all nodes in one process, or each in its own)"),
+    "play": (
+        "play",
+        "publish a bag live with its recorded QoS and timing (raw CDR), optionally /clock",
+    ),
+    "record": (
+        "record",
+        "record live topics into a rosbag2 MCAP bag (raw CDR, the publishers' QoS)",
+    ),
+    "calibration": (
+        "calibration",
+        "publish the latched rig_calibration of live cameras: from a calibration file, or from "
+        "their camera_info and /tf_static",
+    ),
 }
 
 
@@ -56,7 +88,9 @@ def _join_dash_values(argv: list[str]) -> list[str]:
     return out
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The ``vgd`` parser; only ``command``'s module is imported and its arguments added (the
+    other subcommands are listed with their help line)."""
     parser = argparse.ArgumentParser(
         prog="vgd",
         description=(
@@ -66,13 +100,20 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"vgd_ros {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for name, module_name in COMMANDS.items():
-        module = importlib.import_module(f"vgd_ros.cli.{module_name}")
+    for name, (module_name, help_line) in COMMANDS.items():
         epilog = ROS_ARGS_HELP if name in ROS_COMMANDS else None
-        command = sub.add_parser(name, help=module.HELP, description=module.HELP, epilog=epilog)
-        module.add_arguments(command)
-        command.set_defaults(handler=module.run)
+        parser_of = sub.add_parser(name, help=help_line, description=help_line, epilog=epilog)
+        if name == command:
+            module = importlib.import_module(f"vgd_ros.cli.{module_name}")
+            module.add_arguments(parser_of)
+            parser_of.set_defaults(handler=module.run)
     return parser
+
+
+def _command_of(argv: Sequence[str]) -> str | None:
+    """The subcommand named in ``argv``: its first word that is not an option (vgd's own options,
+    --help and --version, take no value)."""
+    return next((word for word in argv if not word.startswith("-")), None)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -81,7 +122,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     split = argv.index("--ros-args") if "--ros-args" in argv else len(argv)
     argv[:split] = _join_dash_values(argv[:split])
     try:
-        parser = build_parser()  # imports every command's module: rclpy, numba, OpenCV
+        parser = build_parser(_command_of(argv[:split]))  # imports that command's module
     except KeyboardInterrupt:
         print("vgd: interrupted", file=sys.stderr)
         return 130

@@ -11,8 +11,6 @@ from pathlib import Path
 from vgd_ros.io.bag import BagReader
 from vgd_ros.io.player import PlayOptions, PlayProgress
 
-HELP = "publish a bag live with its recorded QoS and timing (raw CDR), optionally /clock"
-
 #: /clock rate when ``--clock`` is given without one (rosbag2's default).
 DEFAULT_CLOCK_HZ = 40.0
 

@@ -12,8 +12,6 @@ from vgd_ros.errors import ConfigError
 from vgd_ros.io.bag import BagWriter
 from vgd_ros.io.recorder import DEFAULT_QUEUE_DEPTH, RecordedTopic
 
-HELP = "record live topics into a rosbag2 MCAP bag (raw CDR, the publishers' QoS)"
-
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("out", type=Path, help="bag folder to create")

@@ -19,11 +19,6 @@ from vgd_ros.errors import BagError, ConfigError
 from vgd_ros.io.bag import BagReader
 from vgd_ros.pictures import caption, contact_sheet, draw_model, draw_overlay, draw_volume
 
-HELP = (
-    "draw ellipsoids and joints over the camera images, 3D views of the decomposition and the "
-    "Loose-Limbed model, and a contact sheet"
-)
-
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("run", type=Path, help="output bag of `vgd run`")

@@ -12,8 +12,6 @@ from vgd_ros.config import DEFAULT_CONFIG, load_config
 from vgd_ros.errors import ConfigError
 from vgd_ros.runner import run_bag
 
-HELP = "run the whole pipeline over a bag, as fast as possible, into an output bag"
-
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("bag", type=Path, help="input bag (images, camera infos, rig calibration)")

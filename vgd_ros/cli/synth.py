@@ -10,8 +10,6 @@ from pathlib import Path
 from vgd_ros.core.synthetic.scenes import SCENES
 from vgd_ros.errors import ConfigError
 
-HELP = "render a synthetic scene (cameras, images, ground truth) into a bag"
-
 
 def text_progress(label: str, *, stream=None, width: int = 30) -> Callable[[int, int], None]:
     """A ``progress(done, total)`` that draws a one-line text bar on ``stream`` (stderr)."""
