@@ -45,6 +45,11 @@ def _children(pid: int) -> list[int]:
     ]
 
 
+def _title(pid: int) -> str:
+    """A process's command line as ps shows it (its arguments joined by spaces)."""
+    return Path(f"/proc/{pid}/cmdline").read_bytes().rstrip(b"\0").replace(b"\0", b" ").decode()
+
+
 def _reap(graph: subprocess.Popen) -> None:
     """Kill the graph and its node processes (sessions of their own: the graph's kill does not
     reach them, and they hold its stderr pipe open) if a test left them running."""
@@ -90,6 +95,7 @@ def test_graph_starts_every_node_and_ends_cleanly(mode: list[str], stop: str) ->
     try:
         names = _node_names(domain_id, NODES, timeout_s=60)
         children = _children(graph.pid)
+        titles = {_title(child) for child in children}
         if stop == "ctrl-c":
             os.killpg(graph.pid, signal.SIGINT)
         else:
@@ -103,6 +109,7 @@ def test_graph_starts_every_node_and_ends_cleanly(mode: list[str], stop: str) ->
     assert "never retrieved" not in err
     if processes:
         assert len(children) == len(NODES)
+        assert titles == NODES  # named after their node in ps and top, not `python`
         for child in children:  # every node process was stopped and reaped, none orphaned
             assert not Path(f"/proc/{child}").exists()
 

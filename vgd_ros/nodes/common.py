@@ -13,6 +13,7 @@ from collections.abc import Callable, Sequence
 from typing import Any, TypeVar
 
 import rclpy
+import setproctitle
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.context import Context
@@ -240,8 +241,18 @@ def _rcl_reason(err: Exception) -> str:
 
 
 def run_node(factory: Callable[..., Node], args: Sequence[str] | None = None) -> int:
-    """``main()`` of a node executable: one node, spun until SIGINT or SIGTERM."""
-    return run_nodes(lambda context: [factory(context=context)], args)
+    """``main()`` of a node executable: one node, spun until SIGINT or SIGTERM.
+
+    The process takes the node's name (after any ``__node:=`` remap) as its title, so that
+    ps, top and htop tell a graph's processes apart (they were all ``python``).
+    """
+
+    def create(context: Context) -> list[Node]:
+        node = factory(context=context)
+        setproctitle.setproctitle(node.get_name())
+        return [node]
+
+    return run_nodes(create, args)
 
 
 def run_nodes(
