@@ -244,6 +244,28 @@ def test_sigint_ends_a_looping_play_and_sigterm_leaves_a_readable_bag(tiny_bag, 
     assert {raw for _, raw in recorded["cam00/image_raw"]} == source
 
 
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["sigint", "sigterm"])
+def test_a_background_play_stops_on_a_signal(tiny_bag, tmp_path, signum):
+    """`vgd play ... --loop &` from a script: the job inherits SIGINT ignored, and still stops."""
+    env = {**os.environ, "ROS_DOMAIN_ID": str(next_domain_id())}
+    log = tmp_path / "play.err"
+    with log.open("w") as err:
+        play = subprocess.Popen(
+            [sys.executable, "-m", "vgd_ros.cli.main", "play", str(tiny_bag), "--loop"],
+            env=env, stdout=subprocess.PIPE, stderr=err, text=True,
+            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),
+        )  # fmt: skip
+        try:
+            assert _wait_for(lambda: "loop 2" in log.read_text(), timeout_s=60)
+            play.send_signal(signum)
+            out, _ = play.communicate(timeout=20)
+        finally:
+            play.kill()
+            play.communicate()
+    assert play.returncode == 0, log.read_text()
+    assert "(interrupted)" in out
+
+
 def test_a_reader_that_goes_away_ends_the_command_quietly(tiny_bag):
     """`vgd info BAG | head -0`: no BrokenPipeError traceback, the exit code of SIGPIPE."""
     info = subprocess.Popen(

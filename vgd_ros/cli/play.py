@@ -137,8 +137,10 @@ def run(args: argparse.Namespace) -> int:
     from vgd_ros.io.player import BagPlayer
 
     # Our own handlers: SIGTERM ends the playback like Ctrl-C (exit 0), and rclpy's handlers
-    # (which shut the context down under a running publisher) stay out of the way.
-    previous = signal.signal(signal.SIGTERM, _interrupt)
+    # (which shut the context down under a running publisher) stay out of the way. SIGINT gets
+    # one too: a background job (`vgd play ... &` in a script) inherits SIGINT ignored, and
+    # Python then never raises KeyboardInterrupt.
+    previous = {s: signal.signal(s, _interrupt) for s in (signal.SIGINT, signal.SIGTERM)}
     rclpy.init(args=args.ros_args, signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node("vgd_play", start_parameter_services=False)
     try:
@@ -152,7 +154,8 @@ def run(args: argparse.Namespace) -> int:
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
-        signal.signal(signal.SIGTERM, previous)
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
     ending = " (interrupted)" if summary.interrupted else ""
     if summary.interrupted and not args.quiet:
         print(file=sys.stderr)
