@@ -45,6 +45,16 @@ def test_a_short_loop_is_a_restart_after_a_run_of_stale_stamps() -> None:
     assert _verdicts(order, [("a", 500)]) == [NEW]
 
 
+def test_a_loop_shorter_than_the_threshold_restarts_at_its_first_stamp() -> None:
+    # A 0.3 s bag played twice: its second pass starts where the first began, and no frame of
+    # it is dropped. A stamp back within the pass (150 after 200) stays a drop.
+    order = StampOrder(jump_ns=1000 * MS, stale_run=3)
+    events = [("a", 0), ("a", 100), ("a", 200), ("a", 150), ("a", 300), ("a", 0), ("a", 100)]
+    assert _verdicts(order, events) == [NEW, NEW, NEW, STALE, NEW, RESTART, NEW]
+    # The first stamp of a stream is its pass's start only once a later one came.
+    assert _verdicts(StampOrder(), [("b", 100), ("b", 100), ("b", 50)]) == [NEW, STALE, STALE]
+
+
 def test_a_message_of_the_pass_before_a_restart_is_stale_not_a_second_restart() -> None:
     order = StampOrder(jump_ns=1000 * MS)
     first_pass = [(cam, t) for t in range(0, 3000, 100) for cam in ("cam0", "cam1")][:-1]

@@ -3,9 +3,12 @@
 A live source's stamps only grow. A stamp no later than its stream's previous one is a duplicate
 or out of order, and is dropped. A source that starts over (a bag played with ``--loop``, a
 restarted driver) sends old stamps on purpose, and the node must then reset instead of dropping
-everything until time catches up. Two signs of a restart are used:
+everything until time catches up. Three signs of a restart are used:
 
 * a stamp more than ``jump_ns`` before its stream's previous one (the usual case);
+* a stamp back at or before the first stamp of its stream's pass, after later ones: a loop of a
+  bag shorter than ``jump_ns`` starts over where the pass began (a reordering within the pass
+  does not reach back before its first message), and every frame of the new pass counts;
 * ``stale_run`` consecutive stale stamps on one stream: a short loop whose first frames were lost
   on the way (best-effort images, a busy graph) comes back less than ``jump_ns`` behind, and
   would otherwise be dropped for a whole pass. Single duplicates or reorderings stay drops.
@@ -66,6 +69,8 @@ class StampOrder:
         self.jump_ns = jump_ns
         self.stale_run = stale_run
         self._last: dict[str, int] = {}
+        # Each stream's first stamp since the last restart.
+        self._first: dict[str, int] = {}
         self._stale: dict[str, int] = {}
         self._newest = -1
         # Each stream's last stamp of the pass before the last restart.
@@ -167,6 +172,9 @@ class StampOrder:
         last = self._last.get(stream)
         if last is not None and stamp_ns + self.jump_ns < last:
             return self._restart(stream, stamp_ns)
+        first = self._first.get(stream)
+        if first is not None and stamp_ns <= first < last:
+            return self._restart(stream, stamp_ns)
         before = self._before.get(stream) if last is None else None
         in_flight = before is not None and before < stamp_ns <= before + self.jump_ns
         if in_flight and stamp_ns > self._newest + self.jump_ns:
@@ -178,12 +186,14 @@ class StampOrder:
             return StampVerdict.STALE
         self._stale[stream] = 0
         self._last[stream] = stamp_ns
+        self._first.setdefault(stream, stamp_ns)
         self._newest = max(self._newest, stamp_ns)
         return StampVerdict.NEW
 
     def _restart(self, stream: str, stamp_ns: int) -> StampVerdict:
         self._before = dict(self._last)
         self._last = {stream: stamp_ns}
+        self._first = {stream: stamp_ns}
         self._stale = {}
         self._newest = stamp_ns
         return StampVerdict.RESTART

@@ -11,10 +11,10 @@ one of its topic, a camera missing from the calibration or whose image size diff
 CameraInfo (that camera is left out, the others are fused), a calibration that is not valid or
 whose header.frame_id is not the parameter ``frame_id`` (the previous one, if any, stays in
 use). A restart of the source (time jumping backwards by
-more than a second, or three stale sets in a row: :mod:`vgd_ros.core.stamps`) resets the
-synchronizer; an input silent for ``silent_timeout_s`` is left out of the sets. Every
-``health_period_s`` the node warns while no valid calibration has arrived and reports silent
-inputs.
+more than a second or back to the pass's first stamp, or three stale sets in a row:
+:mod:`vgd_ros.core.stamps`) resets the synchronizer; an input silent for ``silent_timeout_s``
+is left out of the sets. Every ``health_period_s`` the node warns while no valid calibration
+has arrived and reports silent inputs.
 """
 
 from __future__ import annotations
