@@ -1,7 +1,8 @@
 # vgd_ros: set-up from nothing (no ROS installation needed), tests and the demo.
 #
 #   make setup   .venv with pinned ROS 2 wheels and libraries, vgd_msgs and tf2_msgs built and
-#                installed into it, vgd_ros installed (editable). Idempotent: stamps under .venv/.
+#                installed into it, vgd_ros installed (editable), its compiled kernels built
+#                into numba's cache. Idempotent: stamps under .venv/.
 #   make test    set-up, then the test suite.
 #   make demo    set-up, then the main job on the default synthetic capture.
 
@@ -14,10 +15,12 @@ DEMO_OUT ?= results/demo
 
 MSG_SOURCES := $(wildcard msg_defs/msg/*.msg) msg_defs/CMakeLists.txt msg_defs/package.xml
 TF2_SOURCES := $(wildcard msg_defs_tf2/msg/*.msg) msg_defs_tf2/CMakeLists.txt msg_defs_tf2/package.xml
+# Modules with numba kernels: numba's cache of a module goes stale when its source changes.
+KERNEL_SOURCES := $(shell grep -rl --include='*.py' 'numba.njit' vgd_ros) vgd_ros/warmup.py
 
 .PHONY: setup test demo lint clean
 
-setup: $(VENV)/.stamp-vgd_ros
+setup: $(VENV)/.stamp-kernels
 
 $(VENV)/.stamp-python:
 	$(PYTHON) -m venv $(VENV)
@@ -58,6 +61,12 @@ $(VENV)/.stamp-tf2_msgs: $(TF2_SOURCES) $(VENV)/.stamp-deps
 $(VENV)/.stamp-vgd_ros: setup.py setup.cfg package.xml $(VENV)/.stamp-msgs $(VENV)/.stamp-tf2_msgs
 	$(VPY) -m pip install --disable-pip-version-check -q --no-deps --no-build-isolation -e .
 	ln -sf ../lib/vgd_ros/vgd $(VENV)/bin/vgd
+	touch $@
+
+# The kernels compiled once here (a minute or two), into numba's cache in vgd_ros's
+# __pycache__ folders, where the first `vgd run` or node of this checkout finds them.
+$(VENV)/.stamp-kernels: $(KERNEL_SOURCES) $(VENV)/.stamp-vgd_ros
+	$(VPY) -m vgd_ros.warmup
 	touch $@
 
 test: setup

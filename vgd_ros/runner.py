@@ -29,6 +29,7 @@ from vgd_ros.core.decomposition.labels import ellipsoid_voxels
 from vgd_ros.core.decomposition.vgd import decompose
 from vgd_ros.core.fusion.occupancy import OccupancyFusion
 from vgd_ros.core.ingest.silhouettes import IngestStage
+from vgd_ros.core.ingest.sync import SyncStats
 from vgd_ros.core.model.loose_limbed import LooseLimbedModel
 from vgd_ros.core.model.state import ModelState
 from vgd_ros.core.types import DecompositionResult, LabelledVoxels, OccupancyGrid, Rig, Silhouettes
@@ -125,6 +126,8 @@ class RunSummary:
     images: int = 0
     wall_s: float = 0.0
     stage_s: dict[str, float] = field(default_factory=dict)
+    #: The ingest synchronizer's counters at the end (images no set took, partial sets).
+    sync: SyncStats = field(default_factory=SyncStats)
     interrupted: bool = False
 
     @property
@@ -258,6 +261,7 @@ def run_bag(
                 summary.interrupted = True
     summary.wall_s = time.perf_counter() - start
     summary.stage_s = dict(pipeline.seconds)
+    summary.sync = pipeline.ingest.sync_stats
     return summary
 
 

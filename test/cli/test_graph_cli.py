@@ -50,6 +50,16 @@ def _title(pid: int) -> str:
     return Path(f"/proc/{pid}/cmdline").read_bytes().rstrip(b"\0").replace(b"\0", b" ").decode()
 
 
+def _titles(pids: list[int], timeout_s: float) -> set[str]:
+    """The processes' titles, once they are the node names (or at the timeout)."""
+    deadline = time.monotonic() + timeout_s
+    titles = {_title(pid) for pid in pids}
+    while time.monotonic() < deadline and not titles <= NODES:
+        time.sleep(0.1)
+        titles = {_title(pid) for pid in pids}
+    return titles
+
+
 def _reap(graph: subprocess.Popen) -> None:
     """Kill the graph and its node processes (sessions of their own: the graph's kill does not
     reach them, and they hold its stderr pipe open) if a test left them running."""
@@ -95,7 +105,9 @@ def test_graph_starts_every_node_and_ends_cleanly(mode: list[str], stop: str) ->
     try:
         names = _node_names(domain_id, NODES, timeout_s=60)
         children = _children(graph.pid)
-        titles = {_title(child) for child in children}
+        # A node process takes its title once its node is built (warmed up), after the node
+        # shows on the graph.
+        titles = _titles(children, timeout_s=60) if processes else set()
         if stop == "ctrl-c":
             os.killpg(graph.pid, signal.SIGINT)
         else:

@@ -67,6 +67,12 @@ def run(args: argparse.Namespace) -> int:
         "wall_s": round(summary.wall_s, 3),
         "frames_per_second": round(summary.frames_per_second, 2),
         "ms_per_frame": per_frame,
+        # The counters a live graph publishes on /diagnostics, for the same input.
+        "counters": {
+            "sets": summary.sync.sets_emitted,
+            "partial_sets": summary.sync.partial_sets,
+            "dropped_images": {n: s.dropped for n, s in sorted(summary.sync.streams.items())},
+        },
         "interrupted": summary.interrupted,
     }
     if summary.images and not summary.frames and not summary.interrupted:

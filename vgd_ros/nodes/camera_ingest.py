@@ -24,6 +24,7 @@ import dataclasses
 import time
 
 from rclpy.clock import Clock, ClockType
+from rclpy.subscription import MessageInfo
 from sensor_msgs.msg import Image
 from vgd_msgs.msg import MultiViewSilhouettes, RigCalibration
 
@@ -47,6 +48,8 @@ from vgd_ros.nodes.common import (
     received_stamp,
     run_node,
 )
+from vgd_ros.nodes.diagnostics import NodeDiagnostics
+from vgd_ros.warmup import warm_up
 
 #: Fewest images that make a drop rate meaningful: of the busiest camera in a health period, or
 #: of a camera since the start (the synchronizer's unmatched count).
@@ -75,6 +78,10 @@ class CameraIngestNode(GuardedNode):
         #: Silhouette sets published so far (the test harness).
         self.sets_published = 0
         self._last_health: dict[str, int] = {}
+        # Compiled before the first subscription: the first images must not wait for it.
+        warm_s = warm_up(["ingest"])
+        self.diagnostics = NodeDiagnostics(self)
+        self.diagnostics.watch(self._sync_counters)
         self.publisher = self.create_publisher(MultiViewSilhouettes, "silhouettes", RELIABLE_QOS)
         self.create_subscription(
             RigCalibration, "rig_calibration", self._on_calibration, LATCHED_QOS
@@ -90,6 +97,7 @@ class CameraIngestNode(GuardedNode):
                 self._flush_when_idle,
                 clock=Clock(clock_type=ClockType.STEADY_TIME),
             )
+        self.diagnostics.ready(warm_s)
 
     def _on_calibration(self, msg: RigCalibration) -> None:
         # Field-wise equality: serialized bytes differ in their uninitialised CDR padding.
@@ -148,16 +156,20 @@ class CameraIngestNode(GuardedNode):
             self.destroy_subscription(sub)
         self._image_subs = [
             self.create_subscription(
-                Image, f"{name}/image_raw", lambda m, n=name: self._on_image(n, m), SENSOR_QOS
+                Image,
+                f"{name}/image_raw",
+                lambda m, info, n=name: self._on_image(n, m, info),
+                SENSOR_QOS,
             )
             for name in stage.names
         ]
         self.get_logger().info(f"serving cameras {list(stage.names)}")
 
-    def _on_image(self, camera: str, msg: Image) -> None:
+    def _on_image(self, camera: str, msg: Image, info: MessageInfo | None = None) -> None:
         stage = self.stage
         if stage is None:
             return
+        self.diagnostics.received(camera, info)
         try:
             self._handle(stage, camera, msg)
         finally:
@@ -197,13 +209,15 @@ class CameraIngestNode(GuardedNode):
     def _take(self, stage: IngestStage, camera: str, stamp: int, msg: Image) -> None:
         topic = f"{camera}/image_raw"
         try:
-            pixels = image_to_array(msg, field=topic)
+            with self.diagnostics.stage("conversion"):
+                pixels = image_to_array(msg, field=topic)
         except VgdError as err:
             # Messages start with "<camera>/image_raw.<field>": one cause per camera and field.
             self.problems.report(f"image:{str(err).split()[0]}", f"image dropped: {err}")
             return
         try:
-            sets = stage.add_image(camera, stamp, pixels)
+            with self.diagnostics.stage("foreground"):
+                sets = stage.add_image(camera, stamp, pixels)
         except ImageMismatchError as err:
             # The stage sees pixels, not the message: name the encoding that gave them here.
             field = f"{topic}.encoding {msg.encoding!r}" if err.cause == "encoding" else topic
@@ -231,8 +245,21 @@ class CameraIngestNode(GuardedNode):
     def _publish(self, stage: IngestStage, sets: list) -> None:
         frame_id = stage.rig.frame_id
         for silhouettes in sets:
-            self.publisher.publish(silhouettes_to_msg(silhouettes, frame_id=frame_id))
+            with self.diagnostics.stage("publish"):
+                self.publisher.publish(silhouettes_to_msg(silhouettes, frame_id=frame_id))
             self.sets_published += 1
+            self.diagnostics.sent("silhouettes")
+
+    def _sync_counters(self) -> dict[str, int]:
+        """The synchronizer's counters for /diagnostics: images no set took, per camera, the
+        sets formed without some camera, the images waiting."""
+        if self.stage is None:
+            return {}
+        stats = self.stage.sync_stats
+        out = {f"dropped {name}": s.dropped for name, s in sorted(stats.streams.items())}
+        out["partial sets"] = stats.partial_sets
+        out["queue images"] = sum(s.queued for s in stats.streams.values())
+        return out
 
     @property
     def holds_images(self) -> bool:

@@ -314,6 +314,9 @@ def run_nodes(
         if spinner.is_alive():
             spinner.join(timeout=5.0)
         for node in nodes:
+            diagnostics = getattr(node, "diagnostics", None)
+            if diagnostics is not None:  # the counters of its /diagnostics, since the start
+                print(diagnostics.summary(), file=sys.stderr, flush=True)
             node.destroy_node()
         context.try_shutdown()
     return 0 if stop.is_set() else 1

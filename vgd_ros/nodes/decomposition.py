@@ -9,6 +9,7 @@ Runs :func:`vgd_ros.core.decomposition.vgd.decompose`.
 
 from __future__ import annotations
 
+from rclpy.subscription import MessageInfo
 from sensor_msgs.msg import PointCloud2
 from vgd_msgs.msg import EllipsoidArray, JointArray, OccupancyGrid3D
 from visualization_msgs.msg import MarkerArray
@@ -18,6 +19,7 @@ from vgd_ros.conversions.grid import labelled_voxels_to_cloud, occupancy_from_ms
 from vgd_ros.conversions.parts import decomposition_markers, ellipsoids_to_msg, joints_to_msg
 from vgd_ros.core.decomposition.labels import ellipsoid_voxels
 from vgd_ros.core.decomposition.vgd import decompose
+from vgd_ros.core.types import DecompositionResult, OccupancyGrid
 from vgd_ros.errors import MessageError
 from vgd_ros.nodes.common import (
     RELIABLE_QOS,
@@ -27,6 +29,8 @@ from vgd_ros.nodes.common import (
     received_stamp,
     run_node,
 )
+from vgd_ros.nodes.diagnostics import NodeDiagnostics
+from vgd_ros.warmup import warm_up
 
 
 class DecompositionNode(GuardedNode):
@@ -35,23 +39,34 @@ class DecompositionNode(GuardedNode):
         self.settings = declare_settings(self, DecompositionSettings)
         self.problems = ProblemLog(self)
         self._previous_count = 0
+        # Compiled before the subscription: the first grids must not wait for it.
+        warm_s = warm_up(["decomposition"])
+        self.diagnostics = NodeDiagnostics(self)
         self.ellipsoid_pub = self.create_publisher(EllipsoidArray, "ellipsoids", RELIABLE_QOS)
         self.joint_pub = self.create_publisher(JointArray, "joints", RELIABLE_QOS)
         self.voxel_pub = self.create_publisher(PointCloud2, "labelled_voxels", RELIABLE_QOS)
         self.marker_pub = self.create_publisher(MarkerArray, "markers", RELIABLE_QOS)
         self.create_subscription(OccupancyGrid3D, "occupancy", self._on_grid, RELIABLE_QOS)
+        self.diagnostics.ready(warm_s)
 
-    def _on_grid(self, msg: OccupancyGrid3D) -> None:
+    def _on_grid(self, msg: OccupancyGrid3D, info: MessageInfo | None = None) -> None:
+        self.diagnostics.received("occupancy", info)
         if received_stamp(self.problems, "occupancy", msg.header.stamp) is None:
             return
         try:
-            grid = occupancy_from_msg(msg)
+            with self.diagnostics.stage("conversion"):
+                grid = occupancy_from_msg(msg)
         except MessageError as err:
             # Messages read "occupancy: <field> ...": one cause per bad field.
             self.problems.report(f"grid:{str(err).split()[1]}", f"grid skipped: {err}")
             return
-        result = decompose(grid, self.settings.decomposition)
-        frame_id = msg.header.frame_id
+        with self.diagnostics.stage("decomposition"):
+            result = decompose(grid, self.settings.decomposition)
+        with self.diagnostics.stage("publish"):
+            self._publish(msg.header.frame_id, grid, result)
+        self.diagnostics.sent("ellipsoids")
+
+    def _publish(self, frame_id: str, grid: OccupancyGrid, result: DecompositionResult) -> None:
         self.ellipsoid_pub.publish(ellipsoids_to_msg(result, frame_id=frame_id))
         self.joint_pub.publish(joints_to_msg(result, frame_id=frame_id))
         self.voxel_pub.publish(

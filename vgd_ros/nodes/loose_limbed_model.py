@@ -38,6 +38,7 @@ from vgd_ros.nodes.common import (
     received_stamp,
     run_node,
 )
+from vgd_ros.nodes.diagnostics import NodeDiagnostics
 
 
 class LooseLimbedModelNode(GuardedNode):
@@ -51,6 +52,7 @@ class LooseLimbedModelNode(GuardedNode):
         self._voxels: dict[int, PointCloud2] = {}
         #: Ids of the confirmed parts of the latest model, to log each confirmation once.
         self._confirmed: set[int] = set()
+        self.diagnostics = NodeDiagnostics(self)
         self.model_pub = self.create_publisher(LooseLimbedModel, "loose_limbed_model", LATCHED_QOS)
         self.marker_pub = self.create_publisher(MarkerArray, "model_markers", RELIABLE_QOS)
         self.tf_pub = self.create_publisher(TFMessage, "/tf", RELIABLE_QOS)  # part_<id> frames
@@ -59,6 +61,7 @@ class LooseLimbedModelNode(GuardedNode):
             self.voxel_pub = self.create_publisher(PointCloud2, "part_voxels", RELIABLE_QOS)
         self.create_subscription(EllipsoidArray, "ellipsoids", self._on_ellipsoids, RELIABLE_QOS)
         self.create_subscription(PointCloud2, "labelled_voxels", self._on_voxels, RELIABLE_QOS)
+        self.diagnostics.ready()  # no compiled kernels to warm up
 
     def _on_ellipsoids(self, msg: EllipsoidArray) -> None:
         self._keep(self._ellipsoids, "ellipsoids", msg)
@@ -67,6 +70,7 @@ class LooseLimbedModelNode(GuardedNode):
         self._keep(self._voxels, "labelled_voxels", msg)
 
     def _keep(self, pending: dict, topic: str, msg) -> None:
+        self.diagnostics.received(topic)
         stamp = received_stamp(self.problems, topic, msg.header.stamp)
         if stamp is not None:
             pending[stamp] = msg
@@ -94,7 +98,8 @@ class LooseLimbedModelNode(GuardedNode):
             voxels = labelled_voxels_from_cloud(
                 voxel_msg, field="ellipsoid", voxel_size=ellipsoid_msg.voxel_size
             )
-            state = self.model.update(stamp, ellipsoids, voxels)
+            with self.diagnostics.stage("model"):
+                state = self.model.update(stamp, ellipsoids, voxels)
         except (MessageError, ValueError) as err:
             self.problems.report(f"frame:{error_cause(err)}", f"frame {stamp} skipped: {err}")
             return
@@ -107,6 +112,7 @@ class LooseLimbedModelNode(GuardedNode):
         self._confirmed = confirmed
         frame_id = ellipsoid_msg.header.frame_id
         self.model_pub.publish(model_to_msg(state, frame_id=frame_id))
+        self.diagnostics.sent("loose_limbed_model")
         self.marker_pub.publish(
             model_markers(state, frame_id=frame_id, voxel_size=ellipsoid_msg.voxel_size)
         )

@@ -19,6 +19,7 @@ has arrived and reports silent inputs.
 
 from __future__ import annotations
 
+from rclpy.subscription import MessageInfo
 from sensor_msgs.msg import PointCloud2
 from vgd_msgs.msg import MultiViewSilhouettes, OccupancyGrid3D, RigCalibration
 
@@ -40,6 +41,8 @@ from vgd_ros.nodes.common import (
     received_stamp,
     run_node,
 )
+from vgd_ros.nodes.diagnostics import NodeDiagnostics
+from vgd_ros.warmup import warm_up
 
 
 class OccupancyFusionNode(GuardedNode):
@@ -63,6 +66,10 @@ class OccupancyFusionNode(GuardedNode):
             max_interval_ns=round(self.settings.max_interval_s * 1e9) or None,
             silent_timeout_ns=round(self.settings.silent_timeout_s * 1e9) or None,
         )
+        # Compiled before the first subscription: the first sets must not wait for it.
+        warm_s = warm_up(["fusion"])
+        self.diagnostics = NodeDiagnostics(self)
+        self.diagnostics.watch(self._sync_counters)
         self.grid_pub = self.create_publisher(OccupancyGrid3D, "occupancy", RELIABLE_QOS)
         self.cloud_pub = self.create_publisher(PointCloud2, "occupied_voxels", RELIABLE_QOS)
         self.create_subscription(
@@ -70,10 +77,11 @@ class OccupancyFusionNode(GuardedNode):
         )
         for topic in self.settings.inputs:
             self.create_subscription(
-                MultiViewSilhouettes, topic, lambda m, t=topic: self._on_silhouettes(t, m),
-                RELIABLE_QOS,
+                MultiViewSilhouettes, topic,
+                lambda m, info, t=topic: self._on_silhouettes(t, m, info), RELIABLE_QOS,
             )  # fmt: skip
         self.create_timer(self.settings.health_period_s, self._check_health)
+        self.diagnostics.ready(warm_s)
 
     def _on_calibration(self, msg: RigCalibration) -> None:
         # Field-wise equality: serialized bytes differ in their uninitialised CDR padding.
@@ -118,12 +126,16 @@ class OccupancyFusionNode(GuardedNode):
                     f"{busiest} on the busiest input",
                 )
 
-    def _on_silhouettes(self, topic: str, msg: MultiViewSilhouettes) -> None:
+    def _on_silhouettes(
+        self, topic: str, msg: MultiViewSilhouettes, info: MessageInfo | None = None
+    ) -> None:
         if self.fusion is None:
             return
         self._received[topic] += 1
+        self.diagnostics.received(topic, info)
         try:
-            silhouettes = silhouettes_from_msg(msg, levels=True)
+            with self.diagnostics.stage("conversion"):
+                silhouettes = silhouettes_from_msg(msg, levels=True)
         except VgdError as err:
             # Messages start with "silhouettes[<camera>].<field>": one cause per topic and field.
             self.problems.report(f"silhouettes:{topic}:{str(err).split()[0]}", f"{topic}: {err}")
@@ -177,9 +189,24 @@ class OccupancyFusionNode(GuardedNode):
                 images.append(image)
         if not names:
             return
-        grid = self.fusion.update(Silhouettes(silhouettes.stamp_ns, tuple(names), tuple(images)))
-        self.grid_pub.publish(occupancy_to_msg(grid, frame_id=self._frame_id))
-        self.cloud_pub.publish(occupancy_to_cloud(grid, frame_id=self._frame_id))
+        with self.diagnostics.stage("fusion"):
+            grid = self.fusion.update(
+                Silhouettes(silhouettes.stamp_ns, tuple(names), tuple(images))
+            )
+        with self.diagnostics.stage("publish"):
+            self.grid_pub.publish(occupancy_to_msg(grid, frame_id=self._frame_id))
+            self.cloud_pub.publish(occupancy_to_cloud(grid, frame_id=self._frame_id))
+        self.diagnostics.sent("occupancy")
+
+    def _sync_counters(self) -> dict[str, int]:
+        """The input synchronizer's counters for /diagnostics (several ingest inputs only)."""
+        if len(self.settings.inputs) == 1:
+            return {}
+        stats = self._sync.stats
+        out = {f"dropped {name}": s.dropped for name, s in sorted(stats.streams.items())}
+        out["partial sets"] = stats.partial_sets
+        out["queue sets"] = sum(s.queued for s in stats.streams.values())
+        return out
 
 
 def main(args=None) -> int:
