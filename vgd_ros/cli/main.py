@@ -18,7 +18,7 @@ from vgd_ros.errors import VgdError
 
 #: Subcommands that start ROS: they take ``--ros-args ...`` (remaps, a namespace, parameters,
 #: log levels) at the end of their command line, as ``ros2 run`` does.
-ROS_COMMANDS = ("calibration", "graph", "play", "record")
+ROS_COMMANDS = ("calibration", "graph", "play", "record", "top")
 ROS_ARGS_HELP = (
     "Arguments after --ros-args go to ROS, as with ros2 run: -r FROM:=TO remaps a topic, "
     "-r __ns:=/NS moves every topic into a namespace, -p NAME:=VALUE overrides a parameter "
@@ -71,6 +71,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "publish the latched rig_calibration of live cameras: from a calibration file, or from "
         "their camera_info and /tf_static",
     ),
+    "top": ("top", "show the running graph's /diagnostics live: rates, losses, ms per stage"),
 }
 
 
