@@ -3,7 +3,8 @@
 Run: ``python bench/bench_occupancy.py``. Prints, per grid size and camera count, the fusion time
 per frame of the numpy reference path and of the compiled kernel next to the memory-bandwidth
 bound measured in the same run, then the foreground extraction time per 640x480 image for each
-background method. The quality of the grid (behind the defaults of ``FusionParams``) is
+background method (the gaussian one next to its numpy formulation, measured in the same run).
+The quality of the grid (behind the defaults of ``FusionParams``) is
 ``bench/quality_occupancy.py``.
 
 The bound is the bytes a frame must touch — the uint32 look-up tables (4 B per voxel and camera),
@@ -113,19 +114,41 @@ def bench_fusion(bandwidth: float) -> None:
             )
 
 
+def _numpy_gaussian(model: BackgroundModel, image: np.ndarray) -> np.ndarray:
+    """The gaussian foreground probability in plain numpy (the formulation the kernel keeps)."""
+    p = model.params
+    mean, var = model._stats()
+    g = model.gain(image)
+    x = image.astype(np.float32)
+    d2 = np.zeros(image.shape[:2], np.float32)
+    for c in range(image.shape[2]):
+        diff = x[:, :, c] - np.minimum(g[c] * mean[c], np.float32(255))
+        d2 += diff * diff / ((g[c] * g[c]) * var[c] + np.float32(p.min_sigma**2))
+    z = (np.sqrt(d2) - np.float32(p.d_half)) * np.float32(0.5 * p.slope)
+    return np.tanh(z) * np.float32(0.5) + np.float32(0.5)
+
+
 def bench_background() -> None:
+    """Foreground extraction per image; for the gaussian model next to its numpy formulation
+    (same result, bit for bit) and the per-frame gain estimate inside it, in the same run."""
     rng = np.random.default_rng(1)
     base = cv2.GaussianBlur(rng.random((H, W, 3), dtype=np.float32), (0, 0), 4) * 255
     frames = [
         np.clip(base + rng.normal(0, 3, base.shape), 0, 255).astype(np.uint8) for _ in range(21)
     ]
-    print(f"{'method':>9} {'ms/image (640x480 bgr8)':>24}")
+    header = f"{'method':>9} {'ms/image (640x480 bgr8)':>24} {'numpy ms':>9} {'ratio':>6}"
+    print(f"{header} {'gain ms':>8}")
     for method in ("gaussian", "mog2", "knn"):
         model = BackgroundModel(BackgroundParams(method=method))
         for f in frames[:20]:
             model.learn(f)
         seconds = best_of(lambda m=model: m.foreground_probability(frames[20]), repeat=10)
-        print(f"{method:>9} {seconds * 1e3:>24.2f}")
+        extra = ""
+        if method == "gaussian":
+            reference = best_of(lambda m=model: _numpy_gaussian(m, frames[20]), repeat=5)
+            gain = best_of(lambda m=model: m.gain(frames[20]), repeat=10)
+            extra = f" {reference * 1e3:>9.2f} {seconds / reference:>6.2f} {gain * 1e3:>8.2f}"
+        print(f"{method:>9} {seconds * 1e3:>24.2f}{extra}")
 
 
 def main() -> None:

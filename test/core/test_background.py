@@ -161,12 +161,12 @@ def test_compiled_distance_equals_the_numpy_formulation(channels: int) -> None:
     got = model.foreground_probability(view)
     p = model.params
     x = view.astype(np.float32)
-    mean, var = model._stats()  # the learned float32 statistics the kernel reads
+    mean, var = model._stats()  # the learned float32 statistics the kernel reads, per channel
     g = model.gain(view)
     d2 = np.zeros((H, W), np.float32)
     for c in range(channels):
-        diff = x[:, :, c] - np.minimum(g[c] * mean[:, :, c], np.float32(255))
-        d2 += diff * diff / ((g[c] * g[c]) * var[:, :, c] + np.float32(p.min_sigma**2))
+        diff = x[:, :, c] - np.minimum(g[c] * mean[c], np.float32(255))
+        d2 += diff * diff / ((g[c] * g[c]) * var[c] + np.float32(p.min_sigma**2))
     z = (np.sqrt(d2) - np.float32(p.d_half)) * np.float32(0.5 * p.slope)
     want = np.tanh(z) * np.float32(0.5) + np.float32(0.5)
     assert 0.05 < np.mean(want > 0.5) < 0.5

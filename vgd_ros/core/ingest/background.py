@@ -52,9 +52,11 @@ _GAIN_MIN_MEAN = 10.0
 _SATURATED = np.float32(255.0)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _scaled_distance(
-    image: np.ndarray,
+    x0: np.ndarray,
+    x1: np.ndarray,
+    x2: np.ndarray,
     mean: np.ndarray,
     var: np.ndarray,
     gain: np.ndarray,
@@ -65,22 +67,35 @@ def _scaled_distance(
 ) -> None:
     """``out = (d - d_half) * half_slope``, d the Mahalanobis distance of each pixel.
 
-    One pass over the pixels instead of a dozen numpy passes with (H, W) float32 temporaries.
-    The float32 operations and their order are those of the numpy formulation
-    ``d2 += diff * diff / (g**2 * var + floor)`` with ``diff = x - min(g * mean, 255)``, so the
-    result is bit-identical to it (no fastmath: nothing is reassociated or fused). The expected
-    level is clipped as the sensor clips: a background already near white that brightens reads
-    255, not g · mean, and stays background.
+    The image comes as its channel planes ``x0, x1, x2`` (flat uint8; one channel: ``x0``, the
+    others unused), the model as planes too (``mean``, ``var``: (C, H·W) float32), so that each
+    loop reads contiguous memory and the compiler runs it on vector registers (10x faster than
+    the loop over interleaved pixels). The float32 operations and their order are those of the
+    numpy formulation ``d2 += diff * diff / (g**2 * var + floor)`` with
+    ``diff = x - min(g * mean, 255)``, channel after channel, so the result is bit-identical to
+    it (no fastmath: nothing is reassociated or fused; the divisor is positive, so numpy's
+    error model changes no value). The expected level is clipped as the sensor clips: a
+    background already near white that brightens reads 255, not g · mean, and stays background.
     """
-    h, w, channels = image.shape
-    for y in range(h):
-        for x in range(w):
-            d2 = np.float32(0.0)
-            for c in range(channels):
-                g = gain[c]
-                diff = np.float32(image[y, x, c]) - min(g * mean[y, x, c], _SATURATED)
-                d2 = d2 + diff * diff / ((g * g) * var[y, x, c] + floor)
-            out[y, x] = (np.sqrt(d2) - d_half) * half_slope
+    zero = np.float32(0.0)
+    g0 = gain[0]
+    s0 = g0 * g0
+    if mean.shape[0] == 1:
+        for i in range(out.size):
+            a = np.float32(x0[i]) - min(g0 * mean[0, i], _SATURATED)
+            d2 = zero + a * a / (s0 * var[0, i] + floor)
+            out[i] = (np.sqrt(d2) - d_half) * half_slope
+        return
+    g1, g2 = gain[1], gain[2]
+    s1, s2 = g1 * g1, g2 * g2
+    for i in range(out.size):
+        a = np.float32(x0[i]) - min(g0 * mean[0, i], _SATURATED)
+        d2 = zero + a * a / (s0 * var[0, i] + floor)
+        b = np.float32(x1[i]) - min(g1 * mean[1, i], _SATURATED)
+        d2 = d2 + b * b / (s1 * var[1, i] + floor)
+        c = np.float32(x2[i]) - min(g2 * mean[2, i], _SATURATED)
+        d2 = d2 + c * c / (s2 * var[2, i] + floor)
+        out[i] = (np.sqrt(d2) - d_half) * half_slope
 
 
 @dataclass(frozen=True)
@@ -196,7 +211,8 @@ class BackgroundModel:
         self._sum: np.ndarray | None = None
         self._sumsq: np.ndarray | None = None
         self._subtractor: cv2.BackgroundSubtractor | None = None
-        self._cache: tuple[np.ndarray, np.ndarray] | None = None  # mean, variance
+        # Mean and variance as float32 channel planes (C, H, W), for the compiled distance.
+        self._cache: tuple[np.ndarray, np.ndarray] | None = None
         self._gain_cache: list[tuple[np.ndarray, np.ndarray]] | None = None
         p = self._params
         if p.method == "mog2":
@@ -277,20 +293,23 @@ class BackgroundModel:
             mean, _ = self._stats()
             s = _GAIN_STRIDE
             self._gain_cache = []
-            for c in range(mean.shape[2]):
-                ref = mean[::s, ::s, c]
+            for c in range(mean.shape[0]):
+                ref = mean[c, ::s, ::s]
                 where = ref > _GAIN_MIN_MEAN
                 self._gain_cache.append((where, ref[where]))
         return self._gain_cache
 
     def _stats(self) -> tuple[np.ndarray, np.ndarray]:
-        """Background mean and variance (float32), computed once after learning changes."""
+        """Background mean and variance as float32 channel planes (C, H, W), computed once after
+        learning changes."""
         if self._cache is None:
             assert self._sum is not None
             assert self._sumsq is not None
             mean = self._sum / self._n
             var = np.maximum(self._sumsq / self._n - mean * mean, 0.0)
-            self._cache = (mean.astype(np.float32), var.astype(np.float32))
+            self._cache = tuple(
+                np.ascontiguousarray(np.moveaxis(a, 2, 0), dtype=np.float32) for a in (mean, var)
+            )
         return self._cache
 
     def foreground_probability(self, image: np.ndarray) -> np.ndarray:
@@ -316,10 +335,14 @@ class BackgroundModel:
                 out[labels == 127] = p.shadow_probability
             return out
         mean, var = self._stats()
+        channels = mean.shape[0]
+        # Contiguous channel planes (OpenCV's split is a fraction of the distance's time).
+        planes = cv2.split(img) if channels == 3 else (np.ascontiguousarray(img[:, :, 0]),) * 3
         z = np.empty(img.shape[:2], dtype=np.float32)
         _scaled_distance(
-            img, mean, var, g.astype(np.float32), np.float32(p.min_sigma**2),
-            np.float32(p.d_half), np.float32(0.5 * p.slope), z,
+            *(plane.reshape(-1) for plane in planes), mean.reshape(channels, -1),
+            var.reshape(channels, -1), g.astype(np.float32), np.float32(p.min_sigma**2),
+            np.float32(p.d_half), np.float32(0.5 * p.slope), z.reshape(-1),
         )  # fmt: skip
         # Logistic of the distance, via tanh so that no exp overflows.
         np.tanh(z, out=z)
