@@ -186,3 +186,27 @@ def test_a_saturated_background_that_brightens_stays_background() -> None:
     assert model.gain(brighter)[0] == pytest.approx(1.15, abs=0.02)
     assert np.mean(p[: H // 2, : W // 2] > 0.5) < 0.01
     assert np.mean(p[H // 2 :, :] > 0.5) < 0.01
+
+
+def _median_cases() -> list[np.ndarray]:
+    rng = np.random.default_rng(11)
+    cases = [rng.random(n, dtype=np.float32) for n in (1, 2, 3, 4, 101, 19200, 19201)]
+    # The gain's ratios: grey levels over background means, crowded around 1 with many ties.
+    levels = rng.integers(0, 255, 5000).astype(np.float32)
+    cases.append(levels / np.clip(levels + rng.integers(-2, 3, 5000), 11, 255).astype(np.float32))
+    cases += [
+        np.full(6, 0.75, np.float32),  # all equal
+        np.array([1, 1, 1, 2], np.float32),  # the middle pair in one bucket
+        np.array([0.0, 1e-40, 3.0, 1e30], np.float32),  # far apart, a subnormal
+        np.round(rng.random(1000) * 10) / 7,  # float64, few distinct values
+    ]
+    return cases
+
+
+@pytest.mark.parametrize("values", _median_cases(), ids=lambda v: f"{v.dtype}x{v.size}")
+def test_median_of_finite_is_numpys_median_bit_for_bit(values: np.ndarray) -> None:
+    from vgd_ros.core.ingest.background import median_of_finite
+
+    got, want = median_of_finite(values), np.median(values)
+    assert got.dtype == want.dtype
+    assert got.tobytes() == want.tobytes()

@@ -98,6 +98,68 @@ def _scaled_distance(
         out[i] = (np.sqrt(d2) - d_half) * half_slope
 
 
+# Value buckets of the median's selection: enough that the ratios of a frame, crowded around its
+# gain, spread over many of them.
+_MEDIAN_BUCKETS = 16384
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _middle_pair(values: np.ndarray) -> tuple[float, float]:
+    """The order statistics of ranks ⌈n/2⌉ - 1 and ⌊n/2⌋ (0-based) of finite ``values``: the two
+    a median of an even count averages (the same one twice for an odd count).
+
+    Exact: the values are counted into buckets of equal width between their minimum and maximum
+    (bucketing is monotone, so ranks carry over), and only the one or two buckets holding the
+    two ranks are sorted. Twice as fast as ``np.partition`` on the gain's ratios, which crowd
+    around one value with many ties.
+    """
+    n = values.size
+    lo = values[0]
+    hi = values[0]
+    for v in values:
+        lo = min(lo, v)
+        hi = max(hi, v)
+    upper = n // 2
+    lower = upper - 1 if n % 2 == 0 else upper
+    if hi == lo:
+        return lo, lo
+    scale = (_MEDIAN_BUCKETS - 1) / (np.float64(hi) - np.float64(lo))
+    counts = np.zeros(_MEDIAN_BUCKETS, np.int64)
+    for v in values:
+        counts[int((np.float64(v) - lo) * scale)] += 1
+    below = 0
+    first = -1
+    rank_in_first = 0
+    last = 0
+    rank_in_last = 0
+    for b in range(_MEDIAN_BUCKETS):
+        if first < 0 and lower < below + counts[b]:
+            first, rank_in_first = b, lower - below
+        if upper < below + counts[b]:
+            last, rank_in_last = b, upper - below
+            break
+        below += counts[b]
+    members = np.empty(counts[first : last + 1].sum(), values.dtype)
+    j = 0
+    for v in values:
+        b = int((np.float64(v) - lo) * scale)
+        if first <= b <= last:
+            members[j] = v
+            j += 1
+    members.sort()
+    return members[rank_in_first], members[counts[first:last].sum() + rank_in_last]
+
+
+def median_of_finite(values: np.ndarray) -> np.floating:
+    """``np.median`` of a non-empty 1-D float array without NaN or infinity, bit for bit (the
+    two middle values averaged by ``np.mean``, as ``np.median`` does), in a fraction of the time
+    on crowded values."""
+    low, high = _middle_pair(values)
+    if values.size % 2:
+        return values.dtype.type(high)
+    return np.mean(np.array([low, high], dtype=values.dtype))
+
+
 @dataclass(frozen=True)
 class BackgroundParams:
     """Parameters of :class:`BackgroundModel`.
@@ -283,7 +345,7 @@ class BackgroundModel:
             sub = img[::s, ::s, c][where].astype(np.float32)
             unclipped = sub < _SATURATED
             if np.any(unclipped):
-                g[c] = np.median(sub[unclipped] / ref[unclipped])
+                g[c] = median_of_finite(sub[unclipped] / ref[unclipped])
         m = self._params.max_gain_change
         return np.clip(g, 1.0 / m, m)
 
