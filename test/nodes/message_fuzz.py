@@ -7,6 +7,7 @@ names that are not topic names, truncated or lengthened sequences.
 
 from __future__ import annotations
 
+import inspect
 import math
 import re
 from collections.abc import Iterator
@@ -88,9 +89,22 @@ def mutate(msg, mutation: tuple[tuple, object]):
     return msg
 
 
+#: A MessageInfo (rclpy.subscription) of a middleware that numbers nothing.
+_NO_SEQUENCE_INFO = {
+    "source_timestamp": 0, "received_timestamp": 0, "publication_sequence_number": None,
+    "reception_sequence_number": None, "publisher_gid": None,
+}  # fmt: skip
+
+
 def subscription_callback(node, topic: str):
-    """The callback rclpy calls for ``topic`` on ``node`` (the guarded one, as the executor)."""
+    """The callback rclpy calls for ``topic`` on ``node`` (the guarded one, as the executor),
+    taking the message only: a callback that wants the MessageInfo too (rclpy tells by its
+    signature, as here) gets one without sequence numbers, as a middleware without them gives."""
     (sub,) = [s for s in node.subscriptions if s.topic_name.lstrip("/") == topic]
+    try:
+        inspect.signature(sub.callback).bind(object())
+    except TypeError:
+        return lambda msg: sub.callback(msg, dict(_NO_SEQUENCE_INFO))
     return sub.callback
 
 
