@@ -164,8 +164,9 @@
     # publish ``part_voxels``, the model's part of every occupied voxel.
     part_voxels: true
     # E/M rounds per frame: voxels to the most likely predicted part, then each part's pose refitted
-    # to its voxels (3).
-    model.em_iterations: 3
+    # to its voxels (5; 3 lost track at 10 frames/s: model ARI 0.53 against 0.67 per frame on a 10
+    # frames/s dancer).
+    model.em_iterations: 5
     # normalized ellipsoid distance (1: on the surface) beyond which a voxel is explained by no part
     # and left to the detector (1.6).
     model.outlier_radius: 1.6
@@ -179,10 +180,9 @@
     # weight of a frame's fitted semi-axes in a confirmed part's shape (0.2): the shape adapts
     # slowly, so a cut misplaced for a frame does not reshape the part.
     model.shape_rate: 0.2
-    # share of the turn towards the voxels' principal axes taken in each E/M round (0.5): the axes of
-    # a frame's voxels jitter with the cuts by several degrees, more than a limb turns in a frame at
-    # 30 Hz.
-    model.rotation_rate: 0.5
+    # share of the turn towards the voxels' principal axes taken in each E/M round (1.0: all of it;
+    # 0.5 damped the fits' jitter at 30 frames/s but lagged behind limbs at 10 frames/s).
+    model.rotation_rate: 1.0
     # weight of a frame's measured velocity in the velocity that predicts the next frame's centres
     # (0.5).
     model.velocity_rate: 0.5

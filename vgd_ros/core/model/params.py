@@ -15,7 +15,8 @@ class LooseLimbedParams:
 
     Attributes:
         em_iterations: E/M rounds per frame: voxels to the most likely predicted part, then each
-            part's pose refitted to its voxels (3).
+            part's pose refitted to its voxels (5; 3 lost track at 10 frames/s: model ARI 0.53
+            against 0.67 per frame on a 10 frames/s dancer).
         outlier_radius: normalized ellipsoid distance (1: on the surface) beyond which a voxel
             is explained by no part and left to the detector (1.6).
         min_semi_axis_voxels: smallest semi-axis a part uses to claim voxels, in voxels, so that
@@ -26,8 +27,8 @@ class LooseLimbedParams:
         shape_rate: weight of a frame's fitted semi-axes in a confirmed part's shape (0.2): the
             shape adapts slowly, so a cut misplaced for a frame does not reshape the part.
         rotation_rate: share of the turn towards the voxels' principal axes taken in each E/M
-            round (0.5): the axes of a frame's voxels jitter with the cuts by several degrees,
-            more than a limb turns in a frame at 30 Hz.
+            round (1.0: all of it; 0.5 damped the fits' jitter at 30 frames/s but lagged behind
+            limbs at 10 frames/s).
         velocity_rate: weight of a frame's measured velocity in the velocity that predicts the
             next frame's centres (0.5).
         joint_weight: pull of a connected pair's joint points towards each other in the centre
@@ -76,12 +77,12 @@ class LooseLimbedParams:
             not bridged by the velocities: the parts are predicted where they were (1.0).
     """
 
-    em_iterations: int = 3
+    em_iterations: int = 5
     outlier_radius: float = 1.6
     min_semi_axis_voxels: float = 1.0
     observable_gap: float = 0.3
     shape_rate: float = 0.2
-    rotation_rate: float = 0.5
+    rotation_rate: float = 1.0
     velocity_rate: float = 0.5
     joint_weight: float = 20.0
     min_fit_voxels: int = 5
