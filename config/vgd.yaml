@@ -163,9 +163,9 @@
     pair_timeout_s: 1.0
     # publish ``part_voxels``, the model's part of every occupied voxel.
     part_voxels: true
-    # E/M rounds per frame: voxels to the most likely predicted part, then each part's pose refitted
-    # to its voxels (5; 3 lost track at 10 frames/s: model ARI 0.53 against 0.67 per frame on a 10
-    # frames/s dancer).
+    # most E/M rounds per frame: voxels to the most likely predicted part, then each part's pose
+    # refitted to its voxels; the rounds stop once no voxel changes part (5; 3 lost track at 10
+    # frames/s: model ARI 0.53 against 0.67 per frame on a 10 frames/s dancer).
     model.em_iterations: 5
     # normalized ellipsoid distance (1: on the surface) beyond which a voxel is explained by no part
     # and left to the detector (1.6).

@@ -187,9 +187,12 @@ class LooseLimbedModel:
             centres = np.array([part.centre for part in parts])
             rotations = np.array([part.rotation for part in parts])
             semi_axes = np.maximum(np.array([part.semi_axes for part in parts]), floor)
+            previous = index
             index, _ = assign_voxels(
                 points, centres, rotations, semi_axes, outlier_radius=p.outlier_radius
             )
+            if np.array_equal(index, previous):
+                break  # converged: no voxel changed part, the fits would not move
             fit = fit_moments(points, index, rotations, size, observable_gap=p.observable_gap)
             seen = fit.count >= p.min_fit_voxels
             turn = log_so3_batch(np.einsum("kij,klj->kil", fit.rotation, rotations))

@@ -14,9 +14,10 @@ class LooseLimbedParams:
     """Every parameter of the Loose-Limbed model, with its unit.
 
     Attributes:
-        em_iterations: E/M rounds per frame: voxels to the most likely predicted part, then each
-            part's pose refitted to its voxels (5; 3 lost track at 10 frames/s: model ARI 0.53
-            against 0.67 per frame on a 10 frames/s dancer).
+        em_iterations: most E/M rounds per frame: voxels to the most likely predicted part, then
+            each part's pose refitted to its voxels; the rounds stop once no voxel changes part
+            (5; 3 lost track at 10 frames/s: model ARI 0.53 against 0.67 per frame on a
+            10 frames/s dancer).
         outlier_radius: normalized ellipsoid distance (1: on the surface) beyond which a voxel
             is explained by no part and left to the detector (1.6).
         min_semi_axis_voxels: smallest semi-axis a part uses to claim voxels, in voxels, so that
