@@ -13,16 +13,18 @@ from scipy.spatial.transform import Rotation
 
 from vgd_ros.config import DEFAULT_CONFIG, load_config
 from vgd_ros.core.decomposition import label_kernels
+from vgd_ros.core.decomposition.ellipsoids import (
+    correct_axes,
+    ellipsoid_empty_ratio,
+    ellipsoid_mask,
+    fit_ellipsoid,
+)
 from vgd_ros.core.decomposition.vgd import (
     DecompositionParams,
     _contacts,
     _Decomposer,
-    correct_axes,
     decompose,
-    ellipsoid_empty_ratio,
-    ellipsoid_mask,
     find_joints,
-    fit_ellipsoid,
 )
 from vgd_ros.core.evaluation.metrics import adjusted_rand_index, coverage
 from vgd_ros.core.fusion.occupancy import OccupancyFusion, grid_from_bounds

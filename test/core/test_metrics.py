@@ -7,7 +7,8 @@ import json
 import numpy as np
 import pytest
 
-from vgd_ros.core.decomposition.vgd import decompose, ellipsoid_mask
+from vgd_ros.core.decomposition.ellipsoids import ellipsoid_mask
+from vgd_ros.core.decomposition.vgd import decompose
 from vgd_ros.core.evaluation.metrics import (
     adjusted_rand_index,
     coverage,

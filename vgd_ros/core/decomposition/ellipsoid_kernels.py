@@ -91,7 +91,7 @@ def correct_axes(
     directions: np.ndarray, lengths: np.ndarray, min_length: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """Step c.2: replace the axes shorter than ``min_length`` (see the public
-    :func:`vgd_ros.core.decomposition.vgd.correct_axes`)."""
+    :func:`vgd_ros.core.decomposition.ellipsoids.correct_axes`)."""
     out_len = np.empty(3)
     n_short = 0
     for i in range(3):

@@ -28,7 +28,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from vgd_ros.core.decomposition.vgd import ellipsoid_empty_ratio, ellipsoid_mask
+from vgd_ros.core.decomposition.ellipsoids import ellipsoid_empty_ratio, ellipsoid_mask
 from vgd_ros.core.types import DecompositionResult, OccupancyGrid
 
 __all__ = [
