@@ -13,8 +13,8 @@ import re
 import sys
 from pathlib import Path
 
+from vgd_ros.cli.import_ import add_world_arguments
 from vgd_ros.errors import ConfigError
-from vgd_ros.io.calibration_files import UP_AXES
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -35,19 +35,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--size", type=_size, default=None, metavar="WxH",
         help="image size of the cameras whose file gives none (e.g. 1024x768)",
     )  # fmt: skip
-    publish.add_argument(
-        "--scale", type=float, default=1.0, help="metres per length unit of the file"
-    )
-    world = publish.add_mutually_exclusive_group()
-    world.add_argument("--up-axis", choices=UP_AXES, default=None, help="the file's up axis")
-    world.add_argument(
-        "--world-transform", type=float, nargs=12, default=None, metavar="V",
-        help="X' = R X + t after --scale: R row-major (9), t in metres (3)",
-    )  # fmt: skip
-    publish.add_argument(
-        "--exclude-camera", action="append", default=[], metavar="NAME",
-        help="leave this camera out (repeatable)",
-    )  # fmt: skip
+    add_world_arguments(publish)
     publish.add_argument(
         "--silhouettes", action="store_true",
         help="the cameras publish silhouettes, not frames (image_kind)",

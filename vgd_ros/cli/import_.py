@@ -30,6 +30,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="the images are silhouettes / frames (default: detect masks)",
     )
+    add_world_arguments(parser)
+    parser.add_argument(
+        "--no-check-cameras", dest="check_cameras", action="store_false",
+        help="do not judge the cameras by the others' hull",
+    )  # fmt: skip
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing bag")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def add_world_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options that put a calibration file's world in metres and z up, and leave cameras
+    out: shared by ``vgd import`` and ``vgd calibration publish``."""
     parser.add_argument(
         "--scale",
         type=float,
@@ -49,12 +61,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--exclude-camera", action="append", default=[], metavar="NAME",
         help="leave this camera out (repeatable)",
     )  # fmt: skip
-    parser.add_argument(
-        "--no-check-cameras", dest="check_cameras", action="store_false",
-        help="do not judge the cameras by the others' hull",
-    )  # fmt: skip
-    parser.add_argument("--overwrite", action="store_true", help="replace an existing bag")
-    parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 def run(args: argparse.Namespace) -> int:
