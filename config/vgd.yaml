@@ -53,6 +53,9 @@
     # noise floor added in quadrature to the learned standard deviation, grey levels (gaussian);
     # covers quantisation and the noise that a few frames underestimate
     ingest.background.min_sigma: 3.0
+    # raise the floor to each frame's noise that the learned variance does not explain (robust
+    # lower-quartile estimate; one background frame learns no variance) (gaussian)
+    ingest.background.frame_noise: true
     # MOG2's `varThreshold` (squared Mahalanobis distance)
     ingest.background.var_threshold: 16.0
     # KNN's `dist2Threshold` (squared distance, grey levels²)

@@ -91,8 +91,44 @@ def test_gain_compensation_is_what_absorbs_the_lighting_change() -> None:
     learn, img, truth = scene(3)
     model = trained(BackgroundParams(), learn)
     np.testing.assert_allclose(model.gain(img), 1.1, atol=0.01)
-    off = trained(BackgroundParams(gain_compensation=False), learn)
+    # Without the frame's noise estimate too: that would take the uncompensated gain for noise.
+    off = trained(BackgroundParams(gain_compensation=False, frame_noise=False), learn)
     assert precision_recall(off.foreground_probability(img), truth)[0] < 0.8
+
+
+@pytest.mark.parametrize("channels", [1, 3])
+def test_one_noisy_background_frame_is_enough_with_the_frame_noise(channels: int) -> None:
+    # One background frame learns no variance, and the difference of two frames with 6 grey
+    # levels of noise has twice their variance: the floor of min_sigma alone calls much of the
+    # background foreground, the frame's own noise estimate keeps it background.
+    rng = np.random.default_rng(4)
+    bg = texture(rng, channels)
+    mask = np.zeros((H, W), bool)
+    mask[30:90, 50:110] = True
+    fg = texture(rng, channels)
+    noisy = [
+        np.clip(np.rint(b + rng.normal(0, 6.0, b.shape)), 0, 255).astype(np.uint8)
+        for b in (bg, np.where(mask[:, :, None], fg, bg))
+    ]
+    plain = trained(BackgroundParams(frame_noise=False), noisy[:1])
+    robust = trained(BackgroundParams(), noisy[:1])
+    false_plain = np.mean(plain.foreground_probability(noisy[1])[~mask] >= 0.5)
+    false_robust = np.mean(robust.foreground_probability(noisy[1])[~mask] >= 0.5)
+    assert false_plain > 0.15
+    assert false_robust < 0.02
+    recall = precision_recall(robust.foreground_probability(noisy[1]), mask)[1]
+    assert recall > (0.95 if channels == 3 else 0.6)
+
+
+def test_the_frame_noise_leaves_a_well_learned_model_as_it_was() -> None:
+    # Twenty frames learn the noise: the frame's estimate explains nothing more, and the floor
+    # stays min_sigma.
+    learn, img, _ = scene(3, seed=2)
+    model = trained(BackgroundParams(), learn)
+    g = model.gain(img)
+    np.testing.assert_array_equal(
+        model.noise_floor(img, g), np.full(3, np.float32(model.params.min_sigma**2))
+    )
 
 
 def test_update_learns_then_segments_deterministically() -> None:
@@ -166,7 +202,7 @@ def test_compiled_distance_equals_the_numpy_formulation(channels: int) -> None:
     d2 = np.zeros((H, W), np.float32)
     for c in range(channels):
         diff = x[:, :, c] - np.minimum(g[c] * mean[c], np.float32(255))
-        d2 += diff * diff / ((g[c] * g[c]) * var[c] + np.float32(p.min_sigma**2))
+        d2 += diff * diff / ((g[c] * g[c]) * var[c] + model.noise_floor(view, g)[c])
     z = (np.sqrt(d2) - np.float32(p.d_half)) * np.float32(0.5 * p.slope)
     want = np.tanh(z) * np.float32(0.5) + np.float32(0.5)
     assert 0.05 < np.mean(want > 0.5) < 0.5

@@ -45,6 +45,8 @@ _METHODS = ("gaussian", "mog2", "knn")
 # The gain is estimated on every 4th pixel of every 4th row: 1/16 of the pixels is plenty for a
 # median and keeps it well under a millisecond at 640x480.
 _GAIN_STRIDE = 4
+# The lower quartile of |x| for x ~ N(0, 1): the frame's noise sigma is its quartile over this.
+_QUARTILE_OF_HALF_NORMAL = np.float32(0.31863936)
 # Background means darker than this (grey levels) carry too little signal to estimate a gain.
 _GAIN_MIN_MEAN = 10.0
 # The largest grey level: a pixel there is clipped, so its ratio to the background understates
@@ -60,7 +62,7 @@ def _scaled_distance(
     mean: np.ndarray,
     var: np.ndarray,
     gain: np.ndarray,
-    floor: np.float32,
+    floor: np.ndarray,
     d_half: np.float32,
     half_slope: np.float32,
     out: np.ndarray,
@@ -71,7 +73,7 @@ def _scaled_distance(
     others unused), the model as planes too (``mean``, ``var``: (C, H·W) float32), so that each
     loop reads contiguous memory and the compiler runs it on vector registers (10x faster than
     the loop over interleaved pixels). The float32 operations and their order are those of the
-    numpy formulation ``d2 += diff * diff / (g**2 * var + floor)`` with
+    numpy formulation ``d2 += diff * diff / (g**2 * var + floor)`` (``floor`` per channel) with
     ``diff = x - min(g * mean, 255)``, channel after channel, so the result is bit-identical to
     it (no fastmath: nothing is reassociated or fused; the divisor is positive, so numpy's
     error model changes no value). The expected level is clipped as the sensor clips: a
@@ -83,18 +85,18 @@ def _scaled_distance(
     if mean.shape[0] == 1:
         for i in range(out.size):
             a = np.float32(x0[i]) - min(g0 * mean[0, i], _SATURATED)
-            d2 = zero + a * a / (s0 * var[0, i] + floor)
+            d2 = zero + a * a / (s0 * var[0, i] + floor[0])
             out[i] = (np.sqrt(d2) - d_half) * half_slope
         return
     g1, g2 = gain[1], gain[2]
     s1, s2 = g1 * g1, g2 * g2
     for i in range(out.size):
         a = np.float32(x0[i]) - min(g0 * mean[0, i], _SATURATED)
-        d2 = zero + a * a / (s0 * var[0, i] + floor)
+        d2 = zero + a * a / (s0 * var[0, i] + floor[0])
         b = np.float32(x1[i]) - min(g1 * mean[1, i], _SATURATED)
-        d2 = d2 + b * b / (s1 * var[1, i] + floor)
+        d2 = d2 + b * b / (s1 * var[1, i] + floor[1])
         c = np.float32(x2[i]) - min(g2 * mean[2, i], _SATURATED)
-        d2 = d2 + c * c / (s2 * var[2, i] + floor)
+        d2 = d2 + c * c / (s2 * var[2, i] + floor[2])
         out[i] = (np.sqrt(d2) - d_half) * half_slope
 
 
@@ -173,6 +175,15 @@ class BackgroundParams:
         slope: logistic slope per unit of distance (gaussian).
         min_sigma: noise floor added in quadrature to the learned standard deviation, grey
             levels (gaussian); covers quantisation and the noise that a few frames underestimate.
+        frame_noise: estimate on every frame, per channel, the noise that the learned variance
+            does not explain, and raise the floor to it (gaussian). The estimate is robust: the
+            lower quartile of |image - gain · mean| over the gain's pixels, as a Gaussian's
+            sigma (the quartile / 0.3186), squared, minus the median learned variance.
+            Our choice, not in Kakadiaris & Metaxas: with one background frame the learned
+            variance is 0 while the difference of two noisy frames has twice the sensor's
+            variance, so at 5 grey levels of noise ``min_sigma`` alone called most pixels
+            foreground and the grid filled with noise. The lower quartile still holds with the
+            foreground covering half of the image.
         var_threshold: MOG2's ``varThreshold`` (squared Mahalanobis distance).
         dist2_threshold: KNN's ``dist2Threshold`` (squared distance, grey levels²).
         detect_shadows: let MOG2 / KNN label shadows.
@@ -188,6 +199,7 @@ class BackgroundParams:
     d_half: float = 3.5
     slope: float = 2.0
     min_sigma: float = 3.0
+    frame_noise: bool = True
     var_threshold: float = 16.0
     dist2_threshold: float = 400.0
     detect_shadows: bool = True
@@ -275,7 +287,7 @@ class BackgroundModel:
         self._subtractor: cv2.BackgroundSubtractor | None = None
         # Mean and variance as float32 channel planes (C, H, W), for the compiled distance.
         self._cache: tuple[np.ndarray, np.ndarray] | None = None
-        self._gain_cache: list[tuple[np.ndarray, np.ndarray]] | None = None
+        self._gain_cache: list[tuple[np.ndarray, np.ndarray, np.float32]] | None = None
         p = self._params
         if p.method == "mog2":
             self._subtractor = cv2.createBackgroundSubtractorMOG2(
@@ -341,7 +353,7 @@ class BackgroundModel:
             raise _shape_mismatch(self._sum.shape, img.shape)
         s = _GAIN_STRIDE
         g = np.ones(img.shape[2], dtype=np.float32)
-        for c, (where, ref) in enumerate(self._gain_reference()):
+        for c, (where, ref, _) in enumerate(self._gain_reference()):
             sub = img[::s, ::s, c][where].astype(np.float32)
             unclipped = sub < _SATURATED
             if np.any(unclipped):
@@ -349,17 +361,39 @@ class BackgroundModel:
         m = self._params.max_gain_change
         return np.clip(g, 1.0 / m, m)
 
-    def _gain_reference(self) -> list[tuple[np.ndarray, np.ndarray]]:
-        """Per channel: which subsampled pixels estimate the gain, and their background means."""
+    def _gain_reference(self) -> list[tuple[np.ndarray, np.ndarray, np.float32]]:
+        """Per channel: which subsampled pixels estimate the gain (and the frame's noise), their
+        background means and the median of their learned variances."""
         if self._gain_cache is None:
-            mean, _ = self._stats()
+            mean, var = self._stats()
             s = _GAIN_STRIDE
             self._gain_cache = []
             for c in range(mean.shape[0]):
                 ref = mean[c, ::s, ::s]
                 where = ref > _GAIN_MIN_MEAN
-                self._gain_cache.append((where, ref[where]))
+                learned = var[c, ::s, ::s][where]
+                median_var = np.float32(np.median(learned)) if learned.size else np.float32(0)
+                self._gain_cache.append((where, ref[where], median_var))
         return self._gain_cache
+
+    def noise_floor(self, image: np.ndarray, gain: np.ndarray) -> np.ndarray:
+        """Per-channel variance floor of the distance (``BackgroundParams.min_sigma`` and, with
+        ``frame_noise``, this frame's unexplained noise), float32 (C,), grey levels²."""
+        p = self._params
+        img = as_image(image)
+        floor = np.full(img.shape[2], p.min_sigma**2, dtype=np.float32)
+        if not p.frame_noise:
+            return floor
+        s = _GAIN_STRIDE
+        for c, (where, ref, median_var) in enumerate(self._gain_reference()):
+            sub = img[::s, ::s, c][where].astype(np.float32)
+            if sub.size < 4:
+                continue
+            spread = np.abs(sub - np.minimum(gain[c] * ref, _SATURATED))
+            quartile = np.partition(spread, sub.size // 4)[sub.size // 4]
+            noise_var = (quartile / _QUARTILE_OF_HALF_NORMAL) ** 2
+            floor[c] = max(floor[c], noise_var - gain[c] * gain[c] * median_var)
+        return floor
 
     def _stats(self) -> tuple[np.ndarray, np.ndarray]:
         """Background mean and variance as float32 channel planes (C, H, W), computed once after
@@ -403,7 +437,7 @@ class BackgroundModel:
         z = np.empty(img.shape[:2], dtype=np.float32)
         _scaled_distance(
             *(plane.reshape(-1) for plane in planes), mean.reshape(channels, -1),
-            var.reshape(channels, -1), g.astype(np.float32), np.float32(p.min_sigma**2),
+            var.reshape(channels, -1), g.astype(np.float32), self.noise_floor(img, g),
             np.float32(p.d_half), np.float32(0.5 * p.slope), z.reshape(-1),
         )  # fmt: skip
         # Logistic of the distance, via tanh so that no exp overflows.
