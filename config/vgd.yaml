@@ -158,6 +158,18 @@
     # how much narrower than the widest slice on either side the narrowest must be (fraction)
     # for move_cuts to move a cut there
     decomposition.cut_min_depth: 0.1
+    # after move_cuts, take off each ellipsoid the pieces its voxels fall apart into across its
+    # long axis (all but the one on the axis) and give them to the ellipsoid they touch most
+    decomposition.split_branches: true
+    # voxels a piece of a one-voxel slice needs to count as a branch in split_branches
+    decomposition.branch_min_voxels: 4
+    # share of its slice's largest piece a piece must hold to count as a branch
+    decomposition.branch_min_share: 0.25
+    # a branch goes back where the receiving ellipsoid, refitted, encloses less of it than this
+    decomposition.branch_enclosed_share: 0.8
+    # merge an ellipsoid of fewer voxels into the touching one whose union stays within
+    # max_empty_ratio and encloses it (least empty union first); 0 = off
+    decomposition.absorb_voxels: 30
 
 /**/loose_limbed_model:
   ros__parameters:

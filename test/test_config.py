@@ -28,6 +28,11 @@ def test_fine_profile_halves_the_voxel_and_scales_the_voxel_counts():
     # the same volumes: 8 voxels of the fine grid fill one of the default grid
     d_min = default.decomposition.decomposition.min_voxels
     assert fine.decomposition.decomposition.min_voxels == 8 * d_min
+    d_absorb = default.decomposition.decomposition.absorb_voxels
+    assert fine.decomposition.decomposition.absorb_voxels == 8 * d_absorb
+    # a piece of a one-voxel slice is an area: 4 fine voxels cover one default voxel's face
+    d_branch = default.decomposition.decomposition.branch_min_voxels
+    assert fine.decomposition.decomposition.branch_min_voxels == 4 * d_branch
     for name in ("new_part_voxels", "min_fit_voxels", "split_piece_voxels"):
         assert getattr(fine.model.model, name) == 8 * getattr(default.model.model, name)
     rescaled = dataclasses.replace(
@@ -35,7 +40,12 @@ def test_fine_profile_halves_the_voxel_and_scales_the_voxel_counts():
         fusion=dataclasses.replace(fine.fusion, resolution=default.fusion.resolution),
         decomposition=dataclasses.replace(
             fine.decomposition,
-            decomposition=dataclasses.replace(fine.decomposition.decomposition, min_voxels=d_min),
+            decomposition=dataclasses.replace(
+                fine.decomposition.decomposition,
+                min_voxels=d_min,
+                absorb_voxels=d_absorb,
+                branch_min_voxels=d_branch,
+            ),
         ),
         model=dataclasses.replace(
             fine.model,

@@ -12,7 +12,8 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from vgd_ros.config import DEFAULT_CONFIG, load_config
-from vgd_ros.core.decomposition import label_kernels
+from vgd_ros.core.decomposition import label_kernels, refine
+from vgd_ros.core.decomposition.adjacency import contacts
 from vgd_ros.core.decomposition.ellipsoids import (
     correct_axes,
     ellipsoid_empty_ratio,
@@ -21,7 +22,6 @@ from vgd_ros.core.decomposition.ellipsoids import (
 )
 from vgd_ros.core.decomposition.vgd import (
     DecompositionParams,
-    _contacts,
     _Decomposer,
     decompose,
     find_joints,
@@ -36,6 +36,8 @@ from vgd_ros.core.synthetic.scenes import build_scene
 from vgd_ros.core.types import Ellipsoid, GridGeometry, OccupancyGrid
 
 RES = 0.01  # metres per voxel in every test grid
+# The paper's steps a-d alone, without the passes after them (moved cuts, branches, slivers).
+STEPS_ONLY = {"move_cuts": False, "split_branches": False, "absorb_voxels": 0}
 
 
 def make_grid(mask: np.ndarray, origin: tuple[float, float, float] = (0.0, 0.0, 0.0)):
@@ -74,9 +76,9 @@ def check_invariants(result, grid, params: DecompositionParams) -> None:
         assert ellipsoid_empty_ratio(e, occ, grid.geometry) == pytest.approx(e.empty_ratio)
         # The validity criterion of step c holds for every published ellipsoid, moved cuts too.
         assert e.empty_ratio <= params.max_empty_ratio + 1e-12
-        if not params.move_cuts:
-            # An ellipsoid's voxels are the ones it encloses (a refit after a moved cut need
-            # not enclose them all).
+        if not (params.move_cuts or params.split_branches or params.absorb_voxels):
+            # An ellipsoid's voxels are the ones it encloses (a refit after the passes that
+            # follow step d need not enclose them all).
             assert np.all(ellipsoid_mask(e, grid.geometry)[labels == e.id])
         assert np.linalg.det(e.rotation) == pytest.approx(1.0)
         assert np.all(np.diff(e.semi_axes) <= 1e-12), "semi-axes not longest first"
@@ -154,7 +156,7 @@ def axis_labels(result) -> np.ndarray:
 def test_expansion_alone_runs_through_the_neck() -> None:
     # The premise of the next test: the first ellipsoid, seeded in the middle, takes both
     # sides of the neck; its cuts lie at the cylinders' rounded ends.
-    result = decompose(make_grid(neck_mask()), DecompositionParams(move_cuts=False))
+    result = decompose(make_grid(neck_mask()), DecompositionParams(**STEPS_ONLY))
     line = axis_labels(result)
     assert line[10] == line[21] == line[30] >= 0
 
@@ -219,8 +221,8 @@ def test_empty_grid_gives_empty_result() -> None:
 
 def test_full_grid_is_decomposed_from_its_centre() -> None:
     grid = make_grid(np.ones((13, 13, 13), dtype=bool))
-    # The expansion's stop at the grid's border; a moved cut refits the ellipsoid to its voxels.
-    params = DecompositionParams(move_cuts=False)
+    # The expansion's stop at the grid's border; the passes after step d refit the ellipsoid.
+    params = DecompositionParams(**STEPS_ONLY)
     result = decompose(grid, params)
     check_invariants(result, grid, params)
     # Flat histograms: the "middle" tie-break seeds the first ellipsoid at the centre, and cells
@@ -376,7 +378,8 @@ def test_fused_dancer_grid_is_covered() -> None:
     # The dancer seen by the default 8-camera ring through the real ingest and fusion stages
     # with the default config (64³, 3.1 cm voxels), from exact silhouettes rendered at 160×120
     # so the test stays fast; the grid is the visual hull, a little larger than the true volume.
-    # The defaults of the fat-grid tuning (centre on the extent, min_voxels 15) cover 0.93 of it.
+    # The defaults of the fat-grid tuning (centre on the extent, min_voxels 15) cover 0.93 of it;
+    # branches handed to an ellipsoid that cannot enclose them (branch_enclosed_share 0) 0.925.
     config = load_config()
     scene = build_scene("dancer")
     rig = camera_ring(8, size=(160, 120), center=scene.center, radius=scene.radius)
@@ -526,7 +529,7 @@ def test_move_cuts_kernel_matches_the_numpy_loop(connectivity: int) -> None:
         dec = _Decomposer(mask, params)
         found = dec.run()
         idx = np.flatnonzero(dec.labels >= 0)
-        pairs, _, _ = _contacts(dec.labels, idx, dec.shape, connectivity)
+        pairs, _, _ = contacts(dec.labels, idx, dec.shape, connectivity)
         xyz = np.array(np.unravel_index(idx, dec.shape), dtype=float).T
         lab = dec.labels[idx].astype(np.int64)
         middle_semi = np.array([fit[2][1] for _, fit, _, _ in found])
@@ -608,7 +611,7 @@ def test_find_joints_refuses_labels_that_do_not_fit_its_grid() -> None:
 def test_no_accepted_ellipsoid_is_emptier_than_the_threshold_even_a_lone_seed_s() -> None:
     # With min_semi_axis 1.5 the seed's own shape spans its neighbours: on a one-voxel sheet it
     # is mostly empty, and it was accepted when the first expansion failed (ratios 0.5-0.7).
-    params = DecompositionParams(min_semi_axis=1.5, min_voxels=5, move_cuts=False)
+    params = DecompositionParams(min_semi_axis=1.5, min_voxels=5, **STEPS_ONLY)
     for thickness, some in ((1, False), (4, True)):
         mask = np.zeros((24, 24, 10), bool)
         mask[2:22, 2:22, 3 : 3 + thickness] = True
@@ -641,3 +644,83 @@ def test_a_sparse_component_of_noise_is_given_up_after_max_rejections(monkeypatc
     assert n_bounded * 10 < len(searches)
     # What it gives up is noise: at most a stray small ellipsoid the unbounded search finds.
     assert len(bounded.ellipsoids) <= len(unbounded.ellipsoids) <= 1
+
+
+def hand_labelled(mask: np.ndarray, labels: np.ndarray, params: DecompositionParams):
+    """A decomposer over ``mask`` whose labels are ``labels`` (-1 none), with each label's
+    ellipsoid fitted to its voxels as the passes after step d refit them."""
+    dec = _Decomposer(mask, params)
+    dec.labels[:] = np.pad(labels, dec.pad, constant_values=-1).reshape(-1)
+    idx = np.flatnonzero(dec.labels >= 0)
+    xyz = np.ascontiguousarray(np.array(np.unravel_index(idx, dec.shape), dtype=float).T)
+    lab = dec.labels[idx].astype(np.int64)
+    return dec, [refine.refit(dec, xyz, lab, e, 0) for e in range(int(labels.max()) + 1)]
+
+
+def unpadded(dec: _Decomposer) -> np.ndarray:
+    inner = tuple(slice(dec.pad, n - dec.pad) for n in dec.shape)
+    return dec.labels.reshape(dec.shape)[inner]
+
+
+def test_split_branches_gives_the_tops_of_both_thighs_back() -> None:
+    # A pelvis block with two legs hanging 4 voxels apart; the pelvis ellipsoid took the tops of
+    # both thighs, as the greedy expansion does. Sliced across its vertical axis, below the
+    # block its voxels fall apart into the two thighs, and the axis runs in the gap between.
+    shape = (40, 30, 50)
+    pelvis = np.zeros(shape, bool)
+    pelvis[8:32, 8:22, 34:44] = True
+    left = capsule(shape, (15, 15, 36), (15, 15, 4), 3.0) & ~pelvis
+    right = capsule(shape, (25, 15, 36), (25, 15, 4), 3.0) & ~pelvis
+    top = np.indices(shape)[2] >= 24
+    labels = np.full(shape, -1)
+    labels[pelvis | ((left | right) & top)] = 0
+    labels[left & ~top] = 1
+    labels[right & ~top] = 2
+    dec, found = hand_labelled(pelvis | left | right, labels, DecompositionParams())
+    out = refine.split_branches(dec, found)
+    assert len(out) == 3
+    got = unpadded(dec)
+    assert np.mean(got[left & top] == 1) > 0.9
+    assert np.mean(got[right & top] == 2) > 0.9
+    assert np.all(got[pelvis] == 0)
+
+
+def test_split_branches_leaves_a_solid_ellipsoid_whole() -> None:
+    shape = (40, 40, 40)
+    rotation = Rotation.random(random_state=3).as_matrix()
+    mask = solid_ellipsoid(shape, (20, 20, 20), (15, 8, 5), rotation)
+    dec, found = hand_labelled(mask, np.where(mask, 0, -1), DecompositionParams())
+    assert refine.split_branches(dec, found) is found
+    assert np.all(unpadded(dec)[mask] == 0)
+
+
+def test_absorb_slivers_merges_a_slice_into_its_neighbour_and_keeps_the_coverage() -> None:
+    # A rod cut two voxels before its end: the end piece (a sliver of under 30 voxels) joins
+    # the rod, whose refit encloses it.
+    shape = (40, 16, 16)
+    rod = capsule(shape, (4, 8, 8), (34, 8, 8), 2.5)
+    labels = np.where(rod, 0, -1)
+    labels[rod & (np.indices(shape)[0] >= 36)] = 1
+    assert 0 < np.sum(labels == 1) < 30
+    dec, found = hand_labelled(rod, labels, DecompositionParams())
+    out = refine.absorb_slivers(dec, found)
+    assert len(out) == 1
+    assert np.all(unpadded(dec)[rod] == 0)
+    assert out[0][2] == rod.sum()
+    center, dirs, semi = out[0][1]
+    xyz = np.argwhere(np.pad(rod, dec.pad))
+    assert np.all(((((xyz - center) @ dirs.T) / semi) ** 2).sum(axis=1) <= 1 + 1e-9)
+
+
+def test_absorb_slivers_keeps_a_small_part_no_union_can_hold() -> None:
+    # A small cube on the side of a thin rod: rod and cube together are far emptier than 0.3,
+    # so the cube stays an ellipsoid of its own.
+    shape = (40, 24, 16)
+    rod = capsule(shape, (4, 8, 8), (34, 8, 8), 1.5)
+    cube = np.zeros(shape, bool)
+    cube[18:21, 10:13, 7:10] = True
+    cube &= ~rod
+    labels = np.where(rod, 0, -1)
+    labels[cube] = 1
+    dec, found = hand_labelled(rod | cube, labels, DecompositionParams())
+    assert len(refine.absorb_slivers(dec, found)) == 2

@@ -1,10 +1,10 @@
 """Compiled kernels over the decomposer's voxel marks and labels (numba).
 
 The seedable voxel after a position and the component search (step a), the seed at the per-axis
-mode (step b), the contacts between labels (the joints and ``move_cuts``) and the pair loop of
-``move_cuts``. An ellipsoid's own kernels (fit, inside tests, expansion, refits) are in
-:mod:`vgd_ros.core.decomposition.ellipsoid_kernels`; :mod:`vgd_ros.core.decomposition.vgd` keeps
-the algorithm's outer structure in numpy.
+mode (step b), the contacts between labels (the joints and ``move_cuts``), the pair loop of
+``move_cuts`` and the connected pieces of ``split_branches``' slices. An ellipsoid's own kernels
+(fit, inside tests, expansion, refits) are in :mod:`vgd_ros.core.decomposition.ellipsoid_kernels`;
+:mod:`vgd_ros.core.decomposition.vgd` keeps the algorithm's outer structure in numpy.
 
 The grids the kernels work on are the decomposer's: cropped to the occupied box, padded with
 empty voxels and flattened in C order, so a voxel's neighbours are ``flat + offset`` with no
@@ -91,8 +91,8 @@ def contacts(
     flat_labels: np.ndarray, idx: np.ndarray, offsets: np.ndarray, shape: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The pairs of labels whose voxels are neighbours (see
-    :func:`vgd_ros.core.decomposition.vgd._contacts`): ``flat_labels`` C-order over an array of
-    ``shape`` whose border is unlabelled, ``idx`` the flat indices of its labelled voxels,
+    :func:`vgd_ros.core.decomposition.adjacency.contacts`): ``flat_labels`` C-order over an
+    array of ``shape`` whose border is unlabelled, ``idx`` the flat indices of its labelled voxels,
     ``offsets`` (K, 3) the half of the neighbourhood that visits each voxel pair once.
 
     Returns ``(pairs, counts, midpoints)``. The midpoints are sums of half-integers, exact in
@@ -219,7 +219,7 @@ def move_cuts(
 ) -> np.ndarray:
     """The pair loop of ``DecompositionParams.move_cuts``: for each pair ``(a, b)`` of touching
     ellipsoids in order, move the voxels of the tube between their centres to the side of the
-    narrowest slice they lie on (see :func:`vgd_ros.core.decomposition.vgd._move_cuts`).
+    narrowest slice they lie on (see :func:`vgd_ros.core.decomposition.refine.move_cuts`).
 
     ``xyz`` (N, 3) are the coordinates of the labelled voxels, ``lab`` (N,) int64 their
     ellipsoid ids, relabelled in place; ``pairs`` (K, 2) the touching ids ``a < b``;
@@ -341,3 +341,38 @@ def _merged(first: np.ndarray, second: np.ndarray) -> np.ndarray:
             out[k] = second[j]
             j += 1
     return out
+
+
+@numba.njit(cache=True)
+def pieces(cells: np.ndarray, keys: np.ndarray, flat_offsets: np.ndarray, size: int) -> np.ndarray:
+    """The connected pieces of voxels that share a key: ``cells`` (N,) distinct flat indices
+    into an array of ``size`` cells whose border holds none of them, ``keys`` (N,) int64, two
+    voxels neighbours when their cells differ by one of ``flat_offsets`` and their keys are
+    equal. Returns, per voxel, the position of the first voxel (lowest position) of its piece."""
+    where = np.full(size, -1, dtype=np.int64)
+    for v in range(cells.shape[0]):
+        where[cells[v]] = v
+    parent = np.arange(cells.shape[0])
+    for v in range(cells.shape[0]):
+        for o in range(flat_offsets.shape[0]):
+            u = where[cells[v] + flat_offsets[o]]
+            if u < 0 or keys[u] != keys[v]:
+                continue
+            # Union by the lower root, so each root is its piece's first voxel.
+            a, b = v, u
+            while parent[a] != a:
+                parent[a] = parent[parent[a]]
+                a = parent[a]
+            while parent[b] != b:
+                parent[b] = parent[parent[b]]
+                b = parent[b]
+            if a < b:
+                parent[b] = a
+            elif b < a:
+                parent[a] = b
+    for v in range(cells.shape[0]):
+        r = v
+        while parent[r] != r:
+            r = parent[r]
+        parent[v] = r
+    return parent

@@ -30,9 +30,11 @@ Readings of the paper where it is silent or ambiguous (besides the parameters):
   1e-9 voxel² of the nearest are ties, taken by the lowest index. Centres often lie exactly
   between voxels, and without the tolerance the last bit of the computed centre would decide.
 
-After step d, by default, the cut between every two touching ellipsoids is moved to the
-narrowest cross-section between them and both are refitted (``DecompositionParams.move_cuts``,
-not in the paper).
+After step d, by default, three passes that are not in the paper
+(:mod:`vgd_ros.core.decomposition.refine`): the cut between every two touching ellipsoids is
+moved to the narrowest cross-section between them (``DecompositionParams.move_cuts``), the
+branches an ellipsoid's voxels fall apart into across its axes go to the ellipsoids they touch
+(``split_branches``), and slivers merge into a neighbour that can hold them (``absorb_voxels``).
 
 Implementation notes:
 
@@ -41,7 +43,8 @@ Implementation notes:
   checks.
 * The per-voxel loops (the labelling of the objects, the component search, the seed, the
   expansion with its refits and inside tests, the contacts between ellipsoids, the pair loop of
-  ``move_cuts`` and its refits) are compiled with numba: an ellipsoid's in
+  ``move_cuts``, the refits and the pieces of ``split_branches``' slices) are compiled with
+  numba: an ellipsoid's in
   :mod:`vgd_ros.core.decomposition.ellipsoid_kernels`, the searches and loops over labels in
   :mod:`vgd_ros.core.decomposition.label_kernels`; this module keeps the loop over components,
   the acceptance and the joints. The kernels evaluate every float expression in the order written
@@ -69,7 +72,8 @@ from typing import Literal
 
 import numpy as np
 
-from vgd_ros.core.decomposition import ellipsoid_kernels, label_kernels
+from vgd_ros.core.decomposition import ellipsoid_kernels, label_kernels, refine
+from vgd_ros.core.decomposition.adjacency import contacts, neighbour_offsets
 from vgd_ros.core.decomposition.ellipsoids import (
     _fit,
     _inside_box_of,
@@ -174,6 +178,52 @@ class DecompositionParams:
             ``move_cuts`` to move a cut there. Default 0.1. Our choice: 0 also moves cuts to
             insignificant dips along a limb (mean ARI 0.717 on the scenes above),
             0.2 misses shallow narrowings (0.721).
+        split_branches: after ``move_cuts``, slice every ellipsoid's voxels across each of its
+            three axes, one voxel thick; where a slice falls apart into two or more 26-connected
+            pieces of ``branch_min_voxels`` or more, every piece but the one the axis passes
+            through (within one voxel) leaves the ellipsoid, all of them where the axis runs
+            through none (in the gap between two thighs). Each branch taken off goes to the other
+            ellipsoid its voxels touch most, or stays where none touches it; the ellipsoids that
+            changed are refitted as ``move_cuts`` refits them, and one left without voxels is
+            dropped. Default True. Not in the paper (an ellipsoid must not bridge two branches of
+            the volume, which the empty ratio cannot see when the gap is narrow). Measured on the
+            fused grids of five captures (every 3rd frame; "hard" = 320×240, 10 frames/s, one
+            background frame, noise 5), with ``absorb_voxels`` 30: ARI dancer 0.725 -> 0.732, hard
+            dancer 0.642 -> 0.649, protocol 0.679 -> 0.704, dog_man 0.596 -> 0.604, child_ball
+            0.723 -> 0.723, coverage the same or up to 0.003 higher (with the defaults of
+            ``branch_min_share`` and ``branch_enclosed_share``); ellipsoids holding ≥ 20 % of each
+            of two unjoined true parts a frame: dancer 0.83 -> 0.67, protocol 1.67 -> 1.33, hard
+            dancer 0.60 -> 0.30. Slicing across the long axis alone gained half as much (a pelvis
+            that took the tops of both thighs is widest across the body); slices 2 or 3 voxels
+            thick 0.002-0.008 less; an axis radius of 0.5 or 2 voxels moved the scenes both ways by
+            up to 0.02; Costs 2-3 ms a frame on the demo's 64³ dancer grids.
+        branch_min_voxels: voxels a piece of a slice needs to count as a branch in
+            ``split_branches`` (smaller pieces are specks of the surface). Default 4; 2 and 8
+            were within ±0.01 on the scenes above.
+        branch_min_share: share of the largest piece of its slice that a piece must hold to
+            count as a branch in ``split_branches``. Default 0.25. Our choice: near its tips,
+            where the surface runs almost along a slice, a lone solid ellipsoid's slices break
+            into a main piece and rim pieces of up to a fifth of it (24 of its 2525 voxels cut
+            off at 0; none at 0.15-0.25 in five orientations); on the scenes above 0.25 gives
+            0.003-0.015 less ARI than 0 (protocol 0.708, dog_man 0.612), 0.4 less again.
+        branch_enclosed_share: the branches ``split_branches`` takes from one ellipsoid to
+            another go back where the receiver, refitted, encloses less than this share of
+            them (its refit is held by ``max_empty_ratio``; voxels outside every ellipsoid lower
+            the coverage). Default 0.8. Our choice: on one 160×120 frame of the dancer, 0 (no
+            check) cost 0.03 of coverage (0.953 -> 0.925), 0.5 cost 0.018, 0.8 nothing; on the
+            scenes above 0.8 gives 0.004-0.008 less ARI than 0 and keeps the coverage, 1.0 (all
+            enclosed) gave most of the gain back (protocol 0.687).
+        absorb_voxels: after ``split_branches``, an ellipsoid of fewer voxels than this is merged
+            into the touching ellipsoid whose union with it, refitted, is least empty, if that
+            union keeps ``max_empty_ratio`` and encloses all of the small one's voxels (so the
+            coverage stays); smallest first. 0 turns it off. Default 30 (3 × ``min_voxels``).
+            Not in the paper: slivers at joints and on specks of the surface are parts of
+            nothing. Measured on the scenes above: ellipsoids a frame for 15 true parts (dancer
+            19.3 -> 16.9, hard dancer 24.3 -> 21.1, protocol 15.4 -> 13.6; dog_man 24.4 -> 21.6
+            for 19, child_ball 11.6 -> 10.4 for 16), ARI 0.001-0.005 higher, coverage the same
+            within 0.003. Without the enclosure test, 15 voxels already cost 0.003-0.013 of
+            coverage (the merged ellipsoid left the sliver outside) and child_ball 0.008 ARI;
+            50 changes the counts by under one ellipsoid more.
     """
 
     connectivity: int = 26
@@ -189,6 +239,11 @@ class DecompositionParams:
     move_cuts: bool = True
     cut_radius_scale: float = 1.0
     cut_min_depth: float = 0.1
+    split_branches: bool = True
+    branch_min_voxels: int = 4
+    branch_min_share: float = 0.25
+    branch_enclosed_share: float = 0.8
+    absorb_voxels: int = 30
 
     def __post_init__(self) -> None:
         if self.connectivity not in (6, 18, 26):
@@ -225,16 +280,20 @@ class DecompositionParams:
             raise ValueError(
                 f"cut_radius_scale must be finite and > 0, got {self.cut_radius_scale!r}"
             )
+        if int(self.branch_min_voxels) != self.branch_min_voxels or self.branch_min_voxels < 1:
+            raise ValueError(
+                f"branch_min_voxels must be an integer >= 1, got {self.branch_min_voxels!r}"
+            )
+        if not 0.0 <= self.branch_min_share <= 1.0:
+            raise ValueError(f"branch_min_share must be in [0, 1], got {self.branch_min_share!r}")
+        if not 0.0 <= self.branch_enclosed_share <= 1.0:
+            raise ValueError(
+                f"branch_enclosed_share must be in [0, 1], got {self.branch_enclosed_share!r}"
+            )
+        if int(self.absorb_voxels) != self.absorb_voxels or self.absorb_voxels < 0:
+            raise ValueError(f"absorb_voxels must be an integer >= 0, got {self.absorb_voxels!r}")
         if not 0.0 <= self.cut_min_depth < 1.0:
             raise ValueError(f"cut_min_depth must be >= 0 and < 1, got {self.cut_min_depth!r}")
-
-
-def _offsets(connectivity: int) -> np.ndarray:
-    """(K, 3) integer neighbour offsets of the given connectivity (the origin excluded)."""
-    d = np.array(np.meshgrid([-1, 0, 1], [-1, 0, 1], [-1, 0, 1], indexing="ij")).reshape(3, -1).T
-    order = np.abs(d).sum(axis=1)
-    max_order = {6: 1, 18: 2, 26: 3}[connectivity]
-    return d[(order >= 1) & (order <= max_order)]
 
 
 def find_joints(
@@ -286,23 +345,6 @@ def find_joints(
     )
 
 
-def _contacts(
-    flat_labels: np.ndarray, idx: np.ndarray, shape: tuple[int, ...], connectivity: int
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The pairs of labels whose voxels are neighbours, on C-order flat labels of an array of
-    ``shape`` whose border is unlabelled (``idx`` = flat indices of the labelled voxels).
-
-    Returns ``(pairs, counts, midpoints)``: (K, 2) label pairs ``a < b`` in lexicographic
-    order, (K,) neighbouring voxel pairs of each, (K, 3) mean of their midpoints in the array's
-    voxel indices."""
-    offs = _offsets(connectivity)
-    # Half of the neighbourhood (lexicographically positive offsets) visits each pair once.
-    offs = offs[[tuple(o) > (0, 0, 0) for o in offs]]
-    return label_kernels.contacts(
-        flat_labels, np.asarray(idx, dtype=np.int64), offs, np.array(shape, dtype=np.int64)
-    )
-
-
 def _joints(
     flat_labels: np.ndarray,
     idx: np.ndarray,
@@ -315,7 +357,7 @@ def _joints(
     """:func:`find_joints` on C-order flat labels of an array of ``shape`` whose border is
     unlabelled; ``idx`` = flat indices of the labelled voxels, ``offset`` = grid index of the
     array's voxel (0, 0, 0)."""
-    pairs, counts, midpoints = _contacts(flat_labels, idx, shape, connectivity)
+    pairs, counts, midpoints = contacts(flat_labels, idx, shape, connectivity)
     joints = []
     for j, ((ea, eb), cnt, mid) in enumerate(zip(pairs, counts, midpoints, strict=True)):
         pos = geometry.centers((mid + offset)[None])[0]
@@ -348,7 +390,7 @@ class _Decomposer:
         self.shape = occ.shape
         self.shape_arr = np.array(occ.shape, dtype=np.int64)
         strides = np.array([occ.shape[1] * occ.shape[2], occ.shape[2], 1], dtype=np.int64)
-        self.offs = _offsets(params.connectivity) @ strides
+        self.offs = neighbour_offsets(params.connectivity) @ strides
         self.unit_cells = unit @ strides
         # Flat indices of the occupied voxels, raster order (the arrays are mostly empty).
         self.occupied_idx = np.flatnonzero(occ)
@@ -469,101 +511,6 @@ class _Decomposer:
                     rejected = 0
 
 
-def _move_cuts(
-    dec: _Decomposer, found: list[tuple[int, tuple[np.ndarray, ...], int, float]]
-) -> list[tuple[int, tuple[np.ndarray, ...], int, float]]:
-    """Move the boundary of every pair of touching ellipsoids to the narrowest cross-section
-    between their centres (see ``DecompositionParams.move_cuts``).
-
-    Relabels ``dec.labels`` and returns ``found`` with each ellipsoid whose voxels changed
-    refitted to them."""
-    p = dec.p
-    labels = dec.labels
-    idx = np.flatnonzero(labels >= 0)
-    pairs, _, _ = _contacts(labels, idx, dec.shape, p.connectivity)
-    if len(pairs) == 0:
-        return found
-    xyz = np.ascontiguousarray(np.array(np.unravel_index(idx, dec.shape), dtype=float).T)
-    lab = labels[idx].astype(np.int64)
-    # The pair loop is sequential (a moved cut changes the next pair's voxels) and costs a few
-    # dozen small array calls per pair in numpy: compiled, with the same float expressions.
-    middle_semi = np.array([fit[2][1] for _, fit, _, _ in found])
-    changed = label_kernels.move_cuts(
-        xyz,
-        lab,
-        np.ascontiguousarray(pairs, dtype=np.int64),
-        middle_semi,
-        p.cut_radius_scale,
-        p.cut_min_depth,
-        p.min_voxels,
-    )
-    if not changed.any():
-        return found
-    before = labels[idx].astype(np.int64)
-    out = list(found)
-    # A refit that breaks max_empty_ratio (step c's criterion) undoes that ellipsoid's moves:
-    # its voxels go back to it and the voxels it took to their owners; its partners are
-    # refitted, and may in turn be undone. Each round restores one ellipsoid at least.
-    while True:
-        for e in np.flatnonzero(changed):
-            out[e] = _refit(dec, xyz, lab, int(e), found[e][0])
-        broken = [e for e in np.flatnonzero(changed) if out[e][3] > p.max_empty_ratio]
-        if not broken:
-            break
-        for e in broken:
-            moved = (before == e) | (lab == e)
-            lab[moved] = before[moved]
-        changed = np.zeros(len(found), dtype=bool)
-        differs = lab != before
-        changed[lab[differs]] = True
-        changed[before[differs]] = True
-        for e in np.flatnonzero(~changed):
-            out[e] = found[e]
-    labels[idx] = lab
-    return out
-
-
-def _refit(
-    dec: _Decomposer, xyz: np.ndarray, lab: np.ndarray, e: int, group: int
-) -> tuple[int, tuple[np.ndarray, ...], int, float]:
-    """Ellipsoid ``e`` refitted to its voxels after its cuts moved."""
-    p = dec.p
-    center, dirs, semi, n_vox, ratio = ellipsoid_kernels.refit_enclosing(
-        xyz,
-        lab,
-        e,
-        dec.state,
-        dec.shape_arr,
-        p.sigma_scale,
-        p.min_semi_axis,
-        p.extent_padding,
-        p.center == "extent",
-        p.max_empty_ratio,
-    )
-    if ratio > p.max_empty_ratio:
-        # The fit to the moved voxels is too empty even before it is scaled to enclose them:
-        # the largest smaller ellipsoid (down to half) that keeps the criterion, found by
-        # bisection; its voxels stay as the cut put them.
-        lo, hi = _MIN_SHRINK, 1.0
-        shrunk = None
-        for _ in range(6):
-            mid = 0.5 * (lo + hi)
-            mid_ratio = ellipsoid_kernels.empty_ratio(
-                center, dirs, semi * mid, dec.state, dec.shape_arr
-            )
-            if mid_ratio <= p.max_empty_ratio:
-                lo, shrunk = mid, (mid, mid_ratio)
-            else:
-                hi = mid
-        if shrunk is not None:
-            semi, ratio = semi * shrunk[0], shrunk[1]
-    return (group, (center, dirs, semi), n_vox, ratio)
-
-
-#: Smallest factor a refitted ellipsoid is shrunk by to keep max_empty_ratio.
-_MIN_SHRINK = 0.5
-
-
 def decompose(
     grid: OccupancyGrid, params: DecompositionParams | None = None
 ) -> DecompositionResult:
@@ -607,7 +554,11 @@ def decompose(
     dec = _Decomposer(occupied[box], params)
     found = dec.run()
     if params.move_cuts:
-        found = _move_cuts(dec, found)
+        found = refine.move_cuts(dec, found)
+    if params.split_branches:
+        found = refine.split_branches(dec, found)
+    if params.absorb_voxels > 0:
+        found = refine.absorb_slivers(dec, found)
     inner = tuple(slice(dec.pad, n - dec.pad) for n in dec.shape)
     labels[box] = dec.labels.reshape(dec.shape)[inner]
     res = float(geometry.resolution)

@@ -1,0 +1,305 @@
+"""The passes after the decomposition's step d: moved cuts, split branches, absorbed slivers.
+
+Each pass takes the decomposer (its labels over the padded, flattened box) and the accepted
+ellipsoids, relabels voxels and returns the ellipsoids refitted where their voxels changed. None
+is in the paper; each is a field of :class:`~vgd_ros.core.decomposition.vgd.DecompositionParams`
+with its measurement there.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+from scipy import ndimage
+
+from vgd_ros.core.decomposition import ellipsoid_kernels, label_kernels
+from vgd_ros.core.decomposition.adjacency import contacts, neighbour_offsets
+
+if TYPE_CHECKING:
+    from vgd_ros.core.decomposition.vgd import _Decomposer
+
+__all__ = ["absorb_slivers", "move_cuts", "refit", "split_branches"]
+
+#: One accepted ellipsoid: ``(object, (center, directions, semi_axes), n_voxels, empty_ratio)``
+#: in padded voxel coordinates.
+Accepted = tuple[int, tuple[np.ndarray, ...], int, float]
+Found = list[Accepted]
+
+
+def move_cuts(dec: _Decomposer, found: Found) -> Found:
+    """Move the boundary of every pair of touching ellipsoids to the narrowest cross-section
+    between their centres (see ``DecompositionParams.move_cuts``).
+
+    Relabels ``dec.labels`` and returns ``found`` with each ellipsoid whose voxels changed
+    refitted to them."""
+    p = dec.p
+    labels = dec.labels
+    idx = np.flatnonzero(labels >= 0)
+    pairs, _, _ = contacts(labels, idx, dec.shape, p.connectivity)
+    if len(pairs) == 0:
+        return found
+    xyz = np.ascontiguousarray(np.array(np.unravel_index(idx, dec.shape), dtype=float).T)
+    lab = labels[idx].astype(np.int64)
+    # The pair loop is sequential (a moved cut changes the next pair's voxels) and costs a few
+    # dozen small array calls per pair in numpy: compiled, with the same float expressions.
+    middle_semi = np.array([fit[2][1] for _, fit, _, _ in found])
+    changed = label_kernels.move_cuts(
+        xyz,
+        lab,
+        np.ascontiguousarray(pairs, dtype=np.int64),
+        middle_semi,
+        p.cut_radius_scale,
+        p.cut_min_depth,
+        p.min_voxels,
+    )
+    if not changed.any():
+        return found
+    before = labels[idx].astype(np.int64)
+    out = list(found)
+    # A refit that breaks max_empty_ratio (step c's criterion) undoes that ellipsoid's moves:
+    # its voxels go back to it and the voxels it took to their owners; its partners are
+    # refitted, and may in turn be undone. Each round restores one ellipsoid at least.
+    while True:
+        for e in np.flatnonzero(changed):
+            out[e] = refit(dec, xyz, lab, int(e), found[e][0])
+        broken = [e for e in np.flatnonzero(changed) if out[e][3] > p.max_empty_ratio]
+        if not broken:
+            break
+        for e in broken:
+            moved = (before == e) | (lab == e)
+            lab[moved] = before[moved]
+        changed = np.zeros(len(found), dtype=bool)
+        differs = lab != before
+        changed[lab[differs]] = True
+        changed[before[differs]] = True
+        for e in np.flatnonzero(~changed):
+            out[e] = found[e]
+    labels[idx] = lab
+    return out
+
+
+def refit(dec: _Decomposer, xyz: np.ndarray, lab: np.ndarray, e: int, group: int) -> Accepted:
+    """Ellipsoid ``e`` refitted to its voxels after its cuts moved."""
+    p = dec.p
+    center, dirs, semi, n_vox, ratio = ellipsoid_kernels.refit_enclosing(
+        xyz,
+        lab,
+        e,
+        dec.state,
+        dec.shape_arr,
+        p.sigma_scale,
+        p.min_semi_axis,
+        p.extent_padding,
+        p.center == "extent",
+        p.max_empty_ratio,
+    )
+    if ratio > p.max_empty_ratio:
+        # The fit to the moved voxels is too empty even before it is scaled to enclose them:
+        # the largest smaller ellipsoid (down to half) that keeps the criterion, found by
+        # bisection; its voxels stay as the cut put them.
+        lo, hi = MIN_SHRINK, 1.0
+        shrunk = None
+        for _ in range(6):
+            mid = 0.5 * (lo + hi)
+            mid_ratio = ellipsoid_kernels.empty_ratio(
+                center, dirs, semi * mid, dec.state, dec.shape_arr
+            )
+            if mid_ratio <= p.max_empty_ratio:
+                lo, shrunk = mid, (mid, mid_ratio)
+            else:
+                hi = mid
+        if shrunk is not None:
+            semi, ratio = semi * shrunk[0], shrunk[1]
+    return (group, (center, dirs, semi), n_vox, ratio)
+
+
+#: Smallest factor a refitted ellipsoid is shrunk by to keep max_empty_ratio.
+MIN_SHRINK = 0.5
+
+
+def split_branches(dec: _Decomposer, found: Found) -> Found:
+    """Take off every ellipsoid the branches its voxels fall apart into across its axes
+    (see ``DecompositionParams.split_branches``); each branch goes to the other ellipsoid it
+    touches most, or stays where none touches it or that one's refit would not enclose it."""
+    labels = dec.labels
+    idx = np.flatnonzero(labels >= 0)
+    if len(idx) == 0:
+        return found
+    xyz = np.array(np.unravel_index(idx, dec.shape)).T
+    lab = labels[idx].astype(np.int64)
+    cut = _off_axis_branches(dec, idx, xyz, lab, found)
+    if not cut.any():
+        return found
+    before = lab.copy()
+    lab[cut] = _new_owners(dec, idx, before, cut)
+    # An ellipsoid left with fewer than min_voxels (step d's minimum) keeps its branches.
+    left = np.bincount(lab, minlength=len(found))
+    short = (left > 0) & (left < dec.p.min_voxels)
+    undo = short[before] & (lab != before)
+    lab[undo] = before[undo]
+    points = np.ascontiguousarray(xyz, dtype=float)
+    _return_unenclosed(dec, points, lab, before, found)
+    changed = np.zeros(len(found), dtype=bool)
+    differs = lab != before
+    changed[lab[differs]] = True
+    changed[before[differs]] = True
+    out = list(found)
+    counts = np.bincount(lab, minlength=len(found))
+    for e in np.flatnonzero(changed & (counts > 0)):
+        out[e] = refit(dec, points, lab, int(e), found[e][0])
+    return _renumber(dec, idx, lab, out, counts > 0)
+
+
+def _return_unenclosed(
+    dec: _Decomposer, points: np.ndarray, lab: np.ndarray, before: np.ndarray, found: Found
+) -> None:
+    """Give back, in ``lab``, the voxels an ellipsoid took from another where its refit
+    encloses less than ``branch_enclosed_share`` of them (they would leave the coverage)."""
+    moved = np.flatnonzero(lab != before)
+    for e in np.unique(lab[moved]):
+        fit = refit(dec, points, lab, int(e), found[e][0])
+        taken = moved[lab[moved] == e]
+        for source in np.unique(before[taken]):
+            members = taken[before[taken] == source]
+            if _enclosed_share(fit, points[members]) < dec.p.branch_enclosed_share:
+                lab[members] = before[members]
+
+
+def _enclosed_share(fit: Accepted, points: np.ndarray) -> float:
+    """The share of the points (voxel centres, (N, 3)) inside the ellipsoid of ``fit``."""
+    center, dirs, semi = fit[1]
+    q = ((((points - center) @ dirs.T) / semi) ** 2).sum(axis=1)
+    return float(np.mean(q <= 1.0 + 1e-9))
+
+
+def _encloses(fit: Accepted, points: np.ndarray) -> bool:
+    """Whether the ellipsoid of ``fit`` holds every point (voxel centres, (N, 3))."""
+    return _enclosed_share(fit, points) == 1.0
+
+
+def _off_axis_branches(
+    dec: _Decomposer, idx: np.ndarray, xyz: np.ndarray, lab: np.ndarray, found: Found
+) -> np.ndarray:
+    """Which labelled voxels lie in a branch off their ellipsoid's axes: in a slice one voxel
+    thick across any of its three axes where the ellipsoid's voxels form two or more 26-connected
+    pieces of ``branch_min_voxels`` or more that hold ``branch_min_share`` of the slice's
+    largest piece or more, every piece but the one the axis passes through
+    (within one voxel); all of them where the axis passes through none (it runs in the gap
+    between two thighs). Ellipsoids of fewer than twice ``branch_min_voxels`` are left."""
+    p = dec.p
+    centers = np.array([fit[0] for _, fit, _, _ in found])
+    sizes = np.bincount(lab, minlength=len(found))
+    strides = np.array([dec.shape[1] * dec.shape[2], dec.shape[2], 1], dtype=np.int64)
+    offsets = neighbour_offsets(26) @ strides
+    cut = np.zeros(len(idx), dtype=bool)
+    for k in range(3):
+        axes = np.array([fit[1][k] for _, fit, _, _ in found])
+        rel = xyz - centers[lab]
+        along = np.einsum("ij,ij->i", rel, axes[lab])
+        radial = np.linalg.norm(rel - along[:, None] * axes[lab], axis=1)
+        slab = np.floor(along).astype(np.int64)
+        slab -= slab.min()
+        n_slabs = int(slab.max()) + 1
+        key = lab * n_slabs + slab  # one slice of one ellipsoid
+        piece = label_kernels.pieces(idx, key, offsets, dec.labels.size)
+        # A piece is a root's count; its size against the largest piece of its slice.
+        piece_size = np.bincount(piece, minlength=len(idx))
+        largest = np.zeros(len(found) * n_slabs, dtype=np.int64)
+        np.maximum.at(largest, key, piece_size[piece])
+        roots = np.flatnonzero(piece_size)
+        big = piece_size[roots] >= np.maximum(
+            p.branch_min_voxels, p.branch_min_share * largest[key[roots]]
+        )
+        branching = np.bincount(key[roots[big]], minlength=len(found) * n_slabs) >= 2
+        branching &= np.repeat(sizes >= 2 * p.branch_min_voxels, n_slabs)
+        # The piece nearest the axis in each slice: the first after sorting by slice, radius.
+        first = np.lexsort((radial, key))
+        starts = first[np.flatnonzero(np.r_[True, np.diff(key[first]) != 0])]
+        on_axis = np.full(len(found) * n_slabs, -1, dtype=np.int64)
+        on_axis[key[starts]] = np.where(radial[starts] <= _AXIS_RADIUS, piece[starts], -1)
+        cut |= branching[key] & (piece != on_axis[key])
+    return cut
+
+
+#: How near the axis (voxels) a piece of a slice must come to be the one the axis runs through.
+_AXIS_RADIUS = 1.0
+
+
+def _new_owners(dec: _Decomposer, idx: np.ndarray, lab: np.ndarray, cut: np.ndarray) -> np.ndarray:
+    """The ellipsoid each cut voxel goes to: per 26-connected branch of cut voxels, the other
+    ellipsoid whose voxels it touches most (the lowest id on ties), else its own."""
+    cells = idx[cut]
+    branch_of = np.zeros(dec.labels.size, dtype=bool)
+    branch_of[cells] = True
+    pieces, _ = ndimage.label(branch_of.reshape(dec.shape), np.ones((3, 3, 3), dtype=bool))
+    branch = pieces.reshape(-1)[cells]
+    kept = dec.labels.copy()
+    kept[cells] = -1
+    strides = np.array([dec.shape[1] * dec.shape[2], dec.shape[2], 1], dtype=np.int64)
+    offsets = neighbour_offsets(dec.p.connectivity) @ strides
+    touching = kept[cells[:, None] + offsets[None, :]]
+    own = lab[cut]
+    valid = (touching >= 0) & (touching != own[:, None])
+    n_labels = int(lab.max()) + 1
+    keys = (np.broadcast_to(branch[:, None], touching.shape) * n_labels + touching)[valid]
+    votes = np.bincount(keys, minlength=(int(branch.max()) + 1) * n_labels)
+    votes = votes.reshape(-1, n_labels)
+    owner = np.where(votes.max(axis=1) > 0, votes.argmax(axis=1), -1)[branch]
+    return np.where(owner >= 0, owner, own)
+
+
+def absorb_slivers(dec: _Decomposer, found: Found) -> Found:
+    """Merge every ellipsoid of fewer than ``absorb_voxels`` voxels into the touching one whose
+    union with it, refitted, is least empty, if that union keeps ``max_empty_ratio`` and
+    encloses all of the small one's voxels (see ``DecompositionParams.absorb_voxels``).
+    Smallest first (lowest id on ties)."""
+    p = dec.p
+    labels = dec.labels
+    idx = np.flatnonzero(labels >= 0)
+    pairs, _, _ = contacts(labels, idx, dec.shape, p.connectivity)
+    small = sorted((n, e) for e, (_, _, n, _) in enumerate(found) if n < p.absorb_voxels)
+    if len(pairs) == 0 or not small:
+        return found
+    xyz = np.ascontiguousarray(np.array(np.unravel_index(idx, dec.shape), dtype=float).T)
+    lab = labels[idx].astype(np.int64)
+    neighbours: dict[int, set[int]] = {e: set() for e in range(len(found))}
+    for a, b in pairs:
+        neighbours[int(a)].add(int(b))
+        neighbours[int(b)].add(int(a))
+    out = list(found)
+    alive = np.ones(len(found), dtype=bool)
+    for _, e in small:
+        if out[e][2] >= p.absorb_voxels:
+            continue  # it has absorbed enough itself
+        mine = lab == e
+        best = None
+        for other in sorted(neighbours[e]):
+            lab[mine] = other
+            union = refit(dec, xyz, lab, other, out[other][0])
+            if union[3] > p.max_empty_ratio or not _encloses(union, xyz[mine]):
+                continue
+            if best is None or union[3] < best[1][3]:
+                best = (other, union)
+        lab[mine] = e
+        if best is None:
+            continue
+        other, out[other] = best
+        lab[mine] = other
+        alive[e] = False
+        for n in neighbours.pop(e):
+            neighbours[n].discard(e)
+            if n != other:
+                neighbours[n].add(other)
+                neighbours[other].add(n)
+    return _renumber(dec, idx, lab, out, alive)
+
+
+def _renumber(
+    dec: _Decomposer, idx: np.ndarray, lab: np.ndarray, found: Found, alive: np.ndarray
+) -> Found:
+    """Write ``lab`` back to the decomposer's labels with the ids of the ellipsoids left
+    (``alive``) renumbered in order, and return those."""
+    new_id = np.cumsum(alive) - 1
+    dec.labels[idx] = new_id[lab]
+    return [f for f, keep in zip(found, alive, strict=True) if keep]
