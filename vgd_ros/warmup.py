@@ -27,18 +27,25 @@ from vgd_ros.conversions.camera import (
     silhouettes_from_msg,
     silhouettes_to_msg,
 )
-from vgd_ros.conversions.grid import occupancy_from_msg, occupancy_to_msg
+from vgd_ros.conversions.grid import (
+    labelled_voxels_from_cloud,
+    labelled_voxels_to_cloud,
+    occupancy_from_msg,
+    occupancy_to_msg,
+)
+from vgd_ros.core.decomposition.labels import ellipsoid_voxels
 from vgd_ros.core.decomposition.vgd import decompose
 from vgd_ros.core.fusion.occupancy import OccupancyFusion
 from vgd_ros.core.ingest.background import BackgroundParams
 from vgd_ros.core.ingest.silhouettes import IngestParams, IngestStage
+from vgd_ros.core.model.loose_limbed import LooseLimbedModel
 from vgd_ros.core.synthetic import Realism, build_scene, camera_ring, capture, ground_truth_labels
 from vgd_ros.core.types import OccupancyGrid, Rig, Silhouettes
 
 __all__ = ["STAGES", "warm_up"]
 
 #: The stages with compiled kernels, in pipeline order.
-STAGES = ("ingest", "fusion", "decomposition")
+STAGES = ("ingest", "fusion", "decomposition", "model")
 
 # The tiny capture: enough pixels and frames for every kernel to run, small enough to take
 # milliseconds once compiled.
@@ -67,10 +74,12 @@ def warm_up(stages: Iterable[str] = STAGES) -> float:
     if not wanted:
         return 0.0
     rig, silhouettes = _ingest()  # the later stages need its output either way
-    if wanted & {"fusion", "decomposition"}:
+    if wanted & {"fusion", "decomposition", "model"}:
         grid = _fusion(rig, silhouettes)
         if "decomposition" in wanted:
             _decomposition(grid)
+        if "model" in wanted:
+            _model()
     _WARM.update(wanted)
     return time.perf_counter() - start
 
@@ -116,6 +125,26 @@ def _decomposition(grid: OccupancyGrid) -> None:
         for each in (grid, OccupancyGrid(grid.stamp_ns, geometry, body, grid.threshold)):
             decompose(each, settings)
             decompose(occupancy_from_msg(occupancy_to_msg(each, frame_id="world")), settings)
+
+
+def _model() -> None:
+    """Two frames of the model on a dancer's true shape (parts born, then fitted and touching),
+    from the labelled voxels as the node reads them."""
+    config = load_config()
+    geometry = config.fusion.geometry()
+    model = LooseLimbedModel(config.model.model)
+    for frame, time_s in enumerate((0.0, 1.0 / 30.0)):
+        truth = build_scene("dancer").ground_truth(time_s, stamp_ns=frame + 1)
+        body = (ground_truth_labels(truth, geometry) >= 0).astype(np.float32)
+        grid = OccupancyGrid(frame + 1, geometry, body, 0.5)
+        result = decompose(grid, config.decomposition.decomposition)
+        cloud = labelled_voxels_to_cloud(
+            ellipsoid_voxels(result, grid), frame_id="world", field="ellipsoid"
+        )
+        voxels = labelled_voxels_from_cloud(
+            cloud, field="ellipsoid", voxel_size=geometry.resolution
+        )
+        model.update(result.stamp_ns, result.ellipsoids, voxels)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -8,6 +8,7 @@ from scipy.spatial.transform import Rotation
 from vgd_ros.core.model.contacts import count_pairs, label_contacts, objects, spanning_forest
 from vgd_ros.core.model.fitting import assign_voxels, constrain_centres, fit_moments
 from vgd_ros.core.model.geometry import exp_so3_batch, log_so3_batch
+from vgd_ros.core.model.kernels import part_moments
 
 VOXEL = 0.01
 
@@ -137,3 +138,23 @@ def test_exp_and_log_are_inverse():
 def test_the_spanning_forest_keeps_the_heaviest_edges_without_cycles():
     edges = [(5, (0, 1)), (1, (0, 2)), (4, (1, 2)), (2, (3, 4)), (4, (0, 1))]
     assert spanning_forest({0, 1, 2, 3, 4, 5}, edges) == [(0, 1), (1, 2), (3, 4)]
+
+
+def test_compiled_e_and_m_steps_match_their_numpy_formulas():
+    rng = np.random.default_rng(5)
+    points = rng.uniform(-0.5, 0.5, (400, 3))
+    k = 7
+    centres = rng.uniform(-0.4, 0.4, (k, 3))
+    rotations = Rotation.random(k, random_state=2).as_matrix()
+    semi = rng.uniform(0.03, 0.2, (k, 3))
+    index, radius = assign_voxels(points, centres, rotations, semi, outlier_radius=np.inf)
+    body = np.einsum("nki,kij->nkj", points[:, None, :] - centres[None], rotations)
+    r2 = ((body / semi[None]) ** 2).sum(axis=2)
+    np.testing.assert_array_equal(index, np.argmin(r2, axis=1))
+    np.testing.assert_allclose(radius, np.sqrt(r2.min(axis=1)), rtol=1e-12)
+    count, sums, products = part_moments(points, index, k)
+    for part in range(k):
+        mine = points[index == part]
+        assert count[part] == len(mine)
+        np.testing.assert_allclose(sums[part], mine.sum(axis=0), rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(products[part], mine.T @ mine, rtol=1e-12, atol=1e-15)

@@ -39,6 +39,7 @@ from vgd_ros.nodes.common import (
     run_node,
 )
 from vgd_ros.nodes.diagnostics import NodeDiagnostics
+from vgd_ros.warmup import warm_up
 
 
 class LooseLimbedModelNode(GuardedNode):
@@ -47,6 +48,8 @@ class LooseLimbedModelNode(GuardedNode):
         self.settings = declare_settings(self, ModelSettings)
         self.problems = ProblemLog(self)
         self.model = Model(self.settings.model)
+        # Compiled before the subscriptions: the first frames must not wait for it.
+        warm_s = warm_up(["model"])
         self.stamps = StampOrder()
         self._ellipsoids: dict[int, EllipsoidArray] = {}
         self._voxels: dict[int, PointCloud2] = {}
@@ -61,7 +64,7 @@ class LooseLimbedModelNode(GuardedNode):
             self.voxel_pub = self.create_publisher(PointCloud2, "part_voxels", RELIABLE_QOS)
         self.create_subscription(EllipsoidArray, "ellipsoids", self._on_ellipsoids, RELIABLE_QOS)
         self.create_subscription(PointCloud2, "labelled_voxels", self._on_voxels, RELIABLE_QOS)
-        self.diagnostics.ready()  # no compiled kernels to warm up
+        self.diagnostics.ready(warm_s)
 
     def _on_ellipsoids(self, msg: EllipsoidArray) -> None:
         self._keep(self._ellipsoids, "ellipsoids", msg)

@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vgd_ros.core.model.kernels import touching_voxels
+
 __all__ = ["Contacts", "count_pairs", "label_contacts", "objects", "spanning_forest"]
 
 # Largest bounding box of one frame's voxels, in cells (a 400³ box).
@@ -60,29 +62,12 @@ def label_contacts(points: np.ndarray, labels: np.ndarray, voxel_size: float) ->
     empty = Contacts(np.zeros((0, 2), np.int64), np.zeros(0, np.int64), np.zeros((0, 3)))
     if len(pts) == 0:
         return empty
-    # The voxels' bounding box as a dense label grid (-1: empty), one voxel of padding.
+    # The voxels' cells in their bounding box, with one voxel of padding.
     ijk = np.rint((pts - pts.min(axis=0)) / voxel_size).astype(np.int64) + 1
     shape = tuple(int(s) for s in ijk.max(axis=0) + 2)
     if int(np.prod(shape)) > _MAX_GRID_CELLS:
         raise ValueError(f"voxels span a {shape} box, over {_MAX_GRID_CELLS} cells")
-    grid = np.full(shape, -1, dtype=np.int64)
-    position = np.full(shape, -1, dtype=np.int64)
-    grid[ijk[:, 0], ijk[:, 1], ijk[:, 2]] = lab
-    position[ijk[:, 0], ijk[:, 1], ijk[:, 2]] = np.arange(len(lab))
-    found_a, found_b = [], []
-    nx, ny, nz = shape
-    for dx, dy, dz in _HALF_NEIGHBOURHOOD:
-        here = (slice(1, nx - 1), slice(1, ny - 1), slice(1, nz - 1))
-        there = (
-            slice(1 + dx, nx - 1 + dx),
-            slice(1 + dy, ny - 1 + dy),
-            slice(1 + dz, nz - 1 + dz),
-        )
-        a, b = grid[here], grid[there]
-        touch = (a >= 0) & (b >= 0) & (a != b)
-        found_a.append(position[here][touch])
-        found_b.append(position[there][touch])
-    ia, ib = np.concatenate(found_a), np.concatenate(found_b)
+    ia, ib = touching_voxels(ijk, lab, np.array(shape, dtype=np.int64), _HALF_NEIGHBOURHOOD)
     if len(ia) == 0:
         return empty
     la, lb = lab[ia], lab[ib]

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vgd_ros.core.model.geometry import exp_so3_batch
+from vgd_ros.core.model.kernels import nearest_parts, part_moments
 
 __all__ = ["MomentFit", "assign_voxels", "constrain_centres", "fit_moments"]
 
@@ -61,14 +62,16 @@ def assign_voxels(
         no parts). Ties go to the lower index.
     """
     n = len(points)
-    best = np.full(n, np.inf)
-    index = np.full(n, -1, dtype=np.int64)
-    for k in range(len(centres)):
-        body = (points - centres[k]) @ rotations[k]
-        r2 = np.einsum("ij,ij->i", body, body / semi_axes[k] ** 2)
-        closer = r2 < best
-        best[closer] = r2[closer]
-        index[closer] = k
+    index = np.empty(n, dtype=np.int64)
+    best = np.empty(n)
+    nearest_parts(
+        np.ascontiguousarray(points, dtype=float),
+        np.ascontiguousarray(centres, dtype=float).reshape(-1, 3),
+        np.ascontiguousarray(rotations, dtype=float).reshape(-1, 3, 3),
+        np.ascontiguousarray(semi_axes, dtype=float).reshape(-1, 3),
+        index,
+        best,
+    )
     radius = np.sqrt(best)
     index[radius > outlier_radius] = -1
     return index, radius
@@ -123,17 +126,10 @@ def fit_moments(
     # Moments about the voxels' common mean, which keeps the products well conditioned.
     origin = points[inside].mean(axis=0) if idx.size else np.zeros(3)
     local = points[inside] - origin
-    count = np.bincount(idx, minlength=k).astype(float)
+    count, sums, products = part_moments(np.ascontiguousarray(local), idx, k)
     safe = np.maximum(count, 1.0)
-    mean = (
-        np.stack([np.bincount(idx, local[:, a], minlength=k) for a in range(3)], 1) / safe[:, None]
-    )
-    second = np.empty((k, 3, 3))
-    for a in range(3):
-        for b in range(a, 3):
-            second[:, a, b] = second[:, b, a] = (
-                np.bincount(idx, local[:, a] * local[:, b], minlength=k) / safe
-            )
+    mean = sums / safe[:, None]
+    second = products / safe[:, None, None]
     cov = second - mean[:, :, None] * mean[:, None, :] + np.eye(3) * voxel_size**2 / 12.0
     variances, vectors = np.linalg.eigh(cov)
     # Match the principal axes to the prior's body axes: the permutation of largest alignment,
