@@ -10,7 +10,8 @@ Printed per scene, as a Markdown table:
   true part's ellipsoids (weighted by their voxels), and of the one holding most of its voxels
   in the model's own labels (``part_voxels``, what a tracker follows);
 * ARI of the model's voxel labels (``part_voxels``) and of the per-frame decomposition, both
-  averaged over every frame;
+  averaged over every frame; and both against the articulated truth (the true parts joined
+  across every joint that moves less than 5°: what no motion can tell apart);
 * at the last frame: parts, published connections, edge precision / recall against the true
   kinematic tree, joint-centre error (voxels, joints matched within 4 voxels), the
   tree-edit distance to the true skeleton, and to its articulated tree (the true parts joined
@@ -70,6 +71,8 @@ def scene_row(scene: str, data: Path | None, work: Path, config_path: Path) -> s
         str(model["identity_switches_voxels"]),
         _number(model["ari_refined"], 3),
         _number(model["ari_per_frame"], 3),
+        f"{_number(model['ari_refined_articulated'], 3)} "
+        f"({_number(model['ari_per_frame_articulated'], 3)})",
         str(model["parts"]),
         str(model["connections"]),
         _number(model["edge_precision"], 2),
@@ -93,7 +96,7 @@ def main() -> None:
     args = parser.parse_args()
     header = (
         "| scene | frames | id switches | id switches (voxels) | ARI model | ARI per frame "
-        "| parts | connections "
+        "| ARI model, bodies (per frame) | parts | connections "
         "| edge precision | edge recall | joint error (vox) | tree-edit distance (floor) "
         "| articulated (floor; bodies) | articulated, mean | tree changes |"
     )

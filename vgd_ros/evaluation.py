@@ -181,6 +181,8 @@ def _evaluate_output(
     # Per frame, each true part and the model part holding most of its voxels (part_voxels).
     voxel_true, voxel_model = [], []
     ari_frame, ari_model = [], []
+    # The same against the articulated truth: parts that never move apart as one body.
+    ari_frame_bodies, ari_model_bodies = [], []
     last_state = last_mapping = last_articulated = last_gt = None
     # Published trees: how often the edge set changes; the articulated distance per frame.
     tree_changes, last_edges = 0, None
@@ -237,6 +239,9 @@ def _evaluate_output(
                 ari_frame.append(
                     metrics.adjusted_rand_index(truth[occupied], result.labels[occupied])
                 )
+                ari_frame_bodies.append(
+                    metrics.adjusted_rand_index(body_truth[occupied], result.labels[occupied])
+                )
                 # The model's labels: every occupied voxel's part, as the model explains it.
                 # In the voxels' order: the occupied ones, x fastest (voxel_points). They score
                 # the model's ARI and map its parts to true parts for the structure metrics.
@@ -244,6 +249,9 @@ def _evaluate_output(
                 known = voxel_truth >= 0
                 known_truth, known_parts = voxel_truth[known], parts.labels[known]
                 ari_model.append(metrics.adjusted_rand_index(known_truth, known_parts))
+                ari_model_bodies.append(
+                    metrics.adjusted_rand_index(body_of[known_truth], known_parts)
+                )
                 holder = sequence_metrics.holding_parts(known_truth, known_parts)
                 voxel_true.append(np.fromiter(holder.keys(), np.int64, len(holder)))
                 voxel_model.append(np.fromiter(holder.values(), np.int64, len(holder)))
@@ -278,6 +286,8 @@ def _evaluate_output(
             "identity_switches_voxels": int(sum(by_voxels.values())),
             "ari_refined": _mean(ari_model),
             "ari_per_frame": _mean(ari_frame),
+            "ari_refined_articulated": _mean(ari_model_bodies),
+            "ari_per_frame_articulated": _mean(ari_frame_bodies),
             **_structure_scores(
                 last_state, last_mapping, last_gt, grid.geometry.resolution, reached
             ),

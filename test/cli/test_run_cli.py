@@ -398,6 +398,12 @@ def test_eval_scores_the_articulated_tree_of_a_dancer(tmp_path, capsys):
     assert every_joint["tree_edit_distance_articulated"] == every_joint["tree_edit_distance"]
     floor = every_joint["tree_edit_distance_floor"]
     assert every_joint["tree_edit_distance_articulated_floor"] == floor
+    # Scored against the true parts themselves, the articulated ARIs are the plain ones; with
+    # rigid joints they differ (the truth has fewer, larger bodies).
+    assert every_joint["ari_refined_articulated"] == every_joint["ari_refined"]
+    assert every_joint["ari_per_frame_articulated"] == every_joint["ari_per_frame"]
+    assert model["ari_refined_articulated"] != model["ari_refined"]
+    assert model["ari_per_frame_articulated"] != model["ari_per_frame"]
 
 
 @pytest.mark.parametrize(
