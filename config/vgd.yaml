@@ -31,13 +31,15 @@
     # ingest.cameras: [cam00, cam01]
     # messages kept per camera while waiting for a set (synchronizer queue)
     ingest.queue_size: 10
-    # largest stamp spread accepted within a set, seconds; 0 = no limit
+    # largest stamp spread accepted within a set, seconds; 0 = no limit, and half the cameras' frame
+    # period (estimated from their stamps) to tell one capture instant from the next
     ingest.max_interval_s: 0.0
-    # a camera whose stamps lag the newest stamp by more than this many seconds is left out of the
-    # sets until it speaks again; 0 = always wait for all
+    # the synchronizer's wait (stamp time): a camera whose stamps lag the newest by more than this is
+    # left out of the sets until it speaks again; 0 = always wait for all cameras, no partial sets
     ingest.silent_timeout_s: 1.0
-    # fewest cameras a set may have in that mode
-    ingest.min_cameras: 2
+    # fewest cameras of a set (an instant lacking some images gives a set of those present): below 1
+    # a fraction of the served cameras, rounded up (0.75: 3 of 4, 6 of 8); from 1 a number
+    ingest.min_cameras: 0.75
     # `"gaussian"`, `"mog2"` or `"knn"`
     ingest.background.method: gaussian
     # frames that `BackgroundModel.update` learns before it segments

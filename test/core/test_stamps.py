@@ -147,3 +147,58 @@ def test_a_forward_gap_of_the_whole_source_is_taken_at_its_second_stream() -> No
 def test_with_one_stream_a_jump_back_is_a_restart_at_once() -> None:
     order = StampOrder(jump_ns=1000 * MS, confirm_jumps=True)
     assert _verdicts(order, [("a", 5000), ("a", 100)]) == [NEW, RESTART]
+
+
+def test_with_stale_run_one_the_first_stamp_back_is_a_restart_and_a_duplicate_a_drop() -> None:
+    # A stage fed by one upstream node: a loop of 0.63 s is a restart at its first set.
+    order = StampOrder(jump_ns=1000 * MS, stale_run=1)
+    events = [("sets", t) for t in range(5000, 6000, 100)] + [("sets", 5900), ("sets", 5270)]
+    assert _verdicts(order, events) == [NEW] * 10 + [STALE, RESTART]
+    assert _verdicts(order, [("sets", 5370)]) == [NEW]
+
+
+def test_a_short_loop_of_the_rig_restarts_at_the_second_stream_with_the_first_replayed() -> None:
+    order = StampOrder(jump_ns=1000 * MS, confirm_jumps=True)
+    _verdicts(order, [(s, t) for t in range(5000, 6000, 100) for s in ("a", "b", "c")])
+    # The bag looped 0.63 s back; c's last image of the pass before is still on its way.
+    events = [("a", 5270), ("c", 5990), ("b", 5270), ("c", 5270), ("a", 5370)]
+    assert _verdicts(order, events) == [HELD, NEW, RESTART, NEW, NEW]
+    assert order.confirmed == []
+    assert order.outliers == {}
+
+
+def test_a_loop_s_image_of_the_pass_before_after_the_restart_is_stale_not_a_restart() -> None:
+    order = StampOrder(jump_ns=1000 * MS, confirm_jumps=True)
+    _verdicts(order, [(s, t) for t in range(5000, 6000, 100) for s in ("a", "b", "c")][:-1])
+    events = [("a", 5270), ("b", 5270), ("c", 5900), ("c", 5270), ("b", 5370)]
+    assert _verdicts(order, events) == [HELD, RESTART, STALE, NEW, NEW]
+
+
+@pytest.mark.parametrize("back", [150, 630], ids=["out-of-order", "short-loop"])
+def test_one_stream_s_single_stamp_back_is_dropped_never_a_restart(back) -> None:
+    order = StampOrder(jump_ns=1000 * MS, confirm_jumps=True)
+    _verdicts(order, [(s, t) for t in range(5000, 5300, 100) for s in ("a", "b", "c")])
+    events = [("a", 5300), ("b", 5300 - back), ("c", 5300), ("b", 5300), ("a", 5400)]
+    assert _verdicts(order, events) == [NEW, HELD, NEW, NEW, NEW]
+    assert order.outliers == {"b": 1}
+    assert order.last_ns("b") == 5300 * MS
+
+
+def test_one_stream_s_clock_stepped_back_while_the_others_go_on_is_no_restart() -> None:
+    order = StampOrder(jump_ns=1000 * MS, confirm_jumps=True)
+    _verdicts(order, [(s, t) for t in range(5000, 5300, 100) for s in ("a", "b", "c")])
+    events = [("a", 5300), ("b", 3300), ("c", 5300), ("a", 5400), ("b", 3400), ("c", 5400)]
+    assert _verdicts(order, events) == [NEW, HELD, NEW, NEW, NEW, NEW]
+    assert (order.rebased, order.confirmed) == (None, [])
+    assert (order.last_ns("b"), order.newest_ns) == (3400 * MS, 5400 * MS)
+    assert _verdicts(order, [("b", 3500)]) == [NEW]
+    # The rig loops later, to b's clock: a's jump there is confirmed by b at once.
+    assert _verdicts(order, [("a", 3500), ("c", 3500)]) == [RESTART, NEW]
+    assert order.last_ns("b") == 3500 * MS
+
+
+def test_a_stepped_stream_is_reported_as_rebased_at_its_second_image() -> None:
+    order = StampOrder(jump_ns=1000 * MS, confirm_jumps=True)
+    _verdicts(order, [(s, t) for t in range(5000, 5300, 100) for s in ("a", "b")])
+    assert _verdicts(order, [("b", 3300), ("a", 5300), ("b", 3400)]) == [HELD, NEW, NEW]
+    assert (order.rebased, order.confirmed) == ("b", ["b"])

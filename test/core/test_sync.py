@@ -184,6 +184,86 @@ def test_partial_mode_rejects_late_messages_of_an_emitted_capture() -> None:
     assert sync.stats.streams["b"].rejected == 1
 
 
+def jittered(names, instants: int, seed: int) -> dict[str, list[int]]:
+    """Stamps of every instant on every stream, each moved by up to an eighth of a period."""
+    rng = np.random.default_rng(seed)
+    j = PERIOD // 8
+    return {n: [k * PERIOD + int(rng.integers(-j, j)) for k in range(instants)] for n in names}
+
+
+FOUR = ("cam0", "cam1", "cam2", "cam3")
+
+
+def test_a_camera_missing_a_quarter_of_the_instants_leaves_every_instant_a_set() -> None:
+    stamps = jittered(FOUR, 60, seed=1)
+    rng = np.random.default_rng(2)
+    lost = set(rng.choice(60, size=15, replace=False).tolist()) - {0, 1, 59}
+    stamps["cam2"] = [t for k, t in enumerate(stamps["cam2"]) if k not in lost]
+    sync = MultiViewSynchronizer(FOUR, silent_timeout_ns=10 * PERIOD, min_streams=3)
+    events = [(n, t, round(t / PERIOD)) for n, t, _ in round_robin(stamps)]
+    sets = feed(sync, events) + sync.flush()
+    assert [frames(s)[0] for s in sets] == list(range(60))
+    for k, s in enumerate(sets):
+        assert set(frames(s)) == {k}  # never an image of a neighbouring instant
+        assert s.missing == (("cam2",) if k in lost else ())
+    stats = sync.stats
+    assert stats.partial_sets == len(lost) == stats.streams["cam2"].left_out
+    assert all(v.dropped == 0 and v.rejected == 0 for v in stats.streams.values())
+    # The plain policy loses those instants for every camera.
+    plain = MultiViewSynchronizer(FOUR)
+    assert len(feed(plain, events) + plain.flush()) < 60 - len(lost) // 2
+
+
+def test_an_instant_with_fewer_than_min_streams_gives_no_set() -> None:
+    stamps = jittered(FOUR, 12, seed=3)
+    for name in ("cam1", "cam3"):
+        stamps[name] = [t for k, t in enumerate(stamps[name]) if k != 5]
+    stamps["cam0"] = [t for k, t in enumerate(stamps["cam0"]) if k != 8]
+    sync = MultiViewSynchronizer(FOUR, silent_timeout_ns=10 * PERIOD, min_streams=3)
+    events = [(n, t, round(t / PERIOD)) for n, t, _ in round_robin(stamps)]
+    sets = feed(sync, events) + sync.flush()
+    assert [frames(s)[0] for s in sets] == [k for k in range(12) if k != 5]
+    assert sets[7].missing == ("cam0",)
+    assert sync.stats.streams["cam0"].dropped_unmatched == 1  # its image of instant 5
+    assert sync.stats.streams["cam2"].dropped_unmatched == 1
+
+
+def test_max_interval_is_the_tolerance_of_partial_sets_when_given() -> None:
+    sync = MultiViewSynchronizer(
+        ("a", "b"), max_interval_ns=PERIOD // 10, silent_timeout_ns=10 * PERIOD
+    )
+    assert sync.tolerance_ns == PERIOD // 10
+    events = [("a", 0, 0), ("b", 0, 0), ("a", PERIOD, 1), ("b", PERIOD // 2, 9), ("b", PERIOD, 1)]
+    sets = feed(sync, events)
+    # b's image half a period off is no partner of a's at either instant: a set of its own.
+    assert [(frames(s), s.missing) for s in sets] == [((0, 0), ()), ((9,), ("a",)), ((1, 1), ())]
+    # With the frame period's half as the tolerance, the policy pairs the closest images.
+    estimated = MultiViewSynchronizer(("a", "b"), silent_timeout_ns=10 * PERIOD)
+    events = [(n, k * PERIOD, k) for k in range(3) for n in "ab"]
+    events += [("a", 3 * PERIOD, 3), ("b", 5 * PERIOD // 2 + 10, 9), ("b", 3 * PERIOD, 3)]
+    sets = feed(estimated, events)
+    assert estimated.tolerance_ns == PERIOD // 2
+    assert [frames(s) for s in sets] == [(k, k) for k in range(4)]
+    assert estimated.stats.streams["b"].dropped_unmatched == 1
+
+
+def test_the_frame_period_is_estimated_from_the_stamps() -> None:
+    sync = MultiViewSynchronizer(NAMES, silent_timeout_ns=10 * PERIOD)
+    assert sync.tolerance_ns is None
+    feed(sync, round_robin({n: [0, PERIOD, 3 * PERIOD] for n in NAMES}))
+    assert sync.tolerance_ns == PERIOD // 2  # the median of gaps of one and two periods
+
+
+def test_flush_leaves_out_a_stream_whose_last_image_was_lost() -> None:
+    stamps = jittered(NAMES, 10, seed=4)
+    stamps["cam1"].pop()
+    sync = MultiViewSynchronizer(NAMES, silent_timeout_ns=10 * PERIOD, min_streams=2)
+    sets = feed(sync, round_robin(stamps))
+    last = sync.flush()[-1]
+    assert (frames(last), last.missing) == ((9, 9), ("cam1",))
+    assert len(sets) < 10
+
+
 def test_reset_clears_queues_and_counters() -> None:
     sync = MultiViewSynchronizer(("a", "b"))
     sync.add("a", 5)
@@ -244,3 +324,30 @@ def test_sets_are_disjoint_do_not_cross_and_ignore_interleaving(
     reference = feed(reference_sync, round_robin(stamps)) + reference_sync.flush()
     key = [[(m.stream, m.stamp_ns) for m in s.messages] for s in sets]
     assert key == [[(m.stream, m.stamp_ns) for m in s.messages] for s in reference]
+
+
+@settings(derandomize=True, max_examples=150, deadline=None)
+@given(timelines(), st.integers(1, 4))
+def test_partial_sets_are_disjoint_do_not_cross_and_hold_min_streams(
+    case: tuple[dict[str, list[int]], list[str]], min_streams: int
+) -> None:
+    stamps, order = case
+    names = tuple(stamps)
+    min_streams = min(min_streams, len(names))
+    sync = MultiViewSynchronizer(
+        names, queue_size=16, silent_timeout_ns=20, min_streams=min_streams
+    )
+    sets = feed(sync, interleave(stamps, order)) + sync.flush()
+    used = [m.payload for s in sets for m in s.messages]
+    assert len(used) == len(set(used))
+    for a, b in itertools.pairwise(sets):
+        last = {m.stream: m.stamp_ns for m in a.messages}
+        for mb in b.messages:
+            assert mb.stamp_ns > last.get(mb.stream, -1)
+        assert a.stamp_ns <= b.stamp_ns
+    for s in sets:
+        assert len(s.messages) >= min_streams
+        assert set(s.streams) | set(s.missing) == set(names)
+    for n in names:
+        v = sync.stats.streams[n]
+        assert v.received == v.used + v.dropped + v.rejected + v.queued == len(stamps[n])

@@ -7,6 +7,7 @@ synchronizer completes a set.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numba
@@ -51,10 +52,21 @@ class IngestParams:
         cameras: names of the cameras this stage serves; empty = every camera of the rig. Several
             stages (nodes) may each serve a subset; the fusion synchronizes their outputs.
         queue_size: messages kept per camera while waiting for a set (synchronizer queue).
-        max_interval_s: largest stamp spread accepted within a set, seconds; 0 = no limit.
-        silent_timeout_s: a camera whose stamps lag the newest stamp by more than this many
-            seconds is left out of the sets until it speaks again; 0 = always wait for all.
-        min_cameras: fewest cameras a set may have in that mode.
+        max_interval_s: largest stamp spread accepted within a set, seconds; 0 = no limit, and
+            half the cameras' frame period (estimated from their stamps) to tell one capture
+            instant from the next for partial sets.
+        silent_timeout_s: how long (stamp time) the synchronizer waits for a camera: one whose
+            stamps lag the newest stamp by more than this many seconds (stopped, or its clock
+            that far behind) is left out of the sets until it speaks again; 0 = always wait for
+            all cameras, and no partial sets.
+        min_cameras: fewest cameras a set may have: a capture instant that lacks a camera's
+            image (lost, late beyond the wait, refused) gives a set of the cameras present if
+            they are at least this many. Below 1: that fraction of the served cameras, rounded
+            up; from 1: a number of cameras. 0.75 (3 of 4, 6 of 8, 12 of 16, every camera of 3):
+            a camera left out contributes nothing (it carves nothing), so each one missing
+            leaves more phantom volume around the subject that no other view removes; with a
+            quarter of the cameras gone the hull stays close, below that the decomposition cuts
+            phantoms into parts.
         background: the per-camera background model.
     """
 
@@ -62,7 +74,7 @@ class IngestParams:
     queue_size: int = 10
     max_interval_s: float = 0.0
     silent_timeout_s: float = 1.0
-    min_cameras: int = 2
+    min_cameras: float = 0.75
     background: BackgroundParams = field(default_factory=BackgroundParams)
 
     def __post_init__(self) -> None:
@@ -71,8 +83,18 @@ class IngestParams:
         for name in ("max_interval_s", "silent_timeout_s"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
+        m = self.min_cameras
+        if not (0 < m < 1 or (m >= 1 and float(m).is_integer())):
+            raise ValueError(
+                "min_cameras must be a fraction in (0, 1) or a whole number >= 1, "
+                f"got {self.min_cameras!r}"
+            )
+
+    def min_cameras_of(self, served: int) -> int:
+        """The fewest cameras of a set when ``served`` cameras are served (at most all)."""
         if self.min_cameras < 1:
-            raise ValueError(f"min_cameras must be >= 1, got {self.min_cameras!r}")
+            return max(1, math.ceil(self.min_cameras * served - 1e-9))
+        return min(int(self.min_cameras), served)
 
 
 def quantize_probability(probability: np.ndarray) -> np.ndarray:
@@ -166,7 +188,7 @@ class IngestStage:
                 queue_size=params.queue_size,
                 max_interval_ns=round(params.max_interval_s * 1e9) or None,
                 silent_timeout_ns=round(params.silent_timeout_s * 1e9) or None,
-                min_streams=min(params.min_cameras, len(self.names)),
+                min_streams=params.min_cameras_of(len(self.names)),
             )
 
     def _can_hand_over(self, camera: str, successor: IngestStage) -> bool:

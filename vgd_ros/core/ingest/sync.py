@@ -18,7 +18,8 @@ reimplementation of the same algorithm, with no ROS import, fed by ``add(stream,
   candidate optimal without waiting ("virtual" messages of the C++ policy, with an
   inter-message lower bound of 0);
 * the output depends only on the stamps, not on how the streams' arrivals interleave, as long as
-  no queue overflows and the partial-set mode is off.
+  no queue overflows and the partial-set mode is off (its frame-period estimate follows the
+  arrival order).
 
 Three things are added to the policy:
 
@@ -26,16 +27,30 @@ Three things are added to the policy:
   the last one accepted on its stream (queued or emitted) is rejected and counted, never
   reordered (ROS transports keep per-publisher order, so this only happens on a restarted
   publisher or a bag replayed twice);
-* with ``silent_timeout_ns`` set, a stream whose latest stamp lags the latest stamp seen on any
-  stream by more than the timeout is *silent*; sets are then formed from the other streams and
-  list it in ``missing``. Time is stamp time, driven by the incoming messages, so the behaviour
-  is deterministic. The timeout must exceed the worst transport latency of a live stream, or a
-  late stream is declared silent while its messages are in flight. When a set is emitted without
-  a stream, that stream's later messages stamped no later than the set's stamp are rejected as
-  late (they belong to a capture instant already emitted), so sets do not cross either way.
+* with ``silent_timeout_ns`` set (the *partial-set mode*), a set may lack streams, down to
+  ``min_streams`` of them; the ones it lacks are listed in ``missing``:
+
+  - a stream whose latest stamp lags the latest stamp seen on any stream by more than the
+    timeout is *silent* (stopped, or its clock runs that far behind); sets are formed from the
+    other streams. Time is stamp time, driven by the incoming messages, so the behaviour is
+    deterministic. The timeout is the synchronizer's wait: it must exceed the worst transport
+    latency of a live stream, or a late stream is declared silent while its messages are in
+    flight;
+  - a stream whose next message is too late for a capture instant (its queue head lies more
+    than the set tolerance after the earliest head: its image of that instant was lost or
+    refused upstream) is left out of that instant's set, which is formed at once from the
+    streams whose heads lie within the tolerance of the earliest. The tolerance is
+    ``max_interval_ns`` or, without it, half the frame period: the median gap between
+    consecutive stamps of a stream, over the streams' recent messages (until three gaps are
+    known, the policy runs as without the mode). Without this rule the policy drops the other
+    streams' images of every instant that one stream misses;
+  - when a set is emitted without a stream, that stream's later messages stamped no later than
+    the set's stamp are rejected as late (they belong to a capture instant already emitted), so
+    sets do not cross either way.
 * ``flush()`` ends the input: the policy's last set usually waits for messages that would
   prove it optimal, and at the end of a bag none will come, so the flush emits it (and any
-  other set the queued messages still form).
+  other set the queued messages still form; in the partial-set mode also without the streams
+  whose queue is empty).
 
 References:
     ROS ``message_filters``, ``include/message_filters/sync_policies/approximate_time.h`` and
@@ -44,12 +59,18 @@ References:
 
 from __future__ import annotations
 
+import statistics
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 __all__ = ["MultiViewSynchronizer", "StreamStats", "SyncStats", "SyncedMessage", "SyncedSet"]
+
+#: Gaps between consecutive stamps kept per stream for the frame-period estimate.
+_GAPS_KEPT = 16
+#: Fewest gaps, over all streams, from which the frame period is estimated.
+_MIN_GAPS = 3
 
 
 @dataclass(frozen=True)
@@ -110,6 +131,7 @@ class StreamStats:
         rejected: messages refused on arrival (stamp not later than the stream's last accepted
             stamp, or late for a set already emitted without this stream).
         queued: messages waiting in the queue now.
+        left_out: sets emitted without a message of this stream (partial-set mode).
     """
 
     received: int = 0
@@ -118,6 +140,7 @@ class StreamStats:
     dropped_unmatched: int = 0
     rejected: int = 0
     queued: int = 0
+    left_out: int = 0
 
     @property
     def dropped(self) -> int:
@@ -141,11 +164,14 @@ class _Stream:
     last_stamp: int | None = None  # last accepted stamp (queued or emitted)
     seen: int | None = None  # latest stamp received, accepted or not: the liveness clock
     floor: int | None = None  # messages stamped <= floor are late (partial sets)
+    # Recent gaps between consecutive accepted stamps: the frame period (partial sets).
+    gaps: deque[int] = field(default_factory=lambda: deque(maxlen=_GAPS_KEPT))
     received: int = 0
     used: int = 0
     dropped_overflow: int = 0
     dropped_unmatched: int = 0
     rejected: int = 0
+    left_out: int = 0
 
 
 class MultiViewSynchronizer:
@@ -156,9 +182,11 @@ class MultiViewSynchronizer:
             messages in every emitted set.
         queue_size: most messages kept per stream; the oldest is dropped beyond it.
         max_interval_ns: when set, no set spans more than this (latest minus earliest stamp);
-            a head message too far from the others is dropped.
+            a head message too far from the others is dropped (or, in the partial-set mode,
+            left for a later set while the others form theirs).
         silent_timeout_ns: when set, enables partial sets: a stream whose latest stamp lags the
-            latest stamp seen by more than this is silent and sets are formed without it.
+            latest stamp seen by more than this is silent and sets are formed without it, and
+            a stream that misses a capture instant is left out of that instant's set.
         min_streams: fewest streams a partial set may contain (only with ``silent_timeout_ns``).
 
     Not thread-safe: one caller feeds it (a node's callback group, or the offline runner).
@@ -196,6 +224,7 @@ class MultiViewSynchronizer:
         self._max_interval = max_interval_ns
         self._silent_timeout = silent_timeout_ns
         self._min_streams = min_streams
+        self._estimates_period = silent_timeout_ns is not None and max_interval_ns is None
         self.reset()
 
     @property
@@ -213,6 +242,7 @@ class MultiViewSynchronizer:
         self._sets = 0
         self._partial = 0
         self._flushing = False  # inside flush(): no stream sends another message
+        self._tolerance: int | None = self._max_interval  # None: frame period not known yet
 
     @property
     def stats(self) -> SyncStats:
@@ -225,6 +255,7 @@ class MultiViewSynchronizer:
                 dropped_unmatched=s.dropped_unmatched,
                 rejected=s.rejected,
                 queued=len(s.queue),
+                left_out=s.left_out,
             )
             for s in self._streams
         }
@@ -254,6 +285,9 @@ class MultiViewSynchronizer:
         ):
             s.rejected += 1
             return []
+        if s.last_stamp is not None and self._estimates_period:
+            s.gaps.append(stamp - s.last_stamp)
+            self._tolerance = self._half_period()
         s.last_stamp = stamp
         s.queue.append((stamp, payload))
         if self._first is None:
@@ -273,9 +307,9 @@ class MultiViewSynchronizer:
         A candidate set waits only while a stream's next message could still give a window of
         smaller spread; with no next message, the best window found so far is optimal and is
         emitted, and the search goes on over what remains, with the policy's other rules
-        unchanged (``max_interval_ns``, one message per set, no crossing). Partial sets are
-        not formed by a flush: the silent timeout runs on stamp time, which no longer
-        advances. Messages left over (a stream whose queue ran out) stay queued.
+        unchanged (``max_interval_ns``, one message per set, no crossing). In the partial-set
+        mode a stream whose queue is empty is left out (no message of it will come), down to
+        ``min_streams``. Messages left over (a stream whose queue ran out) stay queued.
 
         Returns:
             The sets emitted, oldest first.
@@ -285,6 +319,21 @@ class MultiViewSynchronizer:
             return self._process()
         finally:
             self._flushing = False
+
+    @property
+    def tolerance_ns(self) -> int | None:
+        """Largest spread of a set in the partial-set mode (``max_interval_ns`` or half the
+        estimated frame period); None while the frame period is not known."""
+        return self._tolerance
+
+    def _half_period(self) -> int | None:
+        """Half the median gap between consecutive stamps of a stream, over all streams (a
+        stream that drops an image now and then has a gap of two periods: the median stays on
+        one period)."""
+        gaps = [g for s in self._streams for g in s.gaps]
+        if len(gaps) < _MIN_GAPS:
+            return None
+        return statistics.median_low(gaps) // 2
 
     # -- the policy ------------------------------------------------------------------------
 
@@ -308,6 +357,9 @@ class MultiViewSynchronizer:
         out: list[SyncedSet] = []
         while True:
             members = self._members()
+            if self._flushing and self._silent_timeout is not None:
+                # No stream sends another message: one with an empty queue misses the rest.
+                members = tuple(i for i in members if self._streams[i].queue)
             if members != self._pivot_members:
                 self._pivot = None
                 self._pivot_members = members
@@ -329,14 +381,20 @@ class MultiViewSynchronizer:
         position instead); the pivot is kept across calls, as there.
         """
         queues = {i: self._streams[i].queue for i in members}
+        partial = self._silent_timeout is not None
+        limit = self._tolerance if partial else self._max_interval
         if self._pivot is None:
             while True:
                 heads = {i: q[0][0] for i, q in queues.items()}
                 end = max(heads, key=lambda i: (heads[i], -i))  # first stream on ties
                 start = min(heads, key=lambda i: (heads[i], i))
-                if self._max_interval is not None and (
-                    heads[end] - heads[start] > self._max_interval
-                ):
+                if limit is not None and heads[end] - heads[start] > limit:
+                    if partial:
+                        # The streams whose head is later than the limit have no message for
+                        # this instant (stamps only grow): the others form its set now.
+                        group = [i for i in members if heads[i] - heads[start] <= limit]
+                        if len(group) >= self._min_streams:
+                            return dict.fromkeys(group, 0)
                     queues[start].popleft()
                     self._streams[start].dropped_unmatched += 1
                     if not queues[start]:
@@ -407,6 +465,8 @@ class MultiViewSynchronizer:
         self._drop_before(chosen)
         messages = []
         for i in members:
+            if i not in chosen:
+                continue
             s = self._streams[i]
             stamp, payload = s.queue.popleft()
             s.used += 1
@@ -416,6 +476,7 @@ class MultiViewSynchronizer:
         for i, s in enumerate(self._streams):
             if i not in chosen:
                 s.floor = stamp if s.floor is None else max(s.floor, stamp)
+                s.left_out += 1
         self._pivot = None
         self._sets += 1
         if missing:
