@@ -264,6 +264,21 @@ def test_flush_leaves_out_a_stream_whose_last_image_was_lost() -> None:
     assert len(sets) < 10
 
 
+def test_a_stream_behind_by_more_than_its_queue_is_left_out_instead_of_stalling() -> None:
+    # c's clock runs 19 frames (0.63 s) behind: more than the 10 images a queue holds, less
+    # than the 1 s wait. Its images never meet the others' of the same stamp.
+    sync = MultiViewSynchronizer(("a", "b", "c"), silent_timeout_ns=30 * PERIOD, min_streams=2)
+    events = [(n, k * PERIOD, k) for k in range(100, 160) for n in "ab"]
+    events += [("c", (k - 19) * PERIOD, k - 19) for k in range(100, 160)]
+    events.sort(key=lambda e: (e[2] + 19 * (e[0] == "c"), e[0]))  # c's image with a's and b's
+    sets = feed(sync, events)
+    assert [frames(s) for s in sets[1:]] == [(k, k) for k in range(101, 160)]
+    assert all(s.missing == ("c",) for s in sets[1:])
+    stats = sync.stats
+    assert stats.streams["a"].dropped == stats.streams["b"].dropped == 0
+    assert stats.streams["c"].left_out == 59
+
+
 def test_reset_clears_queues_and_counters() -> None:
     sync = MultiViewSynchronizer(("a", "b"))
     sync.add("a", 5)

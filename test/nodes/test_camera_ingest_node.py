@@ -199,7 +199,7 @@ def test_missing_calibration_is_warned_about_periodically(make_node, spin_until,
 
 
 def test_silent_camera_is_reported_and_sets_go_on_without_it(make_node, capfd) -> None:
-    node = make_node(**{"ingest.silent_timeout_s": 0.25})
+    node = make_node(**{"ingest.silent_timeout_s": 0.25, "ingest.min_cameras": 2.0})
     node._on_calibration(calibration(small_rig()))
     for i in range(10):
         feed(node, i * FRAME, cameras=("cam00", "cam01"))
@@ -241,11 +241,13 @@ def test_stale_stamp_is_dropped_logged_and_counted(make_node, capfd, stamp) -> N
     feed(node, 4 * FRAME)
     node._on_image("cam01", mask_image(stamp))
     node._on_image("cam01", mask_image(stamp))
+    # A stamp back is held until the camera's next image shows no other camera went back.
+    feed(node, 5 * FRAME)
     assert node.problems.counts == {"stamp:cam01": 2}
+    assert node.resets == 0
     (line,) = warnings_about(capfd.readouterr().err, "not later")
     assert f"cam01/image_raw: header.stamp {stamp} ns" in line
     assert f"previous image's {4 * FRAME} ns" in line
-    feed(node, 5 * FRAME)
     assert published_stamps(node) == [4 * FRAME, 5 * FRAME]
 
 

@@ -181,22 +181,26 @@ class CameraIngestNode(GuardedNode):
         stamp = received_stamp(self.problems, f"{camera}/image_raw", msg.header.stamp)
         if stamp is None:
             return
+        previous = self.stamps.last_ns(camera)
         verdict = check_stamp(
             self, self.stamps, self.problems, camera, stamp,
-            label=f"{camera}/image_raw", what="image",
+            label=f"{camera}/image_raw", what="image", **self._skew_report(),
         )  # fmt: skip
+        replay = [(c, *self._held.pop(c)) for c in self.stamps.confirmed if c in self._held]
+        # A held image that this one neither confirmed nor replaced went nowhere: dropped.
+        dropped = self._held.pop(camera, None)
+        if dropped is not None and previous is not None:
+            self._report_held_drop(camera, dropped[0], previous)
         if verdict is StampVerdict.HELD:
             self._held[camera] = (stamp, msg)
             return
-        replay = [(c, *self._held.pop(c)) for c in self.stamps.confirmed if c in self._held]
-        wild = self._held.pop(camera, None)
-        if wild is not None:
-            # Neither another camera nor this one's next image followed its jump.
+        if self.stamps.rebased == camera and previous is not None:
+            step = previous - min(t for c, t, _ in replay if c == camera)
             self.problems.report(
-                f"stamp-wild:{camera}",
-                f"{camera}/image_raw: header.stamp {wild[0]} ns jumped more than "
-                f"{self.stamps.jump_ns / 1e9:g} s from the camera's previous image and no "
-                "other camera, nor its next image, followed: a wild stamp, image dropped",
+                f"stamp-stepped:{camera}",
+                f"{camera}/image_raw: header.stamp went back {step / 1e9:.3f} s "
+                "and the camera's next images follow, while the other cameras went on: its "
+                "clock was stepped; not a restart, its images are judged by their new stamps",
             )
         if verdict is StampVerdict.RESTART:
             stage.reset()
@@ -205,6 +209,35 @@ class CameraIngestNode(GuardedNode):
             self._take(stage, held_camera, held_stamp, held_msg)
         if verdict is not StampVerdict.STALE:
             self._take(stage, camera, stamp, msg)
+
+    def _skew_report(self) -> dict:
+        """What check_stamp says of a camera behind the others: the synchronizer's wait decides
+        whether its images are left out of the sets or waited for."""
+        wait_s = self.settings.ingest.silent_timeout_s
+        if wait_s == 0:
+            return {"skew_effect": "images kept: the sets wait for them (silent_timeout_s 0)"}
+        return {
+            "skew_ns": round(wait_s * 1e9),
+            "skew_effect": f"its images are left out of the sets while they are more than "
+            f"ingest.silent_timeout_s ({wait_s:g} s) behind",
+        }
+
+    def _report_held_drop(self, camera: str, held_ns: int, previous_ns: int) -> None:
+        """A held stamp that neither another camera nor this one's next image followed."""
+        if abs(held_ns - previous_ns) > self.stamps.jump_ns:
+            self.problems.report(
+                f"stamp-wild:{camera}",
+                f"{camera}/image_raw: header.stamp {held_ns} ns jumped more than "
+                f"{self.stamps.jump_ns / 1e9:g} s from the camera's previous image and no "
+                "other camera, nor its next image, followed: a wild stamp, image dropped",
+            )
+        else:
+            self.problems.report(
+                f"stamp:{camera}",
+                f"{camera}/image_raw: header.stamp {held_ns} ns is not later than the previous "
+                f"image's {previous_ns} ns and no other camera went back alike (duplicate or out "
+                "of order): image dropped",
+            )
 
     def _take(self, stage: IngestStage, camera: str, stamp: int, msg: Image) -> None:
         topic = f"{camera}/image_raw"
@@ -257,6 +290,7 @@ class CameraIngestNode(GuardedNode):
             return {}
         stats = self.stage.sync_stats
         out = {f"dropped {name}": s.dropped for name, s in sorted(stats.streams.items())}
+        out |= {f"left out {name}": s.left_out for name, s in sorted(stats.streams.items())}
         out["partial sets"] = stats.partial_sets
         out["queue images"] = sum(s.queued for s in stats.streams.values())
         return out
@@ -302,10 +336,12 @@ class CameraIngestNode(GuardedNode):
                     f"{busiest} from the busiest camera",
                 )
             elif busiest >= MIN_IMAGES_FOR_DROP_RATE and count < (1 - fraction) * busiest:
+                left_out = stats[name].left_out if name in stats else 0
                 self.problems.report(
                     f"dropping:{name}",
                     f"camera {name!r} drops frames: {count} images on {name}/image_raw in "
-                    f"{period} s, {busiest} from the busiest camera",
+                    f"{period} s, {busiest} from the busiest camera; {left_out} sets formed "
+                    "without it so far",
                 )
             s = stats.get(name)
             if (

@@ -188,21 +188,25 @@ def check_stamp(
     *,
     label: str,
     what: str,
+    skew_ns: int | None = None,
+    skew_effect: str | None = None,
 ) -> StampVerdict:
     """Classify ``stamp_ns`` of ``stream`` and say so: a restart is logged (the caller resets its
     state), a stale stamp is reported once per stream (the caller drops the message).
 
-    ``label`` names the source in the log (a topic), ``what`` the message kind ("image").
+    ``label`` names the source in the log (a topic), ``what`` the message kind ("image"). A
+    stamp more than ``skew_ns`` (default: the restart threshold) behind the newest of another
+    stream is reported once per stream, saying ``skew_effect`` (default: the messages are kept).
     """
     newest, last = stamps.newest_ns, stamps.last_ns(stream)
     verdict = stamps.classify(stream, stamp_ns)
     behind = stamps.behind_ns(stamp_ns)
-    if verdict is StampVerdict.NEW and behind > stamps.jump_ns:
+    if verdict is StampVerdict.NEW and behind > (stamps.jump_ns if skew_ns is None else skew_ns):
         problems.report(
             f"stamp-skew:{stream}",
             f"{label}: header.stamp {stamp_ns} ns is {behind / 1e9:.3f} s behind the newest "
             f"stamp of another input ({stamps.newest_ns} ns): is its clock synchronized? "
-            f"{what}s kept",
+            f"{skew_effect or what + 's kept'}",
         )
     if verdict is StampVerdict.RESTART:
         node.get_logger().info(

@@ -63,10 +63,13 @@ class IngestParams:
             image (lost, late beyond the wait, refused) gives a set of the cameras present if
             they are at least this many. Below 1: that fraction of the served cameras, rounded
             up; from 1: a number of cameras. 0.75 (3 of 4, 6 of 8, 12 of 16, every camera of 3):
-            a camera left out contributes nothing (it carves nothing), so each one missing
-            leaves more phantom volume around the subject that no other view removes; with a
-            quarter of the cameras gone the hull stays close, below that the decomposition cuts
-            phantoms into parts.
+            a camera left out carves nothing, so the grid keeps the volume that only its view
+            would have removed, and each missing camera costs some part quality (the dancer on 8
+            cameras, 25 % of each camera's images lost: sets of at least 8 / 6 / 4 cameras gave
+            2 / 28 / 40 of 40 instants, union IoU 0.69 / 0.69 / 0.69, ARI 0.75 / 0.72 / 0.70,
+            over-segmentation 5.0 / 8.0 / 9.3): a camera or two missing an image costs no
+            instant, while an instant that lacks more than a quarter of the rig, a rig-wide
+            fault more likely than chance losses, gives no set.
         background: the per-camera background model.
     """
 

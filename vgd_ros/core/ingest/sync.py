@@ -44,6 +44,10 @@ Three things are added to the policy:
     consecutive stamps of a stream, over the streams' recent messages (until three gaps are
     known, the policy runs as without the mode). Without this rule the policy drops the other
     streams' images of every instant that one stream misses;
+  - a stream's queue that overflows ends the wait for the streams with nothing queued: the
+    oldest instant's set is formed without them (as at the end of input), so a camera whose
+    images come later than the queues can hold (a clock behind by more than ``queue_size``
+    frames but less than the timeout) is left out instead of stalling every set;
   - when a set is emitted without a stream, that stream's later messages stamped no later than
     the set's stamp are rejected as late (they belong to a capture instant already emitted), so
     sets do not cross either way.
@@ -278,11 +282,13 @@ class MultiViewSynchronizer:
         stamp = int(stamp_ns)
         s = self._streams[i]
         s.received += 1
-        # A message rejected as late still shows the stream is alive again (partial mode).
-        s.seen = stamp if s.seen is None else max(s.seen, stamp)
-        if (s.last_stamp is not None and stamp <= s.last_stamp) or (
-            s.floor is not None and stamp <= s.floor
-        ):
+        late = s.floor is not None and stamp <= s.floor
+        # A message rejected as late still shows the stream is alive again (partial mode), if
+        # it belongs to the instant just emitted without it; one older than that comes from a
+        # clock (or a transport) behind beyond the wait, and leaves the stream silent.
+        if not late or self._tolerance is None or stamp > s.floor - self._tolerance:
+            s.seen = stamp if s.seen is None else max(s.seen, stamp)
+        if late or (s.last_stamp is not None and stamp <= s.last_stamp):
             s.rejected += 1
             return []
         if s.last_stamp is not None and self._estimates_period:
@@ -294,12 +300,17 @@ class MultiViewSynchronizer:
             self._first = stamp
         if self._now is None or stamp > self._now:
             self._now = stamp
+        out: list[SyncedSet] = []
+        if len(s.queue) > self._queue_size and self._silent_timeout is not None:
+            # The queue is full: the wait for the streams with nothing queued is over, and the
+            # oldest instant's set is formed without them.
+            out = self._end_of_input(max_sets=1)
         if len(s.queue) > self._queue_size:
             s.queue.popleft()
             s.dropped_overflow += 1
             # The policy restarts its search when a queue overflows: the pivot may be gone.
             self._pivot = None
-        return self._process()
+        return out + self._process()
 
     def flush(self) -> list[SyncedSet]:
         """End of input: emit the sets the policy would form if no message came any more.
@@ -314,9 +325,13 @@ class MultiViewSynchronizer:
         Returns:
             The sets emitted, oldest first.
         """
+        return self._end_of_input()
+
+    def _end_of_input(self, max_sets: int | None = None) -> list[SyncedSet]:
+        """The sets formed if no stream sent another message (at most ``max_sets``)."""
         self._flushing = True
         try:
-            return self._process()
+            return self._process(max_sets)
         finally:
             self._flushing = False
 
@@ -353,9 +368,9 @@ class MultiViewSynchronizer:
                 s.queue.clear()
         return tuple(members)
 
-    def _process(self) -> list[SyncedSet]:
+    def _process(self, max_sets: int | None = None) -> list[SyncedSet]:
         out: list[SyncedSet] = []
-        while True:
+        while max_sets is None or len(out) < max_sets:
             members = self._members()
             if self._flushing and self._silent_timeout is not None:
                 # No stream sends another message: one with an empty queue misses the rest.
@@ -371,6 +386,7 @@ class MultiViewSynchronizer:
             if chosen is None:
                 return out
             out.append(self._emit(members, chosen))
+        return out
 
     def _search(self, members: tuple[int, ...]) -> dict[int, int] | None:
         """Run the pivot search; return the set to emit as {stream: queue position}, or None.
