@@ -124,14 +124,17 @@ def test_ellipsoids_whose_voxels_never_come_expire_said_once(make_node, capfd) -
     assert "/labelled_voxels" in line
 
 
-def test_a_frame_older_than_the_last_one_taken_is_dropped(make_node) -> None:
+def test_a_frame_completed_after_a_later_one_restarts_the_model(make_node) -> None:
+    # The decomposition sends each topic in order, so frames complete in order but after a
+    # loop of the source: a frame older than the last one taken starts the model afresh.
     node = make_node()
     frames = [frame_msgs((t + 1) * FRAME, t) for t in range(2)]
     for ellipsoids, _, _ in frames:
         node._on_ellipsoids(ellipsoids)
     node._on_voxels(frames[1][2])
     node._on_voxels(frames[0][2])
-    assert [m.header.stamp.nanosec for m in node.model_pub.messages] == [2 * FRAME]
+    assert [m.header.stamp.nanosec for m in node.model_pub.messages] == [2 * FRAME, FRAME]
+    assert node.stamps.newest_ns == FRAME
 
 
 def test_a_negative_stamp_is_dropped_logged_once_and_survived(make_node, capfd) -> None:
@@ -184,3 +187,19 @@ def test_a_restart_forgets_the_unpaired_messages_of_the_pass_before(make_node) -
         node._on_voxels(voxels)
     assert node.stamps.newest_ns == 3 * FRAME
     assert list(node._ellipsoids) == list(node._voxels) == []
+
+
+def test_a_frame_stamped_before_the_previous_one_restarts_the_model_at_once(make_node) -> None:
+    # The decomposition passes frames on in order: one back (a bag loop of 0.63 s) is a restart.
+    node = make_node(part_voxels=False)
+    stamps = [t * FRAME for t in range(30, 40)] + [round((t + 0.7) * FRAME) for t in range(33, 36)]
+    for stamp in stamps:
+        ellipsoids, _, voxels = frame_msgs(stamp, 0)
+        node._on_ellipsoids(ellipsoids)
+        node._on_voxels(voxels)
+    published = [
+        m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in node.model_pub.messages
+    ]
+    assert published == stamps
+    assert node.problems.counts == {}
+    assert all(p.tentative for p in node.model_pub.messages[-3].parts)  # a fresh model

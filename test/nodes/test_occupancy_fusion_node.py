@@ -216,19 +216,51 @@ def test_missing_calibration_is_warned_about_periodically(make_node, spin_until,
     assert node.calibration_warnings == seen
 
 
-@pytest.mark.parametrize("stamp", [4 * FRAME, 2 * FRAME], ids=["duplicate", "out_of_order"])
-def test_stale_set_is_dropped_logged_and_counted(make_node, capfd, stamp) -> None:
+def test_a_duplicate_set_is_dropped_logged_and_counted(make_node, capfd) -> None:
     node = make_node()
     node._on_calibration(calibration(small_rig()))
     node._on_silhouettes("silhouettes", silhouettes_msg(4 * FRAME))
-    node._on_silhouettes("silhouettes", silhouettes_msg(stamp))
-    node._on_silhouettes("silhouettes", silhouettes_msg(stamp))
+    node._on_silhouettes("silhouettes", silhouettes_msg(4 * FRAME))
+    node._on_silhouettes("silhouettes", silhouettes_msg(4 * FRAME))
     assert node.problems.counts == {"stamp:silhouettes": 2}
     (line,) = warnings_about(capfd.readouterr().err, "not later")
-    assert f"silhouettes: header.stamp {stamp} ns" in line
+    assert f"silhouettes: header.stamp {4 * FRAME} ns" in line
     assert f"previous set's {4 * FRAME} ns" in line
     node._on_silhouettes("silhouettes", silhouettes_msg(5 * FRAME))
     assert grid_stamps(node) == [4 * FRAME, 5 * FRAME]
+    assert node.resets == 0
+
+
+def test_a_set_stamped_before_the_previous_one_is_a_restart_at_once(make_node) -> None:
+    # camera_ingest puts its sets in order: one back (a loop of 0.63 s) is the source's restart.
+    node = make_node()
+    node._on_calibration(calibration(small_rig()))
+    stamps = [i * FRAME for i in range(30, 40)] + [round((i + 0.7) * FRAME) for i in range(32, 36)]
+    for stamp in stamps:
+        node._on_silhouettes("silhouettes", silhouettes_msg(stamp))
+    assert node.resets == 1
+    assert grid_stamps(node) == stamps
+    assert node.problems.counts == {}
+
+
+def test_a_short_loop_of_two_inputs_restarts_once_and_fuses_every_set(make_node) -> None:
+    node = make_node(inputs=["left", "right"])
+    node._on_calibration(calibration(small_rig()))
+    left, right = ("cam00", "cam01"), ("cam02",)
+    for i in range(30, 40):
+        node._on_silhouettes("left", silhouettes_msg(i * FRAME, left))
+        node._on_silhouettes("right", silhouettes_msg(i * FRAME, right))
+    node._on_silhouettes("left", silhouettes_msg(40 * FRAME, left))
+    # The bag loops 0.63 s back; right's last set of the pass before arrives after left's first.
+    node._on_silhouettes("left", silhouettes_msg(round(34.7 * FRAME), left))
+    node._on_silhouettes("right", silhouettes_msg(40 * FRAME, right))
+    for i in range(35, 38):
+        node._on_silhouettes("right", silhouettes_msg(round((i - 0.3) * FRAME), right))
+        node._on_silhouettes("left", silhouettes_msg(round((i + 0.7) * FRAME), left))
+    assert node.resets == 1
+    # Instant 40 comes out at the restart, from left alone (right's is late for the new pass).
+    looped = [round((i + 0.7) * FRAME) for i in range(34, 37)]
+    assert grid_stamps(node) == [i * FRAME for i in range(30, 41)] + looped
 
 
 def test_a_set_stamped_before_1970_is_logged_once_and_skipped(make_node, capfd) -> None:
@@ -258,7 +290,8 @@ def test_time_jumping_backwards_resets_the_synchronizer(make_node) -> None:
     node._on_silhouettes("right", silhouettes_msg(2 * FRAME, right))  # the bag looped
     assert node.resets == 1
     node._on_silhouettes("left", silhouettes_msg(2 * FRAME, left))
-    assert grid_stamps(node) == [30 * FRAME, 31 * FRAME, 2 * FRAME]
+    # The pass before ends with left's set 32, fused without right's, which never comes.
+    assert grid_stamps(node) == [30 * FRAME, 31 * FRAME, 32 * FRAME, 2 * FRAME]
     np.testing.assert_array_equal(last_grid(node), expected_grid(("cam00", "cam01", "cam02")))
     assert node.problems.counts == {}
 

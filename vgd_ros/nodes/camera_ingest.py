@@ -203,6 +203,8 @@ class CameraIngestNode(GuardedNode):
                 "clock was stepped; not a restart, its images are judged by their new stamps",
             )
         if verdict is StampVerdict.RESTART:
+            # The pass before ended: its last sets come out before the state is forgotten.
+            self._publish(stage, stage.flush())
             stage.reset()
             self.resets += 1
         for held_camera, held_stamp, held_msg in replay:

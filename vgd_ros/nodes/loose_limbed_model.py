@@ -6,8 +6,9 @@ voxels itself, and takes the frame's ellipsoids as its detector's candidates. Pu
 ``loose_limbed_model`` (LooseLimbedModel, latched, so a late subscriber gets the latest model),
 ``model_markers`` and, with ``part_voxels`` (default on), ``part_voxels`` (PointCloud2: x, y, z
 and the model's ``part`` id of every occupied voxel; -1 for none). Time jumping backwards (a bag
-loop) restarts the model. A frame whose two messages do not both arrive within
-``pair_timeout_s``, or whose messages are malformed, is skipped and logged once per cause. Runs
+loop, by any amount) restarts the model at its first frame. A frame whose two messages do not
+both arrive within ``pair_timeout_s``, or whose messages are malformed, is skipped and logged
+once per cause. Runs
 :class:`vgd_ros.core.model.loose_limbed.LooseLimbedModel`. The confirmed parts' poses also go out
 on ``/tf``, as frames ``part_<id>`` under the model's frame, for RViz and Foxglove.
 """
@@ -47,7 +48,9 @@ class LooseLimbedModelNode(GuardedNode):
         self.settings = declare_settings(self, ModelSettings)
         self.problems = ProblemLog(self)
         self.model = Model(self.settings.model)
-        self.stamps = StampOrder()
+        # Frames come in order from the decomposition: one stamped before the previous is a
+        # restart of the source (a loop of the bag), at once.
+        self.stamps = StampOrder(stale_run=1)
         self._ellipsoids: dict[int, EllipsoidArray] = {}
         self._voxels: dict[int, PointCloud2] = {}
         #: Ids of the confirmed parts of the latest model, to log each confirmation once.

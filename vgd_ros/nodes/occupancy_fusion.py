@@ -10,9 +10,9 @@ skipped: a silhouette message that cannot be decoded, a set stamped no later tha
 one of its topic, a camera missing from the calibration or whose image size differs from its
 CameraInfo (that camera is left out, the others are fused), a calibration that is not valid or
 whose header.frame_id is not the parameter ``frame_id`` (the previous one, if any, stays in
-use). A restart of the source (time jumping backwards by
-more than a second or back to the pass's first stamp, or three stale sets in a row:
-:mod:`vgd_ros.core.stamps`) resets the synchronizer; an input silent for ``silent_timeout_s``
+use). A restart of the source (a set stamped before its topic's previous one; camera_ingest
+has already dropped single bad stamps: :mod:`vgd_ros.core.stamps`) resets the synchronizer at
+that set; an input silent for ``silent_timeout_s``
 is left out of the sets. Every ``health_period_s`` the node warns while no valid calibration
 has arrived and reports silent inputs.
 """
@@ -27,7 +27,7 @@ from vgd_ros.config import FusionSettings
 from vgd_ros.conversions.camera import rig_from_msg, silhouettes_from_msg
 from vgd_ros.conversions.grid import occupancy_to_cloud, occupancy_to_msg
 from vgd_ros.core.fusion.occupancy import OccupancyFusion
-from vgd_ros.core.ingest.sync import MultiViewSynchronizer
+from vgd_ros.core.ingest.sync import MultiViewSynchronizer, SyncedSet
 from vgd_ros.core.stamps import StampOrder, StampVerdict
 from vgd_ros.core.types import Silhouettes
 from vgd_ros.errors import VgdError
@@ -57,7 +57,9 @@ class OccupancyFusionNode(GuardedNode):
         self.calibration_warnings = 0
         self._calibration: RigCalibration | None = None
         self._frame_id = "world"
-        self.stamps = StampOrder()
+        # Sets come in order from camera_ingest (which drops bad stamps): a set stamped before
+        # its topic's previous one is a restart of the source, at once.
+        self.stamps = StampOrder(stale_run=1)
         self._received = dict.fromkeys(self.settings.inputs, 0)
         self._last_health = dict(self._received)
         self._sync = MultiViewSynchronizer(
@@ -147,6 +149,8 @@ class OccupancyFusionNode(GuardedNode):
             self, self.stamps, self.problems, topic, stamp, label=topic, what="set"
         )
         if verdict is StampVerdict.RESTART:
+            for synced in self._sync.flush():  # the pass before ended: its last sets first
+                self._fuse_synced(synced)
             self._sync.reset()
             self.resets += 1
         elif verdict is StampVerdict.STALE:
@@ -155,16 +159,20 @@ class OccupancyFusionNode(GuardedNode):
             self._fuse(silhouettes)
             return
         for synced in self._sync.add(topic, stamp, silhouettes):
-            parts = [m.payload for m in synced.messages]
-            self._fuse(
-                Silhouettes(
-                    stamp_ns=synced.stamp_ns,
-                    names=tuple(n for p in parts for n in p.names),
-                    probabilities=tuple(x for p in parts for x in p.probabilities),
-                    source_stamps_ns=tuple(t for p in parts for t in p.source_stamps_ns),
-                    frame_ids=tuple(f for p in parts for f in p.frame_ids),
-                )
+            self._fuse_synced(synced)
+
+    def _fuse_synced(self, synced: SyncedSet) -> None:
+        """Fuse one synchronized set of the inputs' silhouette sets as one."""
+        parts = [m.payload for m in synced.messages]
+        self._fuse(
+            Silhouettes(
+                stamp_ns=synced.stamp_ns,
+                names=tuple(n for p in parts for n in p.names),
+                probabilities=tuple(x for p in parts for x in p.probabilities),
+                source_stamps_ns=tuple(t for p in parts for t in p.source_stamps_ns),
+                frame_ids=tuple(f for p in parts for f in p.frame_ids),
             )
+        )
 
     def _fuse(self, silhouettes: Silhouettes) -> None:
         assert self.fusion is not None
