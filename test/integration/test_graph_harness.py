@@ -7,7 +7,7 @@ from conftest import next_domain_id
 from msg_samples import assert_same_fields
 
 from vgd_ros.config import load_config
-from vgd_ros.io.bag import BagReader
+from vgd_ros.io.bag import BagReader, BagWriter
 from vgd_ros.io.synth_bag import write_scene_bag
 from vgd_ros.runner import run_bag
 from vgd_ros.testing import GraphHarness
@@ -49,3 +49,33 @@ def test_live_graph_equals_offline_runner(small_bag, tmp_path):
             expected["part_voxels"][stamp], live.part_voxels[stamp], f"part_voxels@{stamp}"
         )
     assert any(m.width for m in live.part_voxels.values())
+
+
+def test_a_camera_losing_a_quarter_of_its_images_costs_no_instant_live_or_offline(tmp_path):
+    full = tmp_path / "full"
+    write_scene_bag("dancer", full, cameras=4, frames=12, size=(160, 120), background_frames=3)
+    # A quarter of cam02's images of the subject lost (its first three learn the background).
+    lossy, lost = tmp_path / "lossy", 0
+    with BagReader(full) as bag, BagWriter(lossy) as out:
+        for topic, info in bag.topics().items():
+            out.add_topic(topic, info.msgtype, info.qos[0])
+        seen = 0
+        for message in bag.messages():
+            if message.topic == "cam02/image_raw":
+                seen += 1
+                if seen in (5, 8, 11):
+                    lost += 1
+                    continue
+            out.write_raw(message.topic, message.log_time_ns, message.raw)
+    clean = run_bag(full, tmp_path / "clean", load_config(), progress=False)
+    summary = run_bag(lossy, tmp_path / "offline", load_config(), progress=False)
+    assert lost == 3
+    assert summary.frames == clean.frames == 12
+    assert summary.sync.partial_sets == summary.sync.streams["cam02"].left_out == lost
+    with BagReader(tmp_path / "offline") as bag:
+        expected = {m.log_time_ns: msg for m, msg in bag.read(["ellipsoids"])}
+    with GraphHarness(domain_id=next_domain_id()) as graph:
+        live = graph.replay(lossy)
+    assert sorted(live.ellipsoids) == sorted(expected)
+    for stamp, msg in expected.items():
+        assert_same_fields(msg, live.ellipsoids[stamp], f"ellipsoids@{stamp}")
