@@ -72,6 +72,7 @@ def run(args: argparse.Namespace) -> int:
             "sets": summary.sync.sets_emitted,
             "partial_sets": summary.sync.partial_sets,
             "dropped_images": {n: s.dropped for n, s in sorted(summary.sync.streams.items())},
+            "left_out": {n: s.left_out for n, s in sorted(summary.sync.streams.items())},
         },
         "interrupted": summary.interrupted,
     }
