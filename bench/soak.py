@@ -12,11 +12,15 @@ calibration with a camera named ``"cam 01"``, a grid of resolution 1e-300 m. (A 
 the model is left out: any stamp it carries takes a place in the model's stamp order and makes
 a real frame in flight stale; the fuzz tests cover that node.) Every ``--report-s`` seconds
 and at the end it prints one JSON line: the RSS of this process, instants published (all
-cameras / fewer), silhouette sets and models out, and every node's problem counters and resets.
-The last line adds the RSS growth from the first report to the last. Without ``--bag`` it
+cameras / fewer / at least camera_ingest's ``ingest.min_cameras``), silhouette sets and models
+out, every node's problem counters and resets, and every node's /diagnostics totals (images in
+and lost per camera, dropped and left out per camera, partial sets). The last line, written
+once the graph has had ``idle_flush_s`` to emit its last set, adds the RSS growth from the first
+report to the last and the instants with enough cameras that gave no set. Without ``--bag`` it
 synthesizes a small scene (``balls``, 4 cameras, 160x120, 30 frames).
 
-Targets (issue 19): RSS grows under 5 % over 30 minutes; no set lost that had all cameras.
+Targets (issue 19): RSS grows under 5 % over 30 minutes; no set lost that had at least
+``min_cameras`` cameras.
 """
 
 from __future__ import annotations
@@ -101,7 +105,7 @@ def main() -> int:
         RigCalibration,
     )
 
-    from vgd_ros.conversions.camera import ns_to_time
+    from vgd_ros.conversions.camera import ns_to_time, rig_from_msg
     from vgd_ros.graph import create_nodes
     from vgd_ros.io.synth_bag import write_scene_bag
     from vgd_ros.nodes.common import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS
@@ -148,6 +152,9 @@ def main() -> int:
     spinner = threading.Thread(target=executor.spin, daemon=True)
     spinner.start()
     calibration_pub.publish(calibration)
+    ingest = next(n for n in nodes if n.get_name() == "camera_ingest")
+    min_cameras = ingest.settings.ingest.min_cameras_of(len(calibration.camera_names))
+    _, _, learning_until = rig_from_msg(calibration)  # earlier images teach the background
     bad = bad_messages(calibration, instants[0][0][1])
     sent = Counter()
     first_rss = None
@@ -175,6 +182,7 @@ def main() -> int:
                     kept += 1
                 sent["instants"] += 1
                 sent["complete" if kept == len(instant) else "partial"] += 1
+                sent["enough"] += kept >= min_cameras and stamps[i] + base >= learning_until
                 if now >= next_fault:
                     # Stamped between this instant and the next (after its jitter), so that
                     # it is refused for its content, not its stamp, and delays no real image.
@@ -191,9 +199,12 @@ def main() -> int:
                 tick += period_ns / 1e9
                 time.sleep(max(0.0, tick - time.monotonic()))
     finally:
+        # The newest set waits for the idle flush; then every set sent has come out.
+        time.sleep(ingest.settings.idle_flush_s + 1.0)
         line = report(nodes, sent, outputs, start)
         if first_rss:
             line["rss_growth_percent"] = round(100 * (line["rss_mib"] / first_rss - 1), 2)
+        line["instants_with_min_cameras_without_a_set"] = sent["enough"] - outputs["sets"]
         line["graph_alive"] = spinner.is_alive()
         print(json.dumps(line), flush=True)
         executor.shutdown()
@@ -211,11 +222,16 @@ def report(nodes, sent: Counter, outputs: Counter, start: float) -> dict:
         "instants_sent": sent["instants"],
         "instants_all_cameras": sent["complete"],
         "instants_missing_a_camera": sent["partial"],
+        "instants_with_min_cameras": sent["enough"],
         "bad_messages_sent": sent["faults"],
         "sets_out": outputs["sets"],
         "models_out": outputs["models"],
         "problems": {n.get_name(): dict(n.problems.counts) for n in nodes},
         "resets": {n.get_name(): getattr(n, "resets", 0) for n in nodes},
+        "counters": {
+            n.get_name(): {k: v for k, v in n.diagnostics.totals().items() if "Hz" not in k}
+            for n in nodes
+        },
     }
 
 

@@ -272,11 +272,11 @@ def test_a_stream_behind_by_more_than_its_queue_is_left_out_instead_of_stalling(
     events += [("c", (k - 19) * PERIOD, k - 19) for k in range(100, 160)]
     events.sort(key=lambda e: (e[2] + 19 * (e[0] == "c"), e[0]))  # c's image with a's and b's
     sets = feed(sync, events)
-    assert [frames(s) for s in sets[1:]] == [(k, k) for k in range(101, 160)]
-    assert all(s.missing == ("c",) for s in sets[1:])
+    assert [frames(s) for s in sets] == [(k, k) for k in range(100, 160)]
+    assert all(s.missing == ("c",) for s in sets)
     stats = sync.stats
     assert stats.streams["a"].dropped == stats.streams["b"].dropped == 0
-    assert stats.streams["c"].left_out == 59
+    assert stats.streams["c"].left_out == 60
 
 
 def test_reset_clears_queues_and_counters() -> None:

@@ -166,7 +166,7 @@ class _Stream:
     name: str
     queue: deque[tuple[int, Any]] = field(default_factory=deque)
     last_stamp: int | None = None  # last accepted stamp (queued or emitted)
-    seen: int | None = None  # latest stamp received, accepted or not: the liveness clock
+    seen: int | None = None  # latest stamp received (not one late beyond the tolerance)
     floor: int | None = None  # messages stamped <= floor are late (partial sets)
     # Recent gaps between consecutive accepted stamps: the frame period (partial sets).
     gaps: deque[int] = field(default_factory=lambda: deque(maxlen=_GAPS_KEPT))
@@ -293,6 +293,8 @@ class MultiViewSynchronizer:
             return []
         if s.last_stamp is not None and self._estimates_period:
             s.gaps.append(stamp - s.last_stamp)
+            if self._tolerance is None:
+                self._pivot = None  # a pivot chosen without the tolerance is searched again
             self._tolerance = self._half_period()
         s.last_stamp = stamp
         s.queue.append((stamp, payload))
