@@ -157,3 +157,16 @@ def test_one_camera_s_single_stamp_back_is_dropped_and_counted_not_a_reset(
     got = published(node)
     assert [k for k, _ in got] == list(range(300, 310))
     assert dict(got)[305] == ("cam00", "cam02", "cam03")
+
+
+def test_a_camera_whose_images_change_size_is_left_out_and_the_others_go_on(make_node) -> None:
+    # A resolution change of one camera mid-stream: its images are refused, not waited for.
+    node = make_node()
+    for i in range(300, 330):
+        for name in FOUR:
+            size = (16, 12) if name == "cam01" and 310 <= i < 320 else (32, 24)
+            node._on_image(name, mask_image(i * FRAME, size=size))
+    got = published(node)
+    assert [k for k, _ in got] == list(range(300, 330))
+    assert all(cameras == ("cam00", "cam02", "cam03") for k, cameras in got if 310 <= k < 320)
+    assert node.problems.counts == {"image:cam01/image_raw.size": 10}
