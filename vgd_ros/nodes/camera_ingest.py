@@ -6,17 +6,17 @@ stamp. Several instances may each serve a subset of the cameras (parameter ``ing
 Runs :class:`vgd_ros.core.ingest.silhouettes.IngestStage`.
 
 Bad input is logged once per cause (the field and its value), counted in ``problems.counts``, and
-skipped: an image whose size, encoding or data length is wrong (an encoding the calibration's image
-kind cannot read too: 32FC1 camera frames, bgr8 silhouettes), an image stamped no later than the
-camera's previous one (held until the next image tells one camera's bad stamp from a loop of the
-rig: :mod:`vgd_ros.core.stamps`), a calibration that is not valid or whose header.frame_id is not
-the parameter ``frame_id`` (the whole message is rejected; the previous calibration, if any, stays
-in use). A new calibration keeps each served camera's learned background (and the queued images)
-unless that camera's image size or the image kind changed: then the camera starts afresh, with a
-warning that says which frames it learns from. Every ``health_period_s`` the node warns while no
-valid calibration has arrived, and reports silent cameras and cameras that drop frames. After
-``idle_flush_s`` without images the synchronizer is flushed, so the last capture instant before a
-source stops comes out (``vgd run`` flushes at the end of the bag).
+skipped: an image whose size, encoding or data length is wrong (an encoding the calibration's
+image kind cannot read too: 32FC1 camera frames, bgr8 silhouettes), an image stamped no later
+than the camera's previous one (held until the next image tells a bad stamp from a loop: see
+:mod:`vgd_ros.core.stamps`), a calibration that is not valid or whose header.frame_id is not
+the parameter ``frame_id`` (the whole message is rejected; the previous calibration, if any,
+stays in use). A new calibration keeps each served camera's learned background (and the queued
+images) unless that camera's image size or the image kind changed: then the camera starts
+afresh, with a warning that says which frames it learns from. Every ``health_period_s`` the
+node warns while no valid calibration has arrived, and reports silent cameras and cameras that
+drop frames. After ``idle_flush_s`` without images the synchronizer is flushed, so the last
+capture instant before a source stops comes out (``vgd run`` flushes at the end of the bag).
 """
 
 from __future__ import annotations
