@@ -153,6 +153,13 @@ def main() -> int:
     spinner.start()
     calibration_pub.publish(calibration)
     ingest = next(n for n in nodes if n.get_name() == "camera_ingest")
+    # Images sent before camera_ingest subscribes (it does once the calibration is in) are lost
+    # unseen, and would count as instants without a set.
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and not all(
+        pub.get_subscription_count() for pub in image_pubs.values()
+    ):
+        time.sleep(0.05)
     min_cameras = ingest.settings.ingest.min_cameras_of(len(calibration.camera_names))
     _, _, learning_until = rig_from_msg(calibration)  # earlier images teach the background
     bad = bad_messages(calibration, instants[0][0][1])
