@@ -359,7 +359,7 @@ def test_partial_sets_are_disjoint_do_not_cross_and_hold_min_streams(
         last = {m.stream: m.stamp_ns for m in a.messages}
         for mb in b.messages:
             assert mb.stamp_ns > last.get(mb.stream, -1)
-        assert a.stamp_ns <= b.stamp_ns
+        assert a.stamp_ns < b.stamp_ns  # downstream, a set stamped back is a restart
     for s in sets:
         assert len(s.messages) >= min_streams
         assert set(s.streams) | set(s.missing) == set(names)

@@ -41,16 +41,17 @@ Three things are added to the policy:
     refused upstream) is left out of that instant's set, which is formed at once from the
     streams whose heads lie within the tolerance of the earliest. The tolerance is
     ``max_interval_ns`` or, without it, half the frame period: the median gap between
-    consecutive stamps of a stream, over the streams' recent messages (until three gaps are
-    known, the policy runs as without the mode). Without this rule the policy drops the other
+    consecutive stamps of a stream, over the streams' last 16 messages each (until three gaps
+    are known, the policy runs as without the mode). Without this rule the policy drops the other
     streams' images of every instant that one stream misses;
   - a stream's queue that overflows ends the wait for the streams with nothing queued: the
     oldest instant's set is formed without them (as at the end of input), so a camera whose
     images come later than the queues can hold (a clock behind by more than ``queue_size``
     frames but less than the timeout) is left out instead of stalling every set;
-  - when a set is emitted without a stream, that stream's later messages stamped no later than
-    the set's stamp are rejected as late (they belong to a capture instant already emitted), so
-    sets do not cross either way.
+  - when a set is emitted, every stream's messages stamped no later than the set's stamp (the
+    queued ones and those still to come) are dropped as late: they belong to a capture instant
+    already emitted, and the set stamps only grow (a stage downstream takes a set stamped
+    before the previous one for a restart of the source).
 * ``flush()`` ends the input: the policy's last set usually waits for messages that would
   prove it optimal, and at the end of a bag none will come, so the flush emits it (and any
   other set the queued messages still form; in the partial-set mode also without the streams
@@ -247,6 +248,7 @@ class MultiViewSynchronizer:
         self._partial = 0
         self._flushing = False  # inside flush(): no stream sends another message
         self._tolerance: int | None = self._max_interval  # None: frame period not known yet
+        self._new_gaps = 0  # gaps recorded since the tolerance was last estimated
 
     @property
     def stats(self) -> SyncStats:
@@ -293,9 +295,13 @@ class MultiViewSynchronizer:
             return []
         if s.last_stamp is not None and self._estimates_period:
             s.gaps.append(stamp - s.last_stamp)
-            if self._tolerance is None:
-                self._pivot = None  # a pivot chosen without the tolerance is searched again
-            self._tolerance = self._half_period()
+            self._new_gaps += 1
+            # Estimated again about once per instant: the median is the costly part of add().
+            if self._tolerance is None or self._new_gaps >= len(self._streams):
+                if self._tolerance is None:
+                    self._pivot = None  # a pivot chosen without the tolerance: search again
+                self._tolerance = self._half_period()
+                self._new_gaps = 0
         s.last_stamp = stamp
         s.queue.append((stamp, payload))
         if self._first is None:
@@ -491,10 +497,17 @@ class MultiViewSynchronizer:
             messages.append(SyncedMessage(s.name, stamp, payload))
         stamp = max(m.stamp_ns for m in messages)
         missing = tuple(s.name for i, s in enumerate(self._streams) if i not in chosen)
+        partial = self._silent_timeout is not None
         for i, s in enumerate(self._streams):
             if i not in chosen:
-                s.floor = stamp if s.floor is None else max(s.floor, stamp)
                 s.left_out += 1
+            if i not in chosen or partial:
+                # Set stamps only grow: a later set may lack any stream, so none of its
+                # messages may be stamped at or before this set.
+                s.floor = stamp if s.floor is None else max(s.floor, stamp)
+                while partial and s.queue and s.queue[0][0] <= stamp:
+                    s.queue.popleft()
+                    s.dropped_unmatched += 1
         self._pivot = None
         self._sets += 1
         if missing:
