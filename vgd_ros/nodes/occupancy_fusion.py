@@ -6,15 +6,15 @@ publishes ``occupancy`` (OccupancyGrid3D) and ``occupied_voxels`` (PointCloud2) 
 stamp. Runs :class:`vgd_ros.core.fusion.occupancy.OccupancyFusion`.
 
 Bad input is logged once per cause (the field and its value), counted in ``problems.counts``, and
-skipped: a silhouette message that cannot be decoded, a set stamped no later than the previous
-one of its topic, a camera missing from the calibration or whose image size differs from its
+skipped: a silhouette message that cannot be decoded, a set stamped as the previous one of its
+topic (a duplicate), a camera missing from the calibration or whose image size differs from its
 CameraInfo (that camera is left out, the others are fused), a calibration that is not valid or
-whose header.frame_id is not the parameter ``frame_id`` (the previous one, if any, stays in
-use). A restart of the source (a set stamped before its topic's previous one; camera_ingest
-has already dropped single bad stamps: :mod:`vgd_ros.core.stamps`) resets the synchronizer at
-that set; an input silent for ``silent_timeout_s``
-is left out of the sets. Every ``health_period_s`` the node warns while no valid calibration
-has arrived and reports silent inputs.
+whose header.frame_id is not the parameter ``frame_id`` (the previous one, if any, stays in use). A
+restart of the source (a set stamped before its topic's previous one; camera_ingest has already
+dropped single bad stamps: :mod:`vgd_ros.core.stamps`) resets the synchronizer at that set; an
+input silent for ``silent_timeout_s``, or without a set for an instant, is left out of the sets.
+Every ``health_period_s`` the node warns while no valid calibration has arrived and reports silent
+inputs.
 """
 
 from __future__ import annotations
