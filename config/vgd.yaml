@@ -18,7 +18,7 @@
     # a camera that delivers this fraction fewer images than the busiest camera over a health
     # period (or whose images the synchronizer cannot match at this rate) is reported as dropping
     # frames
-    drop_warning_fraction: 0.3
+    drop_warning_fraction: 0.2
     # seconds without any image (steady clock, also under sim time) after which the synchronizer
     # emits the sets it would form if no image came any more, as `vgd run` does at the end of a bag
     # (0: never; else at least 0.05). With jittered stamps the newest set waits for images that

@@ -65,7 +65,9 @@ class IngestSettings:
             has arrived, and the check for silent cameras and cameras that drop frames.
         drop_warning_fraction: a camera that delivers this fraction fewer images than the
             busiest camera over a health period (or whose images the synchronizer cannot match
-            at this rate) is reported as dropping frames.
+            at this rate) is reported as dropping frames. 0.2: since a camera that misses an
+            instant is only left out of its set, a loss of a quarter of its images goes on
+            without a word otherwise; a camera losing a tenth of its images stays far from it.
         idle_flush_s: seconds without any image (steady clock, also under sim time) after which
             the synchronizer emits the sets it would form if no image came any more, as ``vgd
             run`` does at the end of a bag (0: never; else at least 0.05). With jittered stamps
@@ -78,7 +80,7 @@ class IngestSettings:
 
     frame_id: str = "world"
     health_period_s: float = 5.0
-    drop_warning_fraction: float = 0.3
+    drop_warning_fraction: float = 0.2
     idle_flush_s: float = 1.0
     ingest: IngestParams = field(default_factory=IngestParams)
 

@@ -54,7 +54,7 @@ def published(node) -> list[tuple[int, tuple[str, ...]]]:
 def test_a_camera_losing_a_quarter_of_its_images_costs_no_instant_and_is_named(
     make_node, capfd
 ) -> None:
-    node = make_node(drop_warning_fraction=0.2)
+    node = make_node()
     rng = np.random.default_rng(5)
     lost = set(rng.choice(np.arange(302, 340), size=10, replace=False).tolist())
     for i in range(300, 340):
