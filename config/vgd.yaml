@@ -31,8 +31,8 @@
     # ingest.cameras: [cam00, cam01]
     # messages kept per camera while waiting for a set (synchronizer queue)
     ingest.queue_size: 10
-    # largest stamp spread accepted within a set, seconds; 0 = no limit, and half the cameras' frame
-    # period (estimated from their stamps) to tell one capture instant from the next
+    # largest stamp spread accepted within a set, seconds; 0 = half the cameras' frame period,
+    # estimated from their stamps (with silent_timeout_s 0: no limit)
     ingest.max_interval_s: 0.0
     # the synchronizer's wait (stamp time): a camera whose stamps lag the newest by more than this is
     # left out of the sets until it speaks again; 0 = always wait for all cameras, no partial sets

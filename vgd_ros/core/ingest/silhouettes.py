@@ -52,9 +52,9 @@ class IngestParams:
         cameras: names of the cameras this stage serves; empty = every camera of the rig. Several
             stages (nodes) may each serve a subset; the fusion synchronizes their outputs.
         queue_size: messages kept per camera while waiting for a set (synchronizer queue).
-        max_interval_s: largest stamp spread accepted within a set, seconds; 0 = no limit, and
-            half the cameras' frame period (estimated from their stamps) to tell one capture
-            instant from the next for partial sets.
+        max_interval_s: largest stamp spread accepted within a set, seconds; 0 = half the
+            cameras' frame period, estimated from their stamps, which tells one capture instant
+            from the next (with ``silent_timeout_s`` 0: no limit).
         silent_timeout_s: how long (stamp time) the synchronizer waits for a camera: one whose
             stamps lag the newest stamp by more than this many seconds (stopped, or its clock
             that far behind) is left out of the sets until it speaks again; 0 = always wait for
