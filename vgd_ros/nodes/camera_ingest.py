@@ -8,7 +8,8 @@ Runs :class:`vgd_ros.core.ingest.silhouettes.IngestStage`.
 Bad input is logged once per cause (the field and its value), counted in ``problems.counts``, and
 skipped: an image whose size, encoding or data length is wrong (an encoding the calibration's
 image kind cannot read too: 32FC1 camera frames, bgr8 silhouettes), an image stamped no later
-than the camera's previous one, a calibration that is not valid or whose header.frame_id is not
+than the camera's previous one (held until the next image tells a bad stamp from a loop: see
+:mod:`vgd_ros.core.stamps`), a calibration that is not valid or whose header.frame_id is not
 the parameter ``frame_id`` (the whole message is rejected; the previous calibration, if any,
 stays in use). A new calibration keeps each served camera's learned background (and the queued
 images) unless that camera's image size or the image kind changed: then the camera starts
@@ -181,30 +182,65 @@ class CameraIngestNode(GuardedNode):
         stamp = received_stamp(self.problems, f"{camera}/image_raw", msg.header.stamp)
         if stamp is None:
             return
+        previous = self.stamps.last_ns(camera)
         verdict = check_stamp(
             self, self.stamps, self.problems, camera, stamp,
-            label=f"{camera}/image_raw", what="image",
+            label=f"{camera}/image_raw", what="image", **self._skew_report(),
         )  # fmt: skip
+        replay = [(c, *self._held.pop(c)) for c in self.stamps.confirmed if c in self._held]
+        # A held image that this one neither confirmed nor replaced went nowhere: dropped.
+        dropped = self._held.pop(camera, None)
+        if dropped is not None and previous is not None:
+            self._report_held_drop(camera, dropped[0], previous)
         if verdict is StampVerdict.HELD:
             self._held[camera] = (stamp, msg)
             return
-        replay = [(c, *self._held.pop(c)) for c in self.stamps.confirmed if c in self._held]
-        wild = self._held.pop(camera, None)
-        if wild is not None:
-            # Neither another camera nor this one's next image followed its jump.
+        if self.stamps.rebased == camera and previous is not None:
+            step = previous - min(t for c, t, _ in replay if c == camera)
             self.problems.report(
-                f"stamp-wild:{camera}",
-                f"{camera}/image_raw: header.stamp {wild[0]} ns jumped more than "
-                f"{self.stamps.jump_ns / 1e9:g} s from the camera's previous image and no "
-                "other camera, nor its next image, followed: a wild stamp, image dropped",
+                f"stamp-stepped:{camera}",
+                f"{camera}/image_raw: header.stamp went back {step / 1e9:.3f} s "
+                "and the camera's next images follow, while the other cameras went on: its "
+                "clock was stepped; not a restart, its images are judged by their new stamps",
             )
         if verdict is StampVerdict.RESTART:
+            # The pass before ended: its last sets come out before the state is forgotten.
+            self._publish(stage, stage.flush())
             stage.reset()
             self.resets += 1
         for held_camera, held_stamp, held_msg in replay:
             self._take(stage, held_camera, held_stamp, held_msg)
         if verdict is not StampVerdict.STALE:
             self._take(stage, camera, stamp, msg)
+
+    def _skew_report(self) -> dict:
+        """What check_stamp says of a camera behind the others: the synchronizer's wait decides
+        whether its images are left out of the sets or waited for."""
+        wait_s = self.settings.ingest.silent_timeout_s
+        if wait_s == 0:
+            return {"skew_effect": "images kept: the sets wait for them (silent_timeout_s 0)"}
+        return {
+            "skew_ns": round(wait_s * 1e9),
+            "skew_effect": f"its images are left out of the sets while they are more than "
+            f"ingest.silent_timeout_s ({wait_s:g} s) behind",
+        }
+
+    def _report_held_drop(self, camera: str, held_ns: int, previous_ns: int) -> None:
+        """A held stamp that neither another camera nor this one's next image followed."""
+        if abs(held_ns - previous_ns) > self.stamps.jump_ns:
+            self.problems.report(
+                f"stamp-wild:{camera}",
+                f"{camera}/image_raw: header.stamp {held_ns} ns jumped more than "
+                f"{self.stamps.jump_ns / 1e9:g} s from the camera's previous image and no "
+                "other camera, nor its next image, followed: a wild stamp, image dropped",
+            )
+        else:
+            self.problems.report(
+                f"stamp:{camera}",
+                f"{camera}/image_raw: header.stamp {held_ns} ns is not later than the previous "
+                f"image's {previous_ns} ns and no other camera went back alike (duplicate or out "
+                "of order): image dropped",
+            )
 
     def _take(self, stage: IngestStage, camera: str, stamp: int, msg: Image) -> None:
         topic = f"{camera}/image_raw"
@@ -257,6 +293,7 @@ class CameraIngestNode(GuardedNode):
             return {}
         stats = self.stage.sync_stats
         out = {f"dropped {name}": s.dropped for name, s in sorted(stats.streams.items())}
+        out |= {f"left out {name}": s.left_out for name, s in sorted(stats.streams.items())}
         out["partial sets"] = stats.partial_sets
         out["queue images"] = sum(s.queued for s in stats.streams.values())
         return out
@@ -302,10 +339,12 @@ class CameraIngestNode(GuardedNode):
                     f"{busiest} from the busiest camera",
                 )
             elif busiest >= MIN_IMAGES_FOR_DROP_RATE and count < (1 - fraction) * busiest:
+                left_out = stats[name].left_out if name in stats else 0
                 self.problems.report(
                     f"dropping:{name}",
                     f"camera {name!r} drops frames: {count} images on {name}/image_raw in "
-                    f"{period} s, {busiest} from the busiest camera",
+                    f"{period} s, {busiest} from the busiest camera; {left_out} sets formed "
+                    "without it so far",
                 )
             s = stats.get(name)
             if (
