@@ -184,18 +184,18 @@ def _off_axis_branches(
     """Which labelled voxels lie in a branch off their ellipsoid's axes: in a slice one voxel
     thick across any of its three axes where the ellipsoid's voxels form two or more 26-connected
     pieces of ``branch_min_voxels`` or more that hold ``branch_min_share`` of the slice's
-    largest piece or more, every piece but the one the axis passes through
-    (within one voxel); all of them where the axis passes through none (it runs in the gap
-    between two thighs). Ellipsoids of fewer than twice ``branch_min_voxels`` are left."""
+    largest piece or more, every piece but the one the axis passes through (within one voxel);
+    all of them where the axis passes through none (it runs in the gap between two thighs).
+    Ellipsoids of fewer than twice ``branch_min_voxels`` are left."""
     p = dec.p
     centers = np.array([fit[0] for _, fit, _, _ in found])
     sizes = np.bincount(lab, minlength=len(found))
     strides = np.array([dec.shape[1] * dec.shape[2], dec.shape[2], 1], dtype=np.int64)
     offsets = neighbour_offsets(26) @ strides
     cut = np.zeros(len(idx), dtype=bool)
+    rel = xyz - centers[lab]
     for k in range(3):
         axes = np.array([fit[1][k] for _, fit, _, _ in found])
-        rel = xyz - centers[lab]
         along = np.einsum("ij,ij->i", rel, axes[lab])
         radial = np.linalg.norm(rel - along[:, None] * axes[lab], axis=1)
         slab = np.floor(along).astype(np.int64)
@@ -203,7 +203,8 @@ def _off_axis_branches(
         n_slabs = int(slab.max()) + 1
         key = lab * n_slabs + slab  # one slice of one ellipsoid
         piece = label_kernels.pieces(idx, key, offsets, dec.labels.size)
-        # A piece is a root's count; its size against the largest piece of its slice.
+        # Each piece is named by its first voxel (its root); its size against the largest
+        # piece of its slice decides whether it counts.
         piece_size = np.bincount(piece, minlength=len(idx))
         largest = np.zeros(len(found) * n_slabs, dtype=np.int64)
         np.maximum.at(largest, key, piece_size[piece])
