@@ -97,6 +97,7 @@ def main() -> int:
     import rclpy
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import Image
     from vgd_msgs.msg import (
         LooseLimbedModel,
@@ -143,8 +144,15 @@ def main() -> int:
     player.create_subscription(
         MultiViewSilhouettes, "silhouettes", lambda m: outputs.update(["sets"]), RELIABLE_QOS
     )
+    # Every model counted: a latched profile's one-deep queue lets a busy executor overwrite one
+    # before it is read (10 % of them under load), which is no loss of the graph's.
+    every_model = QoSProfile(
+        depth=100,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    )
     player.create_subscription(
-        LooseLimbedModel, "loose_limbed_model", lambda m: outputs.update(["models"]), LATCHED_QOS
+        LooseLimbedModel, "loose_limbed_model", lambda m: outputs.update(["models"]), every_model
     )
     executor = SingleThreadedExecutor(context=context)
     for node in (*nodes, player, faults):
