@@ -26,14 +26,17 @@ from vgd_ros.conversions.ground_truth import ground_truth_from_msg
 from vgd_ros.core.decomposition.labels import ellipsoid_voxels
 from vgd_ros.core.decomposition.vgd import decompose
 from vgd_ros.core.evaluation import metrics, sequence_metrics
+from vgd_ros.core.evaluation.part_content import FrameContent, part_content
 from vgd_ros.core.model.loose_limbed import LooseLimbedModel
 from vgd_ros.core.model.state import ModelState
 from vgd_ros.core.synthetic.labels import ground_truth_labels
+from vgd_ros.core.synthetic.skeleton import GroundTruthFrame
+from vgd_ros.core.types import DecompositionResult
 from vgd_ros.errors import BagError
 from vgd_ros.io.bag import BagReader
 from vgd_ros.runner import run_bag
 
-__all__ = ["DEFAULT_MIN_ARTICULATION_DEG", "Evaluation", "evaluate"]
+__all__ = ["DEFAULT_MIN_ARTICULATION_DEG", "Evaluation", "ellipsoid_report", "evaluate"]
 
 # A joint that moves less than this over a sequence is scored as rigid in the articulated tree:
 # the model's rigid merge needs 0.15 rad (8.6°) of motion, and the synthetic scenes' joints move
@@ -43,10 +46,12 @@ DEFAULT_MIN_ARTICULATION_DEG = 5.0
 
 @dataclass(frozen=True)
 class Evaluation:
-    """Per-frame rows and the summary that ``vgd eval --json`` prints."""
+    """Per-frame rows, the summary that ``vgd eval --json`` prints, and the per-ellipsoid
+    report of every evaluated frame with ground truth (:func:`ellipsoid_report`)."""
 
     rows: list[dict]
     summary: dict
+    ellipsoids: list[dict] = dataclasses.field(default_factory=list)
 
 
 def _mean(values) -> float | None:
@@ -195,6 +200,7 @@ def _evaluate_output(
     # other (tree_edit_distance_floor).
     reached: set[int] = set()
     reached_bodies: set[int] = set()
+    reports: list[dict] = []
     with BagReader(path) as bag:
         truth_by_stamp = {m.log_time_ns: msg for m, msg in bag.read(["ground_truth"])}
         truth_of = _nearest_truth(sorted(truth_by_stamp))
@@ -226,6 +232,17 @@ def _evaluate_output(
             row = {"stamp_ns": grid.stamp_ns, "ms": ms, **fm.to_dict()}
             if truth is not None:
                 n = len(result.ellipsoids)
+                content = part_content(
+                    result.labels,
+                    truth,
+                    grid.occupied,
+                    n,
+                    [(parent, child) for parent, child, _ in gt.joints],
+                )
+                row["bridging"] = content.n_bridging
+                row["true_parts"] = content.n_true_parts
+                row["count_ratio"] = content.count_ratio
+                reports.append(ellipsoid_report(grid.stamp_ns, result, content, gt))
                 seq_true.append(_majority_truth(result.labels, truth, n))
                 reached.update(seq_true[-1][seq_true[-1] >= 0].tolist())
                 # Bodies by their own majority: two parts of one body together may outweigh a
@@ -295,7 +312,48 @@ def _evaluate_output(
             **_settled_distance(articulated_ted),
             "tree_changes": int(tree_changes),
         }
-    return Evaluation(rows, summary)
+    return Evaluation(rows, summary, reports)
+
+
+def ellipsoid_report(
+    stamp_ns: int, result: DecompositionResult, content: FrameContent, gt: GroundTruthFrame
+) -> dict:
+    """JSON-ready report of one frame: each ellipsoid's voxels, geometry and true parts.
+
+    Shares are rounded to 3 decimals, metres to millimetres: the report is for reading the
+    failure cases, and a sequence of them stays small.
+    """
+    names = {p.id: p.name for p in gt.parts}
+    ellipsoids = []
+    for e, c in zip(result.ellipsoids, content.ellipsoids):
+        ellipsoids.append(
+            {
+                "id": e.id,
+                "n_voxels": c.n_voxels,
+                "empty_ratio": round(float(e.empty_ratio), 3),
+                "center_m": [round(float(v), 3) for v in e.center],
+                "semi_axes_m": [round(float(v), 3) for v in e.semi_axes],
+                "outside_share": round(c.outside_share, 3),
+                "parts": [
+                    {
+                        "part": s.part,
+                        "name": names[s.part],
+                        "n_voxels": s.n_voxels,
+                        "share": round(s.share, 3),
+                        "of_part": round(s.of_part, 3),
+                    }
+                    for s in c.parts
+                ],
+                "bridges": [[names[a], names[b]] for a, b in c.bridges],
+            }
+        )
+    return {
+        "stamp_ns": int(stamp_ns),
+        "true_parts": content.n_true_parts,
+        "bridging": content.n_bridging,
+        "count_ratio": None if math.isnan(content.count_ratio) else content.count_ratio,
+        "ellipsoids": ellipsoids,
+    }
 
 
 def _structure_scores(
@@ -416,6 +474,10 @@ def _summarize(rows: list[dict], reproduced: bool) -> dict:
         "mean_empty_ratio": _mean(col("mean_empty_ratio")),
         "max_empty_ratio": max((v for v in col("max_empty_ratio") if v is not None), default=None),
         "ellipsoids": _mean(col("n_ellipsoids")),
+        "true_parts": _mean(col("true_parts")),
+        "count_ratio": _mean(col("count_ratio")),
+        "bridging_per_frame": _mean(col("bridging")),
+        "max_bridging": max((v for v in col("bridging") if v is not None), default=None),
         "ari": _mean(seg("ari")),
         "matched_part_iou": _mean(seg("matched_part_iou")),
         "over_segmentation": _mean(seg("over_segmentation")),

@@ -370,8 +370,11 @@ def test_eval_scores_the_articulated_tree_of_a_dancer(tmp_path, capsys):
     out = tmp_path / "run"
     assert main(["run", str(bag), "--out", str(out), "--quiet"]) == 0
     capsys.readouterr()
-    assert main(["eval", str(out), "--json", "--no-baselines"]) == 0
-    model = json.loads(capsys.readouterr().out)["model"]
+    report = tmp_path / "ellipsoids.json"
+    assert main(["eval", str(out), "--json", "--no-baselines", "--ellipsoids", str(report)]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    model = summary["model"]
+    _check_ellipsoid_report(json.loads(report.read_text())["frames"], summary)
     # The joints that moved less than 5° over the bag's four frames, with their ranges, as the
     # scene's own ground truth gives them (the bag samples it at 30 frames/s).
     scene = build_scene("dancer")
@@ -404,6 +407,34 @@ def test_eval_scores_the_articulated_tree_of_a_dancer(tmp_path, capsys):
     assert every_joint["ari_per_frame_articulated"] == every_joint["ari_per_frame"]
     assert model["ari_refined_articulated"] != model["ari_refined"]
     assert model["ari_per_frame_articulated"] != model["ari_per_frame"]
+
+
+def _check_ellipsoid_report(frames: list[dict], summary: dict) -> None:
+    """The per-ellipsoid report of a dancer run agrees with itself and with the summary."""
+    scene = build_scene("dancer")
+    names = scene.part_names()
+    parent = {p.name: names[p.parent_id] for p in scene.ground_truth(0.0, stamp_ns=0).parts}
+    assert len(frames) == summary["frames"] == 4
+    for frame in frames:
+        assert frame["ellipsoids"], frame["stamp_ns"]
+        bridging = 0
+        for e in frame["ellipsoids"]:
+            shares = sum(p["share"] for p in e["parts"]) + e["outside_share"]
+            assert shares == pytest.approx(1.0, abs=5e-3 * (1 + len(e["parts"])))
+            assert sum(p["n_voxels"] for p in e["parts"]) <= e["n_voxels"]
+            held = {p["name"] for p in e["parts"] if p["of_part"] >= 0.2}
+            for a, b in e["bridges"]:
+                assert {a, b} <= held
+                assert b != parent[a]
+                assert a != parent[b]
+            bridging += bool(e["bridges"])
+        assert frame["bridging"] == bridging
+        assert frame["count_ratio"] == pytest.approx(
+            len(frame["ellipsoids"]) / frame["true_parts"]
+        )
+    assert summary["bridging_per_frame"] == pytest.approx(np.mean([f["bridging"] for f in frames]))
+    assert summary["max_bridging"] == max(f["bridging"] for f in frames)
+    assert summary["count_ratio"] == pytest.approx(np.mean([f["count_ratio"] for f in frames]))
 
 
 @pytest.mark.parametrize(

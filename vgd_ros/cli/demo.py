@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from vgd_ros.cli.eval import write_ellipsoid_report
 from vgd_ros.cli.render import render
 from vgd_ros.cli.synth import text_progress
 from vgd_ros.config import DEFAULT_CONFIG, load_config
@@ -66,13 +67,16 @@ def run(args: argparse.Namespace) -> int:
         "run": {"frames": summary.frames, "frames_per_second": summary.frames_per_second},
     }
     (args.out / "eval.json").write_text(json.dumps(summary_json, indent=2) + "\n")
+    write_ellipsoid_report(args.out / "ellipsoids.json", result.ellipsoids)
     print(f"[4/4] vgd render → {args.out / 'pictures'}", file=sys.stderr)
     pictures = render(output, args.data, args.out / "pictures", overwrite=True)
     print(
         f"\nDone. {summary.frames} frames at {summary.frames_per_second:.1f} frames/s.\n"
         f"  output bag (open in Foxglove): {output}\n"
         f"  metrics:                       {args.out / 'eval.json'} "
-        f"(coverage {result.summary['coverage']:.3f}, ARI {result.summary['ari']:.3f})\n"
+        f"(coverage {result.summary['coverage']:.3f}, ARI {result.summary['ari']:.3f}, "
+        f"bridging ellipsoids {result.summary['bridging_per_frame']:.1f} a frame; "
+        f"per ellipsoid: {args.out / 'ellipsoids.json'})\n"
         f"  pictures:                      {args.out / 'pictures'} (overview: {pictures[-1]})"
     )
     return 0

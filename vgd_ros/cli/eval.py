@@ -19,6 +19,8 @@ _COLUMNS = (
     ("coverage", "coverage", "{:.3f}"),
     ("max_empty_ratio", "max empty", "{:.3f}"),
     ("ari", "ARI", "{:.3f}"),
+    ("count_ratio", "count/parts", "{:.2f}"),
+    ("bridging", "bridging", "{:d}"),
     ("kmeans", "ARI k-means", "{:.3f}"),
     ("gmm", "ARI GMM", "{:.3f}"),
     ("ms", "ms", "{:.1f}"),
@@ -35,6 +37,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "default: config/vgd.yaml)",
     )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument(
+        "--ellipsoids",
+        type=Path,
+        metavar="FILE",
+        help="write the per-ellipsoid report (JSON: per frame, each ellipsoid's voxels and the "
+        "true parts it holds, with their shares, and the unjoined parts it bridges)",
+    )
     parser.add_argument(
         "--every", type=int, default=1, help="evaluate every N-th frame (default 1)"
     )
@@ -57,6 +66,14 @@ def _cell(row: dict, key: str) -> object:
     if key in ("kmeans", "gmm"):
         return (row.get(key) or {}).get("ari")
     return row.get(key)
+
+
+def write_ellipsoid_report(path: Path, frames: list[dict]) -> None:
+    """Write the per-ellipsoid report of :class:`~vgd_ros.evaluation.Evaluation` to ``path``."""
+    try:
+        path.write_text(json.dumps({"frames": frames}) + "\n")
+    except OSError as err:
+        raise ConfigError(f"--ellipsoids: cannot write {str(path)!r}: {err.strerror}") from None
 
 
 def run(args: argparse.Namespace) -> int:
@@ -92,6 +109,8 @@ def run(args: argparse.Namespace) -> int:
             "vgd eval: warning: no frame has an ellipsoid (empty grids): the run found nothing",
             file=sys.stderr,
         )
+    if args.ellipsoids is not None:
+        write_ellipsoid_report(args.ellipsoids, result.ellipsoids)
     if args.json:
         print(json.dumps(result.summary, indent=2))
         return 0
