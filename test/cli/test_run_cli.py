@@ -230,6 +230,15 @@ def test_eval_every_below_one_is_one_line(balls_bag, capsys):
     assert capsys.readouterr().err.strip() == "vgd eval: error: --every must be >= 1, got 0"
 
 
+def test_eval_report_into_a_missing_folder_is_one_line(balls_bag, tmp_path, capsys):
+    report = tmp_path / "missing" / "ellipsoids.json"
+    assert main(["eval", str(balls_bag), "--ellipsoids", str(report)]) == 2
+    (err,) = capsys.readouterr().err.strip().splitlines()
+    assert err == (
+        f"vgd eval: error: --ellipsoids: no folder {str(report.parent)!r} to write the report in"
+    )
+
+
 @pytest.mark.parametrize("value", ["-1", "nan"])
 def test_eval_bad_articulation_threshold_is_one_line(balls_bag, capsys, value):
     assert main(["eval", str(balls_bag), "--articulation-deg", value]) == 2

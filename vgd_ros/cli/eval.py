@@ -83,6 +83,11 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(
             f"--articulation-deg must be finite and >= 0, got {args.articulation_deg}"
         )
+    if args.ellipsoids is not None and not args.ellipsoids.parent.is_dir():
+        # Said before the evaluation, which may take minutes, not after it.
+        raise ConfigError(
+            f"--ellipsoids: no folder {str(args.ellipsoids.parent)!r} to write the report in"
+        )
     result = evaluate(
         args.path,
         load_config(args.config),
