@@ -223,3 +223,62 @@ def test_core_does_not_import_rclpy() -> None:
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def _gap(a, b, step: float = 0.006) -> float:
+    """Smallest distance between points of two true parts sampled on a ``step`` lattice."""
+    from scipy.spatial import cKDTree
+
+    def points(part):
+        lo, hi = part.world_bounds()
+        axes = [np.arange(lo[i], hi[i] + step, step) for i in range(3)]
+        lattice = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+        return lattice[part.contains(lattice)]
+
+    distance, _ = cKDTree(points(b)).query(points(a))
+    return float(distance.min())
+
+
+def test_standing_figure_is_the_dancer_s_body_with_narrow_gaps() -> None:
+    scene = build_scene("standing")
+    dancer = build_scene("dancer").ground_truth(0.0, stamp_ns=0)
+    frames = [scene.ground_truth(t, stamp_ns=0) for t in (0.0, 1.1, 2.3)]
+    for gt in frames:
+        # The dancer's 15 parts, ids and kinematic tree: its ground truth is complete.
+        assert [(p.id, p.name, p.parent_id) for p in gt.parts] == [
+            (p.id, p.name, p.parent_id) for p in dancer.parts
+        ]
+        assert len(gt.joints) == 14
+        top = max(p.world_bounds()[1][2] for p in gt.parts)
+        bottom = min(p.world_bounds()[0][2] for p in gt.parts)
+        assert 1.70 < top < 1.80
+        assert bottom < 0.02
+        part = {p.name: p for p in gt.parts}
+        # Legs slightly apart, arms hanging close to the body: gaps of a few centimetres.
+        assert 0.03 < _gap(part["left_thigh"], part["right_thigh"]) < 0.08
+        for side in ("left", "right"):
+            assert 0.02 < _gap(part[f"{side}_forearm"], part["torso"]) < 0.06
+            assert 0.02 < _gap(part[f"{side}_forearm"], part["pelvis"]) < 0.07
+            assert 0.02 < _gap(part[f"{side}_hand"], part[f"{side}_thigh"]) < 0.10
+            # Hanging: the hand below the elbow, beside the hips.
+            assert part[f"{side}_hand"].position[2] < part[f"{side}_forearm"].position[2]
+    # A sequence: it sways, the arms swing.
+    first, later = frames[0].parts, frames[1].parts
+    assert not np.allclose(first[0].position, later[0].position, atol=0.005)
+    assert not np.allclose(first[4].rotation, later[4].rotation, atol=0.02)
+
+
+def test_texture_contrast_scales_the_room_s_texture() -> None:
+    scene = build_scene("standing")
+    rig = camera_ring(1, size=(80, 60), center=scene.center, radius=scene.radius)
+
+    def room(contrast: float) -> np.ndarray:
+        return Renderer(rig, texture_contrast=contrast, texture_seed=3).background(0)
+
+    flat, default, strong = room(0.0), room(0.25), room(0.6)
+    np.testing.assert_array_equal(default, Renderer(rig, texture_seed=3).background(0))
+    unclipped = (strong < 254.0) & (np.abs(default - flat) > 2.0)
+    ratio = (strong - flat)[unclipped] / (default - flat)[unclipped]
+    assert np.median(ratio) == pytest.approx(0.6 / 0.25, rel=0.02)
+    with pytest.raises(ValueError, match="texture_contrast must be in"):
+        Realism(texture_contrast=1.0)

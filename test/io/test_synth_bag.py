@@ -267,3 +267,52 @@ def test_cli_synth_writes_a_bag(tmp_path: Path, capsys) -> None:
         assert bag.topics()["ground_truth"].count == 3
     assert main(["synth", "balls", "--out", str(out), "--quiet"]) == 2
     assert "exists" in capsys.readouterr().err
+
+
+def _capture_of(path: Path) -> tuple[tuple[int, int], list[int], int, np.ndarray]:
+    """(width, height), the ground-truth stamps, the background-only frames and cam00's images."""
+    with BagReader(path) as bag:
+        truth = [ground_truth_from_msg(msg) for _, msg in bag.read(["ground_truth"])]
+        images = np.array([image_to_array(msg) for _, msg in bag.read(["cam00/image_raw"])])
+    size = (images.shape[2], images.shape[1])
+    return size, [t.stamp_ns for t in truth], sum(t.background_only for t in truth), images
+
+
+def test_cli_synth_hard_sets_the_hard_capture_and_explicit_flags_win(tmp_path: Path) -> None:
+    from vgd_ros.cli.main import main
+
+    common = ["synth", "balls", "--cameras", "1", "--frames", "2", "--gain-drift", "0", "--quiet"]
+    assert main([*common, "--out", str(tmp_path / "hard"), "--hard"]) == 0
+    size, stamps, background, images = _capture_of(tmp_path / "hard")
+    assert (size, background, np.diff(stamps).tolist()) == ((320, 240), 1, [100_000_000] * 2)
+    # Sensor noise sigma 3: the difference of two frames of a static pixel has sigma 3·√2; the
+    # median absolute deviation estimates it without the pixels the balls moved over.
+    still = np.diff(images[:2].astype(float), axis=0).ravel()
+    sigma = 1.4826 * np.median(np.abs(still - np.median(still)))
+    assert 3.0 * np.sqrt(2) * 0.9 < sigma < 3.0 * np.sqrt(2) * 1.1
+    explicit = ["--size", "64x48", "--fps", "20", "--background-frames", "2", "--noise", "0"]
+    assert main([*common, "--out", str(tmp_path / "mine"), "--hard", *explicit]) == 0
+    size, stamps, background, images = _capture_of(tmp_path / "mine")
+    assert (size, background, np.diff(stamps).tolist()) == ((64, 48), 2, [50_000_000] * 3)
+    np.testing.assert_array_equal(images[0], images[1])  # two noiseless background frames
+
+
+def test_hard_preset_keeps_the_texture_and_background_flags_given() -> None:
+    from vgd_ros.cli.main import build_parser
+    from vgd_ros.cli.synth import capture_options
+    from vgd_ros.io.synth_bag import HARD_CAPTURE
+
+    def options(*flags: str) -> dict:
+        return capture_options(
+            build_parser("synth").parse_args(["synth", "dancer", "--out", "x", *flags])
+        )
+
+    assert options() == {}  # the writer's own defaults
+    assert options("--hard") == HARD_CAPTURE
+    assert HARD_CAPTURE["texture_contrast"] > 0.25  # stronger than the default room
+    assert options("--hard", "--texture-contrast", "0.1", "--plain-background") == {
+        **HARD_CAPTURE,
+        "texture_contrast": 0.1,
+        "textured_background": False,
+    }
+    assert options("--noise", "3") == {"noise_sigma": 3.0}

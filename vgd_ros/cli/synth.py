@@ -6,6 +6,7 @@ import argparse
 import sys
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from vgd_ros.core.synthetic.scenes import SCENES
 from vgd_ros.errors import ConfigError
@@ -47,26 +48,47 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--background-frames",
         type=int,
-        default=5,
-        help="empty-room frames before the objects enter (default 5)",
+        default=None,
+        help="empty-room frames before the objects enter (default 5; --hard: 1)",
     )
-    parser.add_argument("--fps", type=float, default=30.0, help="frame rate (default 30)")
     parser.add_argument(
-        "--size", type=_size, default=(640, 480), help="image size WxH in pixels (default 640x480)"
+        "--fps", type=float, default=None, help="frame rate (default 30; --hard: 10)"
+    )
+    parser.add_argument(
+        "--size",
+        type=_size,
+        default=None,
+        help="image size WxH in pixels (default 640x480; --hard: 320x240)",
     )
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing bag")
     realism = parser.add_argument_group("realism")
     realism.add_argument(
+        "--hard",
+        action="store_true",
+        help="hard-capture conditions, for any scene: the room's texture at contrast 0.6, "
+        "sensor noise sigma 3, one background frame, 320x240, 10 frames/s; a flag given "
+        "explicitly (--size, --fps, --background-frames, --noise, --texture-contrast, "
+        "--plain-background) wins over the preset",
+    )
+    realism.add_argument(
         "--noise",
         type=float,
-        default=2.0,
-        help="Gaussian pixel noise sigma, grey levels (default 2)",
+        default=None,
+        help="Gaussian pixel noise sigma, grey levels (default 2; --hard: 3)",
     )
     realism.add_argument(
         "--plain-background",
         action="store_true",
         help="plain grey background instead of the textured room",
+    )
+    realism.add_argument(
+        "--texture-contrast",
+        type=float,
+        default=None,
+        metavar="C",
+        help="relative brightness amplitude of the room's texture, in [0, 1) "
+        "(default 0.25; --hard: 0.6)",
     )
     realism.add_argument(
         "--gain-drift",
@@ -134,6 +156,7 @@ _FLAGS = {
     "frames": "--frames",
     "background_frames": "--background-frames",
     "noise_sigma": "--noise",
+    "texture_contrast": "--texture-contrast",
     "gain_drift": "--gain-drift",
     "distortion_k1": "--distortion",
     "calib_rotation_deg": "--calib-rot-error",
@@ -141,6 +164,24 @@ _FLAGS = {
     "drop_rate": "--drop-rate",
     "jitter_ms": "--jitter-ms",
 }
+
+
+def capture_options(args: argparse.Namespace) -> dict[str, Any]:
+    """The keywords of ``write_scene_bag`` that ``--hard`` presets: the preset's (with
+    ``--hard``), each replaced by its flag where the user gave one; left out, the writer's
+    defaults apply."""
+    from vgd_ros.io.synth_bag import HARD_CAPTURE
+
+    given = {
+        "size": args.size,
+        "fps": args.fps,
+        "background_frames": args.background_frames,
+        "noise_sigma": args.noise,
+        "texture_contrast": args.texture_contrast,
+        "textured_background": False if args.plain_background else None,
+    }
+    preset = HARD_CAPTURE if args.hard else {}
+    return {**preset, **{key: value for key, value in given.items() if value is not None}}
 
 
 def _write(args: argparse.Namespace, progress) -> Path:
@@ -151,14 +192,10 @@ def _write(args: argparse.Namespace, progress) -> Path:
         args.out,
         cameras=args.cameras,
         frames=args.frames,
-        fps=args.fps,
-        size=args.size,
         seed=args.seed,
         overwrite=args.overwrite,
-        background_frames=args.background_frames,
         progress=progress,
-        noise_sigma=args.noise,
-        textured_background=not args.plain_background,
+        **capture_options(args),
         gain_drift=args.gain_drift,
         distortion_k1=args.distortion,
         calib_rotation_deg=args.calib_rot_error,

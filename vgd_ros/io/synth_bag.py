@@ -41,10 +41,25 @@ from vgd_ros.core.synthetic.scenes import SCENES
 from vgd_ros.errors import ConfigError
 from vgd_ros.io.bag import QOS_LATCHED, QOS_RELIABLE, QOS_SENSOR, BagWriter
 
-__all__ = ["DEFAULT_BACKGROUND_FRAMES", "write_scene_bag"]
+__all__ = ["DEFAULT_BACKGROUND_FRAMES", "HARD_CAPTURE", "write_scene_bag"]
 
 #: Background-only frames written before the objects enter, by default.
 DEFAULT_BACKGROUND_FRAMES = 5
+
+#: The hard-capture conditions (``vgd synth --hard``) as keywords of :func:`write_scene_bag`,
+#: shaped like a capture the decomposition failed on: a strongly textured room learnt from one
+#: background frame, a quarter of the default pixels and a third of its frame rate. Noise sigma
+#: 3 reproduces that capture's grid (specks of false foreground, a hull 45 % larger than the
+#: solid on the standing scene); from 4 on, the one-frame background model turns most of the
+#: room into foreground (sigma 4: a grid 2.9 times the solid, 5: 13 times; docs/quality.md).
+HARD_CAPTURE: dict[str, Any] = {
+    "size": (320, 240),
+    "fps": 10.0,
+    "background_frames": 1,
+    "noise_sigma": 3.0,
+    "textured_background": True,
+    "texture_contrast": 0.6,
+}
 
 #: ``progress(done, total)``, called after each frame.
 Progress = Callable[[int, int], None]
@@ -78,8 +93,8 @@ def write_scene_bag(
         background_frames: empty-room frames before the objects enter.
         progress: called as ``progress(done, total)`` after each frame.
         **realism: fields of :class:`~vgd_ros.core.synthetic.Realism` (``noise_sigma``,
-            ``textured_background``, ``gain_drift``, ``distortion_k1``, ``calib_rotation_deg``,
-            ``calib_translation_m``, ``drop_rate``, ``jitter_ms``).
+            ``textured_background``, ``texture_contrast``, ``gain_drift``, ``distortion_k1``,
+            ``calib_rotation_deg``, ``calib_translation_m``, ``drop_rate``, ``jitter_ms``).
 
     Returns:
         ``out`` as a Path.

@@ -52,6 +52,8 @@ class Realism:
     Attributes:
         noise_sigma: standard deviation of additive Gaussian pixel noise, grey levels (0-255).
         textured_background: render a textured room; otherwise a plain grey background.
+        texture_contrast: relative amplitude of the room's texture (0.25: each surface's
+            brightness varies by up to ±25 %), in [0, 1).
         gain_drift: relative change of the global gain from the first to the last frame
             (0.03: the last frame is 3 % brighter), a slow lighting change.
         distortion_k1: plumb_bob k1 of every lens (0: none); CameraInfo carries it.
@@ -66,6 +68,7 @@ class Realism:
 
     noise_sigma: float = 2.0
     textured_background: bool = True
+    texture_contrast: float = 0.25
     gain_drift: float = 0.03
     distortion_k1: float = 0.0
     calib_rotation_deg: float = 0.0
@@ -78,6 +81,8 @@ class Realism:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+        if not 0 <= self.texture_contrast < 1:
+            raise ValueError(f"texture_contrast must be in [0, 1), got {self.texture_contrast!r}")
         if not 0 <= self.drop_rate < 1:
             raise ValueError(f"drop_rate must be in [0, 1), got {self.drop_rate!r}")
         if not (math.isfinite(self.gain_drift) and abs(self.gain_drift) < 1):
@@ -142,15 +147,21 @@ class Renderer:
         rig: the true rig (what the images are rendered with).
         textured_background: a textured room behind the objects, else plain grey.
         texture_seed: seed of the room's procedural texture (the same room for every camera).
+        texture_contrast: relative amplitude of the room's texture.
     """
 
     def __init__(
-        self, rig: Rig, *, textured_background: bool = True, texture_seed: int = 0
+        self,
+        rig: Rig,
+        *,
+        textured_background: bool = True,
+        texture_seed: int = 0,
+        texture_contrast: float = 0.25,
     ) -> None:
         self.rig = rig
         self._rays = [pixel_rays(cam) for cam in rig.cameras]
         self._backgrounds = [
-            self._background(cam, rays, textured_background, texture_seed)
+            self._background(cam, rays, textured_background, texture_seed, texture_contrast)
             for cam, rays in zip(rig.cameras, self._rays)
         ]
 
@@ -224,7 +235,9 @@ class Renderer:
         return u0, u1, v0, v1
 
     @staticmethod
-    def _background(cam: CameraModel, rays: np.ndarray, textured: bool, seed: int) -> np.ndarray:
+    def _background(
+        cam: CameraModel, rays: np.ndarray, textured: bool, seed: int, contrast: float
+    ) -> np.ndarray:
         h, w = cam.height, cam.width
         if not textured:
             return np.full((h, w, 3), _PLAIN_GREY, dtype=np.float32)
@@ -265,7 +278,7 @@ class Renderer:
             sel = surface == sid
             a, b = coords[sid]
             tex = _texture(points[sel, a], points[sel, b], rng)
-            value = 1.0 + 0.25 * tex
+            value = 1.0 + contrast * tex
             if sid == 0:
                 checker = (np.floor(points[sel, 0] / 0.5) + np.floor(points[sel, 1] / 0.5)) % 2
                 value = value * (0.8 + 0.3 * checker)
@@ -325,7 +338,10 @@ def capture(
     if fps <= 0 or not math.isfinite(fps):
         raise ValueError(f"fps must be positive, got {fps!r}")
     renderer = Renderer(
-        rig, textured_background=realism.textured_background, texture_seed=int(rng.integers(2**31))
+        rig,
+        textured_background=realism.textured_background,
+        texture_seed=int(rng.integers(2**31)),
+        texture_contrast=realism.texture_contrast,
     )
     total = frames + background_frames
     period_ns = 1e9 / fps

@@ -11,6 +11,10 @@ Scenes (:data:`SCENES`):
 * ``dog_man``: a man (1.8 m) waving, and a dog (12 parts) trotting on a circle around him.
   16 cameras by default, as in Simas et al.
 * ``balls``: three balls moving independently (bouncing, circling), no joints.
+* ``standing``: an adult (1.75 m) standing, legs slightly apart (a gap of about 5 cm between
+  the thighs) and arms hanging close to the body (2-4 cm from the torso and the hips), swaying
+  and shifting a little: the narrow gaps that the visual hull and an ellipsoid fitted across
+  them bridge.
 * ``protocol``: an adult performing the movement protocol *MovB* of Kakadiaris & Metaxas (1998):
   stand still, tilt head back, lift arms to the side, flex wrists, bend elbows (forearms
   vertical), extend each leg to the side, then to the front, flex the left foot and bend the left
@@ -323,6 +327,32 @@ def _protocol(height: float, duration: float) -> Callable[[float], MotionState]:
     return motion
 
 
+def _standing(height: float) -> Callable[[float], MotionState]:
+    s = height / _HUMAN_BASE_HEIGHT
+
+    def motion(t: float) -> MotionState:
+        sway = math.sin(2 * math.pi * t / 3.0)
+        swing = math.sin(2 * math.pi * t / 2.5)
+        # Upper arms 15° out and forearms 15° back in: the forearms hang vertical beside the
+        # hips, 3-4 cm from the pelvis and the torso, the upper arms 2-3 cm at the elbows.
+        local = _human_local(
+            head_yaw=12 * math.sin(2 * math.pi * t / 4.0),
+            head_pitch=4 * swing,
+            torso_yaw=4 * sway,
+            abduct=(15.0 + 1.5 * sway, 15.0 - 1.5 * sway),
+            elbow_up=(-15.0, -15.0),
+            flex=(6 * swing, -6 * swing),
+            elbow=(8 + 4 * swing, 8 - 4 * swing),
+            hip_side=(2.0, 2.0),
+            knee=(3 + 3 * max(0.0, sway), 3 + 3 * max(0.0, -sway)),
+        )
+        root = np.array([0.0, 0.02 * sway, _PELVIS_HEIGHT * s - 0.005 * abs(sway)])
+        # A slow quarter turn back and forth: the cameras see the gaps from changing angles.
+        return MotionState(root, rot("z", 20 * math.sin(2 * math.pi * t / 6.0)), local)
+
+    return motion
+
+
 def _dog(radius: float, period: float) -> Callable[[float], MotionState]:
     def motion(t: float) -> MotionState:
         angle = 2 * math.pi * t / period
@@ -391,7 +421,14 @@ def build_scene(name: str, *, duration: float | None = None) -> Scene:
     """
     if name not in SCENES:
         raise ValueError(f"unknown scene {name!r} (scenes: {', '.join(SCENES)})")
-    defaults = {"dancer": 36, "child_ball": 36, "dog_man": 36, "balls": 30, "protocol": 150}
+    defaults = {
+        "dancer": 36,
+        "child_ball": 36,
+        "dog_man": 36,
+        "balls": 30,
+        "protocol": 150,
+        "standing": 36,
+    }
     frames = defaults[name]
     duration = frames / 30.0 if duration is None else duration
     if name == "dancer":
@@ -400,6 +437,9 @@ def build_scene(name: str, *, duration: float | None = None) -> Scene:
     if name == "protocol":
         objects = (SceneObject("person", human_skeleton(1.75), _protocol(1.75, duration)),)
         return Scene(name, objects, 8, frames, np.array([0.0, 0.0, 0.95]), 1.2)
+    if name == "standing":
+        objects = (SceneObject("person", human_skeleton(1.75), _standing(1.75)),)
+        return Scene(name, objects, 8, frames, np.array([0.0, 0.0, 0.95]), 1.1)
     if name == "child_ball":
         r = 0.11
 
@@ -452,4 +492,4 @@ def build_scene(name: str, *, duration: float | None = None) -> Scene:
 
 
 #: Scene names accepted by :func:`build_scene` and ``vgd synth``.
-SCENES: tuple[str, ...] = ("dancer", "child_ball", "dog_man", "balls", "protocol")
+SCENES: tuple[str, ...] = ("dancer", "child_ball", "dog_man", "balls", "protocol", "standing")
