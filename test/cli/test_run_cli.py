@@ -230,6 +230,28 @@ def test_eval_every_below_one_is_one_line(balls_bag, capsys):
     assert capsys.readouterr().err.strip() == "vgd eval: error: --every must be >= 1, got 0"
 
 
+def test_eval_table_ends_with_the_sequence_means(balls_bag, tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["run", str(balls_bag), "--out", str(out), "--quiet"]) == 0
+    capsys.readouterr()
+    assert main(["eval", str(out), "--no-baselines"]) == 0
+    printed = capsys.readouterr().out
+    table, summary = printed.split("\n\n", 1)
+    summary = json.loads(summary)
+    header, *lines = table.splitlines()
+    *frames, means = [line.split() for line in lines]
+    assert len(frames) == summary["frames"] == 4
+    # Cells are one word each; of the titles, "max empty" is two.
+    titles = header.replace("max empty", "max_empty").split()
+    column = {title: titles.index(title) for title in ("ellipsoids", "count/parts", "bridging")}
+    assert means[0] == "mean"
+    # Three balls apart from each other: no bridge; the means are the summary's.
+    assert [f[column["bridging"]] for f in frames] == ["0"] * 4
+    assert means[column["bridging"]] == f"{summary['bridging_per_frame']:.2f}" == "0.00"
+    assert means[column["count/parts"]] == f"{summary['count_ratio']:.2f}"
+    assert means[column["ellipsoids"]] == f"{summary['ellipsoids']:.1f}"
+
+
 def test_eval_report_into_a_missing_folder_is_one_line(balls_bag, tmp_path, capsys):
     report = tmp_path / "missing" / "ellipsoids.json"
     assert main(["eval", str(balls_bag), "--ellipsoids", str(report)]) == 2

@@ -68,6 +68,29 @@ def _cell(row: dict, key: str) -> object:
     return row.get(key)
 
 
+# The summary row under the table: column key → (summary value, its format); "max empty" is
+# the largest of the frames, every other cell their mean.
+def _summary_cells(summary: dict) -> list[str]:
+    baselines = summary.get("baselines") or {}
+    values = {
+        "stamp_ns": ("mean", "{}"),
+        "n_ellipsoids": (summary.get("ellipsoids"), "{:.1f}"),
+        "coverage": (summary.get("coverage"), "{:.3f}"),
+        "max_empty_ratio": (summary.get("max_empty_ratio"), "{:.3f}"),
+        "ari": (summary.get("ari"), "{:.3f}"),
+        "count_ratio": (summary.get("count_ratio"), "{:.2f}"),
+        "bridging": (summary.get("bridging_per_frame"), "{:.2f}"),
+        "kmeans": ((baselines.get("kmeans") or {}).get("ari"), "{:.3f}"),
+        "gmm": ((baselines.get("gmm") or {}).get("ari"), "{:.3f}"),
+        "ms": (summary.get("ms_per_frame"), "{:.1f}"),
+    }
+    cells = []
+    for key, _, _ in _COLUMNS:
+        value, fmt = values.get(key, (None, ""))
+        cells.append("-" if value is None else fmt.format(value))
+    return cells
+
+
 def write_ellipsoid_report(path: Path, frames: list[dict]) -> None:
     """Write the per-ellipsoid report of :class:`~vgd_ros.evaluation.Evaluation` to ``path``."""
     try:
@@ -127,6 +150,7 @@ def run(args: argparse.Namespace) -> int:
             value = _cell(row, key)
             cells.append(f"{'-' if value is None else fmt.format(value):>11}")
         print("  ".join(cells))
+    print("  ".join(f"{cell:>11}" for cell in _summary_cells(result.summary)))
     print()
     print(json.dumps(result.summary, indent=2))
     return 0
