@@ -351,7 +351,7 @@ def ellipsoid_report(
         "stamp_ns": int(stamp_ns),
         "true_parts": content.n_true_parts,
         "bridging": content.n_bridging,
-        "count_ratio": None if math.isnan(content.count_ratio) else content.count_ratio,
+        "count_ratio": None if math.isnan(content.count_ratio) else round(content.count_ratio, 3),
         "ellipsoids": ellipsoids,
     }
 
