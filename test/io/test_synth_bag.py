@@ -285,11 +285,11 @@ def test_cli_synth_hard_sets_the_hard_capture_and_explicit_flags_win(tmp_path: P
     assert main([*common, "--out", str(tmp_path / "hard"), "--hard"]) == 0
     size, stamps, background, images = _capture_of(tmp_path / "hard")
     assert (size, background, np.diff(stamps).tolist()) == ((320, 240), 1, [100_000_000] * 2)
-    # Sensor noise sigma 3: the difference of two frames of a static pixel has sigma 3·√2; the
+    # Sensor noise sigma 5: the difference of two frames of a static pixel has sigma 5·√2; the
     # median absolute deviation estimates it without the pixels the balls moved over.
     still = np.diff(images[:2].astype(float), axis=0).ravel()
     sigma = 1.4826 * np.median(np.abs(still - np.median(still)))
-    assert 3.0 * np.sqrt(2) * 0.9 < sigma < 3.0 * np.sqrt(2) * 1.1
+    assert 5.0 * np.sqrt(2) * 0.9 < sigma < 5.0 * np.sqrt(2) * 1.1
     explicit = ["--size", "64x48", "--fps", "20", "--background-frames", "2", "--noise", "0"]
     assert main([*common, "--out", str(tmp_path / "mine"), "--hard", *explicit]) == 0
     size, stamps, background, images = _capture_of(tmp_path / "mine")

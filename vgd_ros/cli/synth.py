@@ -67,7 +67,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--hard",
         action="store_true",
         help="hard-capture conditions, for any scene: the room's texture at contrast 0.6, "
-        "sensor noise sigma 3, one background frame, 320x240, 10 frames/s; a flag given "
+        "sensor noise sigma 5, one background frame, 320x240, 10 frames/s; a flag given "
         "explicitly (--size, --fps, --background-frames, --noise, --texture-contrast, "
         "--plain-background) wins over the preset",
     )
@@ -75,7 +75,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--noise",
         type=float,
         default=None,
-        help="Gaussian pixel noise sigma, grey levels (default 2; --hard: 3)",
+        help="Gaussian pixel noise sigma, grey levels (default 2; --hard: 5)",
     )
     realism.add_argument(
         "--plain-background",

@@ -48,15 +48,13 @@ DEFAULT_BACKGROUND_FRAMES = 5
 
 #: The hard-capture conditions (``vgd synth --hard``) as keywords of :func:`write_scene_bag`,
 #: shaped like a capture the decomposition failed on: a strongly textured room learnt from one
-#: background frame, a quarter of the default pixels and a third of its frame rate. Noise sigma
-#: 3 reproduces that capture's grid (specks of false foreground, a hull 45 % larger than the
-#: solid on the standing scene); from 4 on, the one-frame background model turns most of the
-#: room into foreground (sigma 4: a grid 2.9 times the solid, 5: 13 times; docs/quality.md).
+#: background frame, the sensor noise of a cheap camera (sigma 5 grey levels), a quarter of the
+#: default pixels and a third of its frame rate.
 HARD_CAPTURE: dict[str, Any] = {
     "size": (320, 240),
     "fps": 10.0,
     "background_frames": 1,
-    "noise_sigma": 3.0,
+    "noise_sigma": 5.0,
     "textured_background": True,
     "texture_contrast": 0.6,
 }
