@@ -5,7 +5,9 @@ Run: ``python bench/bench_scene_table.py [--frames N] [--every K] [--config FILE
 For every synthetic scene (dancer, protocol, standing, child_ball, dog_man, balls) it renders
 the capture (its default cameras, 640×480, seed 0; ``--frames`` frames with the objects in
 view), and for every scene with a person also the hard capture of ``vgd synth --hard``
-(320×240, 10 frames/s, one background frame, noise and a strongly textured room), runs the
+(320×240, 10 frames/s, one background frame, noise and a strongly textured room) over the same
+seconds (a third of the frames, every third of ``--every``: with the default 6 the same
+instants are evaluated, so the two rows differ by the capture only), runs the
 whole pipeline on it with the given config (``vgd run``: fusion, decomposition, model) and
 evaluates every ``--every``-th frame against the ground truth (``vgd eval``), the baselines
 with as many clusters as VGD found, on the same occupied voxels. It prints the parameters and a
@@ -42,6 +44,8 @@ ORDER = ("dancer", "protocol", "standing", "child_ball", "dog_man", "balls")
 #: Scenes with a person, measured on the hard capture too.
 HUMAN = ("dancer", "protocol", "standing", "child_ball", "dog_man")
 CAPTURES = ("clean", "hard")
+#: Frame rate of the clean captures (vgd synth's default).
+CLEAN_FPS = 30.0
 
 
 def scene_row(
@@ -50,9 +54,13 @@ def scene_row(
     """One Markdown table row: render (unless ``reuse_bag`` and the bag exists), run and
     evaluate scene ``name`` of ``capture`` ("clean" or "hard") in ``work``."""
     label = name if capture == "clean" else f"{name}-hard"
+    options = HARD_CAPTURE if capture == "hard" else {}
+    if capture == "hard":
+        # The same seconds of motion at the hard capture's frame rate.
+        ratio = HARD_CAPTURE["fps"] / CLEAN_FPS
+        frames, every = max(1, round(frames * ratio)), max(1, round(every * ratio))
     bag = work / label
     if not (reuse_bag and bag.exists()):
-        options = HARD_CAPTURE if capture == "hard" else {}
         write_scene_bag(name, bag, frames=frames, overwrite=True, **options)
     run_bag(bag, work / f"{label}.run", config, overwrite=True, progress=False)
     s = evaluate(work / f"{label}.run", config, every=every).summary
