@@ -409,6 +409,7 @@ def test_fused_dancer_grid_is_covered() -> None:
         ("protocol", "vgd.yaml"),
         ("dog_man", "vgd.yaml"),
         ("child_ball", "vgd.yaml"),
+        ("standing", "vgd.yaml"),
         ("dancer", "vgd_fine.yaml"),
     ],
 )
