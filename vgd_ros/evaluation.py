@@ -51,7 +51,7 @@ class Evaluation:
 
     rows: list[dict]
     summary: dict
-    ellipsoids: list[dict] = dataclasses.field(default_factory=list)
+    ellipsoid_reports: list[dict] = dataclasses.field(default_factory=list)
 
 
 def _mean(values) -> float | None:

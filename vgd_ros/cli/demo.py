@@ -67,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
         "run": {"frames": summary.frames, "frames_per_second": summary.frames_per_second},
     }
     (args.out / "eval.json").write_text(json.dumps(summary_json, indent=2) + "\n")
-    write_ellipsoid_report(args.out / "ellipsoids.json", result.ellipsoids)
+    write_ellipsoid_report(args.out / "ellipsoids.json", result.ellipsoid_reports)
     print(f"[4/4] vgd render → {args.out / 'pictures'}", file=sys.stderr)
     pictures = render(output, args.data, args.out / "pictures", overwrite=True)
     print(

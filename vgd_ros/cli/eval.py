@@ -138,7 +138,7 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
     if args.ellipsoids is not None:
-        write_ellipsoid_report(args.ellipsoids, result.ellipsoids)
+        write_ellipsoid_report(args.ellipsoids, result.ellipsoid_reports)
     if args.json:
         print(json.dumps(result.summary, indent=2))
         return 0
