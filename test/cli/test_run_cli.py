@@ -460,12 +460,14 @@ def _check_ellipsoid_report(frames: list[dict], summary: dict) -> None:
                 assert a != parent[b]
             bridging += bool(e["bridges"])
         assert frame["bridging"] == bridging
+        # The report rounds to 3 decimals.
         assert frame["count_ratio"] == pytest.approx(
-            len(frame["ellipsoids"]) / frame["true_parts"]
+            len(frame["ellipsoids"]) / frame["true_parts"], abs=5e-4
         )
     assert summary["bridging_per_frame"] == pytest.approx(np.mean([f["bridging"] for f in frames]))
     assert summary["max_bridging"] == max(f["bridging"] for f in frames)
-    assert summary["count_ratio"] == pytest.approx(np.mean([f["count_ratio"] for f in frames]))
+    ratios = [f["count_ratio"] for f in frames]
+    assert summary["count_ratio"] == pytest.approx(np.mean(ratios), abs=5e-4)
 
 
 @pytest.mark.parametrize(
