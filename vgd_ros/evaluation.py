@@ -240,6 +240,7 @@ def _evaluate_output(
                     [(parent, child) for parent, child, _ in gt.joints],
                 )
                 row["bridging"] = content.n_bridging
+                row["bridging_branches"] = content.n_bridging_branches
                 row["true_parts"] = content.n_true_parts
                 row["count_ratio"] = content.count_ratio
                 reports.append(ellipsoid_report(grid.stamp_ns, result, content, gt))
@@ -344,13 +345,17 @@ def ellipsoid_report(
                     }
                     for s in c.parts
                 ],
-                "bridges": [[names[a], names[b]] for a, b in c.bridges],
+                "bridges": [
+                    [names[a], names[b], "branches" if (a, b) in c.across_branches else "chain"]
+                    for a, b in c.bridges
+                ],
             }
         )
     return {
         "stamp_ns": int(stamp_ns),
         "true_parts": content.n_true_parts,
         "bridging": content.n_bridging,
+        "bridging_branches": content.n_bridging_branches,
         "count_ratio": None if math.isnan(content.count_ratio) else round(content.count_ratio, 3),
         "ellipsoids": ellipsoids,
     }
@@ -478,6 +483,7 @@ def _summarize(rows: list[dict], reproduced: bool) -> dict:
         "count_ratio": _mean(col("count_ratio")),
         "bridging_per_frame": _mean(col("bridging")),
         "max_bridging": max((v for v in col("bridging") if v is not None), default=None),
+        "bridging_branches_per_frame": _mean(col("bridging_branches")),
         "ari": _mean(seg("ari")),
         "matched_part_iou": _mean(seg("matched_part_iou")),
         "over_segmentation": _mean(seg("over_segmentation")),

@@ -448,24 +448,29 @@ def _check_ellipsoid_report(frames: list[dict], summary: dict) -> None:
     assert len(frames) == summary["frames"] == 4
     for frame in frames:
         assert frame["ellipsoids"], frame["stamp_ns"]
-        bridging = 0
+        bridging = branches = 0
         for e in frame["ellipsoids"]:
             shares = sum(p["share"] for p in e["parts"]) + e["outside_share"]
             assert shares == pytest.approx(1.0, abs=5e-3 * (1 + len(e["parts"])))
             assert sum(p["n_voxels"] for p in e["parts"]) <= e["n_voxels"]
             held = {p["name"] for p in e["parts"] if p["of_part"] >= 0.2}
-            for a, b in e["bridges"]:
+            for a, b, kind in e["bridges"]:
                 assert {a, b} <= held
                 assert b != parent[a]
                 assert a != parent[b]
+                assert kind in ("branches", "chain")
             bridging += bool(e["bridges"])
+            branches += any(kind == "branches" for *_, kind in e["bridges"])
         assert frame["bridging"] == bridging
+        assert frame["bridging_branches"] == branches
         # The report rounds to 3 decimals.
         assert frame["count_ratio"] == pytest.approx(
             len(frame["ellipsoids"]) / frame["true_parts"], abs=5e-4
         )
     assert summary["bridging_per_frame"] == pytest.approx(np.mean([f["bridging"] for f in frames]))
     assert summary["max_bridging"] == max(f["bridging"] for f in frames)
+    branches = np.mean([f["bridging_branches"] for f in frames])
+    assert summary["bridging_branches_per_frame"] == pytest.approx(branches)
     ratios = [f["count_ratio"] for f in frames]
     assert summary["count_ratio"] == pytest.approx(np.mean(ratios), abs=5e-4)
 

@@ -30,9 +30,10 @@ def test_an_ellipsoid_across_both_thighs_is_one_bridge() -> None:
     labels[0:10] = 0  # the pelvis alone
     labels[10:32] = 1  # both thighs in one ellipsoid
     content = part_content(labels, truth, occupied, 2, JOINTS)
-    assert content.n_bridging == 1
+    assert content.n_bridging == content.n_bridging_branches == 1
     assert content.ellipsoids[0].bridges == ()
     assert content.ellipsoids[1].bridges == ((LEFT, RIGHT),)
+    assert content.ellipsoids[1].across_branches == ((LEFT, RIGHT),)  # siblings
 
 
 def test_an_ellipsoid_across_a_joint_is_no_bridge() -> None:
@@ -59,13 +60,29 @@ def test_the_share_is_of_the_part_and_the_threshold_inclusive() -> None:
     assert part_content(labels, truth, occupied, 3, JOINTS, min_share=0.21).n_bridging == 0
 
 
+def test_a_chain_across_two_joints_bridges_along_the_chain() -> None:
+    # Upper arm (0) - forearm (1) - hand (2) straight, and a torso (3) the arm hangs from:
+    # one ellipsoid takes the whole arm, another the torso and the hand beside it.
+    truth = np.repeat([0, 1, 2, 3], 5)
+    labels = np.repeat([0, 0, 0, 1], 5)
+    labels[10:12] = 1  # 2 of the hand's 5 voxels with the torso
+    joints = [(3, 0), (0, 1), (1, 2)]
+    content = part_content(labels, truth, np.ones(20, bool), 2, joints)
+    arm, torso = content.ellipsoids
+    assert arm.bridges == ((0, 2),)  # upper arm and hand: not joined
+    assert torso.bridges == ((2, 3),)  # hand and torso, its great-grandparent
+    assert arm.across_branches == torso.across_branches == ()
+    assert (content.n_bridging, content.n_bridging_branches) == (2, 0)
+
+
 def test_parts_of_two_objects_are_unjoined_and_every_pair_counts_once() -> None:
     # Two roots (two objects), both in ellipsoid 0, which also holds a third unjoined part.
     truth = np.repeat([0, 1, 2], 5)
     labels = np.zeros(15, dtype=int)
     content = part_content(labels, truth, np.ones(15, bool), 1, [])
     assert content.ellipsoids[0].bridges == ((0, 1), (0, 2), (1, 2))
-    assert content.n_bridging == 1  # an ellipsoid counts once
+    assert content.ellipsoids[0].across_branches == ((0, 1), (0, 2), (1, 2))
+    assert content.n_bridging == content.n_bridging_branches == 1  # an ellipsoid counts once
 
 
 def test_shares_voxel_counts_and_the_count_ratio() -> None:

@@ -10,6 +10,12 @@ An ellipsoid *bridges* two true parts A and B when it holds at least ``min_share
 occupied voxels and at least ``min_share`` of B's, and neither is the other's parent. The share
 is of the part (not of the ellipsoid), so a pelvis ellipsoid that takes the tops of both thighs
 counts, however many pelvis voxels dilute it, and a speck that touches two parts does not.
+
+A bridge is *across branches* when neither part is an ancestor of the other (both thighs; a
+thigh and a forearm): the ellipsoid spans a gap between two limbs. The others run along one
+chain of the tree: a straight arm taken whole from the upper arm to the hand, but also the
+torso with the forearm hanging beside it; the tree cannot tell these apart, so both kinds
+count as bridging, and the report says which kind each bridge is.
 """
 
 from __future__ import annotations
@@ -59,6 +65,7 @@ class EllipsoidContent:
         outside_share: share of them inside no true part (the visual hull's surplus).
         parts: the parts it holds, most voxels first (ties: smaller id first).
         bridges: ``(a, b)`` pairs, ``a < b``, of unjoined parts it holds ``min_share`` of each.
+        across_branches: those of ``bridges`` whose parts are on different branches.
     """
 
     ellipsoid: int
@@ -66,6 +73,7 @@ class EllipsoidContent:
     outside_share: float
     parts: tuple[PartShare, ...]
     bridges: tuple[tuple[int, int], ...]
+    across_branches: tuple[tuple[int, int], ...]
 
 
 @dataclass(frozen=True)
@@ -76,12 +84,14 @@ class FrameContent:
         ellipsoids: one entry per ellipsoid id ``0 .. n_ellipsoids - 1``.
         n_true_parts: true parts with at least one occupied voxel.
         n_bridging: ellipsoids with at least one bridge.
+        n_bridging_branches: ellipsoids with at least one bridge across branches.
         count_ratio: ellipsoids / ``n_true_parts`` (nan when no true part is occupied).
     """
 
     ellipsoids: tuple[EllipsoidContent, ...]
     n_true_parts: int
     n_bridging: int
+    n_bridging_branches: int
     count_ratio: float
 
 
@@ -131,7 +141,16 @@ def part_content(
         raise ValueError(
             f"labels must be in -1 .. {n_ellipsoids - 1}, got {int(ell.min())} .. {int(ell.max())}"
         )
-    joined = {frozenset((int(a), int(b))) for a, b in joints}
+    parent = {int(child): int(par) for par, child in joints}
+    joined = {frozenset(pair) for pair in parent.items()}
+
+    def ancestors(part_id: int) -> set[int]:
+        found = set()
+        while part_id in parent and parent[part_id] not in found:
+            part_id = parent[part_id]
+            found.add(part_id)
+        return found
+
     part_ids, part_index = np.unique(part[part >= 0], return_inverse=True)
     part_size = np.bincount(part_index, minlength=len(part_ids))
     ell_size = np.bincount(ell[ell >= 0], minlength=n_ellipsoids)
@@ -159,6 +178,9 @@ def part_content(
             for b in big[i + 1 :]
             if frozenset((a, b)) not in joined
         )
+        across = tuple(
+            (a, b) for a, b in bridges if a not in ancestors(b) and b not in ancestors(a)
+        )
         outside = int(ell_size[e]) - int(table[e].sum())
         contents.append(
             EllipsoidContent(
@@ -167,6 +189,7 @@ def part_content(
                 outside / int(ell_size[e]) if ell_size[e] else 0.0,
                 shares,
                 bridges,
+                across,
             )
         )
     n_parts = len(part_ids)
@@ -174,5 +197,6 @@ def part_content(
         tuple(contents),
         n_parts,
         sum(1 for c in contents if c.bridges),
+        sum(1 for c in contents if c.across_branches),
         n_ellipsoids / n_parts if n_parts else math.nan,
     )
