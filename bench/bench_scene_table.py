@@ -12,10 +12,11 @@ whole pipeline on it with the given config (``vgd run``: fusion, decomposition, 
 evaluates every ``--every``-th frame against the ground truth (``vgd eval``), the baselines
 with as many clusters as VGD found, on the same occupied voxels. It prints the parameters and a
 Markdown table: ARI, coverage, ellipsoids per frame against the true parts, ellipsoids per frame
-bridging two unjoined true parts. With ``--reuse-bags``, a scene bag already in ``--work`` is
-used as it is instead of being rendered again (rendering is most of the time; a decomposition
-retune does not change it). Everything is deterministic except the times; these are CPU-bound
-single calls on this machine, measured in the same run for the three methods.
+bridging two unjoined true parts (and those bridging two on different branches of the tree).
+With ``--reuse-bags``, a scene bag already in ``--work`` is used as it is instead of being
+rendered again (rendering is most of the time; a decomposition retune does not change it).
+Everything is deterministic except the times; these are CPU-bound single calls on this
+machine, measured in the same run for the three methods.
 
 The adjusted Rand index is computed on the occupied voxels that lie inside a true part (the
 visual hull's surplus voxels have no true label); coverage is over all occupied voxels.
@@ -78,6 +79,7 @@ def scene_row(
         _fmt(s["ellipsoids"], ".1f"),
         _fmt(s["count_ratio"], ".2f"),
         _fmt(s["bridging_per_frame"], ".2f"),
+        _fmt(s["bridging_branches_per_frame"], ".2f"),
         _fmt(s["joint_recall"], ".2f"),  # none for scenes without joints (balls)
         _fmt(s["ms_per_frame"], ".0f"),
         _fmt(km["ari"], ".2f"),
@@ -124,10 +126,10 @@ def main() -> None:
     )
     print(
         "| scene | capture | cameras | true parts | frames | VGD ARI | coverage | ellipsoids "
-        "| count / parts | bridging | joint recall | VGD ms | k-means ARI | k-means ms "
-        "| GMM ARI | GMM ms |"
+        "| count / parts | bridging | across branches | joint recall | VGD ms | k-means ARI "
+        "| k-means ms | GMM ARI | GMM ms |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
         work = args.work or Path(tmp)
         work.mkdir(parents=True, exist_ok=True)
