@@ -376,3 +376,44 @@ def pieces(cells: np.ndarray, keys: np.ndarray, flat_offsets: np.ndarray, size: 
             r = parent[r]
         parent[v] = r
     return parent
+
+
+@numba.njit(cache=True)
+def off_axis_pieces(
+    piece: np.ndarray,
+    key: np.ndarray,
+    radial: np.ndarray,
+    n_keys: int,
+    min_voxels: int,
+    min_share: float,
+    axis_radius: float,
+) -> np.ndarray:
+    """The voxels of ``split_branches``' branches in one slicing: ``piece`` (N,) the root of each
+    voxel's piece (:func:`pieces`), ``key`` (N,) its slice in ``0..n_keys-1``, ``radial`` (N,) its
+    distance to the axis. In a slice with two or more pieces of ``min_voxels`` or more that hold
+    ``min_share`` of its largest piece or more, every voxel outside the piece of the voxel
+    nearest the axis (the first one on ties), if that voxel is within ``axis_radius``; all of
+    them if not."""
+    n = piece.shape[0]
+    size = np.zeros(n, dtype=np.int64)
+    for v in range(n):
+        size[piece[v]] += 1
+    largest = np.zeros(n_keys, dtype=np.int64)
+    for v in range(n):
+        if piece[v] == v:
+            largest[key[v]] = max(largest[key[v]], size[v])
+    counted = np.zeros(n_keys, dtype=np.int64)
+    nearest = np.full(n_keys, -1, dtype=np.int64)
+    for v in range(n):
+        k = key[v]
+        if piece[v] == v and size[v] >= max(min_voxels, min_share * largest[k]):
+            counted[k] += 1
+        if nearest[k] < 0 or radial[v] < radial[nearest[k]]:
+            nearest[k] = v
+    out = np.zeros(n, dtype=np.bool_)
+    for v in range(n):
+        k = key[v]
+        if counted[k] >= 2:
+            held = nearest[k]
+            out[v] = radial[held] > axis_radius or piece[v] != piece[held]
+    return out

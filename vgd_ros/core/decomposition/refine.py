@@ -11,7 +11,6 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy import ndimage
 
 from vgd_ros.core.decomposition import ellipsoid_kernels, label_kernels
 from vgd_ros.core.decomposition.adjacency import contacts, neighbour_offsets
@@ -189,9 +188,8 @@ def _off_axis_branches(
     Ellipsoids of fewer than twice ``branch_min_voxels`` are left."""
     p = dec.p
     centers = np.array([fit[0] for _, fit, _, _ in found])
-    sizes = np.bincount(lab, minlength=len(found))
-    strides = np.array([dec.shape[1] * dec.shape[2], dec.shape[2], 1], dtype=np.int64)
-    offsets = neighbour_offsets(26) @ strides
+    small_enough = (np.bincount(lab, minlength=len(found)) >= 2 * p.branch_min_voxels)[lab]
+    offsets = _half_neighbourhood(dec)
     cut = np.zeros(len(idx), dtype=bool)
     rel = xyz - centers[lab]
     for k in range(3):
@@ -203,23 +201,10 @@ def _off_axis_branches(
         n_slabs = int(slab.max()) + 1
         key = lab * n_slabs + slab  # one slice of one ellipsoid
         piece = label_kernels.pieces(idx, key, offsets, dec.labels.size)
-        # Each piece is named by its first voxel (its root); its size against the largest
-        # piece of its slice decides whether it counts.
-        piece_size = np.bincount(piece, minlength=len(idx))
-        largest = np.zeros(len(found) * n_slabs, dtype=np.int64)
-        np.maximum.at(largest, key, piece_size[piece])
-        roots = np.flatnonzero(piece_size)
-        big = piece_size[roots] >= np.maximum(
-            p.branch_min_voxels, p.branch_min_share * largest[key[roots]]
-        )
-        branching = np.bincount(key[roots[big]], minlength=len(found) * n_slabs) >= 2
-        branching &= np.repeat(sizes >= 2 * p.branch_min_voxels, n_slabs)
-        # The piece nearest the axis in each slice: the first after sorting by slice, radius.
-        first = np.lexsort((radial, key))
-        starts = first[np.flatnonzero(np.r_[True, np.diff(key[first]) != 0])]
-        on_axis = np.full(len(found) * n_slabs, -1, dtype=np.int64)
-        on_axis[key[starts]] = np.where(radial[starts] <= _AXIS_RADIUS, piece[starts], -1)
-        cut |= branching[key] & (piece != on_axis[key])
+        cut |= label_kernels.off_axis_pieces(
+            piece, key, radial, len(found) * n_slabs, p.branch_min_voxels,
+            p.branch_min_share, _AXIS_RADIUS,
+        ) & small_enough  # fmt: skip
     return cut
 
 
@@ -227,14 +212,22 @@ def _off_axis_branches(
 _AXIS_RADIUS = 1.0
 
 
+def _half_neighbourhood(dec: _Decomposer) -> np.ndarray:
+    """Flat offsets of half of the 26-neighbourhood (each voxel pair once) in the decomposer's
+    box: enough for the connected pieces, since joining is symmetric."""
+    strides = np.array([dec.shape[1] * dec.shape[2], dec.shape[2], 1], dtype=np.int64)
+    offsets = neighbour_offsets(26)
+    return offsets[[tuple(o) > (0, 0, 0) for o in offsets]] @ strides
+
+
 def _new_owners(dec: _Decomposer, idx: np.ndarray, lab: np.ndarray, cut: np.ndarray) -> np.ndarray:
     """The ellipsoid each cut voxel goes to: per 26-connected branch of cut voxels, the other
     ellipsoid whose voxels it touches most (the lowest id on ties), else its own."""
     cells = idx[cut]
-    branch_of = np.zeros(dec.labels.size, dtype=bool)
-    branch_of[cells] = True
-    pieces, _ = ndimage.label(branch_of.reshape(dec.shape), np.ones((3, 3, 3), dtype=bool))
-    branch = pieces.reshape(-1)[cells]
+    roots = label_kernels.pieces(
+        cells, np.zeros(len(cells), dtype=np.int64), _half_neighbourhood(dec), dec.labels.size
+    )
+    branch = np.unique(roots, return_inverse=True)[1]
     kept = dec.labels.copy()
     kept[cells] = -1
     strides = np.array([dec.shape[1] * dec.shape[2], dec.shape[2], 1], dtype=np.int64)
