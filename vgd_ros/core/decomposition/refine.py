@@ -120,7 +120,8 @@ MIN_SHRINK = 0.5
 def split_branches(dec: _Decomposer, found: Found) -> Found:
     """Take off every ellipsoid the branches its voxels fall apart into across its axes
     (see ``DecompositionParams.split_branches``); each branch goes to the other ellipsoid it
-    touches most, or stays where none touches it or that one's refit would not enclose it."""
+    touches most if that one's refit encloses it, else becomes an ellipsoid of its own where it
+    can, else stays."""
     labels = dec.labels
     idx = np.flatnonzero(labels >= 0)
     if len(idx) == 0:
@@ -139,15 +140,46 @@ def split_branches(dec: _Decomposer, found: Found) -> Found:
     lab[undo] = before[undo]
     points = np.ascontiguousarray(xyz, dtype=float)
     _return_unenclosed(dec, points, lab, before, found)
-    changed = np.zeros(len(found), dtype=bool)
+    out = list(found)
+    _branches_of_their_own(dec, points, lab, before, cut, out)
+    changed = np.zeros(len(out), dtype=bool)
     differs = lab != before
     changed[lab[differs]] = True
     changed[before[differs]] = True
-    out = list(found)
-    counts = np.bincount(lab, minlength=len(found))
+    counts = np.bincount(lab, minlength=len(out))
     for e in np.flatnonzero(changed & (counts > 0)):
-        out[e] = refit(dec, points, lab, int(e), found[e][0])
+        out[e] = refit(dec, points, lab, int(e), out[e][0])
     return _renumber(dec, idx, lab, out, counts > 0)
+
+
+def _branches_of_their_own(
+    dec: _Decomposer,
+    points: np.ndarray,
+    lab: np.ndarray,
+    before: np.ndarray,
+    cut: np.ndarray,
+    out: Found,
+) -> None:
+    """The branches that stayed with their ellipsoid (no neighbour took them) become
+    ellipsoids of their own, where they hold ``min_voxels`` and their fit keeps
+    ``max_empty_ratio``; appended to ``out``, relabelled in ``lab``."""
+    p = dec.p
+    stay = np.flatnonzero(cut & (lab == before))
+    if len(stay) < p.min_voxels:
+        return
+    cells = np.flatnonzero(dec.labels >= 0)[stay]
+    roots = label_kernels.pieces(cells, before[stay], _half_neighbourhood(dec), dec.labels.size)
+    for root in np.unique(roots):
+        members = stay[roots == root]
+        if len(members) < p.min_voxels:
+            continue
+        new = len(out)
+        lab[members] = new
+        fit = refit(dec, points, lab, new, out[int(before[members[0]])][0])
+        if fit[3] <= p.max_empty_ratio:
+            out.append(fit)
+        else:
+            lab[members] = before[members]
 
 
 def _return_unenclosed(
