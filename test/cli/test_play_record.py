@@ -19,6 +19,7 @@ from itertools import pairwise
 from statistics import median
 
 import pytest
+import yaml
 from conftest import next_domain_id
 
 from vgd_ros.cli.main import main
@@ -242,6 +243,44 @@ def test_sigint_ends_a_looping_play_and_sigterm_leaves_a_readable_bag(tiny_bag, 
     assert len(recorded["rig_calibration"]) >= 1
     assert len(recorded["cam00/image_raw"]) >= 2 * len(source)  # two whole passes at least
     assert {raw for _, raw in recorded["cam00/image_raw"]} == source
+
+
+def _counted(out) -> int:
+    """Messages the recording's metadata.yaml counts so far (0 before its first chunk)."""
+    try:
+        info = yaml.safe_load((out / "metadata.yaml").read_text())
+        return int(info["rosbag2_bagfile_information"]["message_count"])
+    except (OSError, TypeError, KeyError, yaml.YAMLError):
+        return 0
+
+
+def test_a_killed_record_leaves_a_bag_read_up_to_its_last_chunk(tiny_bag, tmp_path):
+    env = {**os.environ, "ROS_DOMAIN_ID": str(next_domain_id())}
+    out = tmp_path / "recorded"
+    topics = ["cam00/image_raw", "rig_calibration"]
+    record = _vgd("record", str(out), "--topics", *topics, env=env, stderr=subprocess.PIPE)
+    play = _vgd(
+        "play", str(tiny_bag), "--loop", "--topics", *topics, "--wait-for", "1",
+        env=env, stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    try:
+        # A chunk is flushed every second: wait until metadata.yaml counts some, then kill.
+        assert _wait_for(lambda: _counted(out) > 0, timeout_s=60)
+        record.send_signal(signal.SIGKILL)
+        record.communicate(timeout=20)
+    finally:
+        for process in (play, record):
+            process.kill()
+            process.communicate()
+    assert record.returncode == -signal.SIGKILL
+    counted = _counted(out)
+    with BagReader(out) as bag:
+        read = sum(t.count for t in bag.topics().values())
+    assert read >= counted > 0  # every chunk metadata.yaml had counted is there
+    images = [raw for _, raw in _messages(out).get("cam00/image_raw", [])]
+    source = {raw for _, raw in _messages(tiny_bag)["cam00/image_raw"]}
+    assert images
+    assert set(images) <= source
 
 
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["sigint", "sigterm"])
