@@ -36,7 +36,7 @@ from vgd_ros.conversions.grid import (
 from vgd_ros.core.decomposition.labels import ellipsoid_voxels
 from vgd_ros.core.decomposition.vgd import decompose
 from vgd_ros.core.fusion.occupancy import OccupancyFusion
-from vgd_ros.core.ingest.background import BackgroundParams
+from vgd_ros.core.ingest.background import BackgroundParams, silhouette_to_levels
 from vgd_ros.core.ingest.silhouettes import IngestParams, IngestStage
 from vgd_ros.core.model.loose_limbed import LooseLimbedModel
 from vgd_ros.core.synthetic import Realism, build_scene, camera_ring, capture, ground_truth_labels
@@ -85,7 +85,8 @@ def warm_up(stages: Iterable[str] = STAGES) -> float:
 
 
 def _ingest() -> tuple[Rig, Silhouettes]:
-    """Background learning and segmentation of bgr8 frames read from image messages."""
+    """Background learning and segmentation of bgr8 frames read from image messages, and the
+    levels of float silhouettes."""
     scene = build_scene(_SCENE)
     rig = camera_ring(_CAMERAS, size=_SIZE, center=scene.center, radius=scene.radius)
     stage = IngestStage(rig, IngestParams(background=BackgroundParams(learn_frames=1)))
@@ -99,6 +100,7 @@ def _ingest() -> tuple[Rig, Silhouettes]:
             msg = array_to_image(shot.image, encoding="bgr8", stamp_ns=shot.stamp_ns, frame_id="")
             sets += stage.add_image(shot.camera, shot.stamp_ns, image_to_array(msg))
     sets += stage.flush()
+    silhouette_to_levels(np.zeros(_SIZE[::-1], np.float32))  # 32FC1 silhouettes' levels
     return rig, sets[-1]
 
 

@@ -10,7 +10,7 @@ from vgd_ros.core.ingest.background import (
     BackgroundModel,
     BackgroundParams,
     as_image,
-    silhouette_to_probability,
+    probability_levels,
 )
 from vgd_ros.errors import ImageMismatchError
 
@@ -137,7 +137,7 @@ def test_update_learns_then_segments_deterministically() -> None:
     assert all(model.update(x) is None for x in learn)
     assert model.n_learned == len(learn)
     a = model.update(img)
-    b = trained(BackgroundParams(), learn).foreground_probability(img)
+    b = trained(BackgroundParams(), learn).foreground_levels(img)
     assert a is not None
     np.testing.assert_array_equal(a, b)
 
@@ -157,16 +157,6 @@ def test_an_image_of_another_shape_than_the_model_is_refused(gain_compensation: 
         with pytest.raises(ImageMismatchError, match="image shape must be") as raised:
             model.foreground_probability(wrong)
         assert raised.value.cause == cause
-
-
-def test_silhouette_passes_through() -> None:
-    mask = np.array([[0, 255], [51, 128]], np.uint8)
-    np.testing.assert_allclose(silhouette_to_probability(mask), mask / 255.0, atol=1e-7)
-    assert silhouette_to_probability(mask[:, :, None]).shape == (2, 2)
-    grey = np.array([[-0.5, 0.25], [1.5, 1.0]])
-    np.testing.assert_array_equal(silhouette_to_probability(grey), [[0, 0.25], [1, 1]])
-    with pytest.raises(ValueError, match="mask"):
-        silhouette_to_probability(np.zeros((2, 2, 3), np.uint8))
 
 
 def test_bad_input_raises() -> None:
@@ -207,6 +197,41 @@ def test_compiled_distance_equals_the_numpy_formulation(channels: int) -> None:
     want = np.tanh(z) * np.float32(0.5) + np.float32(0.5)
     assert 0.05 < np.mean(want > 0.5) < 0.5
     np.testing.assert_array_equal(got, want)
+
+
+@pytest.mark.parametrize(
+    ("method", "channels", "shadow"),
+    # Not knn: two knn models trained alike label a few pixels differently (its sampling).
+    [("gaussian", 3, 0.0), ("gaussian", 1, 0.0), ("mog2", 3, 0.3), ("mog2", 3, 0.0)],
+)
+def test_levels_are_the_rounded_probabilities_bit_for_bit(method, channels, shadow) -> None:
+    learn, img, _ = scene(channels, seed=7)
+    params = BackgroundParams(method=method, shadow_probability=shadow)
+    model = trained(params, learn)
+    levels = model.foreground_levels(img)
+    want = probability_levels(trained(params, learn).foreground_probability(img))
+    assert levels.dtype == np.uint8
+    assert levels.shape == (H, W)
+    assert method != "gaussian" or len(np.unique(levels)) > 64  # tails and steep middle alike
+    np.testing.assert_array_equal(levels, want)
+
+
+def test_the_level_of_a_tanh_is_that_of_its_probability_at_every_rounding_boundary() -> None:
+    from vgd_ros.core.ingest.background import _tanh_levels
+
+    # tanh values whose probability t / 2 + 1/2 lands on each level's halfway point, and the
+    # float32 neighbours on either side: where a different operation order would round the
+    # other way.
+    halfway = (np.arange(256, dtype=np.float32) + np.float32(0.5)) / np.float32(255.0)
+    t = halfway * np.float32(2.0) - np.float32(1.0)
+    near = [np.nextafter(t, np.float32(s * 2)) for s in (-1, 1)]
+    near += [np.nextafter(n, np.float32(s * 2)) for n, s in zip(near, (-1, 1))]
+    t = np.concatenate([t, *near, np.float32([-1.0, 1.0, -0.0, np.nan])])
+    got = np.empty(t.size, np.uint8)
+    _tanh_levels(t, got)
+    p = t * np.float32(0.5)
+    p += np.float32(0.5)
+    np.testing.assert_array_equal(got, probability_levels(p))
 
 
 def test_a_saturated_background_that_brightens_stays_background() -> None:

@@ -1,5 +1,5 @@
-"""The ingest stage: 8-bit rounding of foreground probabilities, pixels it cannot read,
-the stamps of its sets."""
+"""The ingest stage: foreground probabilities as mono8 levels, pixels it cannot read, the
+stamps of its sets."""
 
 from __future__ import annotations
 
@@ -8,40 +8,50 @@ import dataclasses
 import numpy as np
 import pytest
 
+from vgd_ros.core.ingest.background import probability_levels, silhouette_to_levels
 from vgd_ros.core.ingest.silhouettes import (
     IMAGE_KIND_FRAMES,
     IMAGE_KIND_SILHOUETTES,
     IngestParams,
     IngestStage,
-    quantize_probability,
 )
 from vgd_ros.core.synthetic.rig import camera_ring
 from vgd_ros.errors import ImageMismatchError
 
 
 def _reference(probability: np.ndarray) -> np.ndarray:
-    """The definition: clip to [0, 1], round P x 255 to a level, back to float32."""
-    levels = np.rint(np.clip(probability, 0.0, 1.0) * 255.0).astype(np.uint8)
-    return levels.astype(np.float32) / np.float32(255.0)
+    """The definition: clip to [0, 1], round P x 255 to a level."""
+    return np.rint(np.clip(probability, 0.0, 1.0) * 255.0).astype(np.uint8)
 
 
-def test_quantization_matches_its_definition_bit_for_bit_at_every_level_boundary() -> None:
+def test_levels_match_their_definition_at_every_level_boundary() -> None:
     halfway = (np.arange(256, dtype=np.float32) + np.float32(0.5)) / np.float32(255.0)
     edges = [halfway, np.nextafter(halfway, np.float32(0)), np.nextafter(halfway, np.float32(1))]
     outside = np.array([-2.0, -1e-6, -0.0, 0.0, 1.0, 1.5], dtype=np.float32)
     values = np.concatenate([*edges, outside]).reshape(-1, 6)  # 2D, as images are
-    out = quantize_probability(values)
-    assert out.dtype == np.float32
+    out = probability_levels(values)
+    assert out.dtype == np.uint8
     assert out.shape == values.shape
-    np.testing.assert_array_equal(out.view(np.uint32), _reference(values).view(np.uint32))
+    np.testing.assert_array_equal(out, _reference(values))
 
 
-def test_quantized_values_are_the_256_levels_and_nan_reads_as_background() -> None:
-    rng = np.random.default_rng(4)
-    out = quantize_probability(rng.random((48, 64), dtype=np.float32))
-    levels = out * np.float32(255.0)
-    np.testing.assert_array_equal(levels, np.rint(levels))
-    assert quantize_probability(np.array([[np.nan, 0.5]], np.float32))[0, 0] == 0.0
+def test_nan_reads_as_background() -> None:
+    assert probability_levels(np.array([[np.nan, 0.5]], np.float32)).tolist() == [[0, 128]]
+
+
+def test_silhouettes_pass_through_as_their_levels() -> None:
+    every = np.arange(256, dtype=np.uint8).reshape(16, 16)
+    np.testing.assert_array_equal(silhouette_to_levels(every), every)
+    # A float silhouette: its levels, as the old float32 round trip (P / 255, then rounded) gave.
+    np.testing.assert_array_equal(
+        silhouette_to_levels(every.astype(np.float32) / np.float32(255.0)), every
+    )
+    np.testing.assert_array_equal(
+        silhouette_to_levels(np.array([[-0.5, 0.25], [1.5, 1.0]])), [[0, 64], [255, 255]]
+    )
+    assert silhouette_to_levels(every[:, :, None]).shape == (16, 16)
+    with pytest.raises(ImageMismatchError, match="mask"):
+        silhouette_to_levels(np.zeros((2, 2, 3), np.uint8))
 
 
 def _stage(image_kind: int) -> IngestStage:
@@ -90,8 +100,9 @@ def test_a_stage_built_on_its_predecessor_keeps_the_background_and_the_queued_im
     assert new.changed == ()
     (silhouettes,) = new.add_image("cam01", 200, _subject(250))
     for p in silhouettes.probabilities:
-        assert p[2:4, 2:6].min() > 0.9  # the subject is foreground, not learned as background
-        assert p[0].max() < 0.1
+        assert p.dtype == np.uint8  # levels, P x 255
+        assert p[2:4, 2:6].min() > 0.9 * 255  # the subject is foreground, not background
+        assert p[0].max() < 0.1 * 255
     fresh = IngestStage(old.rig, old.params, background_until_ns=100)
     assert fresh.add_image("cam00", 300, _subject(250)) == []  # learning again: the defect
     assert "next 20 frames" in fresh.background_source(newest_stamp_ns=300)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import array
 import re
 
 import numpy as np
@@ -132,7 +133,10 @@ def array_to_image(pixels: np.ndarray, *, encoding: str, stamp_ns: int, frame_id
     msg.encoding = encoding
     msg.is_bigendian = 0
     msg.step = msg.width * channels * dtype.itemsize
-    msg.data = pixels.tobytes()
+    # One copy into the field's own array (assigning bytes copies twice).
+    data = array.array("B")
+    data.frombytes(pixels.reshape(-1).view(np.uint8))
+    msg.data = data
     return msg
 
 
@@ -333,7 +337,8 @@ def camera_pose(cam: CameraModel) -> Pose:
 
 
 def silhouettes_to_msg(silhouettes: Silhouettes, *, frame_id: str) -> MultiViewSilhouettes:
-    """A silhouette set as mono8 images (P × 255, rounded).
+    """A silhouette set as mono8 images: uint8 images as they are (levels, P × 255, as the
+    ingest stage gives them), float ones as P × 255, rounded.
 
     The header carries the set stamp and ``frame_id`` (the world frame); each image carries its
     camera's source stamp and optical frame id, which ``silhouettes`` must therefore know.
@@ -353,7 +358,7 @@ def silhouettes_to_msg(silhouettes: Silhouettes, *, frame_id: str) -> MultiViewS
     msg.source_stamps = [ns_to_time(s) for s in silhouettes.source_stamps_ns]
     msg.silhouettes = [
         array_to_image(
-            np.rint(np.clip(p, 0.0, 1.0) * 255.0).astype(np.uint8),
+            p if p.dtype == np.uint8 else np.rint(np.clip(p, 0.0, 1.0) * 255.0).astype(np.uint8),
             encoding="mono8",
             stamp_ns=stamp,
             frame_id=optical,

@@ -17,8 +17,11 @@ gain-compensated image too. Their labels map to probabilities: foreground (255) 
 → ``shadow_probability``, background (0) → 0. The fusion's P_D / P_FA already express how much a
 binary detector is trusted.
 
-``silhouette_to_probability`` passes an input that is already a silhouette (mono8 mask or grey
-probability) through as value / 255.
+Silhouettes travel as mono8 images, P × 255 rounded to 256 levels, and that is what the models
+return (:meth:`BackgroundModel.foreground_levels`): the level of the probability, bit for bit
+what rounding :meth:`BackgroundModel.foreground_probability` to 8 bits gives, without the float32
+image in between. ``silhouette_to_levels`` passes an input that is already a silhouette (mono8
+mask, or grey probability) through as its levels.
 
 References:
     I. A. Kakadiaris and D. Metaxas, "Model-based estimation of 3D human motion", IEEE TPAMI
@@ -39,7 +42,13 @@ import numpy as np
 
 from vgd_ros.errors import ImageMismatchError
 
-__all__ = ["BackgroundModel", "BackgroundParams", "as_image", "silhouette_to_probability"]
+__all__ = [
+    "BackgroundModel",
+    "BackgroundParams",
+    "as_image",
+    "probability_levels",
+    "silhouette_to_levels",
+]
 
 _METHODS = ("gaussian", "mog2", "knn")
 # The gain is estimated on every 4th pixel of every 4th row: 1/16 of the pixels is plenty for a
@@ -100,6 +109,46 @@ def _scaled_distance(
         out[i] = (np.sqrt(d2) - d_half) * half_slope
 
 
+@numba.njit(cache=True)
+def _tanh_levels(t: np.ndarray, out: np.ndarray) -> None:
+    """``out = rint(clip((t * 0.5 + 0.5) * 255, 0, 255))`` as uint8, NaN as 0: the mono8 level of
+    the logistic ``t / 2 + 1/2`` whose ``tanh`` is ``t``.
+
+    The float32 operations and their order are those of :meth:`BackgroundModel.
+    foreground_probability` (``t * 0.5``, then ``+ 0.5``) followed by :func:`probability_levels`,
+    so the level is bit-identical to rounding the probability image; one pass instead of four,
+    and no float32 image is written.
+    """
+    half = np.float32(0.5)
+    for i in range(t.size):
+        out[i] = _level(t[i] * half + half)
+
+
+@numba.njit(cache=True, inline="always")
+def _level(probability: np.float32) -> np.uint8:
+    """``rint(clip(P, 0, 1) * 255)`` of a float32 probability, NaN as 0."""
+    scale = np.float32(255.0)
+    q = min(np.rint(probability * scale), scale)
+    if not q > 0:  # negative, -0.0 or NaN: level 0, as clipping first gives
+        q = np.float32(0.0)
+    return np.uint8(q)
+
+
+@numba.njit(cache=True)
+def _probability_levels(probability: np.ndarray, out: np.ndarray) -> None:
+    for i in range(probability.size):
+        out[i] = _level(probability[i])
+
+
+def probability_levels(probability: np.ndarray) -> np.ndarray:
+    """Foreground probabilities as the 256 levels of a mono8 silhouette: uint8
+    ``rint(clip(P, 0, 1) * 255)``, NaN as 0, of the same shape (float32 arithmetic)."""
+    probability = np.ascontiguousarray(probability, dtype=np.float32)
+    out = np.empty(probability.shape, np.uint8)
+    _probability_levels(probability.reshape(-1), out.reshape(-1))
+    return out
+
+
 # Value buckets of the median's selection: enough that the ratios of a frame, crowded around its
 # gain, spread over many of them.
 _MEDIAN_BUCKETS = 16384
@@ -126,30 +175,52 @@ def _middle_pair(values: np.ndarray) -> tuple[float, float]:
     if hi == lo:
         return lo, lo
     scale = (_MEDIAN_BUCKETS - 1) / (np.float64(hi) - np.float64(lo))
+    counts = _bucket_counts(values, lo, scale)
+    first, rank_in_first = _bucket_of_rank(counts, lower)
+    last, rank_in_last = _bucket_of_rank(counts, upper)
+    members = _bucket_members(values, lo, scale, first, last, counts[first : last + 1].sum())
+    members.sort()
+    return members[rank_in_first], members[counts[first:last].sum() + rank_in_last]
+
+
+# The selection's passes are functions of their own: written inline in one function, the pass
+# that collects the members took 8 times as long (0.14 ms of the gain's 0.18 per channel).
+@numba.njit(cache=True, error_model="numpy")
+def _bucket(value: np.float32, lo: np.float32, scale: float) -> int:
+    return int((np.float64(value) - lo) * scale)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _bucket_counts(values: np.ndarray, lo: np.float32, scale: float) -> np.ndarray:
     counts = np.zeros(_MEDIAN_BUCKETS, np.int64)
     for v in values:
-        counts[int((np.float64(v) - lo) * scale)] += 1
+        counts[_bucket(v, lo, scale)] += 1
+    return counts
+
+
+@numba.njit(cache=True)
+def _bucket_of_rank(counts: np.ndarray, rank: int) -> tuple[int, int]:
+    """The bucket holding the value of ``rank`` (0-based), and the rank within it."""
     below = 0
-    first = -1
-    rank_in_first = 0
-    last = 0
-    rank_in_last = 0
-    for b in range(_MEDIAN_BUCKETS):
-        if first < 0 and lower < below + counts[b]:
-            first, rank_in_first = b, lower - below
-        if upper < below + counts[b]:
-            last, rank_in_last = b, upper - below
-            break
+    for b in range(counts.size):
+        if rank < below + counts[b]:
+            return b, rank - below
         below += counts[b]
-    members = np.empty(counts[first : last + 1].sum(), values.dtype)
+    return counts.size - 1, rank - below  # not reached: rank < the count of values
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _bucket_members(
+    values: np.ndarray, lo: np.float32, scale: float, first: int, last: int, count: int
+) -> np.ndarray:
+    members = np.empty(count, values.dtype)
     j = 0
     for v in values:
-        b = int((np.float64(v) - lo) * scale)
+        b = _bucket(v, lo, scale)
         if first <= b <= last:
             members[j] = v
             j += 1
-    members.sort()
-    return members[rank_in_first], members[counts[first:last].sum() + rank_in_last]
+    return members
 
 
 def median_of_finite(values: np.ndarray) -> np.floating:
@@ -247,10 +318,11 @@ def as_image(image: np.ndarray) -> np.ndarray:
     )
 
 
-def silhouette_to_probability(mask: np.ndarray) -> np.ndarray:
-    """A silhouette (mono8 mask or grey probability × 255) as P(foreground), float32 (H, W).
+def silhouette_to_levels(mask: np.ndarray) -> np.ndarray:
+    """A silhouette as mono8 levels (P(foreground) × 255), uint8 (H, W), a copy.
 
-    uint8 values are divided by 255; float input is taken as a probability and clipped to [0, 1].
+    uint8 values already are levels; float input is taken as a probability (see
+    :func:`probability_levels`).
 
     Raises:
         ImageMismatchError: (cause ``"encoding"``) more than one channel, or another dtype.
@@ -263,9 +335,10 @@ def silhouette_to_probability(mask: np.ndarray) -> np.ndarray:
             f"mask must have shape (H, W) or (H, W, 1), got {a.shape!r}", "encoding"
         )
     if a.dtype == np.uint8:
-        return a.astype(np.float32) * np.float32(1 / 255)
+        # A copy: the image may be a view of a message buffer that the queue outlives.
+        return np.array(a, order="C")
     if np.issubdtype(a.dtype, np.floating):
-        return np.clip(a, 0.0, 1.0).astype(np.float32)
+        return probability_levels(a)
     raise ImageMismatchError(f"mask must be uint8 or float, got dtype {a.dtype}", "encoding")
 
 
@@ -338,11 +411,12 @@ class BackgroundModel:
         self._gain_cache = None
 
     def update(self, image: np.ndarray) -> np.ndarray | None:
-        """Learn the first ``learn_frames`` frames (returns None), then segment (see below)."""
+        """Learn the first ``learn_frames`` frames (returns None), then segment: the frame's
+        :meth:`foreground_levels`."""
         if self._n < self._params.learn_frames:
             self.learn(image)
             return None
-        return self.foreground_probability(image)
+        return self.foreground_levels(image)
 
     def gain(self, image: np.ndarray) -> np.ndarray:
         """Per-channel global gain of ``image`` relative to the background mean, shape (C,)."""
@@ -414,22 +488,61 @@ class BackgroundModel:
         Args:
             image: bgr8 / rgb8 / mono8 frame of the learned size and channel count.
         """
+        img, g = self._checked(image, "foreground_probability")
+        if self._subtractor is not None:
+            labels = self._labels(img, g)
+            out = (labels == 255).astype(np.float32)
+            if self._params.shadow_probability > 0:
+                out[labels == 127] = self._params.shadow_probability
+            return out
+        z = self._tanh_of_distance(img, g)
+        z *= np.float32(0.5)
+        z += np.float32(0.5)
+        return z
+
+    def foreground_levels(self, image: np.ndarray) -> np.ndarray:
+        """P(foreground) × 255 of every pixel of ``image`` rounded to a mono8 level, uint8 (H, W):
+        bit for bit ``probability_levels(foreground_probability(image))``, in about half the time
+        (no float32 image is written).
+
+        Args:
+            image: bgr8 / rgb8 / mono8 frame of the learned size and channel count.
+        """
+        img, g = self._checked(image, "foreground_levels")
+        if self._subtractor is not None:
+            labels = self._labels(img, g)
+            out = np.where(labels == 255, np.uint8(255), np.uint8(0))
+            shadow = self._params.shadow_probability
+            if shadow > 0:
+                out[labels == 127] = probability_levels(np.float32(shadow))
+            return out
+        t = self._tanh_of_distance(img, g)
+        out = np.empty(t.shape, np.uint8)
+        _tanh_levels(t.reshape(-1), out.reshape(-1))
+        return out
+
+    def _checked(self, image: np.ndarray, caller: str) -> tuple[np.ndarray, np.ndarray]:
+        """The image as (H, W, C) after the checks the segmentation needs, and its gain."""
         if self._n == 0:
-            raise ValueError("foreground_probability needs a learned model, got n_learned=0")
+            raise ValueError(f"{caller} needs a learned model, got n_learned=0")
         img = as_image(image)
         if img.shape != self._sum.shape:
             # The compiled distance indexes the model with the image's shape: check it here.
             raise _shape_mismatch(self._sum.shape, img.shape)
+        if self._params.gain_compensation:
+            return img, self.gain(img)
+        return img, np.ones(img.shape[2], np.float32)
+
+    def _labels(self, img: np.ndarray, g: np.ndarray) -> np.ndarray:
+        """OpenCV's labels of the frame (255 foreground, 127 shadow, 0 background)."""
+        # OpenCV models have no gain input: bring the frame back to the background's level.
+        level = np.clip(np.rint(img.astype(np.float32) / g), 0, 255).astype(np.uint8)
+        return self._subtractor.apply(level, learningRate=self._params.learning_rate)
+
+    def _tanh_of_distance(self, img: np.ndarray, g: np.ndarray) -> np.ndarray:
+        """``tanh((d - d_half) * slope / 2)``, float32 (H, W): the logistic of the distance is
+        half of it plus a half (via tanh so that no exp overflows)."""
         p = self._params
-        g = self.gain(img) if p.gain_compensation else np.ones(img.shape[2], np.float32)
-        if self._subtractor is not None:
-            # OpenCV models have no gain input: bring the frame back to the background's level.
-            level = np.clip(np.rint(img.astype(np.float32) / g), 0, 255).astype(np.uint8)
-            labels = self._subtractor.apply(level, learningRate=p.learning_rate)
-            out = (labels == 255).astype(np.float32)
-            if p.shadow_probability > 0:
-                out[labels == 127] = p.shadow_probability
-            return out
         mean, var = self._stats()
         channels = mean.shape[0]
         # Contiguous channel planes (OpenCV's split is a fraction of the distance's time).
@@ -440,11 +553,7 @@ class BackgroundModel:
             var.reshape(channels, -1), g.astype(np.float32), self.noise_floor(img, g),
             np.float32(p.d_half), np.float32(0.5 * p.slope), z.reshape(-1),
         )  # fmt: skip
-        # Logistic of the distance, via tanh so that no exp overflows.
-        np.tanh(z, out=z)
-        z *= np.float32(0.5)
-        z += np.float32(0.5)
-        return z
+        return np.tanh(z, out=z)
 
 
 def _shape_mismatch(learned: tuple[int, ...], got: tuple[int, ...]) -> ImageMismatchError:

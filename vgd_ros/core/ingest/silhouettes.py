@@ -2,7 +2,9 @@
 
 This is the stage behind the ``camera_ingest`` node and the first step of ``vgd run``: raw images
 of each camera go in one at a time, :class:`~vgd_ros.core.types.Silhouettes` come out whenever the
-synchronizer completes a set.
+synchronizer completes a set. Their images are uint8 levels (P × 255, rounded), the mono8 form
+that ``MultiViewSilhouettes`` carries: the node graph and the offline runner then fuse
+bit-identical inputs, and the node publishes them without converting.
 """
 
 from __future__ import annotations
@@ -10,13 +12,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-import numba
 import numpy as np
 
 from vgd_ros.core.ingest.background import (
     BackgroundModel,
     BackgroundParams,
-    silhouette_to_probability,
+    silhouette_to_levels,
 )
 from vgd_ros.core.ingest.sync import MultiViewSynchronizer, SyncedSet, SyncStats
 from vgd_ros.core.types import Rig, Silhouettes
@@ -28,7 +29,6 @@ __all__ = [
     "IMAGE_KIND_SILHOUETTES",
     "IngestParams",
     "IngestStage",
-    "quantize_probability",
 ]
 
 #: Values of ``RigCalibration.image_kind``.
@@ -98,31 +98,6 @@ class IngestParams:
         if self.min_cameras < 1:
             return max(1, math.ceil(self.min_cameras * served - 1e-9))
         return min(int(self.min_cameras), served)
-
-
-def quantize_probability(probability: np.ndarray) -> np.ndarray:
-    """Probabilities rounded to the 8 bits of a mono8 silhouette image, as float32.
-
-    ``MultiViewSilhouettes`` carries P × 255 as mono8, so the stage rounds here: the node graph
-    and the offline runner then fuse bit-identical inputs. The value is
-    ``rint(clip(P, 0, 1) * 255) / 255`` in float32 (NaN reads as 0), in one compiled pass.
-    """
-    probability = np.ascontiguousarray(probability, dtype=np.float32)
-    out = np.empty_like(probability)
-    _quantize(probability.reshape(-1), out.reshape(-1))
-    return out
-
-
-@numba.njit(cache=True)
-def _quantize(probability: np.ndarray, out: np.ndarray) -> None:
-    scale = np.float32(255.0)
-    for i in range(probability.size):
-        q = np.rint(probability[i] * scale)
-        if q > scale:
-            q = scale
-        if not q > 0:  # negative, -0.0 or NaN: +0.0, as clipping first gives
-            q = np.float32(0.0)
-        out[i] = q / scale
 
 
 class IngestStage:
@@ -241,7 +216,8 @@ class IngestStage:
         return self._sync.stats
 
     def add_image(self, camera: str, stamp_ns: int, pixels: np.ndarray) -> list[Silhouettes]:
-        """Offer one camera image; return the silhouette sets it completes (oldest first).
+        """Offer one camera image; return the silhouette sets it completes (oldest first), their
+        images as uint8 levels (P × 255).
 
         Args:
             camera: camera name (must be served by this stage).
@@ -266,21 +242,19 @@ class IngestStage:
                 "size",
             )
         if self.image_kind == IMAGE_KIND_SILHOUETTES:
-            probability = silhouette_to_probability(pixels)
+            levels = silhouette_to_levels(pixels)
         else:
             model = self._models[camera]
             if stamp_ns < self.background_until_ns:
                 model.learn(pixels)
                 return []
             if self.background_until_ns > 0 and model.n_learned > 0:
-                probability = model.foreground_probability(pixels)
+                levels = model.foreground_levels(pixels)
             else:
-                probability = model.update(pixels)
-                if probability is None:
+                levels = model.update(pixels)
+                if levels is None:
                     return []
-        return self._silhouettes(
-            self._sync.add(camera, stamp_ns, quantize_probability(probability))
-        )
+        return self._silhouettes(self._sync.add(camera, stamp_ns, levels))
 
     def flush(self) -> list[Silhouettes]:
         """End of input: the silhouette sets still queued that no later image could change.
