@@ -6,9 +6,9 @@ from __future__ import annotations
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass
-from io import StringIO
 from pathlib import Path
 
+import yaml
 from rosbags.interfaces import Qos
 from rosbags.rosbag2.metadata import dump_qos_v9
 from ruamel.yaml import YAML, YAMLError
@@ -81,12 +81,13 @@ def _information(file_name: str, topics: Sequence[TopicRecord], start_ns: int, e
     }
 
 
+# libyaml's emitter where PyYAML has it: a writer puts the metadata out with every chunk (about
+# once a frame in vgd run), and ruamel's pure-Python emitter took 16 ms for a run's 12 topics.
+_DUMPER = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
+
+
 def _dump(data) -> str:
-    yaml = YAML(typ="safe")
-    yaml.default_flow_style = False
-    stream = StringIO()
-    yaml.dump(data, stream)
-    return stream.getvalue()
+    return yaml.dump(data, Dumper=_DUMPER, default_flow_style=False, sort_keys=False)
 
 
 def metadata_yaml(
