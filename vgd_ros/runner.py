@@ -17,10 +17,10 @@ import numpy as np
 
 from vgd_ros.config import PipelineConfig
 from vgd_ros.conversions.camera import image_to_array, rig_from_msg, silhouettes_to_msg
+from vgd_ros.conversions.cdr import occupancy_to_cdr
 from vgd_ros.conversions.grid import (
     labelled_voxels_to_cloud,
     occupancy_to_cloud,
-    occupancy_to_msg,
 )
 from vgd_ros.conversions.model import model_markers, model_to_msg
 from vgd_ros.conversions.parts import decomposition_markers, ellipsoids_to_msg, joints_to_msg
@@ -302,7 +302,8 @@ def _write_frame(
     stamp = r.grid.stamp_ns
     if silhouettes:
         out.write("silhouettes", stamp, silhouettes_to_msg(r.silhouettes, frame_id=frame_id))
-    out.write("occupancy", stamp, occupancy_to_msg(r.grid, frame_id=frame_id))
+    # Already canonical (padding zeroed): no rclpy and typestore round trip of 8 MB at 128³.
+    out.write_raw("occupancy", stamp, occupancy_to_cdr(r.grid, frame_id=frame_id))
     out.write("occupied_voxels", stamp, occupancy_to_cloud(r.grid, frame_id=frame_id))
     out.write("ellipsoids", stamp, ellipsoids_to_msg(r.decomposition, frame_id=frame_id))
     out.write("joints", stamp, joints_to_msg(r.decomposition, frame_id=frame_id))

@@ -39,11 +39,18 @@ def mask_image(stamp_ns: int, *, size: tuple[int, int] = (WIDTH, HEIGHT), value:
 
 @dataclass
 class Recorder:
-    """Stands in for a publisher: keeps what the node publishes (no DDS needed)."""
+    """Stands in for a publisher: keeps what the node publishes (no DDS needed). Serialized
+    bytes (a node may publish those) are kept as the message of ``msg_type`` they hold."""
 
+    msg_type: type | None = None
     messages: list[Any] = field(default_factory=list)
 
     def publish(self, msg: Any) -> None:
+        if isinstance(msg, bytes):
+            from rclpy.serialization import deserialize_message
+
+            assert self.msg_type is not None, "serialized bytes published: give the msg_type"
+            msg = deserialize_message(msg, self.msg_type)
         self.messages.append(msg)
 
 

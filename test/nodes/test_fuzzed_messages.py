@@ -39,7 +39,7 @@ def nodes(ros_context):
         node = cls(context=ros_context, parameter_overrides=overrides)
         for name, value in list(vars(node).items()):
             if (name.endswith("pub") or name == "publisher") and value is not None:
-                setattr(node, name, Recorder())
+                setattr(node, name, Recorder(value.msg_type))
         try:
             yield node
         finally:

@@ -19,6 +19,7 @@ from camera_inputs import (
     warnings_about,
 )
 from rclpy.parameter import Parameter
+from vgd_msgs.msg import OccupancyGrid3D
 
 from vgd_ros.config import FusionSettings
 from vgd_ros.core.fusion.occupancy import OccupancyFusion
@@ -40,7 +41,7 @@ def make_node(ros_context):
     def make(**overrides):
         params = [Parameter(n, value=v) for n, v in {**GRID, **overrides}.items()]
         node = OccupancyFusionNode(context=ros_context, parameter_overrides=params)
-        node.grid_pub = Recorder()
+        node.grid_pub = Recorder(OccupancyGrid3D)
         node.cloud_pub = Recorder()
         nodes.append(node)
         return node

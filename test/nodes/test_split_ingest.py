@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from camera_inputs import Recorder
 from rclpy.parameter import Parameter
+from vgd_msgs.msg import OccupancyGrid3D
 
 from vgd_ros.io.bag import BagReader
 from vgd_ros.io.synth_bag import write_scene_bag
@@ -45,7 +46,7 @@ def _fusion(context, name: str, inputs: list[str]):
         context=context, cli_args=["--ros-args", "-r", f"__node:={name}"],
         parameter_overrides=[Parameter("inputs", value=inputs)],
     )  # fmt: skip
-    node.grid_pub, node.cloud_pub = Recorder(), Recorder()
+    node.grid_pub, node.cloud_pub = Recorder(OccupancyGrid3D), Recorder()
     return node
 
 

@@ -35,6 +35,7 @@ from vgd_ros.conversions.camera import (
     rig_from_msg,
     silhouettes_to_msg,
 )
+from vgd_ros.conversions.cdr import image_from_cdr
 from vgd_ros.core.ingest.silhouettes import IngestStage
 from vgd_ros.core.stamps import StampOrder, StampVerdict
 from vgd_ros.errors import ImageMismatchError, VgdError
@@ -155,23 +156,33 @@ class CameraIngestNode(GuardedNode):
                 return  # the image subscriptions stay as they are
         for sub in self._image_subs:
             self.destroy_subscription(sub)
+        # Raw: the pixels are read as a view of the received bytes (conversions.cdr), without
+        # rclpy's conversion (0.18 ms of a 640x480 bgr8 image).
         self._image_subs = [
             self.create_subscription(
                 Image,
                 f"{name}/image_raw",
                 lambda m, info, n=name: self._on_image(n, m, info),
                 SENSOR_QOS,
+                raw=True,
             )
             for name in stage.names
         ]
         self.get_logger().info(f"serving cameras {list(stage.names)}")
 
-    def _on_image(self, camera: str, msg: Image, info: MessageInfo | None = None) -> None:
+    def _on_image(self, camera: str, msg: Image | bytes, info: MessageInfo | None = None) -> None:
         stage = self.stage
         if stage is None:
             return
         self.diagnostics.received(camera, info)
         try:
+            if isinstance(msg, bytes):
+                try:
+                    with self.diagnostics.stage("conversion"):
+                        msg = image_from_cdr(msg)
+                except VgdError as err:
+                    self.problems.report(f"image:{camera}/image_raw.cdr", f"image dropped: {err}")
+                    return
             self._handle(stage, camera, msg)
         finally:
             # Every image counts, bad ones too, once handled and its sets published: a reader

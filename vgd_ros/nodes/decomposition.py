@@ -15,6 +15,7 @@ from vgd_msgs.msg import EllipsoidArray, JointArray, OccupancyGrid3D
 from visualization_msgs.msg import MarkerArray
 
 from vgd_ros.config import DecompositionSettings
+from vgd_ros.conversions.cdr import occupancy_from_cdr
 from vgd_ros.conversions.grid import labelled_voxels_to_cloud, occupancy_from_msg
 from vgd_ros.conversions.parts import decomposition_markers, ellipsoids_to_msg, joints_to_msg
 from vgd_ros.core.decomposition.labels import ellipsoid_voxels
@@ -46,11 +47,22 @@ class DecompositionNode(GuardedNode):
         self.joint_pub = self.create_publisher(JointArray, "joints", RELIABLE_QOS)
         self.voxel_pub = self.create_publisher(PointCloud2, "labelled_voxels", RELIABLE_QOS)
         self.marker_pub = self.create_publisher(MarkerArray, "markers", RELIABLE_QOS)
-        self.create_subscription(OccupancyGrid3D, "occupancy", self._on_grid, RELIABLE_QOS)
+        # Raw: the grid is read as a view of the received bytes (conversions.cdr), not copied
+        # by rclpy's conversion (5.7 ms at 128³).
+        self.create_subscription(
+            OccupancyGrid3D, "occupancy", self._on_grid, RELIABLE_QOS, raw=True
+        )
         self.diagnostics.ready(warm_s)
 
-    def _on_grid(self, msg: OccupancyGrid3D, info: MessageInfo | None = None) -> None:
+    def _on_grid(self, msg: OccupancyGrid3D | bytes, info: MessageInfo | None = None) -> None:
         self.diagnostics.received("occupancy", info)
+        if isinstance(msg, bytes):
+            try:
+                with self.diagnostics.stage("conversion"):
+                    msg = occupancy_from_cdr(msg)
+            except MessageError as err:
+                self.problems.report("grid:cdr", f"grid skipped: {err}")
+                return
         if received_stamp(self.problems, "occupancy", msg.header.stamp) is None:
             return
         try:

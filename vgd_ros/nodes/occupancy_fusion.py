@@ -25,7 +25,8 @@ from vgd_msgs.msg import MultiViewSilhouettes, OccupancyGrid3D, RigCalibration
 
 from vgd_ros.config import FusionSettings
 from vgd_ros.conversions.camera import rig_from_msg, silhouettes_from_msg
-from vgd_ros.conversions.grid import occupancy_to_cloud, occupancy_to_msg
+from vgd_ros.conversions.cdr import occupancy_to_cdr
+from vgd_ros.conversions.grid import occupancy_to_cloud
 from vgd_ros.core.fusion.occupancy import OccupancyFusion
 from vgd_ros.core.ingest.sync import MultiViewSynchronizer, SyncedSet
 from vgd_ros.core.stamps import StampOrder, StampVerdict
@@ -202,7 +203,8 @@ class OccupancyFusionNode(GuardedNode):
                 Silhouettes(silhouettes.stamp_ns, tuple(names), tuple(images))
             )
         with self.diagnostics.stage("publish"):
-            self.grid_pub.publish(occupancy_to_msg(grid, frame_id=self._frame_id))
+            # Serialized here: one copy of the grid instead of rclpy's three.
+            self.grid_pub.publish(occupancy_to_cdr(grid, frame_id=self._frame_id))
             self.cloud_pub.publish(occupancy_to_cloud(grid, frame_id=self._frame_id))
         self.diagnostics.sent("occupancy")
 
