@@ -27,11 +27,11 @@ from vgd_ros.conversions.camera import (
     silhouettes_from_msg,
     silhouettes_to_msg,
 )
+from vgd_ros.conversions.cdr import occupancy_from_cdr, occupancy_to_cdr
 from vgd_ros.conversions.grid import (
     labelled_voxels_from_cloud,
     labelled_voxels_to_cloud,
     occupancy_from_msg,
-    occupancy_to_msg,
 )
 from vgd_ros.core.decomposition.labels import ellipsoid_voxels
 from vgd_ros.core.decomposition.vgd import decompose
@@ -126,7 +126,8 @@ def _decomposition(grid: OccupancyGrid) -> None:
         settings = config.decomposition.decomposition
         for each in (grid, OccupancyGrid(grid.stamp_ns, geometry, body, grid.threshold)):
             decompose(each, settings)
-            decompose(occupancy_from_msg(occupancy_to_msg(each, frame_id="world")), settings)
+            received = occupancy_from_cdr(occupancy_to_cdr(each, frame_id="world"))
+            decompose(occupancy_from_msg(received), settings)
 
 
 def _model() -> None:

@@ -546,7 +546,9 @@ class BackgroundModel:
         mean, var = self._stats()
         channels = mean.shape[0]
         # Contiguous channel planes (OpenCV's split is a fraction of the distance's time).
-        planes = cv2.split(img) if channels == 3 else (np.ascontiguousarray(img[:, :, 0]),) * 3
+        # One channel: a copy, writable whatever the image's buffer (a message's is read-only),
+        # so that the kernel has one compiled signature.
+        planes = cv2.split(img) if channels == 3 else (np.array(img[:, :, 0], order="C"),) * 3
         z = np.empty(img.shape[:2], dtype=np.float32)
         _scaled_distance(
             *(plane.reshape(-1) for plane in planes), mean.reshape(channels, -1),
