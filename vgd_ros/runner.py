@@ -17,7 +17,7 @@ import numpy as np
 
 from vgd_ros.config import PipelineConfig
 from vgd_ros.conversions.camera import image_to_array, rig_from_msg, silhouettes_to_msg
-from vgd_ros.conversions.cdr import occupancy_to_cdr
+from vgd_ros.conversions.cdr import image_from_cdr, occupancy_to_cdr
 from vgd_ros.conversions.grid import (
     labelled_voxels_to_cloud,
     occupancy_to_cloud,
@@ -227,10 +227,12 @@ def run_bag(
             out.write("rig_calibration", bag.start_ns, calibration)
             previous_markers = 0
             try:
-                for message, image in bag.read(image_topics):
+                # The images read as views of the bag's bytes, as camera_ingest reads them.
+                for message in bag.messages(image_topics):
                     camera = image_topics[message.topic]
                     summary.images += 1
                     try:
+                        image = image_from_cdr(message.raw)
                         pixels = image_to_array(image, field=f"{message.topic}")
                         stamp = image.header.stamp.sec * 1_000_000_000 + image.header.stamp.nanosec
                         results = pipeline.add_image(camera, stamp, pixels)

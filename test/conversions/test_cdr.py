@@ -116,3 +116,11 @@ def test_a_truncated_image_is_one_message_error() -> None:
     msg = array_to_image(np.zeros((4, 4), np.uint8), encoding="mono8", stamp_ns=0, frame_id="c")
     with pytest.raises(MessageError, match="image: serialized message holds"):
         image_from_cdr(serialize_message(msg)[:-1])
+
+
+def test_bytes_rclpy_cannot_read_either_are_one_message_error() -> None:
+    garbage = b"\x00\x00\x00\x00" + b"\xff" * 7  # CDR_BE, then a length past the end
+    with pytest.raises(MessageError, match="image: serialized message cannot be deserialized"):
+        image_from_cdr(garbage)
+    with pytest.raises(MessageError, match="occupancy: serialized message cannot be"):
+        occupancy_from_cdr(garbage)

@@ -89,11 +89,23 @@ class _Reader:
         header.frame_id = self.string()
 
 
+def _deserialized(data: bytes, msg_type: type, what: str):
+    try:
+        return deserialize_message(data, msg_type)
+    except Exception as err:  # rclpy raises bare RuntimeErrors for bytes it cannot read
+        raise MessageError(f"{what}: serialized message cannot be deserialized: {err}") from None
+
+
 def image_from_cdr(data: bytes) -> Image:
     """The ``sensor_msgs/Image`` of serialized bytes; its ``data`` is a read-only uint8 view of
-    ``data`` (which it keeps alive)."""
+    ``data`` (which it keeps alive).
+
+    Raises:
+        MessageError: bytes that hold no image (truncated, another encapsulation that rclpy
+            cannot read either).
+    """
     if data[:4] != _CDR_LE:
-        return deserialize_message(data, Image)
+        return _deserialized(data, Image, "image")
     reader = _Reader(data, "image")
     msg = Image()
     reader.header(msg.header)
@@ -109,9 +121,13 @@ def image_from_cdr(data: bytes) -> Image:
 
 def occupancy_from_cdr(data: bytes) -> OccupancyGrid3D:
     """The ``vgd_msgs/OccupancyGrid3D`` of serialized bytes; its ``probability`` is a read-only
-    float32 view of ``data`` (which it keeps alive)."""
+    float32 view of ``data`` (which it keeps alive).
+
+    Raises:
+        MessageError: bytes that hold no grid (as for :func:`image_from_cdr`).
+    """
     if data[:4] != _CDR_LE:
-        return deserialize_message(data, OccupancyGrid3D)
+        return _deserialized(data, OccupancyGrid3D, "occupancy")
     reader = _Reader(data, "occupancy")
     msg = OccupancyGrid3D()
     reader.header(msg.header)
