@@ -2,15 +2,16 @@
 
 Run: ``python bench/bench_messages.py``.
 
-For a 640×480 bgr8 image and for grids of 64³ and 128³, CPU ms per message (minimum over
-repeats; the machine may be shared, and wall time would count the other jobs' time):
+For a 640×480 bgr8 image, a set of 8 640×480 mono8 silhouettes and grids of 64³ and 128³, CPU
+ms per message (minimum over repeats; the machine may be shared, and wall time would count the
+other jobs' time):
 
 * receive: ``deserialize_message`` (what rclpy does before a callback), against
-  :func:`~vgd_ros.conversions.cdr.image_from_cdr` / ``occupancy_from_cdr`` on the raw bytes a
-  ``raw=True`` subscription gets; both then converted to arrays (``image_to_array``,
+  :mod:`vgd_ros.conversions.cdr`'s readers on the raw bytes a ``raw=True`` subscription gets;
+  both then converted to arrays (``image_to_array``, ``silhouettes_from_msg``,
   ``occupancy_from_msg``);
-* send (grids): ``occupancy_to_msg`` and ``serialize_message`` (publishing a message object),
-  against :func:`~vgd_ros.conversions.cdr.occupancy_to_cdr` (publishing the bytes);
+* send (sets, grids): the message built and ``serialize_message`` (publishing a message
+  object), against the CDR writer (publishing the bytes);
 * bag (grids): what ``vgd run`` did per grid before writing it (``serialize_message`` and the
   typestore's round trip to zero the padding) against ``occupancy_to_cdr``.
 
@@ -25,12 +26,23 @@ from collections.abc import Callable
 import numpy as np
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import Image
-from vgd_msgs.msg import OccupancyGrid3D
+from vgd_msgs.msg import MultiViewSilhouettes, OccupancyGrid3D
 
-from vgd_ros.conversions.camera import array_to_image, image_to_array
-from vgd_ros.conversions.cdr import image_from_cdr, occupancy_from_cdr, occupancy_to_cdr
+from vgd_ros.conversions.camera import (
+    array_to_image,
+    image_to_array,
+    silhouettes_from_msg,
+    silhouettes_to_msg,
+)
+from vgd_ros.conversions.cdr import (
+    image_from_cdr,
+    occupancy_from_cdr,
+    occupancy_to_cdr,
+    silhouettes_from_cdr,
+    silhouettes_to_cdr,
+)
 from vgd_ros.conversions.grid import occupancy_from_msg, occupancy_to_msg
-from vgd_ros.core.types import GridGeometry, OccupancyGrid
+from vgd_ros.core.types import GridGeometry, OccupancyGrid, Silhouettes
 from vgd_ros.io.typestore import vgd_typestore
 
 GRID_TYPE = "vgd_msgs/msg/OccupancyGrid3D"
@@ -72,6 +84,24 @@ def main() -> None:
         lambda: image_to_array(deserialize_message(image, Image)),
         lambda: image_to_array(image_from_cdr(image)),
         repeat=200,
+    )
+    rng = np.random.default_rng(2)
+    names = tuple(f"cam{i:02d}" for i in range(8))
+    levels = tuple(rng.integers(0, 256, (480, 640), dtype=np.uint8) for _ in names)
+    stamps = (1_700_000_000_000_000_000,) * len(names)
+    silhouettes = Silhouettes(stamps[0], names, levels, stamps, tuple(f"{n}_opt" for n in names))
+    sent = silhouettes_to_cdr(silhouettes, frame_id="world")
+    row(
+        "receive 8 silhouettes",
+        lambda: silhouettes_from_msg(deserialize_message(sent, MultiViewSilhouettes), levels=True),
+        lambda: silhouettes_from_msg(silhouettes_from_cdr(sent), levels=True),
+        repeat=20,
+    )
+    row(
+        "send 8 silhouettes",
+        lambda: serialize_message(silhouettes_to_msg(silhouettes, frame_id="world")),
+        lambda: silhouettes_to_cdr(silhouettes, frame_id="world"),
+        repeat=20,
     )
     store = vgd_typestore()
     for n in (64, 128):

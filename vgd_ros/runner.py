@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from vgd_ros.config import PipelineConfig
-from vgd_ros.conversions.camera import image_to_array, rig_from_msg, silhouettes_to_msg
-from vgd_ros.conversions.cdr import image_from_cdr, occupancy_to_cdr
+from vgd_ros.conversions.camera import image_to_array, rig_from_msg
+from vgd_ros.conversions.cdr import image_from_cdr, occupancy_to_cdr, silhouettes_to_cdr
 from vgd_ros.conversions.grid import (
     labelled_voxels_to_cloud,
     occupancy_to_cloud,
@@ -303,7 +303,7 @@ def _write_frame(
 ) -> None:
     stamp = r.grid.stamp_ns
     if silhouettes:
-        out.write("silhouettes", stamp, silhouettes_to_msg(r.silhouettes, frame_id=frame_id))
+        out.write_raw("silhouettes", stamp, silhouettes_to_cdr(r.silhouettes, frame_id=frame_id))
     # Already canonical (padding zeroed): no rclpy and typestore round trip of 8 MB at 128³.
     out.write_raw("occupancy", stamp, occupancy_to_cdr(r.grid, frame_id=frame_id))
     out.write("occupied_voxels", stamp, occupancy_to_cloud(r.grid, frame_id=frame_id))

@@ -19,15 +19,21 @@ import time
 from collections.abc import Iterable, Sequence
 
 import numpy as np
+from rclpy.serialization import serialize_message
 
 from vgd_ros.config import load_config
 from vgd_ros.conversions.camera import (
     array_to_image,
     image_to_array,
     silhouettes_from_msg,
-    silhouettes_to_msg,
 )
-from vgd_ros.conversions.cdr import occupancy_from_cdr, occupancy_to_cdr
+from vgd_ros.conversions.cdr import (
+    image_from_cdr,
+    occupancy_from_cdr,
+    occupancy_to_cdr,
+    silhouettes_from_cdr,
+    silhouettes_to_cdr,
+)
 from vgd_ros.conversions.grid import (
     labelled_voxels_from_cloud,
     labelled_voxels_to_cloud,
@@ -98,7 +104,9 @@ def _ingest() -> tuple[Rig, Silhouettes]:
     for frame in frames:
         for shot in frame.images:
             msg = array_to_image(shot.image, encoding="bgr8", stamp_ns=shot.stamp_ns, frame_id="")
-            sets += stage.add_image(shot.camera, shot.stamp_ns, image_to_array(msg))
+            # Read from its bytes, as camera_ingest and vgd run read an image.
+            pixels = image_to_array(image_from_cdr(serialize_message(msg)))
+            sets += stage.add_image(shot.camera, shot.stamp_ns, pixels)
     sets += stage.flush()
     silhouette_to_levels(np.zeros(_SIZE[::-1], np.float32))  # 32FC1 silhouettes' levels
     return rig, sets[-1]
@@ -110,7 +118,8 @@ def _fusion(rig: Rig, silhouettes: Silhouettes) -> OccupancyGrid:
     settings = load_config().fusion
     fusion = OccupancyFusion(rig, settings.geometry(), settings.fusion)
     fusion.update(silhouettes)
-    received = silhouettes_from_msg(silhouettes_to_msg(silhouettes, frame_id="world"), levels=True)
+    sent = silhouettes_to_cdr(silhouettes, frame_id="world")
+    received = silhouettes_from_msg(silhouettes_from_cdr(sent), levels=True)
     return fusion.update(received)
 
 

@@ -7,12 +7,23 @@ import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import Image
-from vgd_msgs.msg import OccupancyGrid3D
+from vgd_msgs.msg import MultiViewSilhouettes, OccupancyGrid3D
 
-from vgd_ros.conversions.camera import array_to_image, image_to_array
-from vgd_ros.conversions.cdr import image_from_cdr, occupancy_from_cdr, occupancy_to_cdr
+from vgd_ros.conversions.camera import (
+    array_to_image,
+    image_to_array,
+    silhouettes_from_msg,
+    silhouettes_to_msg,
+)
+from vgd_ros.conversions.cdr import (
+    image_from_cdr,
+    occupancy_from_cdr,
+    occupancy_to_cdr,
+    silhouettes_from_cdr,
+    silhouettes_to_cdr,
+)
 from vgd_ros.conversions.grid import occupancy_from_msg, occupancy_to_msg
-from vgd_ros.core.types import GridGeometry, OccupancyGrid
+from vgd_ros.core.types import GridGeometry, OccupancyGrid, Silhouettes
 from vgd_ros.errors import MessageError
 from vgd_ros.io.typestore import vgd_typestore
 
@@ -124,3 +135,50 @@ def test_bytes_rclpy_cannot_read_either_are_one_message_error() -> None:
         image_from_cdr(garbage)
     with pytest.raises(MessageError, match="occupancy: serialized message cannot be"):
         occupancy_from_cdr(garbage)
+
+
+def _set(k: int) -> Silhouettes:
+    """Three cameras whose names and frames are k characters longer (alignment varies), one
+    image of odd width, one float image (converted to levels)."""
+    rng = np.random.default_rng(k)
+    images = (
+        rng.integers(0, 256, (5, 7), dtype=np.uint8),
+        rng.integers(0, 256, (4, 4), dtype=np.uint8),
+        rng.random((3, 5)).astype(np.float32),
+    )
+    return Silhouettes(
+        stamp_ns=1_700_000_000_000_000_000 + k,
+        names=tuple(f"cam{i}" + "x" * k for i in range(3)),
+        probabilities=images,
+        source_stamps_ns=tuple(1_700_000_000_000_000_000 - 1000 * i for i in range(3)),
+        frame_ids=tuple(f"cam{i}_optical" + "y" * k for i in range(3)),
+    )
+
+
+@pytest.mark.parametrize("k", range(4))
+def test_a_silhouette_set_is_written_as_the_canonical_serialization(k: int) -> None:
+    silhouettes = _set(k)
+    msg = silhouettes_to_msg(silhouettes, frame_id="w" * k)
+    store = vgd_typestore()
+    kind = "vgd_msgs/msg/MultiViewSilhouettes"
+    canonical = store.serialize_cdr(store.deserialize_cdr(serialize_message(msg), kind), kind)
+    assert silhouettes_to_cdr(silhouettes, frame_id="w" * k) == bytes(canonical)
+
+
+@pytest.mark.parametrize("k", range(4))
+def test_a_silhouette_set_read_from_its_bytes_is_the_deserialized_one(k: int) -> None:
+    data = serialize_message(silhouettes_to_msg(_set(k), frame_id="w" * k))
+    read = silhouettes_from_cdr(data)
+    received = deserialize_message(data, MultiViewSilhouettes)
+    assert read.header == received.header
+    assert read.camera_names == received.camera_names
+    assert read.source_stamps == received.source_stamps
+    got = silhouettes_from_msg(read, levels=True)
+    want = silhouettes_from_msg(received, levels=True)
+    assert (got.names, got.source_stamps_ns, got.frame_ids) == (
+        want.names, want.source_stamps_ns, want.frame_ids
+    )  # fmt: skip
+    for a, b in zip(got.probabilities, want.probabilities, strict=True):
+        np.testing.assert_array_equal(a, b)
+    with pytest.raises(MessageError, match="silhouettes: serialized message holds"):
+        silhouettes_from_cdr(data[:-1])

@@ -19,6 +19,7 @@ from camera_inputs import (
     warnings_about,
 )
 from rclpy.parameter import Parameter
+from vgd_msgs.msg import MultiViewSilhouettes
 
 pytestmark = pytest.mark.ros
 
@@ -34,7 +35,7 @@ def make_node(ros_context):
     def make(**overrides):
         params = [Parameter(name, value=value) for name, value in overrides.items()]
         node = CameraIngestNode(context=ros_context, parameter_overrides=params)
-        node.publisher = Recorder()
+        node.publisher = Recorder(MultiViewSilhouettes)
         nodes.append(node)
         return node
 

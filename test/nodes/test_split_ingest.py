@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from camera_inputs import Recorder
 from rclpy.parameter import Parameter
-from vgd_msgs.msg import OccupancyGrid3D
+from vgd_msgs.msg import MultiViewSilhouettes, OccupancyGrid3D
 
 from vgd_ros.io.bag import BagReader
 from vgd_ros.io.synth_bag import write_scene_bag
@@ -35,7 +35,7 @@ def _ingest(context, name: str, cameras: list[str] | None):
         context=context, cli_args=["--ros-args", "-r", f"__node:={name}"],
         parameter_overrides=params,
     )  # fmt: skip
-    node.publisher = Recorder()
+    node.publisher = Recorder(MultiViewSilhouettes)
     return node
 
 

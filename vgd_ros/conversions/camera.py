@@ -27,6 +27,7 @@ __all__ = [
     "ns_to_time",
     "rig_from_msg",
     "rig_to_msg",
+    "silhouette_images",
     "silhouettes_from_msg",
     "silhouettes_to_msg",
     "time_to_ns",
@@ -337,8 +338,7 @@ def camera_pose(cam: CameraModel) -> Pose:
 
 
 def silhouettes_to_msg(silhouettes: Silhouettes, *, frame_id: str) -> MultiViewSilhouettes:
-    """A silhouette set as mono8 images: uint8 images as they are (levels, P × 255, as the
-    ingest stage gives them), float ones as P × 255, rounded.
+    """A silhouette set as mono8 images (see :func:`silhouette_images`).
 
     The header carries the set stamp and ``frame_id`` (the world frame); each image carries its
     camera's source stamp and optical frame id, which ``silhouettes`` must therefore know.
@@ -346,28 +346,38 @@ def silhouettes_to_msg(silhouettes: Silhouettes, *, frame_id: str) -> MultiViewS
     Raises:
         MessageError: ``silhouettes`` without source stamps or optical frame ids.
     """
-    for name in ("source_stamps_ns", "frame_ids"):
-        if not getattr(silhouettes, name):
-            raise MessageError(
-                f"silhouettes.{name} is empty: each camera's image needs its own value"
-            )
+    images = silhouette_images(silhouettes)
     msg = MultiViewSilhouettes()
     msg.header.stamp = ns_to_time(silhouettes.stamp_ns)
     msg.header.frame_id = frame_id
     msg.camera_names = list(silhouettes.names)
     msg.source_stamps = [ns_to_time(s) for s in silhouettes.source_stamps_ns]
     msg.silhouettes = [
-        array_to_image(
-            p if p.dtype == np.uint8 else np.rint(np.clip(p, 0.0, 1.0) * 255.0).astype(np.uint8),
-            encoding="mono8",
-            stamp_ns=stamp,
-            frame_id=optical,
-        )
-        for p, stamp, optical in zip(
-            silhouettes.probabilities, silhouettes.source_stamps_ns, silhouettes.frame_ids
+        array_to_image(image, encoding="mono8", stamp_ns=stamp, frame_id=optical)
+        for image, stamp, optical in zip(
+            images, silhouettes.source_stamps_ns, silhouettes.frame_ids
         )
     ]
     return msg
+
+
+def silhouette_images(silhouettes: Silhouettes) -> list[np.ndarray]:
+    """The mono8 images of a set: uint8 images as they are (levels, P × 255, as the ingest stage
+    gives them), float ones as P × 255, rounded.
+
+    Raises:
+        MessageError: ``silhouettes`` without source stamps or optical frame ids, which each
+            camera's image carries.
+    """
+    for name in ("source_stamps_ns", "frame_ids"):
+        if not getattr(silhouettes, name):
+            raise MessageError(
+                f"silhouettes.{name} is empty: each camera's image needs its own value"
+            )
+    return [
+        p if p.dtype == np.uint8 else np.rint(np.clip(p, 0.0, 1.0) * 255.0).astype(np.uint8)
+        for p in silhouettes.probabilities
+    ]
 
 
 def silhouettes_from_msg(msg: MultiViewSilhouettes, *, levels: bool = False) -> Silhouettes:

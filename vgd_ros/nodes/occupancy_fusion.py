@@ -25,7 +25,7 @@ from vgd_msgs.msg import MultiViewSilhouettes, OccupancyGrid3D, RigCalibration
 
 from vgd_ros.config import FusionSettings
 from vgd_ros.conversions.camera import rig_from_msg, silhouettes_from_msg
-from vgd_ros.conversions.cdr import occupancy_to_cdr
+from vgd_ros.conversions.cdr import occupancy_to_cdr, silhouettes_from_cdr
 from vgd_ros.conversions.grid import occupancy_to_cloud
 from vgd_ros.core.fusion.occupancy import OccupancyFusion
 from vgd_ros.core.ingest.sync import MultiViewSynchronizer, SyncedSet
@@ -78,10 +78,13 @@ class OccupancyFusionNode(GuardedNode):
         self.create_subscription(
             RigCalibration, "rig_calibration", self._on_calibration, LATCHED_QOS
         )
+        # Raw: the images are read as views of the received bytes (conversions.cdr), without
+        # rclpy's conversion (5 ms a set of 8 at 640x480).
         for topic in self.settings.inputs:
             self.create_subscription(
                 MultiViewSilhouettes, topic,
                 lambda m, info, t=topic: self._on_silhouettes(t, m, info), RELIABLE_QOS,
+                raw=True,
             )  # fmt: skip
         self.create_timer(self.settings.health_period_s, self._check_health)
         self.diagnostics.ready(warm_s)
@@ -130,7 +133,7 @@ class OccupancyFusionNode(GuardedNode):
                 )
 
     def _on_silhouettes(
-        self, topic: str, msg: MultiViewSilhouettes, info: MessageInfo | None = None
+        self, topic: str, msg: MultiViewSilhouettes | bytes, info: MessageInfo | None = None
     ) -> None:
         if self.fusion is None:
             return
@@ -138,6 +141,8 @@ class OccupancyFusionNode(GuardedNode):
         self.diagnostics.received(topic, info)
         try:
             with self.diagnostics.stage("conversion"):
+                if isinstance(msg, bytes):
+                    msg = silhouettes_from_cdr(msg)
                 silhouettes = silhouettes_from_msg(msg, levels=True)
         except VgdError as err:
             # Messages start with "silhouettes[<camera>].<field>": one cause per topic and field.
