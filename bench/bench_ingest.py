@@ -5,16 +5,17 @@ Run: ``python bench/bench_ingest.py [--cameras N] [--frames N] [--baseline REV]`
 It renders the dancer (``--cameras`` cameras, 640×480 bgr8, 5 background frames + ``--frames``
 frames), learns the background from the first, and then times, per image of the others, what the
 node does with it: read the image message from its serialized bytes, view its pixels, segment
-them, and for every completed set build and serialize the ``MultiViewSilhouettes`` message
-(rclpy's publish). The images go round the cameras as they
+them, and for every completed set serialize the ``MultiViewSilhouettes`` message (what rclpy's
+publish takes). The images go round the cameras as they
 arrive live, so each camera's background model (7.4 MB of float32 planes) is as cold as in the
 node. Three paths are timed, interleaved in rounds, minimum over the rounds:
 
 * ``levels``: the node as it runs: the image read as a view of its bytes (``image_from_cdr``, a
-  raw subscription), mono8 levels straight out of the model;
+  raw subscription), mono8 levels straight out of the model, the set serialized by
+  ``silhouettes_to_cdr``;
 * ``float32``: the image deserialized by rclpy, this checkout's probability image rounded to 8
-  bits as float32 and converted to mono8 when the message is built (the path before these
-  changes);
+  bits as float32, converted to mono8 when the message is built and serialized by rclpy (the
+  path before these changes);
 * ``baseline``: the same with the background model of git revision REV (default: the commit
   before these changes; ``''`` skips it), loaded from the repository's history.
 
@@ -49,7 +50,7 @@ from vgd_ros.conversions.camera import (  # noqa: E402
     image_to_array,
     silhouettes_to_msg,
 )
-from vgd_ros.conversions.cdr import image_from_cdr  # noqa: E402
+from vgd_ros.conversions.cdr import image_from_cdr, silhouettes_to_cdr  # noqa: E402
 from vgd_ros.core.ingest.background import BackgroundModel, probability_levels  # noqa: E402
 from vgd_ros.core.ingest.sync import MultiViewSynchronizer  # noqa: E402
 from vgd_ros.core.synthetic import Realism, build_scene, camera_ring, capture  # noqa: E402
@@ -109,13 +110,18 @@ class IngestPath:
     completes (message built and serialized); seconds spent per step."""
 
     def __init__(
-        self, models: dict[str, BackgroundModel], receive: Callable, segment: Callable
+        self,
+        models: dict[str, BackgroundModel],
+        receive: Callable,
+        segment: Callable,
+        send: Callable,
     ) -> None:
         self.models = models
         self.receive = receive
         self.segment = segment
+        self.send = send
         self.sync = MultiViewSynchronizer(tuple(models), queue_size=10)
-        self.seconds = dict.fromkeys(("receive", "segment", "message", "serialize"), 0.0)
+        self.seconds = dict.fromkeys(("receive", "segment", "send"), 0.0)
         self.published: list[bytes] = []
 
     def take(self, camera: str, raw: bytes) -> None:
@@ -136,16 +142,20 @@ class IngestPath:
                 frame_ids=tuple(f"{m.stream}_optical" for m in s.messages),
             )
             t3 = CLOCK()
-            out = silhouettes_to_msg(silhouettes, frame_id="world")
-            t4 = CLOCK()
-            self.published.append(serialize_message(out))
-            t5 = CLOCK()
-            self.seconds["message"] += t4 - t3
-            self.seconds["serialize"] += t5 - t4
+            self.published.append(self.send(silhouettes))
+            self.seconds["send"] += CLOCK() - t3
 
 
 def rclpy_image(raw: bytes) -> Image:
     return deserialize_message(raw, Image)
+
+
+def rclpy_set(silhouettes: Silhouettes) -> bytes:
+    return serialize_message(silhouettes_to_msg(silhouettes, frame_id="world"))
+
+
+def cdr_set(silhouettes: Silhouettes) -> bytes:
+    return silhouettes_to_cdr(silhouettes, frame_id="world")
 
 
 def levels_path(model: BackgroundModel, pixels: np.ndarray) -> np.ndarray:
@@ -174,14 +184,14 @@ def main() -> None:
     print(f"rendered {args.cameras} cameras x {BACKGROUND_FRAMES} + {args.frames} frames, "
           f"640x480 bgr8, in {time.perf_counter() - t0:.1f} s")  # fmt: skip
     paths = {
-        "levels": (BackgroundModel, image_from_cdr, levels_path),
-        "float32": (BackgroundModel, rclpy_image, float32_path),
+        "levels": (BackgroundModel, image_from_cdr, levels_path, cdr_set),
+        "float32": (BackgroundModel, rclpy_image, float32_path, rclpy_set),
     }
     old = baseline_model_class(args.baseline) if args.baseline else None
     if old is not None:
-        paths[f"baseline {args.baseline}"] = (old, rclpy_image, float32_path)
+        paths[f"baseline {args.baseline}"] = (old, rclpy_image, float32_path, rclpy_set)
     models = {}
-    for name, (model_class, _, _) in paths.items():
+    for name, (model_class, *_) in paths.items():
         models[name] = {}
         for index, frames in enumerate(background):
             models[name][f"cam{index:02d}"] = model = model_class()
@@ -190,8 +200,8 @@ def main() -> None:
     best: dict[str, dict[str, float]] = {}
     outputs = {}
     for _ in range(args.rounds + 1):  # the first round compiles and is not counted
-        for name, (_, receive, segment) in paths.items():
-            path = IngestPath(models[name], receive, segment)
+        for name, (_, *steps) in paths.items():
+            path = IngestPath(models[name], *steps)
             start = CLOCK()
             for camera, raw in live:
                 path.take(camera, raw)
@@ -203,7 +213,7 @@ def main() -> None:
     if any(out != outputs["levels"] for out in outputs.values()):
         raise SystemExit("the paths published different messages")
     images = len(live)
-    steps = ["total", "receive", "segment", "message", "serialize"]
+    steps = ["total", "receive", "segment", "send"]
     print(f"CPU ms per image, {images} images, minimum over {args.rounds} rounds; "
           f"{len(outputs['levels'])} sets, the same messages on every path")  # fmt: skip
     print(f"{'path':>16} " + " ".join(f"{s:>11}" for s in steps) + f" {'/ levels':>8}")
