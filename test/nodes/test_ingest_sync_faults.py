@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from camera_inputs import SECOND, Recorder, calibration, mask_image, small_rig, warnings_about
 from rclpy.parameter import Parameter
+from vgd_msgs.msg import MultiViewSilhouettes
 
 pytestmark = pytest.mark.ros
 
@@ -26,7 +27,7 @@ def make_node(ros_context):
     def make(**overrides):
         params = [Parameter(name, value=value) for name, value in overrides.items()]
         node = CameraIngestNode(context=ros_context, parameter_overrides=params)
-        node.publisher = Recorder()
+        node.publisher = Recorder(MultiViewSilhouettes)
         node._on_calibration(calibration(small_rig(4)))
         nodes.append(node)
         return node
