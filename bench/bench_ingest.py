@@ -60,7 +60,7 @@ BACKGROUND_FRAMES = 5
 CLOCK = time.process_time
 REPO = Path(__file__).resolve().parent.parent
 #: main's commit before the levels and the faster median.
-DEFAULT_BASELINE = "22a73bc"
+DEFAULT_BASELINE = "dfb319c"
 
 
 def baseline_model_class(revision: str) -> type | None:

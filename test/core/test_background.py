@@ -271,3 +271,15 @@ def test_median_of_finite_is_numpys_median_bit_for_bit(values: np.ndarray) -> No
     got, want = median_of_finite(values), np.median(values)
     assert got.dtype == want.dtype
     assert got.tobytes() == want.tobytes()
+
+
+@pytest.mark.parametrize("values", _median_cases(), ids=lambda v: f"{v.dtype}x{v.size}")
+def test_order_statistics_are_numpys_partition_bit_for_bit(values: np.ndarray) -> None:
+    from vgd_ros.core.ingest.background import _order_statistics
+
+    # The noise floor's lower quartile of absolute differences: crowded near 0, many ties.
+    spread = np.abs(values - np.median(values)).astype(values.dtype)
+    for data in (values, spread):
+        for k in sorted({0, data.size // 4, data.size // 2, data.size - 1}):
+            got, _ = _order_statistics(data, k, k)
+            assert data.dtype.type(got).tobytes() == np.partition(data, k)[k].tobytes()

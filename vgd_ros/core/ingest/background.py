@@ -155,23 +155,20 @@ _MEDIAN_BUCKETS = 16384
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _middle_pair(values: np.ndarray) -> tuple[float, float]:
-    """The order statistics of ranks ⌈n/2⌉ - 1 and ⌊n/2⌋ (0-based) of finite ``values``: the two
-    a median of an even count averages (the same one twice for an odd count).
+def _order_statistics(values: np.ndarray, lower: int, upper: int) -> tuple[float, float]:
+    """The order statistics of ranks ``lower <= upper`` (0-based) of finite ``values``: what
+    ``np.sort(values)[[lower, upper]]`` gives, bit for bit.
 
     Exact: the values are counted into buckets of equal width between their minimum and maximum
     (bucketing is monotone, so ranks carry over), and only the one or two buckets holding the
     two ranks are sorted. Twice as fast as ``np.partition`` on the gain's ratios, which crowd
     around one value with many ties.
     """
-    n = values.size
     lo = values[0]
     hi = values[0]
     for v in values:
         lo = min(lo, v)
         hi = max(hi, v)
-    upper = n // 2
-    lower = upper - 1 if n % 2 == 0 else upper
     if hi == lo:
         return lo, lo
     scale = (_MEDIAN_BUCKETS - 1) / (np.float64(hi) - np.float64(lo))
@@ -181,6 +178,14 @@ def _middle_pair(values: np.ndarray) -> tuple[float, float]:
     members = _bucket_members(values, lo, scale, first, last, counts[first : last + 1].sum())
     members.sort()
     return members[rank_in_first], members[counts[first:last].sum() + rank_in_last]
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _middle_pair(values: np.ndarray) -> tuple[float, float]:
+    """The order statistics of ranks ⌈n/2⌉ - 1 and ⌊n/2⌋ (0-based) of finite ``values``: the two
+    a median of an even count averages (the same one twice for an odd count)."""
+    upper = values.size // 2
+    return _order_statistics(values, upper - 1 if values.size % 2 == 0 else upper, upper)
 
 
 # The selection's passes are functions of their own: written inline in one function, the pass
@@ -425,10 +430,20 @@ class BackgroundModel:
             raise ValueError("gain is undefined before learn() has seen a frame (n_learned=0)")
         if img.shape != self._sum.shape:
             raise _shape_mismatch(self._sum.shape, img.shape)
+        return self._gain_of(self._samples(img))
+
+    def _samples(self, img: np.ndarray) -> list[np.ndarray]:
+        """Per channel, the frame's grey levels at the pixels that estimate the gain and the
+        noise (see :meth:`_gain_reference`), float32."""
         s = _GAIN_STRIDE
-        g = np.ones(img.shape[2], dtype=np.float32)
-        for c, (where, ref, _) in enumerate(self._gain_reference()):
-            sub = img[::s, ::s, c][where].astype(np.float32)
+        return [
+            img[::s, ::s, c][where].astype(np.float32)
+            for c, (where, _, _) in enumerate(self._gain_reference())
+        ]
+
+    def _gain_of(self, samples: list[np.ndarray]) -> np.ndarray:
+        g = np.ones(len(samples), dtype=np.float32)
+        for c, (sub, (_, ref, _)) in enumerate(zip(samples, self._gain_reference())):
             unclipped = sub < _SATURATED
             if np.any(unclipped):
                 g[c] = median_of_finite(sub[unclipped] / ref[unclipped])
@@ -453,18 +468,21 @@ class BackgroundModel:
     def noise_floor(self, image: np.ndarray, gain: np.ndarray) -> np.ndarray:
         """Per-channel variance floor of the distance (``BackgroundParams.min_sigma`` and, with
         ``frame_noise``, this frame's unexplained noise), float32 (C,), grey levels²."""
-        p = self._params
         img = as_image(image)
-        floor = np.full(img.shape[2], p.min_sigma**2, dtype=np.float32)
+        return self._noise_floor_of(self._samples(img) if self._params.frame_noise else [], gain)
+
+    def _noise_floor_of(self, samples: list[np.ndarray], gain: np.ndarray) -> np.ndarray:
+        p = self._params
+        floor = np.full(len(self._gain_reference()), p.min_sigma**2, dtype=np.float32)
         if not p.frame_noise:
             return floor
-        s = _GAIN_STRIDE
-        for c, (where, ref, median_var) in enumerate(self._gain_reference()):
-            sub = img[::s, ::s, c][where].astype(np.float32)
+        for c, (sub, (_, ref, median_var)) in enumerate(zip(samples, self._gain_reference())):
             if sub.size < 4:
                 continue
             spread = np.abs(sub - np.minimum(gain[c] * ref, _SATURATED))
-            quartile = np.partition(spread, sub.size // 4)[sub.size // 4]
+            # The value np.partition(spread, k)[k] gives, exactly, in a fraction of its time.
+            k = sub.size // 4
+            quartile = spread.dtype.type(_order_statistics(spread, k, k)[0])
             noise_var = (quartile / _QUARTILE_OF_HALF_NORMAL) ** 2
             floor[c] = max(floor[c], noise_var - gain[c] * gain[c] * median_var)
         return floor
@@ -488,14 +506,14 @@ class BackgroundModel:
         Args:
             image: bgr8 / rgb8 / mono8 frame of the learned size and channel count.
         """
-        img, g = self._checked(image, "foreground_probability")
+        img, g, samples = self._checked(image, "foreground_probability")
         if self._subtractor is not None:
             labels = self._labels(img, g)
             out = (labels == 255).astype(np.float32)
             if self._params.shadow_probability > 0:
                 out[labels == 127] = self._params.shadow_probability
             return out
-        z = self._tanh_of_distance(img, g)
+        z = self._tanh_of_distance(img, g, samples)
         z *= np.float32(0.5)
         z += np.float32(0.5)
         return z
@@ -508,7 +526,7 @@ class BackgroundModel:
         Args:
             image: bgr8 / rgb8 / mono8 frame of the learned size and channel count.
         """
-        img, g = self._checked(image, "foreground_levels")
+        img, g, samples = self._checked(image, "foreground_levels")
         if self._subtractor is not None:
             labels = self._labels(img, g)
             out = np.where(labels == 255, np.uint8(255), np.uint8(0))
@@ -516,22 +534,25 @@ class BackgroundModel:
             if shadow > 0:
                 out[labels == 127] = probability_levels(np.float32(shadow))
             return out
-        t = self._tanh_of_distance(img, g)
+        t = self._tanh_of_distance(img, g, samples)
         out = np.empty(t.shape, np.uint8)
         _tanh_levels(t.reshape(-1), out.reshape(-1))
         return out
 
-    def _checked(self, image: np.ndarray, caller: str) -> tuple[np.ndarray, np.ndarray]:
-        """The image as (H, W, C) after the checks the segmentation needs, and its gain."""
+    def _checked(self, image: np.ndarray, caller: str) -> tuple[np.ndarray, np.ndarray, list]:
+        """The image as (H, W, C) after the checks the segmentation needs, its gain and the
+        gain's samples of it (which the noise floor reads too)."""
         if self._n == 0:
             raise ValueError(f"{caller} needs a learned model, got n_learned=0")
         img = as_image(image)
         if img.shape != self._sum.shape:
             # The compiled distance indexes the model with the image's shape: check it here.
             raise _shape_mismatch(self._sum.shape, img.shape)
-        if self._params.gain_compensation:
-            return img, self.gain(img)
-        return img, np.ones(img.shape[2], np.float32)
+        p = self._params
+        samples = self._samples(img) if p.gain_compensation or p.frame_noise else []
+        if p.gain_compensation:
+            return img, self._gain_of(samples), samples
+        return img, np.ones(img.shape[2], np.float32), samples
 
     def _labels(self, img: np.ndarray, g: np.ndarray) -> np.ndarray:
         """OpenCV's labels of the frame (255 foreground, 127 shadow, 0 background)."""
@@ -539,7 +560,7 @@ class BackgroundModel:
         level = np.clip(np.rint(img.astype(np.float32) / g), 0, 255).astype(np.uint8)
         return self._subtractor.apply(level, learningRate=self._params.learning_rate)
 
-    def _tanh_of_distance(self, img: np.ndarray, g: np.ndarray) -> np.ndarray:
+    def _tanh_of_distance(self, img: np.ndarray, g: np.ndarray, samples: list) -> np.ndarray:
         """``tanh((d - d_half) * slope / 2)``, float32 (H, W): the logistic of the distance is
         half of it plus a half (via tanh so that no exp overflows)."""
         p = self._params
@@ -552,7 +573,7 @@ class BackgroundModel:
         z = np.empty(img.shape[:2], dtype=np.float32)
         _scaled_distance(
             *(plane.reshape(-1) for plane in planes), mean.reshape(channels, -1),
-            var.reshape(channels, -1), g.astype(np.float32), self.noise_floor(img, g),
+            var.reshape(channels, -1), g.astype(np.float32), self._noise_floor_of(samples, g),
             np.float32(p.d_half), np.float32(0.5 * p.slope), z.reshape(-1),
         )  # fmt: skip
         return np.tanh(z, out=z)
