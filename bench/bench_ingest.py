@@ -21,7 +21,8 @@ node. Three paths are timed, interleaved in rounds, minimum over the rounds:
 
 All give the same messages (checked field by field). Columns are CPU ms per image (every step
 runs on this one thread; on a machine shared with other jobs, wall time would count the time
-they took the core away); the ratios are each path's total over the levels path's.
+they took the core away); the ratios are each path's total over the levels path's. Last, the
+time each path's model took to learn a background frame.
 """
 
 from __future__ import annotations
@@ -191,12 +192,15 @@ def main() -> None:
     if old is not None:
         paths[f"baseline {args.baseline}"] = (old, rclpy_image, float32_path, rclpy_set)
     models = {}
+    learning = {}
     for name, (model_class, *_) in paths.items():
         models[name] = {}
+        start = CLOCK()
         for index, frames in enumerate(background):
             models[name][f"cam{index:02d}"] = model = model_class()
             for image in frames:
                 model.learn(image)
+        learning[name] = (CLOCK() - start) / sum(len(frames) for frames in background)
     best: dict[str, dict[str, float]] = {}
     outputs = {}
     for _ in range(args.rounds + 1):  # the first round compiles and is not counted
@@ -221,6 +225,8 @@ def main() -> None:
         cells = " ".join(f"{1e3 * best[name][s] / images:>11.3f}" for s in steps)
         ratio = best[name]["total"] / best["levels"]["total"]
         print(f"{name:>16} {cells} {ratio:>8.2f}")
+    learned = ", ".join(f"{name} {1e3 * seconds:.2f}" for name, seconds in learning.items())
+    print(f"CPU ms per background frame learned (once, not a minimum): {learned}")
 
 
 if __name__ == "__main__":

@@ -283,3 +283,31 @@ def test_order_statistics_are_numpys_partition_bit_for_bit(values: np.ndarray) -
         for k in sorted({0, data.size // 4, data.size // 2, data.size - 1}):
             got, _ = _order_statistics(data, k, k)
             assert data.dtype.type(got).tobytes() == np.partition(data, k)[k].tobytes()
+
+
+def test_learned_statistics_are_those_of_float64_sums() -> None:
+    learn, _, _ = scene(3, seed=8)
+    model = trained(BackgroundParams(), learn)
+    x = np.array(learn, dtype=np.float64)
+    mean = x.sum(axis=0) / len(learn)
+    var = np.maximum((x * x).sum(axis=0) / len(learn) - mean * mean, 0.0)
+    got_mean, got_var = model._stats()
+    np.testing.assert_array_equal(got_mean, np.moveaxis(mean, 2, 0).astype(np.float32))
+    np.testing.assert_array_equal(got_var, np.moveaxis(var, 2, 0).astype(np.float32))
+
+
+def test_sums_widen_before_a_frame_could_overflow_them() -> None:
+    from vgd_ros.core.ingest import background
+
+    model = BackgroundModel()
+    white = np.full((2, 3), 255, np.uint8)
+    model.learn(white)
+    # As if the model had learned that many white frames (learning them all takes minutes).
+    n = background._UINT32_FRAMES
+    model._sum[...] = 255 * n
+    model._sumsq[...] = 255 * 255 * n
+    model._n = n
+    model.learn(white)
+    assert model._sumsq.dtype == np.uint64
+    assert int(model._sumsq[0, 0, 0]) == 255 * 255 * (n + 1)  # no wrap around
+    np.testing.assert_array_equal(model.mean, np.full((2, 3, 1), 255, np.float32))
