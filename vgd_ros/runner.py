@@ -87,19 +87,30 @@ class Pipeline:
         self.fusion = OccupancyFusion(rig, config.fusion.geometry(), config.fusion.fusion)
         self.model = LooseLimbedModel(config.model.model)
         self.seconds = dict.fromkeys(STAGES, 0.0)
+        #: Sets of fewer cameras than the fusion needs to make a voxel occupied: left out.
+        self.thin_sets = 0
 
     def add_image(self, camera: str, stamp_ns: int, pixels) -> list[FrameResult]:
         t0 = time.perf_counter()
         sets = self.ingest.add_image(camera, stamp_ns, pixels)
         self.seconds["ingest"] += time.perf_counter() - t0
-        return [self.process(s) for s in sets]
+        return self._process_carvable(sets)
 
     def flush(self) -> list[FrameResult]:
         """End of input: the results of the sets the synchronizer still holds."""
         t0 = time.perf_counter()
         sets = self.ingest.flush()
         self.seconds["ingest"] += time.perf_counter() - t0
-        return [self.process(s) for s in sets]
+        return self._process_carvable(sets)
+
+    def _process_carvable(self, sets: list[Silhouettes]) -> list[FrameResult]:
+        """The results of the sets with enough cameras for the fusion to carve; the partial
+        sets with fewer are counted (``thin_sets``), as occupancy_fusion counts them. (A rig
+        too small for the fusion gives empty grids, which the run's summary warns of.)"""
+        least = min(self.fusion.min_cameras, len(self.fusion.rig.cameras))
+        carvable = [s for s in sets if len(s.names) >= least]
+        self.thin_sets += len(sets) - len(carvable)
+        return [self.process(s) for s in carvable]
 
     def process(self, silhouettes: Silhouettes) -> FrameResult:
         t0 = time.perf_counter()
@@ -126,6 +137,8 @@ class RunSummary:
     images: int = 0
     wall_s: float = 0.0
     stage_s: dict[str, float] = field(default_factory=dict)
+    #: Sets left out for having fewer cameras than the fusion needs (OccupancyFusion.min_cameras).
+    thin_sets: int = 0
     #: The ingest synchronizer's counters at the end (images no set took, partial sets).
     sync: SyncStats = field(default_factory=SyncStats)
     interrupted: bool = False
@@ -264,6 +277,7 @@ def run_bag(
     summary.wall_s = time.perf_counter() - start
     summary.stage_s = dict(pipeline.seconds)
     summary.sync = pipeline.ingest.sync_stats
+    summary.thin_sets = pipeline.thin_sets
     return summary
 
 

@@ -196,12 +196,21 @@ class GraphHarness:
                 )
 
     def _wait_for_frames(self, background_until: int) -> None:
-        """Until every set camera_ingest published so far, past the background frames, has
-        come out of the model node (and as part voxels, when it publishes them)."""
+        """Until every set camera_ingest published so far, past the background frames and with
+        cameras enough for the fusion, has come out of the model node (and as part voxels, when
+        it publishes them)."""
         published = self.ingest.sets_published
         self._wait(lambda: len(self.outputs.silhouettes) >= published, "the silhouette sets")
+        # A partial set too thin for the fusion to fill a voxel is left out there (its "thin
+        # sets"): no model comes of it.
+        fusion = next(n.fusion for n in self.nodes if n.get_name() == "occupancy_fusion")
+        least = min(fusion.min_cameras, len(fusion.rig.cameras))
         with self._lock:
-            frames = [s for s in self.outputs.silhouettes if s >= background_until]
+            frames = [
+                s
+                for s, msg in self.outputs.silhouettes.items()
+                if s >= background_until and len(msg.camera_names) >= least
+            ]
         outputs = [("model", self.outputs.models)]
         if self.nodes[-1].settings.part_voxels:
             outputs.append(("part voxels", self.outputs.part_voxels))

@@ -504,3 +504,21 @@ def test_a_run_that_finds_nothing_says_so(tmp_path, capsys):
     assert "warning: no ellipsoid in any of the 2 frames" in captured.err
     assert main(["eval", str(out), "--json", "--no-baselines"]) == 0
     assert "warning: no frame has an ellipsoid" in capsys.readouterr().err
+
+
+def test_run_leaves_out_the_sets_too_thin_to_carve(tmp_path, capsys):
+    # Four cameras that each lose a third of their images: the instants with three of them
+    # form partial sets (ingest.min_cameras 0.75), which the fusion cannot fill (it needs four
+    # views at threshold 0.9). They are counted and left out, not written as empty grids.
+    bag = tmp_path / "drops"
+    synth = ["synth", "balls", "--out", str(bag), "--cameras", "4", "--size", "160x120"]
+    assert main([*synth, "--frames", "12", "--drop-rate", "0.3", "--seed", "3", "--quiet"]) == 0
+    out = tmp_path / "run"
+    capsys.readouterr()
+    assert main(["run", str(bag), "--out", str(out), "--quiet"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["counters"]["thin_sets"] > 0
+    assert summary["counters"]["thin_sets"] <= summary["counters"]["partial_sets"]
+    assert summary["empty_frames"] == 0
+    with BagReader(out) as bag:
+        assert bag.topics()["occupancy"].count == summary["frames"]

@@ -388,3 +388,28 @@ def test_wrong_image_shape_raises(fusion: OccupancyFusion, sphere: Silhouettes) 
     bad = (np.zeros((10, 10), np.float32), *sphere.probabilities[1:])
     with pytest.raises(ValueError, match="shape"):
         fusion.update(dataclasses.replace(sphere, probabilities=bad))
+
+
+@pytest.mark.parametrize(
+    ("params", "cameras"),
+    [
+        (FusionParams(), 4),  # 0.68 a view against the 2.2 of 0.9: four views
+        (FusionParams(threshold=0.8), 3),
+        (FusionParams(p_detection=0.9, p_false_alarm=0.1, threshold=0.99), 3),
+        (FusionParams(threshold=0.5), 1),
+    ],
+)
+def test_min_cameras_is_the_fewest_views_that_can_fill_a_voxel(
+    rig: Rig, sphere: Silhouettes, params: FusionParams, cameras: int
+) -> None:
+    fusion = OccupancyFusion(rig, GEOMETRY, params)
+    assert fusion.min_cameras == cameras
+
+    def first(k: int) -> Silhouettes:
+        return Silhouettes(sphere.stamp_ns, sphere.names[:k], sphere.probabilities[:k])
+
+    # A voxel every present camera sees as foreground: occupied with min_cameras of them,
+    # never with one fewer.
+    assert fusion.update(first(cameras)).occupied.any()
+    if cameras > 1:
+        assert not fusion.update(first(cameras - 1)).occupied.any()

@@ -53,7 +53,9 @@ def test_live_graph_equals_offline_runner(small_bag, tmp_path):
 
 def test_a_camera_losing_a_quarter_of_its_images_costs_no_instant_live_or_offline(tmp_path):
     full = tmp_path / "full"
-    write_scene_bag("dancer", full, cameras=4, frames=12, size=(160, 120), background_frames=3)
+    # Five cameras: a set of four (ingest.min_cameras 0.75) is one the fusion can fill (it
+    # needs four views at threshold 0.9).
+    write_scene_bag("dancer", full, cameras=5, frames=12, size=(160, 120), background_frames=3)
     # A quarter of cam02's images of the subject lost (its first three learn the background).
     lossy, lost = tmp_path / "lossy", 0
     with BagReader(full) as bag, BagWriter(lossy) as out:

@@ -28,8 +28,15 @@ from vgd_ros.core.types import Silhouettes
 pytestmark = pytest.mark.ros
 
 FRAME = SECOND // 10
-# A coarse grid around the rig's capture volume keeps the tables small.
-GRID = {"grid_min": [-1.0, -1.0, 0.0], "grid_max": [1.0, 1.0, 2.0], "resolution": 0.25}
+# A coarse grid around the rig's capture volume keeps the tables small. A threshold one view
+# can reach, so that sets of part of the 3 cameras are fused (at the default 0.9 no set of
+# fewer than 4 can fill a voxel and a partial one is left out as thin).
+GRID = {
+    "grid_min": [-1.0, -1.0, 0.0],
+    "grid_max": [1.0, 1.0, 2.0],
+    "resolution": 0.25,
+    "fusion.threshold": 0.6,
+}
 
 
 @pytest.fixture
@@ -67,7 +74,7 @@ def expected_grid(names: tuple[str, ...]) -> np.ndarray:
     """What the core fusion gives for ``names``' silhouettes (the mask images)."""
     settings = FusionSettings(
         grid_min=tuple(GRID["grid_min"]), grid_max=tuple(GRID["grid_max"]), resolution=0.25
-    )
+    )  # the probabilities do not depend on the threshold
     fusion = OccupancyFusion(small_rig(), settings.geometry(), settings.fusion)
     image = np.frombuffer(bytes(mask_image(0).data), np.uint8).reshape(HEIGHT, WIDTH)
     probability = image.astype(np.float32) / np.float32(255)
@@ -112,7 +119,7 @@ def test_mono8_levels_fuse_as_their_probabilities_without_the_float_round_trip()
     np.testing.assert_array_equal(as_levels.probabilities[1], np.roll(levels, 37))
     settings = FusionSettings(
         grid_min=tuple(GRID["grid_min"]), grid_max=tuple(GRID["grid_max"]), resolution=0.25
-    )
+    )  # the probabilities do not depend on the threshold
     fusion = OccupancyFusion(small_rig(), settings.geometry())
     np.testing.assert_array_equal(
         fusion.update(as_levels).probability, fusion.update(as_floats).probability
@@ -336,3 +343,14 @@ def test_an_empty_frame_id_parameter_accepts_the_calibrations_frame(make_node) -
     node._on_silhouettes("silhouettes", silhouettes_msg(FRAME))
     assert node.grid_pub.messages[0].header.frame_id == "map"
     assert node.problems.counts == {}
+
+
+def test_a_partial_set_too_thin_to_fill_a_voxel_is_left_out_and_counted(make_node) -> None:
+    node = make_node(**{"fusion.threshold": 0.9})  # four views needed; the rig has three
+    node._on_calibration(calibration(small_rig()))
+    node._on_silhouettes("silhouettes", silhouettes_msg(1 * FRAME, ("cam00", "cam01")))
+    assert grid_stamps(node) == []
+    assert node._sync_counters()["thin sets"] == 1
+    # A whole set of a rig smaller than the fusion needs is still fused (its grid is empty).
+    node._on_silhouettes("silhouettes", silhouettes_msg(2 * FRAME))
+    assert grid_stamps(node) == [2 * FRAME]

@@ -71,6 +71,7 @@ def run(args: argparse.Namespace) -> int:
         "counters": {
             "sets": summary.sync.sets_emitted,
             "partial_sets": summary.sync.partial_sets,
+            "thin_sets": summary.thin_sets,
             "dropped_images": {n: s.dropped for n, s in sorted(summary.sync.streams.items())},
             "left_out": {n: s.left_out for n, s in sorted(summary.sync.streams.items())},
         },

@@ -54,6 +54,8 @@ class OccupancyFusionNode(GuardedNode):
         self.fusion: OccupancyFusion | None = None
         #: Times the state was reset because time jumped backwards.
         self.resets = 0
+        #: Sets of fewer cameras than the fusion needs to make a voxel occupied (left out).
+        self.thin_sets = 0
         #: Health checks that found no valid calibration (each one logs a warning).
         self.calibration_warnings = 0
         self._calibration: RigCalibration | None = None
@@ -201,7 +203,11 @@ class OccupancyFusionNode(GuardedNode):
             else:
                 names.append(name)
                 images.append(image)
-        if not names:
+        if len(names) < min(self.fusion.min_cameras, len(cameras)):
+            # A partial set of which no voxel could reach the threshold: an empty grid would
+            # tell the model that every object is gone. Counted on /diagnostics ("thin sets"),
+            # as vgd run counts it.
+            self.thin_sets += 1
             return
         with self.diagnostics.stage("fusion"):
             grid = self.fusion.update(
@@ -214,13 +220,15 @@ class OccupancyFusionNode(GuardedNode):
         self.diagnostics.sent("occupancy")
 
     def _sync_counters(self) -> dict[str, int]:
-        """The input synchronizer's counters for /diagnostics (several ingest inputs only)."""
+        """The thin sets left out, and the input synchronizer's counters (several ingest inputs
+        only), for /diagnostics."""
         if len(self.settings.inputs) == 1:
-            return {}
+            return {"thin sets": self.thin_sets}
         stats = self._sync.stats
         out = {f"dropped {name}": s.dropped for name, s in sorted(stats.streams.items())}
         out["partial sets"] = stats.partial_sets
         out["queue sets"] = sum(s.queued for s in stats.streams.values())
+        out["thin sets"] = self.thin_sets
         return out
 
 

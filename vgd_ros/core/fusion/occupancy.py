@@ -35,6 +35,7 @@ References:
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -313,6 +314,22 @@ class OccupancyFusion:
     def view_count(self) -> np.ndarray:
         """Number of cameras whose image contains each voxel centre, int32, ``geometry.shape``."""
         return self._view_count.reshape(self._geometry.shape, order="F")
+
+    @property
+    def min_cameras(self) -> int:
+        """The fewest cameras of a set that can make a voxel occupied: the sum of that many
+        full-foreground votes, log(P_D / P_FA) each, reaches the threshold's log-odds (4 with
+        the defaults). A set of fewer comes out empty whatever its images show, so the callers
+        leave out a partial set of fewer (one of 3 cameras of 4 published an empty grid, and the
+        model took it for every object gone)."""
+        p = self._params
+        vote = math.log(p.p_detection / p.p_false_alarm)
+        needed = math.log(p.threshold / (1.0 - p.threshold)) if p.threshold < 1 else math.inf
+        if needed <= 0:
+            return 1
+        if vote <= 0:
+            return len(self._rig.cameras) + 1
+        return max(1, math.ceil(needed / vote - 1e-9))
 
     def _level_terms(self) -> np.ndarray:
         """Half the log ratio of every level, then the outside and forced-empty terms, float32.
