@@ -169,6 +169,8 @@
     decomposition.branch_min_share: 0.25
     # a branch goes back where the receiving ellipsoid, refitted, encloses less of it than this
     decomposition.branch_enclosed_share: 0.8
+    # a branch that no neighbour takes becomes an ellipsoid of its own (where it can)
+    decomposition.branch_new_ellipsoids: false
     # merge an ellipsoid of fewer voxels into the touching one whose union stays within
     # max_empty_ratio and encloses it (least empty union first); 0 = off
     decomposition.absorb_voxels: 30

@@ -725,3 +725,30 @@ def test_absorb_slivers_keeps_a_small_part_no_union_can_hold() -> None:
     labels[cube] = 1
     dec, found = hand_labelled(rod | cube, labels, DecompositionParams())
     assert len(refine.absorb_slivers(dec, found)) == 2
+
+
+@pytest.mark.parametrize("own", [False, True])
+def test_a_branch_no_neighbour_takes_stays_or_becomes_an_ellipsoid(own: bool) -> None:
+    # One ellipsoid over a block and both legs under it: the legs are branches, and no other
+    # ellipsoid touches them.
+    shape = (40, 30, 50)
+    block = np.zeros(shape, bool)
+    block[8:32, 8:22, 34:44] = True
+    legs = capsule(shape, (15, 15, 36), (15, 15, 14), 3.0)
+    legs |= capsule(shape, (25, 15, 36), (25, 15, 14), 3.0)
+    legs &= ~block
+    mask = block | legs
+    params = DecompositionParams(branch_new_ellipsoids=own)
+    dec, found = hand_labelled(mask, np.where(mask, 0, -1), params)
+    out = refine.split_branches(dec, found)
+    got = unpadded(dec)
+    if not own:
+        assert len(out) == 1
+        assert np.all(got[mask] == 0)
+        return
+    assert len(out) >= 3  # the block and a piece of each leg
+    assert np.all(got[block] == 0)
+    assert np.mean(got[legs] > 0) > 0.5
+    for _, _, n_voxels, ratio in out[1:]:
+        assert n_voxels >= params.min_voxels
+        assert ratio <= params.max_empty_ratio

@@ -120,8 +120,8 @@ MIN_SHRINK = 0.5
 def split_branches(dec: _Decomposer, found: Found) -> Found:
     """Take off every ellipsoid the branches its voxels fall apart into across its axes
     (see ``DecompositionParams.split_branches``); each branch goes to the other ellipsoid it
-    touches most if that one's refit encloses it, else becomes an ellipsoid of its own where it
-    can, else stays."""
+    touches most if that one's refit encloses it, else (with ``branch_new_ellipsoids``) becomes
+    an ellipsoid of its own where it can, else stays."""
     labels = dec.labels
     idx = np.flatnonzero(labels >= 0)
     if len(idx) == 0:
@@ -141,7 +141,8 @@ def split_branches(dec: _Decomposer, found: Found) -> Found:
     points = np.ascontiguousarray(xyz, dtype=float)
     _return_unenclosed(dec, points, lab, before, found)
     out = list(found)
-    _branches_of_their_own(dec, points, lab, before, cut, out)
+    if dec.p.branch_new_ellipsoids:
+        _branches_of_their_own(dec, points, lab, before, cut, out)
     changed = np.zeros(len(out), dtype=bool)
     differs = lab != before
     changed[lab[differs]] = True

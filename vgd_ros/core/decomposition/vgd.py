@@ -183,24 +183,21 @@ class DecompositionParams:
             pieces of ``branch_min_voxels`` or more, every piece but the one the axis passes
             through (within one voxel) leaves the ellipsoid, all of them where the axis runs
             through none (in the gap between two thighs). Each branch taken off goes to the other
-            ellipsoid its voxels touch most; one that no neighbour takes (see
-            ``branch_enclosed_share``) becomes an ellipsoid of its own if it holds ``min_voxels``
-            and its fit keeps ``max_empty_ratio``, else stays; the ellipsoids that changed are
-            refitted as ``move_cuts`` refits them, and one left without voxels is dropped. Default
-            True. Not in the paper (an ellipsoid must not bridge two branches of the volume, which
-            the empty ratio cannot see when the gap is narrow). Measured on the fused grids of five
-            captures (every 3rd frame; "hard" = 320×240, 10 frames/s, one background frame, noise
-            5), with ``absorb_voxels`` 30: ARI dancer 0.725 -> 0.732, hard dancer 0.642 -> 0.649,
-            protocol 0.679 -> 0.704, dog_man 0.596 -> 0.604, child_ball 0.723 -> 0.723, coverage
-            the same or up to 0.003 higher (with the defaults of ``branch_min_share`` and
-            ``branch_enclosed_share``); ellipsoids holding ≥ 20 % of each of two unjoined true
-            parts a frame: dancer 0.83 -> 0.67, protocol 1.67 -> 1.33, hard dancer 0.60 -> 0.30.
-            Slicing across the long axis alone gained half as much (a pelvis that took the tops of
-            both thighs is widest across the body); slices 2 or 3 voxels thick 0.002-0.008 less; an
-            axis radius of 0.5 or 2 voxels moved the scenes both ways by up to 0.02; branches no
-            neighbour takes made ellipsoids of their own: standing 0.414 -> 0.441, protocol 0.704
-            -> 0.716, dog_man 0.604 -> 0.612, the others within 0.001. Costs 2-3 ms a frame on the
-            demo's 64³ dancer grids.
+            ellipsoid its voxels touch most (see ``branch_enclosed_share``), else stays (see
+            ``branch_new_ellipsoids``); the ellipsoids that changed are refitted as ``move_cuts``
+            refits them, and one left without voxels is dropped. Default True. Not in the paper (an
+            ellipsoid must not bridge two branches of the volume, which the empty ratio cannot see
+            when the gap is narrow). Measured on the fused grids of five captures (every 3rd frame;
+            "hard" = 320×240, 10 frames/s, one background frame, noise 5), with ``absorb_voxels``
+            30: ARI dancer 0.725 -> 0.732, hard dancer 0.642 -> 0.649, protocol 0.679 -> 0.704,
+            dog_man 0.596 -> 0.604, child_ball 0.723 -> 0.723, coverage the same or up to 0.003
+            higher (with the defaults of ``branch_min_share`` and ``branch_enclosed_share``);
+            ellipsoids holding ≥ 20 % of each of two unjoined true parts a frame: dancer 0.83 ->
+            0.67, protocol 1.67 -> 1.33, hard dancer 0.60 -> 0.30. Slicing across the long axis
+            alone gained half as much (a pelvis that took the tops of both thighs is widest across
+            the body); slices 2 or 3 voxels thick 0.002-0.008 less; an axis radius of 0.5 or 2
+            voxels moved the scenes both ways by up to 0.02. Costs 2-3 ms a frame on the demo's 64³
+            dancer grids.
         branch_min_voxels: voxels a piece of a slice needs to count as a branch in
             ``split_branches`` (smaller pieces are specks of the surface). Default 4; 2 and 8
             were within ±0.01 on the scenes above.
@@ -217,6 +214,13 @@ class DecompositionParams:
             check) cost 0.03 of coverage (0.953 -> 0.925), 0.5 cost 0.018, 0.8 nothing; on the
             scenes above 0.8 gives 0.004-0.008 less ARI than 0 and keeps the coverage, 1.0 (all
             enclosed) gave most of the gain back (protocol 0.687).
+        branch_new_ellipsoids: a branch ``split_branches`` took off and no neighbour takes
+            becomes an ellipsoid of its own, if it holds ``min_voxels`` and its fit keeps
+            ``max_empty_ratio``. Default False. Per frame it helps (ARI standing 0.414 -> 0.441,
+            protocol 0.704 -> 0.716, dog_man 0.604 -> 0.612, the others within 0.001), but the
+            model over it scored lower (bench/quality_model.py: dancer 0.749 -> 0.739, protocol
+            0.755 -> 0.712, dog_man 0.563 -> 0.556; voxel switches 28 / 54 / 28 -> 20 / 65 /
+            32), and the model is what a tracker follows.
         absorb_voxels: after ``split_branches``, an ellipsoid of fewer voxels than this is merged
             into the touching ellipsoid whose union with it, refitted, is least empty, if that
             union keeps ``max_empty_ratio`` and encloses all of the small one's voxels (so the
@@ -247,6 +251,7 @@ class DecompositionParams:
     branch_min_voxels: int = 4
     branch_min_share: float = 0.25
     branch_enclosed_share: float = 0.8
+    branch_new_ellipsoids: bool = False
     absorb_voxels: int = 30
 
     def __post_init__(self) -> None:
