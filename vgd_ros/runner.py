@@ -139,6 +139,8 @@ class RunSummary:
     stage_s: dict[str, float] = field(default_factory=dict)
     #: Sets left out for having fewer cameras than the fusion needs (OccupancyFusion.min_cameras).
     thin_sets: int = 0
+    #: That need: the fewest cameras whose views can fill a voxel.
+    carve_cameras: int = 0
     #: The ingest synchronizer's counters at the end (images no set took, partial sets).
     sync: SyncStats = field(default_factory=SyncStats)
     interrupted: bool = False
@@ -278,6 +280,7 @@ def run_bag(
     summary.stage_s = dict(pipeline.seconds)
     summary.sync = pipeline.ingest.sync_stats
     summary.thin_sets = pipeline.thin_sets
+    summary.carve_cameras = pipeline.fusion.min_cameras
     return summary
 
 

@@ -516,8 +516,12 @@ def test_run_leaves_out_the_sets_too_thin_to_carve(tmp_path, capsys):
     out = tmp_path / "run"
     capsys.readouterr()
     assert main(["run", str(bag), "--out", str(out), "--quiet"]) == 0
-    summary = json.loads(capsys.readouterr().out)
+    captured = capsys.readouterr()
+    summary = json.loads(captured.out)
     assert summary["counters"]["thin_sets"] > 0
+    (line,) = [x for x in captured.err.splitlines() if "could fill no voxel" in x]
+    assert f"{summary['counters']['thin_sets']} of {summary['counters']['sets']} sets" in line
+    assert "it needs 4 at fusion.threshold 0.9" in line
     assert summary["counters"]["thin_sets"] <= summary["counters"]["partial_sets"]
     assert summary["empty_frames"] == 0
     with BagReader(out) as bag:

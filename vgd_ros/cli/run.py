@@ -85,6 +85,14 @@ def run(args: argparse.Namespace) -> int:
             "background (ingest.background.learn_frames); is the capture that long?",
             file=sys.stderr,
         )
+    if summary.thin_sets:
+        print(
+            f"vgd run: warning: {summary.thin_sets} of {summary.sync.sets_emitted} sets lacked "
+            "so many cameras that the fusion could fill no voxel (it needs "
+            f"{summary.carve_cameras} at fusion.threshold {config.fusion.fusion.threshold:g}): "
+            f"left out; an ingest.min_cameras of {summary.carve_cameras} forms no such set",
+            file=sys.stderr,
+        )
     if summary.frames and summary.empty_frames == summary.frames:
         print(
             f"vgd run: warning: no ellipsoid in any of the {summary.frames} frames: the occupancy "
