@@ -119,11 +119,12 @@ def _numpy_gaussian(model: BackgroundModel, image: np.ndarray) -> np.ndarray:
     p = model.params
     mean, var = model._stats()
     g = model.gain(image)
+    floor = model.noise_floor(image, g)  # min_sigma², raised to the frame's unexplained noise
     x = image.astype(np.float32)
     d2 = np.zeros(image.shape[:2], np.float32)
     for c in range(image.shape[2]):
         diff = x[:, :, c] - np.minimum(g[c] * mean[c], np.float32(255))
-        d2 += diff * diff / ((g[c] * g[c]) * var[c] + np.float32(p.min_sigma**2))
+        d2 += diff * diff / ((g[c] * g[c]) * var[c] + floor[c])
     z = (np.sqrt(d2) - np.float32(p.d_half)) * np.float32(0.5 * p.slope)
     return np.tanh(z) * np.float32(0.5) + np.float32(0.5)
 
