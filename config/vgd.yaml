@@ -40,6 +40,9 @@
     # fewest cameras of a set (an instant lacking some images gives a set of those present): below 1
     # a fraction of the served cameras, rounded up (0.75: 3 of 4, 6 of 8); from 1 a number
     ingest.min_cameras: 0.75
+    # background regions enclosed by a camera's foreground and smaller than this share of its
+    # image are filled (a hole in one view carves a tunnel through the volume); 0 = off
+    ingest.max_hole_fraction: 0.0004
     # `"gaussian"`, `"mog2"` or `"knn"`
     ingest.background.method: gaussian
     # frames that `BackgroundModel.update` learns before it segments

@@ -19,6 +19,7 @@ from vgd_ros.core.ingest.background import (
     BackgroundParams,
     silhouette_to_levels,
 )
+from vgd_ros.core.ingest.holes import fill_small_holes
 from vgd_ros.core.ingest.sync import MultiViewSynchronizer, SyncedSet, SyncStats
 from vgd_ros.core.types import Rig, Silhouettes
 from vgd_ros.errors import ImageMismatchError
@@ -70,6 +71,10 @@ class IngestParams:
             over-segmentation 5.0 / 8.0 / 9.3): a camera or two missing an image costs no
             instant, while an instant that lacks more than a quarter of the rig, a rig-wide
             fault more likely than chance losses, gives no set.
+        max_hole_fraction: background regions enclosed by a camera's foreground and smaller
+            than this share of its image are filled (``vgd_ros.core.ingest.holes``: one hole
+            would carve a tunnel through the volume); 0 = off. 0.0004 (30 pixels at 320×240,
+            123 at 640×480).
         background: the per-camera background model.
     """
 
@@ -78,6 +83,7 @@ class IngestParams:
     max_interval_s: float = 0.0
     silent_timeout_s: float = 1.0
     min_cameras: float = 0.75
+    max_hole_fraction: float = 0.0004
     background: BackgroundParams = field(default_factory=BackgroundParams)
 
     def __post_init__(self) -> None:
@@ -86,6 +92,10 @@ class IngestParams:
         for name in ("max_interval_s", "silent_timeout_s"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
+        if not 0 <= self.max_hole_fraction < 1:
+            raise ValueError(
+                f"max_hole_fraction must be in [0, 1), got {self.max_hole_fraction!r}"
+            )
         m = self.min_cameras
         if not (0 < m < 1 or (m >= 1 and float(m).is_integer())):
             raise ValueError(
@@ -254,6 +264,8 @@ class IngestStage:
                 levels = model.update(pixels)
                 if levels is None:
                     return []
+        h, w = self._sizes[camera]
+        levels = fill_small_holes(levels, int(self.params.max_hole_fraction * h * w))
         return self._silhouettes(self._sync.add(camera, stamp_ns, levels))
 
     def flush(self) -> list[Silhouettes]:
