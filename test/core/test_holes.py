@@ -51,3 +51,19 @@ def test_nothing_to_fill_returns_the_input_itself_and_a_read_only_view_is_not_wr
     assert filled is not view
     assert np.all(filled[20:22, 30:32] == 255)
     assert fill_small_holes(np.zeros((8, 8), np.uint8), max_area=30).max() == 0
+
+
+def test_specks_of_false_foreground_around_the_subject_change_nothing_else() -> None:
+    # Isolated foreground specks over the whole image (the background model's false alarms)
+    # must neither stop the body's hole from being filled nor be filled around themselves.
+    rng = np.random.default_rng(2)
+    levels = np.full((240, 320), 3, np.uint8)
+    levels[60:200, 130:190] = 230
+    specks = rng.random(levels.shape) < 0.01
+    levels[specks] = 200
+    holed = levels.copy()
+    holed[100:104, 150:154] = 0
+    filled = fill_small_holes(holed, max_area=30)
+    assert np.all(filled[100:104, 150:154] == 255)
+    changed = filled != holed
+    assert changed.sum() == 16
