@@ -38,11 +38,11 @@ import subprocess  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
-import types  # noqa: E402
 from collections.abc import Callable  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
+from history import module_at  # noqa: E402
 
 from vgd_ros.core.decomposition.vgd import decompose  # noqa: E402
 from vgd_ros.core.evaluation.metrics import (  # noqa: E402
@@ -135,21 +135,8 @@ def min_ms(fn: Callable[[], object], repeats: int) -> tuple[float, float]:
 def numpy_decompose(revision: str) -> Callable[[OccupancyGrid], object] | None:
     """``decompose`` of ``vgd_ros/core/decomposition.py`` at a git revision (it imports only
     numpy, scipy and vgd_ros.core.types), or None when git cannot provide it."""
-    try:
-        source = subprocess.run(
-            ["git", "show", f"{revision}:vgd_ros/core/decomposition.py"],
-            cwd=REPO,
-            capture_output=True,
-            text=True,
-            check=True,
-        ).stdout
-    except (OSError, subprocess.CalledProcessError) as err:
-        print(f"numpy baseline unavailable ({revision}): {err}")
-        return None
-    module = types.ModuleType("decomposition_numpy_baseline")
-    sys.modules[module.__name__] = module  # dataclasses look their module up
-    exec(compile(source, f"{revision[:10]}:decomposition.py", "exec"), module.__dict__)
-    return module.decompose
+    module = module_at(revision, "vgd_ros/core/decomposition.py", "decomposition_numpy_baseline")
+    return None if module is None else module.decompose
 
 
 _COMPILE_PROBE = """

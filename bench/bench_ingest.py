@@ -33,15 +33,12 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ[_var] = "1"
 
 import argparse  # noqa: E402
-import subprocess  # noqa: E402
-import sys  # noqa: E402
 import time  # noqa: E402
-import types  # noqa: E402
 from collections.abc import Callable  # noqa: E402
-from pathlib import Path  # noqa: E402
 
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
+from history import module_at  # noqa: E402
 from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
 from sensor_msgs.msg import Image  # noqa: E402
 from vgd_msgs.msg import MultiViewSilhouettes  # noqa: E402
@@ -59,7 +56,6 @@ from vgd_ros.core.types import Silhouettes  # noqa: E402
 
 BACKGROUND_FRAMES = 5
 CLOCK = time.process_time
-REPO = Path(__file__).resolve().parent.parent
 #: main's commit before the levels and the faster median.
 DEFAULT_BASELINE = "dfb319c"
 
@@ -67,22 +63,10 @@ DEFAULT_BASELINE = "dfb319c"
 def baseline_model_class(revision: str) -> type | None:
     """``BackgroundModel`` of ``vgd_ros/core/ingest/background.py`` at a git revision (its
     kernels compiled afresh, not cached), or None when git cannot provide it."""
-    try:
-        source = subprocess.run(
-            ["git", "show", f"{revision}:vgd_ros/core/ingest/background.py"],
-            cwd=REPO,
-            capture_output=True,
-            text=True,
-            check=True,
-        ).stdout
-    except (OSError, subprocess.CalledProcessError) as err:
-        print(f"baseline unavailable ({revision}): {err}")
-        return None
-    module = types.ModuleType("background_baseline")
-    sys.modules[module.__name__] = module  # dataclasses look their module up
-    source = source.replace("cache=True", "cache=False")  # numba caches only real files
-    exec(compile(source, f"{revision}:background.py", "exec"), module.__dict__)
-    return module.BackgroundModel
+    module = module_at(
+        revision, "vgd_ros/core/ingest/background.py", "background_baseline", numba_cache=False
+    )
+    return None if module is None else module.BackgroundModel
 
 
 def render(cameras: int, frames: int) -> tuple[list[tuple[str, bytes]], list[list[np.ndarray]]]:

@@ -31,6 +31,7 @@ import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
+from history import source_at  # noqa: E402
 
 from vgd_ros.config import load_config  # noqa: E402
 from vgd_ros.conversions.grid import occupancy_from_msg  # noqa: E402
@@ -79,13 +80,7 @@ def load_old_model(revision: str, folder: Path):
     package.mkdir()
     (package / "__init__.py").write_text("")
     for name in OLD_MODULES:
-        source = subprocess.run(
-            ["git", "show", f"{revision}:vgd_ros/core/model/{name}.py"],
-            cwd=REPO,
-            capture_output=True,
-            text=True,
-            check=True,
-        ).stdout
+        source = source_at(revision, f"vgd_ros/core/model/{name}.py")
         (package / f"{name}.py").write_text(source.replace("vgd_ros.core.model.", "old_model."))
     sys.path.insert(0, str(folder))
     return importlib.import_module("old_model.loose_limbed"), importlib.import_module(
