@@ -107,8 +107,7 @@ class Pipeline:
         """The results of the sets with enough cameras for the fusion to carve; the partial
         sets with fewer are counted (``thin_sets``), as occupancy_fusion counts them. (A rig
         too small for the fusion gives empty grids, which the run's summary warns of.)"""
-        least = min(self.fusion.min_cameras, len(self.fusion.rig.cameras))
-        carvable = [s for s in sets if len(s.names) >= least]
+        carvable = [s for s in sets if self.fusion.can_fill(len(s.names))]
         self.thin_sets += len(sets) - len(carvable)
         return [self.process(s) for s in carvable]
 

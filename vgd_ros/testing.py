@@ -204,12 +204,11 @@ class GraphHarness:
         # A partial set too thin for the fusion to fill a voxel is left out there (its "thin
         # sets"): no model comes of it.
         fusion = next(n.fusion for n in self.nodes if n.get_name() == "occupancy_fusion")
-        least = min(fusion.min_cameras, len(fusion.rig.cameras))
         with self._lock:
             frames = [
                 s
                 for s, msg in self.outputs.silhouettes.items()
-                if s >= background_until and len(msg.camera_names) >= least
+                if s >= background_until and fusion.can_fill(len(msg.camera_names))
             ]
         outputs = [("model", self.outputs.models)]
         if self.nodes[-1].settings.part_voxels:

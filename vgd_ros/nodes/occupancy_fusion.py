@@ -203,7 +203,7 @@ class OccupancyFusionNode(GuardedNode):
             else:
                 names.append(name)
                 images.append(image)
-        if len(names) < min(self.fusion.min_cameras, len(cameras)):
+        if not self.fusion.can_fill(len(names)):
             # A partial set of which no voxel could reach the threshold: an empty grid would
             # tell the model that every object is gone. Counted on /diagnostics ("thin sets"),
             # as vgd run counts it.

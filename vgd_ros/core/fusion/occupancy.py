@@ -331,6 +331,12 @@ class OccupancyFusion:
             return len(self._rig.cameras) + 1
         return max(1, math.ceil(needed / vote - 1e-9))
 
+    def can_fill(self, n_cameras: int) -> bool:
+        """Whether a set of ``n_cameras`` of the rig is worth fusing: at least
+        :attr:`min_cameras`, or the whole rig (a rig too small for the threshold still gives its
+        empty grids, which the callers report)."""
+        return n_cameras >= min(self.min_cameras, len(self._rig.cameras))
+
     def _level_terms(self) -> np.ndarray:
         """Half the log ratio of every level, then the outside and forced-empty terms, float32.
 
