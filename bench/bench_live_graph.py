@@ -35,7 +35,6 @@ import struct  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
-import threading  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
@@ -66,7 +65,7 @@ class Probe:
         from sensor_msgs.msg import CameraInfo
         from vgd_msgs.msg import LooseLimbedModel
 
-        from vgd_ros.nodes.common import LATCHED_QOS, SENSOR_QOS
+        from vgd_ros.nodes.common import LATCHED_QOS, SENSOR_QOS, SpinThread
 
         self.sets: dict[int, float] = {}
         self.models: dict[int, float] = {}
@@ -82,10 +81,8 @@ class Probe:
             LATCHED_QOS,
             raw=True,
         )
-        self.executor = SingleThreadedExecutor()
-        self.executor.add_node(self.node)
-        self._thread = threading.Thread(target=self.executor.spin, daemon=True)
-        self._thread.start()
+        self._spinner = SpinThread(SingleThreadedExecutor(), [self.node])
+        self._spinner.start()
 
     @staticmethod
     def _arrived(store: dict[int, float], data: bytes) -> None:
@@ -96,7 +93,7 @@ class Probe:
         self.models.clear()
 
     def close(self) -> None:
-        self.executor.shutdown()
+        self._spinner.stop()
         self.node.destroy_node()
 
 

@@ -30,7 +30,6 @@ import json
 import os
 import sys
 import tempfile
-import threading
 import time
 from collections import Counter
 from pathlib import Path
@@ -109,7 +108,7 @@ def main() -> int:
     from vgd_ros.conversions.camera import ns_to_time, rig_from_msg
     from vgd_ros.graph import create_nodes
     from vgd_ros.io.synth_bag import write_scene_bag
-    from vgd_ros.nodes.common import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS
+    from vgd_ros.nodes.common import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS, SpinThread
 
     with tempfile.TemporaryDirectory() as tmp:
         bag = args.bag
@@ -154,10 +153,7 @@ def main() -> int:
     player.create_subscription(
         LooseLimbedModel, "loose_limbed_model", lambda m: outputs.update(["models"]), every_model
     )
-    executor = SingleThreadedExecutor(context=context)
-    for node in (*nodes, player, faults):
-        executor.add_node(node)
-    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner = SpinThread(SingleThreadedExecutor(context=context), (*nodes, player, faults))
     spinner.start()
     calibration_pub.publish(calibration)
     ingest = next(n for n in nodes if n.get_name() == "camera_ingest")
@@ -222,8 +218,7 @@ def main() -> int:
         line["instants_with_min_cameras_without_a_set"] = sent["enough"] - outputs["sets"]
         line["graph_alive"] = spinner.is_alive()
         print(json.dumps(line), flush=True)
-        executor.shutdown()
-        spinner.join(timeout=5)
+        spinner.stop()
         for node in (*nodes, player, faults):
             node.destroy_node()
         context.try_shutdown()

@@ -51,7 +51,7 @@ from vgd_ros.conversions.camera import rig_from_msg, time_to_ns
 from vgd_ros.errors import BagError
 from vgd_ros.graph import create_nodes
 from vgd_ros.io.bag import BagReader
-from vgd_ros.nodes.common import LATCHED_QOS, SENSOR_QOS
+from vgd_ros.nodes.common import LATCHED_QOS, SENSOR_QOS, SpinThread
 
 __all__ = ["GraphHarness", "GraphOutputs"]
 
@@ -105,10 +105,10 @@ class GraphHarness:
             # QoS keeps only the last one).
             qos = _PROBE_LATCHED_QOS if topic == "loose_limbed_model" else _PROBE_QOS
             self.probe.create_subscription(cls, topic, lambda m, s=store: self._store(s, m), qos)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        for node in (*self.nodes, self.player, self.probe):
-            self.executor.add_node(node)
-        self._spinner = threading.Thread(target=self.executor.spin, daemon=True)
+        self._spinner = SpinThread(
+            SingleThreadedExecutor(context=self.context), (*self.nodes, self.player, self.probe)
+        )
+        self.executor = self._spinner.executor
         self._spinner.start()
         return self
 
@@ -120,8 +120,7 @@ class GraphHarness:
     ) -> None:
         # The spinning thread must be out of its wait before the nodes go: it holds their
         # handles in a wait set (destroying them under it raises in that thread).
-        self.executor.shutdown()
-        self._spinner.join(timeout=5)
+        self._spinner.stop()
         for node in (*self.nodes, self.player, self.probe, *self.added):
             node.destroy_node()
         self.context.try_shutdown()

@@ -5,7 +5,6 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-import threading
 
 import pytest
 from conftest import next_domain_id
@@ -37,12 +36,10 @@ def test_top_once_shows_every_running_node(ros_context_on):
     from rclpy.executors import SingleThreadedExecutor
 
     from vgd_ros.graph import create_nodes
+    from vgd_ros.nodes.common import SpinThread
 
     nodes = create_nodes(context, names=["decomposition", "loose_limbed_model"])
-    executor = SingleThreadedExecutor(context=context)
-    for node in nodes:
-        executor.add_node(node)
-    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner = SpinThread(SingleThreadedExecutor(context=context), nodes)
     spinner.start()
     try:
         out = subprocess.run(
@@ -51,8 +48,7 @@ def test_top_once_shows_every_running_node(ros_context_on):
             capture_output=True, text=True, timeout=60,
         )  # fmt: skip
     finally:
-        executor.shutdown()
-        spinner.join(timeout=5)
+        spinner.stop()
         for node in nodes:
             node.destroy_node()
     assert out.returncode == 0, out.stderr

@@ -26,8 +26,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--processes", action="store_true", help="one process per node")
     parser.add_argument(
         "--threads", type=int, default=1, metavar="N",
-        help="executor threads of the one-process graph (default 1: rclpy's multi-threaded "
-        "executor fell behind 8 cameras at 10 Hz where one thread keeps up; docs/performance.md)",
+        help="executor threads of the one-process graph, the nodes shared out among them "
+        "(default 1: the callbacks hold the interpreter lock anyway; docs/performance.md)",
     )  # fmt: skip
 
 

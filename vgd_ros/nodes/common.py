@@ -17,7 +17,7 @@ import setproctitle
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.context import Context
-from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
+from rclpy.executors import Executor, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import (
@@ -40,6 +40,7 @@ __all__ = [
     "SENSOR_QOS",
     "GuardedNode",
     "ProblemLog",
+    "SpinThread",
     "check_stamp",
     "declare_settings",
     "error_cause",
@@ -244,6 +245,44 @@ def _rcl_reason(err: Exception) -> str:
     return re.sub(r",? at \S+:\d+", "", text).removeprefix("failed to initialize rcl: ")
 
 
+class SpinThread:
+    """An executor spinning its nodes in a thread of its own until :meth:`stop`.
+
+    The thread spins in short turns and checks its stop flag between them, and :meth:`stop`
+    joins it before the executor is shut down. ``Executor.shutdown`` called under a running
+    ``spin`` destroys the executor's guard condition while the spinning thread may still be
+    about to trigger it (a callback taken just then): that thread then dies with
+    ``InvalidHandle: cannot use Destroyable because destruction was requested``, once in a
+    few hundred stops of `vgd graph`.
+    """
+
+    def __init__(self, executor: Executor, nodes: Sequence[Node] = ()) -> None:
+        self.executor = executor
+        for node in nodes:
+            executor.add_node(node)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+
+    def _spin(self) -> None:
+        while not self._stop.is_set() and self.executor.context.ok():
+            self.executor.spin_once(timeout_sec=0.1)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def is_alive(self) -> bool:
+        """False once the thread has ended by itself (a callback raised) or was stopped."""
+        return self._thread.is_alive()
+
+    def stop(self, timeout_s: float = 5.0) -> None:
+        """End the thread after its current turn, then shut the executor down (its nodes stay
+        for the caller to destroy)."""
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=timeout_s)
+        self.executor.shutdown(timeout_sec=timeout_s)
+
+
 def run_node(factory: Callable[..., Node], args: Sequence[str] | None = None) -> int:
     """``main()`` of a node executable: one node, spun until SIGINT or SIGTERM.
 
@@ -267,7 +306,7 @@ def run_nodes(
 ) -> int:
     """Init rclpy, build the nodes, spin them until SIGINT or SIGTERM, then stop them in order.
 
-    ``threads`` > 1 spins them on rclpy's multi-threaded executor with that many threads.
+    ``threads`` > 1 shares the nodes out among that many executor threads (one per node at most).
 
     rclpy's own signal handlers are not used: they shut the context down under running callbacks
     and raise KeyboardInterrupt wherever the main thread happens to be, half-way through a
@@ -290,16 +329,7 @@ def run_nodes(
         print(f"error: {_rcl_reason(err)}", file=sys.stderr)
         return 2
     nodes: list[Node] = []
-    # One thread by default: the callbacks are Python and hold the interpreter lock anyway, and
-    # rclpy's multi-threaded executor hands them over slowly enough that the graph fell behind
-    # 8 cameras at 10 Hz (0.67x the input rate, 11 of 40 sets lost) where one thread keeps up
-    # (1.03x, none lost; bench/bench_live_graph.py, same machine and load).
-    executor = (
-        SingleThreadedExecutor(context=context)
-        if threads == 1
-        else MultiThreadedExecutor(num_threads=threads, context=context)
-    )
-    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinners: list[SpinThread] = []
     try:
         if not stop.is_set():
             try:
@@ -308,15 +338,24 @@ def run_nodes(
                 # A bad parameter value: one line naming it, as `vgd run` gives, no traceback.
                 print(f"error: {err}", file=sys.stderr)
                 return 2
-        for node in nodes:
-            executor.add_node(node)
-        spinner.start()
-        while not stop.wait(0.2) and spinner.is_alive():
+        # One thread by default: the callbacks are Python and hold the interpreter lock anyway.
+        # More threads share the nodes out, one single-threaded executor each: rclpy's
+        # multi-threaded executor handed callbacks over slowly enough that the graph fell behind
+        # 8 cameras at 10 Hz (0.67x the input rate, 11 of 40 sets lost) where one thread keeps
+        # up (1.03x, none lost; bench/bench_live_graph.py), and a node's callbacks run one at a
+        # time in either (one mutually exclusive group per node).
+        count = max(1, min(threads, len(nodes)))
+        spinners = [
+            SpinThread(SingleThreadedExecutor(context=context), nodes[i::count])
+            for i in range(count)
+        ]
+        for spinner in spinners:
+            spinner.start()
+        while not stop.wait(0.2) and all(s.is_alive() for s in spinners):
             pass
     finally:
-        executor.shutdown(timeout_sec=5.0)
-        if spinner.is_alive():
-            spinner.join(timeout=5.0)
+        for spinner in spinners:
+            spinner.stop()
         for node in nodes:
             diagnostics = getattr(node, "diagnostics", None)
             if diagnostics is not None:  # the counters of its /diagnostics, since the start
