@@ -192,6 +192,15 @@
     # normalized ellipsoid distance (1: on the surface) beyond which a voxel is explained by no part
     # and left to the detector (1.6).
     model.outlier_radius: 1.6
+    # share of the voxels its ellipsoid holds under which a part has lost its data in the first E/M
+    # round, the one against the prediction (0.25): a limb that moved or turned off its prediction.
+    # Such a part then claims the unexplained voxels out to ``predicted_outlier_radius`` instead of
+    # leaving them to the detector (a new part, a new id). Over 11 captures voxel id switches 348 →
+    # 295, model ARI 0.669 → 0.662 (docs/quality.md); 0.5: 319 switches, ARI 0.659.
+    model.lost_share: 0.25
+    # how far a lost part claims unexplained voxels, as a normalized ellipsoid distance (3.2, twice
+    # ``outlier_radius``).
+    model.predicted_outlier_radius: 3.2
     # smallest semi-axis a part uses to claim voxels, in voxels, so that a thin part still reaches
     # the voxels along its sides (1.0).
     model.min_semi_axis_voxels: 1.0

@@ -150,6 +150,22 @@ def test_a_single_frame_publishes_tentative_parts_that_list_their_ellipsoids():
     assert [(c.part_a, c.part_b) for c in state.connections] == [(0, 1)]
 
 
+def test_a_part_that_starts_moving_fast_keeps_its_id():
+    """A ball at rest that starts to move 2.8 radii a frame (a hand at 10 frames/s) is off its
+    prediction: its part, left without voxels, claims them out to the wider radius."""
+
+    def scene(k: int) -> list[Body]:
+        x = 0.14 * max(0, k - 4)
+        return [body((0.0, 0.0, 0.3), (0.12, 0.12, 0.2)), body((0.3 + x, 0.0, 0.3), (0.05,) * 3)]
+
+    frames = [frame(scene(k), shuffle=k) for k in range(9)]
+    ball_ids = [part_of_truth(s, t)[1] for s, t in run(LooseLimbedModel(), frames)]
+    assert ball_ids == [ball_ids[0]] * len(frames)
+    narrow = LooseLimbedParams(predicted_outlier_radius=LooseLimbedParams().outlier_radius)
+    lost = [part_of_truth(s, t)[1] for s, t in run(LooseLimbedModel(narrow), frames)]
+    assert len(set(lost[5:])) == 4  # a new part every frame once it moves
+
+
 def test_the_hinge_joint_is_found_at_the_rotation_centre():
     model = LooseLimbedModel()
     states = run(model, [frame(hinge(k, 0.06)) for k in range(20)])

@@ -183,7 +183,7 @@ class LooseLimbedModel:
         if not parts:
             return index
         floor = p.min_semi_axis_voxels * size
-        for _ in range(iterations):
+        for round_ in range(iterations):
             centres = np.array([part.centre for part in parts])
             rotations = np.array([part.rotation for part in parts])
             semi_axes = np.maximum(np.array([part.semi_axes for part in parts]), floor)
@@ -191,6 +191,8 @@ class LooseLimbedModel:
             index, _ = assign_voxels(
                 points, centres, rotations, semi_axes, outlier_radius=p.outlier_radius
             )
+            if round_ == 0 and iterations > 1:
+                self._recover(points, index, centres, rotations, semi_axes, size)
             if np.array_equal(index, previous):
                 break  # converged: no voxel changed part, the fits would not move
             fit = fit_moments(points, index, rotations, size, observable_gap=p.observable_gap)
@@ -205,6 +207,34 @@ class LooseLimbedModel:
             counts = fit.count
             self._constrain(parts, order, counts)
         return index
+
+    def _recover(
+        self,
+        points: np.ndarray,
+        index: np.ndarray,
+        centres: np.ndarray,
+        rotations: np.ndarray,
+        semi_axes: np.ndarray,
+        size: float,
+    ) -> None:
+        """Against the prediction, a part left with almost none of the voxels its ellipsoid
+        holds (a limb that moved or turned off its prediction) claims the unexplained voxels
+        out to ``predicted_outlier_radius``, in ``index`` (in place)."""
+        p = self.params
+        expected = 4.0 / 3.0 * np.pi * np.prod(semi_axes, axis=1) / size**3
+        counts = np.bincount(index[index >= 0], minlength=len(centres))
+        lost = np.flatnonzero(counts < p.lost_share * expected)
+        free = np.flatnonzero(index < 0)
+        if not len(lost) or not len(free):
+            return
+        near, _ = assign_voxels(
+            points[free],
+            centres[lost],
+            rotations[lost],
+            semi_axes[lost],
+            outlier_radius=p.predicted_outlier_radius,
+        )
+        index[free[near >= 0]] = lost[near[near >= 0]]
 
     def _constrain(self, parts: list[_Part], order: list[int], counts: np.ndarray) -> None:
         """The centres solved with the joints of the connections in contact."""

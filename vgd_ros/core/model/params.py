@@ -20,6 +20,14 @@ class LooseLimbedParams:
             10 frames/s dancer).
         outlier_radius: normalized ellipsoid distance (1: on the surface) beyond which a voxel
             is explained by no part and left to the detector (1.6).
+        lost_share: share of the voxels its ellipsoid holds under which a part has lost its
+            data in the first E/M round, the one against the prediction (0.25): a limb that
+            moved or turned off its prediction. Such a part then claims the unexplained voxels
+            out to ``predicted_outlier_radius`` instead of leaving them to the detector (a new
+            part, a new id). Over 11 captures voxel id switches 348 → 295, model ARI 0.669 →
+            0.662 (docs/quality.md); 0.5: 319 switches, ARI 0.659.
+        predicted_outlier_radius: how far a lost part claims unexplained voxels, as a normalized
+            ellipsoid distance (3.2, twice ``outlier_radius``).
         min_semi_axis_voxels: smallest semi-axis a part uses to claim voxels, in voxels, so that
             a thin part still reaches the voxels along its sides (1.0).
         observable_gap: relative difference of two axes' spread from which a rotation about the
@@ -80,6 +88,8 @@ class LooseLimbedParams:
 
     em_iterations: int = 5
     outlier_radius: float = 1.6
+    lost_share: float = 0.25
+    predicted_outlier_radius: float = 3.2
     min_semi_axis_voxels: float = 1.0
     observable_gap: float = 0.3
     shape_rate: float = 0.2
@@ -126,6 +136,7 @@ class LooseLimbedParams:
                 raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
         positive = (
             "outlier_radius",
+            "predicted_outlier_radius",
             "min_semi_axis_voxels",
             "observable_gap",
             "merge_translation_voxels",
@@ -144,6 +155,7 @@ class LooseLimbedParams:
             if not 0 < value <= 1:
                 raise ValueError(f"{name} must be in (0, 1], got {value!r}")
         shares = (
+            "lost_share",
             "new_part_share",
             "reinit_unexplained",
             "merge_share",
