@@ -190,8 +190,10 @@ def run_bag(
     write_silhouettes: bool = False,
     progress: bool = True,
     max_frames: int | None = None,
+    compression: str = "zstd",
 ) -> RunSummary:
-    """Run the whole pipeline over a bag and write every output into a new bag.
+    """Run the whole pipeline over a bag and write every output into a new bag, its chunks
+    compressed with ``compression`` (see :data:`~vgd_ros.io.bag.COMPRESSIONS`).
 
     Raises:
         BagError: a missing or damaged bag, no rig calibration, a camera without images, or an
@@ -231,7 +233,7 @@ def run_bag(
         total = sum(topics[t].count for t in image_topics)
         show = _progress_printer(total) if progress else None
         frame_id = rig.frame_id
-        with BagWriter(out_path, overwrite=overwrite) as out:
+        with BagWriter(out_path, overwrite=overwrite, compression=compression) as out:
             for topic, msgtype in OUTPUT_TOPICS.items():
                 out.add_topic(topic, msgtype, QOS_LATCHED if topic in _LATCHED else QOS_RELIABLE)
             if write_silhouettes:

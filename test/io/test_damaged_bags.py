@@ -34,8 +34,8 @@ def small_chunks(monkeypatch):
     monkeypatch.setattr(bag_module, "CHUNK_BYTES", CHUNK)
 
 
-def write_bag(path: Path, n: int = 20) -> Path:
-    with BagWriter(path) as bag:
+def write_bag(path: Path, n: int = 20, compression: str = "none") -> Path:
+    with BagWriter(path, compression=compression) as bag:
         bag.add_topic(TOPIC, TYPE)
         for i in range(n):
             bag.write(TOPIC, 1_000 + i, string_msg(i))
@@ -60,9 +60,12 @@ def read_all(path: Path) -> tuple[list[int], list[str]]:
         return stamps, list(bag.damage)
 
 
-def test_what_is_written_has_chunk_crcs_and_a_current_metadata_yaml(tmp_path, small_chunks):
+@pytest.mark.parametrize("compression", ["none", "zstd", "lz4"])
+def test_what_is_written_has_chunk_crcs_and_a_current_metadata_yaml(
+    tmp_path, small_chunks, compression
+):
     path = tmp_path / "b"
-    with BagWriter(path) as bag:
+    with BagWriter(path, compression=compression) as bag:
         assert (path / "metadata.yaml").is_file()  # from the start
         bag.add_topic(TOPIC, TYPE)
         for i in range(9):
@@ -74,16 +77,20 @@ def test_what_is_written_has_chunk_crcs_and_a_current_metadata_yaml(tmp_path, sm
         from mcap.records import Chunk
         from mcap.stream_reader import StreamReader
 
-        crcs = [r.uncompressed_crc for r in StreamReader(f, emit_chunks=True).records
-                if isinstance(r, Chunk)]  # fmt: skip
+        chunks = [r for r in StreamReader(f, emit_chunks=True).records if isinstance(r, Chunk)]
+    crcs = [chunk.uncompressed_crc for chunk in chunks]
     assert len(crcs) >= 3
     assert all(crcs)
+    assert {r.compression for r in chunks} == {"" if compression == "none" else compression}
     assert read_all(path) == (list(range(1_000, 1_009)), [])
 
 
+@pytest.mark.parametrize("compression", ["none", "zstd"])
 @pytest.mark.parametrize("where", ["mid_chunk", "chunk_boundary", "summary", "footer"])
-def test_a_truncated_bag_is_read_up_to_its_last_whole_chunk(tmp_path, small_chunks, where):
-    path = write_bag(tmp_path / "b")
+def test_a_truncated_bag_is_read_up_to_its_last_whole_chunk(
+    tmp_path, small_chunks, where, compression
+):
+    path = write_bag(tmp_path / "b", compression=compression)
     mcap = path / "b.mcap"
     offsets, size = chunk_offsets(mcap), mcap.stat().st_size
     cut = {
@@ -109,6 +116,12 @@ def test_only_the_magic_left_is_an_empty_bag_with_a_warning(tmp_path, small_chun
     stamps, (line,) = read_all(path)
     assert stamps == []
     assert "b.mcap: offset 8: no footer" in line
+
+
+def test_an_unknown_compression_names_the_field(tmp_path):
+    with pytest.raises(BagError, match="compression must be one of none, zstd, lz4, got 'gzip'"):
+        BagWriter(tmp_path / "b", compression="gzip")
+    assert not (tmp_path / "b").exists()
 
 
 def test_a_flipped_byte_in_a_chunk_skips_that_chunk_only(tmp_path, small_chunks):

@@ -9,7 +9,7 @@ import time
 from pathlib import Path
 
 from vgd_ros.errors import ConfigError
-from vgd_ros.io.bag import BagWriter
+from vgd_ros.io.bag import COMPRESSIONS, BagWriter
 from vgd_ros.io.recorder import DEFAULT_QUEUE_DEPTH, RecordedTopic
 
 
@@ -36,6 +36,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="N",
         help=f"queue depth of each subscription (default {DEFAULT_QUEUE_DEPTH})",
     )
+    parser.add_argument(
+        "--compression", choices=list(COMPRESSIONS), default="none",
+        help="of the bag's chunks (default none: camera images, noisy, shrink only 1.2x with "
+        "zstd for ~3 ms per MB; zstd pays off for grids and voxel clouds)",
+    )  # fmt: skip
     parser.add_argument("--overwrite", action="store_true", help="replace an existing bag")
     parser.add_argument("--quiet", action="store_true", help="no progress line")
 
@@ -101,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
     # bag is closed properly (index and metadata.yaml written), never cut mid-write.
     previous = {s: signal.signal(s, request_stop) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        with BagWriter(args.out, overwrite=args.overwrite) as writer:
+        with BagWriter(args.out, overwrite=args.overwrite, compression=args.compression) as writer:
             rclpy.init(args=args.ros_args, signal_handler_options=SignalHandlerOptions.NO)
             node = rclpy.create_node("vgd_record", start_parameter_services=False)
             executor = SingleThreadedExecutor()

@@ -10,6 +10,7 @@ from pathlib import Path
 
 from vgd_ros.config import DEFAULT_CONFIG, load_config
 from vgd_ros.errors import ConfigError
+from vgd_ros.io.bag import COMPRESSIONS
 from vgd_ros.runner import run_bag
 
 
@@ -27,6 +28,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--max-frames", type=int, default=None, help="stop after N frames (default: every frame)"
     )
+    parser.add_argument(
+        "--compression", choices=list(COMPRESSIONS), default="zstd",
+        help="of the output bag's chunks (default zstd: 12x smaller, ~3 ms a frame)",
+    )  # fmt: skip
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -52,6 +57,7 @@ def run(args: argparse.Namespace) -> int:
             write_silhouettes=args.silhouettes,
             progress=not args.quiet,
             max_frames=args.max_frames,
+            compression=args.compression,
         )
     finally:
         for sig, handler in previous.items():

@@ -55,6 +55,7 @@ from vgd_ros.io.mcap_file import McapScan, recover, scan
 from vgd_ros.io.typestore import vgd_typestore
 
 __all__ = [
+    "COMPRESSIONS",
     "QOS_LATCHED",
     "QOS_RELIABLE",
     "QOS_SENSOR",
@@ -74,6 +75,13 @@ _log = logging.getLogger(__name__)
 CHUNK_BYTES = 1 << 20
 #: ... this many seconds after the previous one: a kill loses at most that much.
 FLUSH_INTERVAL_S = 1.0
+#: Chunk compressions a writer offers. zstd shrinks `vgd run`'s outputs 12× (64³ grids, mostly
+#: empty) for about 3 ms per MB; camera images, noisy, only 1.2× for the same time.
+COMPRESSIONS = {
+    "none": CompressionType.NONE,
+    "zstd": CompressionType.ZSTD,
+    "lz4": CompressionType.LZ4,
+}
 
 _NO_TIME = QosTime(sec=0, nsec=0)
 
@@ -133,9 +141,18 @@ class BagWriter:
     Args:
         path: the bag folder to create.
         overwrite: replace an existing folder instead of refusing.
+        compression: of the MCAP chunks, one of :data:`COMPRESSIONS` (rosbag2's MCAP storage,
+            Foxglove and the mcap tools read all three).
     """
 
-    def __init__(self, path: str | Path, *, overwrite: bool = False) -> None:
+    def __init__(
+        self, path: str | Path, *, overwrite: bool = False, compression: str = "none"
+    ) -> None:
+        if compression not in COMPRESSIONS:
+            raise BagError(
+                f"compression must be one of {', '.join(COMPRESSIONS)}, got {compression!r}"
+            )
+        self._compression = COMPRESSIONS[compression]
         self.path = Path(path)
         if self.path.exists():
             if not overwrite:
@@ -164,7 +181,7 @@ class BagWriter:
             self.path.mkdir()
             self._stream = open(self.path / self._file_name, "xb")
             self._mcap = McapWriter(
-                self._stream, chunk_size=2 * CHUNK_BYTES, compression=CompressionType.NONE
+                self._stream, chunk_size=2 * CHUNK_BYTES, compression=self._compression
             )
             self._mcap.start(profile="ros2", library="vgd_ros")
             self._write_metadata()
