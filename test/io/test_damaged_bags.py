@@ -205,8 +205,9 @@ def test_a_bad_metadata_yaml_is_one_line_naming_file_and_field(tmp_path, text, n
     assert needle in message
 
 
-def test_repair_rebuilds_a_killed_writer_s_bag_in_place(tmp_path, small_chunks):
-    path = write_bag(tmp_path / "b")
+@pytest.mark.parametrize("compression", ["none", "zstd"])
+def test_repair_rebuilds_a_killed_writer_s_bag_in_place(tmp_path, small_chunks, compression):
+    path = write_bag(tmp_path / "b", compression=compression)
     mcap = path / "b.mcap"
     offsets = chunk_offsets(mcap)
     mcap.write_bytes(mcap.read_bytes()[: offsets[3] + 50])
@@ -218,6 +219,11 @@ def test_repair_rebuilds_a_killed_writer_s_bag_in_place(tmp_path, small_chunks):
     assert read_all(path) == (list(range(1_000, 1_012)), [])
     assert crc_checked_count(mcap) == 12
     assert sorted(p.name for p in tmp_path.iterdir()) == ["b"]  # no work folder left
+    with mcap.open("rb") as f:  # the repaired copy keeps the chunks' compression
+        summary = make_reader(f).get_summary()
+    assert {c.compression for c in summary.chunk_indexes} == {
+        "" if compression == "none" else compression
+    }
 
 
 class _FullDisk:

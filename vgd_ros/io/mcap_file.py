@@ -271,6 +271,23 @@ def _next_good_chunk(data: mmap.mmap, start: int) -> int | None:
     return None
 
 
+def _chunk_compression(path: Path) -> CompressionType:
+    """The compression of the file's first whole chunk (none without one), which a repaired
+    copy keeps: a zstd bag of 4 MB does not come back as 40."""
+    if path.stat().st_size <= len(MAGIC):
+        return CompressionType.NONE
+    with open(path, "rb") as f, mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as data:
+        pos = _next_good_chunk(data, len(MAGIC))
+        if pos is None:
+            return CompressionType.NONE
+        length = int.from_bytes(data[pos + 1 : pos + _RECORD_HEADER], "little")
+        body = data[pos + _RECORD_HEADER : pos + _RECORD_HEADER + length]
+    compression = Chunk.read(ReadDataStream(BytesIO(body))).compression
+    return {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4}.get(
+        compression, CompressionType.NONE
+    )
+
+
 def recover(src: Path, dst: Path, metadata: Callable[[McapScan], str]) -> McapScan:
     """Write the readable messages of ``src`` into a new, complete MCAP file ``dst``.
 
@@ -279,7 +296,7 @@ def recover(src: Path, dst: Path, metadata: Callable[[McapScan], str]) -> McapSc
     """
     ids: dict[tuple[type, int], int] = {}
     with open(dst, "wb") as out:
-        writer = McapWriter(out, compression=CompressionType.NONE)
+        writer = McapWriter(out, compression=_chunk_compression(src))
         writer.start(profile="ros2", library="vgd_ros recover")
 
         def copy(record: Schema | Channel | Message) -> None:
