@@ -54,6 +54,20 @@ class Recorder:
         self.messages.append(msg)
 
 
+def recorded_ingest_node(context, **overrides):
+    """A camera_ingest node with ``overrides`` as parameters, publishing into a
+    :class:`Recorder` (its ``publisher``) instead of DDS."""
+    from rclpy.parameter import Parameter
+    from vgd_msgs.msg import MultiViewSilhouettes
+
+    from vgd_ros.nodes.camera_ingest import CameraIngestNode
+
+    params = [Parameter(name, value=value) for name, value in overrides.items()]
+    node = CameraIngestNode(context=context, parameter_overrides=params)
+    node.publisher = Recorder(MultiViewSilhouettes)
+    return node
+
+
 def warnings_about(err: str, needle: str) -> list[str]:
     """The warning lines of captured stderr that contain ``needle``."""
     return [line for line in err.splitlines() if "WARN" in line and needle in line]

@@ -12,13 +12,12 @@ from camera_inputs import (
     HEIGHT,
     SECOND,
     WIDTH,
-    Recorder,
     calibration,
     mask_image,
+    recorded_ingest_node,
     small_rig,
     warnings_about,
 )
-from rclpy.parameter import Parameter
 from vgd_msgs.msg import MultiViewSilhouettes
 
 pytestmark = pytest.mark.ros
@@ -28,14 +27,10 @@ FRAME = SECOND // 10  # 10 frames/s
 
 @pytest.fixture
 def make_node(ros_context):
-    from vgd_ros.nodes.camera_ingest import CameraIngestNode
-
     nodes = []
 
     def make(**overrides):
-        params = [Parameter(name, value=value) for name, value in overrides.items()]
-        node = CameraIngestNode(context=ros_context, parameter_overrides=params)
-        node.publisher = Recorder(MultiViewSilhouettes)
+        node = recorded_ingest_node(ros_context, **overrides)
         nodes.append(node)
         return node
 

@@ -8,9 +8,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from camera_inputs import SECOND, Recorder, calibration, mask_image, small_rig, warnings_about
-from rclpy.parameter import Parameter
-from vgd_msgs.msg import MultiViewSilhouettes
+from camera_inputs import (
+    SECOND,
+    calibration,
+    mask_image,
+    recorded_ingest_node,
+    small_rig,
+    warnings_about,
+)
 
 pytestmark = pytest.mark.ros
 
@@ -20,14 +25,10 @@ FOUR = ("cam00", "cam01", "cam02", "cam03")
 
 @pytest.fixture
 def make_node(ros_context):
-    from vgd_ros.nodes.camera_ingest import CameraIngestNode
-
     nodes = []
 
     def make(**overrides):
-        params = [Parameter(name, value=value) for name, value in overrides.items()]
-        node = CameraIngestNode(context=ros_context, parameter_overrides=params)
-        node.publisher = Recorder(MultiViewSilhouettes)
+        node = recorded_ingest_node(ros_context, **overrides)
         node._on_calibration(calibration(small_rig(4)))
         nodes.append(node)
         return node
