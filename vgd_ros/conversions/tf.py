@@ -38,19 +38,20 @@ def parts_to_tf(parts: Sequence, *, frame_id: str, stamp_ns: int) -> TFMessage:
     the part's body frame (origin ``position``, axes the columns of ``rotation``). A tentative
     part gets no frame until it is confirmed (TF cannot say that a frame is tentative)."""
     msg = TFMessage()
-    for part in parts:
-        if getattr(part, "tentative", False):
-            continue
+    confirmed = [part for part in parts if not getattr(part, "tentative", False)]
+    # One conversion for the whole stack: scipy's per-call overhead was most of the cost.
+    quaternions = matrix_to_quaternion(np.reshape([p.rotation for p in confirmed], (-1, 3, 3)))
+    stamp = ns_to_time(stamp_ns)
+    for part, quaternion in zip(confirmed, quaternions.tolist()):
         tf = TransformStamped()
-        tf.header.stamp = ns_to_time(stamp_ns)
+        tf.header.stamp = stamp
         tf.header.frame_id = frame_id
         tf.child_frame_id = part_frame_id(part.id)
         x, y, z = (float(v) for v in part.position)
         tf.transform.translation.x, tf.transform.translation.y = x, y
         tf.transform.translation.z = z
-        qx, qy, qz, qw = (float(v) for v in matrix_to_quaternion(np.asarray(part.rotation)))
         r = tf.transform.rotation
-        r.x, r.y, r.z, r.w = qx, qy, qz, qw
+        r.x, r.y, r.z, r.w = quaternion
         msg.transforms.append(tf)
     return msg
 

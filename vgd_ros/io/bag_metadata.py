@@ -39,33 +39,27 @@ class TopicRecord:
 
 
 def _information(file_name: str, topics: Sequence[TopicRecord], start_ns: int, end_ns: int):
+    head, tail = _head_and_tail(file_name, topics, start_ns, end_ns)
+    entries = [{"topic_metadata": _topic_metadata(t), "message_count": t.count} for t in topics]
+    return {**head, "topics_with_message_count": entries, **tail}
+
+
+def _head_and_tail(
+    file_name: str, topics: Sequence[TopicRecord], start_ns: int, end_ns: int
+) -> tuple[dict, dict]:
+    """The fields before and after ``topics_with_message_count``, in rosbag2's order."""
     count = sum(t.count for t in topics)
     start = start_ns if count else 0
     duration = max(0, end_ns - start_ns) if count else 0
-    return {
+    head = {
         "version": VERSION,
         "storage_identifier": "mcap",
         "relative_file_paths": [file_name],
         "duration": {"nanoseconds": duration},
         "starting_time": {"nanoseconds_since_epoch": start},
         "message_count": count,
-        "topics_with_message_count": [
-            {
-                "topic_metadata": {
-                    "name": t.name,
-                    "type": t.msgtype,
-                    "serialization_format": "cdr",
-                    "offered_qos_profiles": (
-                        dump_qos_v9(list(t.qos))
-                        if t.qos and isinstance(t.qos[0], Qos)
-                        else list(t.qos)
-                    ),
-                    "type_description_hash": t.type_hash,
-                },
-                "message_count": t.count,
-            }
-            for t in topics
-        ],
+    }
+    tail = {
         "compression_format": "",
         "compression_mode": "",
         "files": [
@@ -79,6 +73,19 @@ def _information(file_name: str, topics: Sequence[TopicRecord], start_ns: int, e
         "custom_data": None,
         "ros_distro": "vgd_ros",
     }
+    return head, tail
+
+
+def _topic_metadata(t: TopicRecord) -> dict:
+    return {
+        "name": t.name,
+        "type": t.msgtype,
+        "serialization_format": "cdr",
+        "offered_qos_profiles": (
+            dump_qos_v9(list(t.qos)) if t.qos and isinstance(t.qos[0], Qos) else list(t.qos)
+        ),
+        "type_description_hash": t.type_hash,
+    }
 
 
 # libyaml's emitter where PyYAML has it: a writer puts the metadata out with every chunk (about
@@ -90,12 +97,40 @@ def _dump(data) -> str:
     return yaml.dump(data, Dumper=_DUMPER, default_flow_style=False, sort_keys=False)
 
 
+#: Each topic's entry up to its message count, as ``_dump`` puts it out in the list of topics.
+#: Only the counts change from one chunk to the next, and dumping the QoS profiles of a run's
+#: 13 topics again took 3 ms of every frame of `vgd run`.
+_TOPIC_ENTRIES: dict[tuple, str] = {}
+
+
+def _topic_entry(t: TopicRecord) -> str:
+    key = (t.name, t.msgtype, t.type_hash, repr(list(t.qos)))
+    entry = _TOPIC_ENTRIES.get(key)
+    if entry is None:
+        if len(_TOPIC_ENTRIES) >= 4096:  # a long-lived process writing many bags
+            _TOPIC_ENTRIES.clear()
+        text = _dump([{"topic_metadata": _topic_metadata(t), "message_count": 0}])
+        entry = _TOPIC_ENTRIES[key] = text[: text.rindex("  message_count: 0\n")]
+    return entry
+
+
 def metadata_yaml(
     file_name: str, topics: Sequence[TopicRecord], start_ns: int, end_ns: int
 ) -> str:
-    """The text of ``metadata.yaml`` for one MCAP file ``file_name`` holding ``topics``."""
-    information = _information(file_name, topics, start_ns, end_ns)
-    return _dump({"rosbag2_bagfile_information": information})
+    """The text of ``metadata.yaml`` for one MCAP file ``file_name`` holding ``topics``: what
+    ``_dump`` gives for the whole document, assembled from the topics' cached entries."""
+    head, tail = _head_and_tail(file_name, topics, start_ns, end_ns)
+    key = "rosbag2_bagfile_information"
+    parts = [_dump({key: head}), "  topics_with_message_count:"]
+    if not topics:
+        parts.append(" []\n")
+    else:
+        parts.append("\n")
+        for t in topics:
+            entry = _topic_entry(t) + f"  message_count: {int(t.count)}\n"
+            parts.append("".join(f"  {line}\n" for line in entry.splitlines()))
+    parts.append(_dump({key: tail}).split("\n", 1)[1])
+    return "".join(parts)
 
 
 def serialized_metadata(
