@@ -167,13 +167,22 @@
     # long axis (all but the one on the axis) and give them to the ellipsoid they touch most
     decomposition.split_branches: true
     # voxels a piece of a one-voxel slice needs to count as a branch in split_branches
-    decomposition.branch_min_voxels: 4
-    # share of its slice's largest piece a piece must hold to count as a branch
-    decomposition.branch_min_share: 0.25
+    decomposition.branch_min_voxels: 3
+    # share of its slice's largest piece a piece must hold to count as a branch (0: any piece)
+    decomposition.branch_min_share: 0.0
     # a branch goes back where the receiving ellipsoid, refitted, encloses less of it than this
-    decomposition.branch_enclosed_share: 0.8
+    decomposition.branch_enclosed_share: 0.5
     # a branch that no neighbour takes becomes an ellipsoid of its own (where it can)
     decomposition.branch_new_ellipsoids: false
+    # after split_branches, cut an ellipsoid in two at the narrowest slice across its long axis
+    # (a waist, a hip) where both halves stay valid and cover as much
+    decomposition.split_narrowings: true
+    # how much narrower than the slices on each side (fraction) the cut slice must be
+    decomposition.narrowing_depth: 0.1
+    # quantile of each side's slices the cut slice is compared with (1 = the widest)
+    decomposition.narrowing_side_quantile: 0.75
+    # voxels each half of a split_narrowings cut must hold (and min_voxels at least)
+    decomposition.narrowing_min_voxels: 20
     # merge an ellipsoid of fewer voxels into the touching one whose union stays within
     # max_empty_ratio and encloses it (least empty union first); 0 = off
     decomposition.absorb_voxels: 30

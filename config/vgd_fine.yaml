@@ -23,9 +23,11 @@
   ros__parameters:
     # the defaults' 10 voxels of 3.1 cm (40 and 60 gave more and noisier parts)
     decomposition.min_voxels: 80
-    # the defaults' 30 voxels; a slice's branch is an area: 4 voxels of 3.1 cm are 16 of 1.6 cm
+    # the defaults' 30 and 20 voxels; a slice's branch is an area: 3 voxels of 3.1 cm are 12 of
+    # 1.6 cm
     decomposition.absorb_voxels: 240
-    decomposition.branch_min_voxels: 16
+    decomposition.narrowing_min_voxels: 160
+    decomposition.branch_min_voxels: 12
 
 /**/loose_limbed_model:
   ros__parameters:

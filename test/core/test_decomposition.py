@@ -36,8 +36,14 @@ from vgd_ros.core.synthetic.scenes import build_scene
 from vgd_ros.core.types import Ellipsoid, GridGeometry, OccupancyGrid
 
 RES = 0.01  # metres per voxel in every test grid
-# The paper's steps a-d alone, without the passes after them (moved cuts, branches, slivers).
-STEPS_ONLY = {"move_cuts": False, "split_branches": False, "absorb_voxels": 0}
+# The paper's steps a-d alone, without the passes after them (moved cuts, branches, narrowings,
+# slivers).
+STEPS_ONLY = {
+    "move_cuts": False,
+    "split_branches": False,
+    "split_narrowings": False,
+    "absorb_voxels": 0,
+}
 
 
 def make_grid(mask: np.ndarray, origin: tuple[float, float, float] = (0.0, 0.0, 0.0)):
@@ -76,7 +82,12 @@ def check_invariants(result, grid, params: DecompositionParams) -> None:
         assert ellipsoid_empty_ratio(e, occ, grid.geometry) == pytest.approx(e.empty_ratio)
         # The validity criterion of step c holds for every published ellipsoid, moved cuts too.
         assert e.empty_ratio <= params.max_empty_ratio + 1e-12
-        if not (params.move_cuts or params.split_branches or params.absorb_voxels):
+        if not (
+            params.move_cuts
+            or params.split_branches
+            or params.split_narrowings
+            or params.absorb_voxels
+        ):
             # An ellipsoid's voxels are the ones it encloses (a refit after the passes that
             # follow step d need not enclose them all).
             assert np.all(ellipsoid_mask(e, grid.geometry)[labels == e.id])
@@ -563,6 +574,11 @@ def test_move_cuts_kernel_matches_the_numpy_loop(connectivity: int) -> None:
         ("cut_radius_scale", 0.0, "cut_radius_scale must be finite and > 0, got 0.0"),
         ("cut_radius_scale", math.nan, "cut_radius_scale must be finite and > 0, got nan"),
         ("cut_min_depth", 1.0, "cut_min_depth must be >= 0 and < 1, got 1.0"),
+        ("narrowing_depth", -0.1, "narrowing_depth must be finite and >= 0, got -0.1"),
+        ("narrowing_depth", math.nan, "narrowing_depth must be finite and >= 0, got nan"),
+        ("narrowing_side_quantile", 1.5, "narrowing_side_quantile must be in [0, 1], got 1.5"),
+        ("narrowing_min_voxels", 0, "narrowing_min_voxels must be an integer >= 1, got 0"),
+        ("narrowing_min_voxels", 2.5, "narrowing_min_voxels must be an integer >= 1, got 2.5"),
     ],
 )
 def test_params_reject_bad_values(field: str, value: object, message: str) -> None:
@@ -690,9 +706,72 @@ def test_split_branches_leaves_a_solid_ellipsoid_whole() -> None:
     shape = (40, 40, 40)
     rotation = Rotation.random(random_state=3).as_matrix()
     mask = solid_ellipsoid(shape, (20, 20, 20), (15, 8, 5), rotation)
+    # At its tips its slices break into rim pieces (branches at branch_min_share 0, none at 0.25),
+    # which stay where no other ellipsoid touches them.
     dec, found = hand_labelled(mask, np.where(mask, 0, -1), DecompositionParams())
-    assert refine.split_branches(dec, found) is found
+    out = refine.split_branches(dec, found)
+    assert len(out) == 1
+    assert out[0][2] == found[0][2] == mask.sum()
     assert np.all(unpadded(dec)[mask] == 0)
+    dec, found = hand_labelled(
+        mask, np.where(mask, 0, -1), DecompositionParams(branch_min_share=0.25)
+    )
+    assert refine.split_branches(dec, found) is found
+
+
+def test_split_narrowings_cuts_a_torso_and_pelvis_at_the_waist() -> None:
+    # Two upright solids stacked (a torso on a pelvis) that meet in a waist a third narrower,
+    # labelled as one ellipsoid, as the growth of step c takes them: cut at the waist.
+    shape = (30, 30, 50)
+    torso = solid_ellipsoid(shape, (15, 15, 32), (9, 7, 10), np.eye(3))
+    pelvis = solid_ellipsoid(shape, (15, 15, 15), (9, 7, 9), np.eye(3)) & ~torso
+    mask = torso | pelvis
+    profile = mask.sum(axis=(0, 1))
+    waist = 16 + int(np.argmin(profile[16:32]))
+    assert profile[waist] < 0.7 * min(profile[16:].max(), profile[:waist].max())  # the premise
+    dec, found = hand_labelled(mask, np.where(mask, 0, -1), DecompositionParams())
+    out = refine.split_narrowings(dec, found)
+    assert len(out) == 2
+    got = unpadded(dec)
+    assert np.mean(got[torso] == got[15, 15, 36]) > 0.9
+    assert np.mean(got[pelvis] == got[15, 15, 12]) > 0.9
+    assert got[15, 15, 36] != got[15, 15, 12]
+    assert all(fit[3] <= DecompositionParams().max_empty_ratio for fit in out)
+
+
+def test_split_narrowings_leaves_a_solid_ellipsoid_whole() -> None:
+    shape = (40, 40, 40)
+    rotation = Rotation.random(random_state=4).as_matrix()
+    mask = solid_ellipsoid(shape, (20, 20, 20), (15, 8, 5), rotation)
+    dec, found = hand_labelled(mask, np.where(mask, 0, -1), DecompositionParams())
+    assert len(refine.split_narrowings(dec, found)) == 1
+    assert np.all(unpadded(dec)[mask] == 0)
+
+
+@pytest.mark.parametrize(
+    ("profile", "depth", "min_side", "quantile", "expected"),
+    [
+        ([5, 10, 10, 6, 10, 10, 5], 0.2, 10, 1.0, 3),  # the neck
+        ([5, 10, 10, 9, 10, 10, 5], 0.2, 10, 1.0, None),  # 10 % narrower is no neck at 0.2
+        ([5, 10, 10, 9, 10, 10, 5], 0.1, 10, 1.0, 3),
+        ([12, 11, 10, 9, 8, 7], 0.2, 1, 1.0, None),  # a taper has no neck
+        ([30, 4, 30, 30], 0.2, 35, 1.0, None),  # the lower side holds only 34
+        ([10, 4, 10, 5, 10], 0.2, 1, 1.0, 1),  # the deeper neck of two
+        # A lone wide slice on each side (a shoulder row with the arms) makes a dip of 6 % a
+        # neck against the widest slices, not at the 0.75 quantile.
+        ([16, 60, 16, 16, 16, 16, 15, 16, 16, 16, 16, 60, 16], 0.1, 1, 1.0, 6),
+        ([16, 60, 16, 16, 16, 16, 15, 16, 16, 16, 16, 60, 16], 0.1, 1, 0.75, None),
+    ],
+)
+def test_narrowest_slice(profile, depth, min_side, quantile, expected) -> None:
+    assert refine._narrowest_slice(np.array(profile), depth, min_side, quantile) == expected
+
+
+@pytest.mark.parametrize("q", [0.0, 0.5, 0.75, 1.0])
+def test_prefix_quantiles_are_numpys(q) -> None:
+    values = np.random.default_rng(0).integers(0, 80, 23).astype(float)
+    expected = [np.quantile(values[: k + 1], q) for k in range(len(values))]
+    np.testing.assert_allclose(refine._prefix_quantiles(values, q), expected, rtol=0, atol=1e-12)
 
 
 def test_absorb_slivers_merges_a_slice_into_its_neighbour_and_keeps_the_coverage() -> None:

@@ -1,4 +1,5 @@
-"""The passes after the decomposition's step d: moved cuts, split branches, absorbed slivers.
+"""The passes after the decomposition's step d: moved cuts, split branches, cuts at narrowings,
+absorbed slivers.
 
 Each pass takes the decomposer (its labels over the padded, flattened box) and the accepted
 ellipsoids, relabels voxels and returns the ellipsoids refitted where their voxels changed. None
@@ -18,7 +19,7 @@ from vgd_ros.core.decomposition.adjacency import contacts, neighbour_offsets
 if TYPE_CHECKING:
     from vgd_ros.core.decomposition.vgd import _Decomposer
 
-__all__ = ["absorb_slivers", "move_cuts", "refit", "split_branches"]
+__all__ = ["absorb_slivers", "move_cuts", "refit", "split_branches", "split_narrowings"]
 
 #: One accepted ellipsoid: ``(object, (center, directions, semi_axes), n_voxels, empty_ratio)``
 #: in padded voxel coordinates.
@@ -205,6 +206,13 @@ def _enclosed_share(fit: Accepted, points: np.ndarray) -> float:
     return float(np.mean(q <= 1.0 + 1e-9))
 
 
+def _enclosed_count(fit: Accepted, points: np.ndarray) -> int:
+    """How many of the points (voxel centres, (N, 3)) lie inside the ellipsoid of ``fit``."""
+    center, dirs, semi = fit[1]
+    q = ((((points - center) @ dirs.T) / semi) ** 2).sum(axis=1)
+    return int(np.count_nonzero(q <= 1.0 + 1e-9))
+
+
 def _encloses(fit: Accepted, points: np.ndarray) -> bool:
     """Whether the ellipsoid of ``fit`` holds every point (voxel centres, (N, 3))."""
     return _enclosed_share(fit, points) == 1.0
@@ -274,6 +282,101 @@ def _new_owners(dec: _Decomposer, idx: np.ndarray, lab: np.ndarray, cut: np.ndar
     votes = votes.reshape(-1, n_labels)
     owner = np.where(votes.max(axis=1) > 0, votes.argmax(axis=1), -1)[branch]
     return np.where(owner >= 0, owner, own)
+
+
+def split_narrowings(dec: _Decomposer, found: Found) -> Found:
+    """Cut every ellipsoid in two where its voxels narrow along its longest axis (see
+    ``DecompositionParams.narrowing_depth``); the new halves are appended, ``found``'s order kept.
+
+    A cut stands only if both halves, refitted, keep ``max_empty_ratio`` and enclose as many of
+    their voxels as the whole did (the coverage never falls)."""
+    p = dec.p
+    labels = dec.labels
+    idx = np.flatnonzero(labels >= 0)
+    if len(idx) == 0:
+        return found
+    points = np.ascontiguousarray(np.array(np.unravel_index(idx, dec.shape), dtype=float).T)
+    lab = labels[idx].astype(np.int64)
+    out = list(found)
+    min_side = max(p.narrowing_min_voxels, p.min_voxels)  # each half is an ellipsoid (step d)
+    for e, (group, (center, dirs, semi), n_voxels, _) in enumerate(found):
+        if n_voxels < 2 * min_side:
+            continue
+        members = np.flatnonzero(lab == e)
+        axis = dirs[int(np.argmax(semi))]
+        # The profile counts the slivers on its surface too (ellipsoids mostly inside it): one
+        # that took a patch of a cylinder's skin is no narrowing of the cylinder.
+        inside = ((((points - center) @ dirs.T) / semi) ** 2).sum(axis=1) <= 1.0 + 1e-9
+        share = np.bincount(lab[inside], minlength=len(out)) / np.bincount(lab, minlength=len(out))
+        counted = np.flatnonzero(inside & (share[lab] >= 0.5) | (lab == e))
+        along_all = np.floor((points[counted] - center) @ axis).astype(np.int64)
+        start = along_all.min()
+        profile = np.bincount(along_all - start)
+        neck = _narrowest_slice(profile, p.narrowing_depth, min_side, p.narrowing_side_quantile)
+        if neck is None:
+            continue
+        along = np.floor((points[members] - center) @ axis).astype(np.int64) - start
+        upper = members[along > neck]
+        lower = members[along <= neck]
+        if min(len(upper), len(lower)) < min_side:
+            continue
+        lab[upper] = len(out)
+        lower_fit = refit(dec, points, lab, e, group)
+        upper_fit = refit(dec, points, lab, len(out), group)
+        enclosed = _enclosed_count(lower_fit, points[lower]) + _enclosed_count(
+            upper_fit, points[upper]
+        )
+        if max(lower_fit[3], upper_fit[3]) > p.max_empty_ratio or enclosed < _enclosed_count(
+            found[e], points[members]
+        ):
+            lab[upper] = e  # the halves would be emptier, or cover less, than the whole
+            continue
+        out[e] = lower_fit
+        out.append(upper_fit)
+    labels[idx] = lab
+    return out
+
+
+def _narrowest_slice(
+    counts: np.ndarray, depth: float, min_side: int, side_quantile: float
+) -> int | None:
+    """The slice of a profile (voxels per slice) to cut after: the one whose count is smallest
+    against the ``side_quantile`` of the slices on its narrower side, where that quantile holds
+    ``1 + depth`` times its count or more on both sides and each side of the cut ``min_side``
+    voxels or more (the slice itself goes with the lower side). None where no slice qualifies
+    (lowest index on ties)."""
+    n = len(counts)
+    if n < 3:
+        return None
+    middle = counts[1:-1].astype(float)
+    below = _prefix_quantiles(counts.astype(float), side_quantile)[:-2]
+    above = _prefix_quantiles(counts[::-1].astype(float), side_quantile)[::-1][2:]
+    total = np.cumsum(counts)
+    ok = (
+        (below >= (1.0 + depth) * middle)
+        & (above >= (1.0 + depth) * middle)
+        & (np.minimum(below, above) > middle)
+        & (total[1:-1] >= min_side)
+        & (total[-1] - total[1:-1] >= min_side)
+    )
+    if not ok.any():
+        return None
+    # Where ok, both sides hold a voxel or more (a slice with none, a gap, is the narrowest).
+    ratio = np.divide(middle, np.minimum(below, above), out=np.full(n - 2, np.inf), where=ok)
+    return int(np.argmin(ratio)) + 1
+
+
+def _prefix_quantiles(values: np.ndarray, q: float) -> np.ndarray:
+    """``np.quantile(values[:k + 1], q)`` (linear interpolation) for every k, in one sort."""
+    n = len(values)
+    prefixes = np.where(np.tri(n, dtype=bool), values[None, :], np.inf)
+    ordered = np.sort(prefixes, axis=1)
+    position = np.arange(n) * q
+    low = np.floor(position).astype(np.int64)
+    high = np.minimum(low + 1, np.arange(n))
+    rows = np.arange(n)
+    a, b = ordered[rows, low], ordered[rows, high]
+    return a + (b - a) * (position - low)
 
 
 def absorb_slivers(dec: _Decomposer, found: Found) -> Found:

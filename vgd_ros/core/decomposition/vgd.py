@@ -34,7 +34,9 @@ After step d, by default, three passes that are not in the paper
 (:mod:`vgd_ros.core.decomposition.refine`): the cut between every two touching ellipsoids is
 moved to the narrowest cross-section between them (``DecompositionParams.move_cuts``), the
 branches an ellipsoid's voxels fall apart into across its axes go to the ellipsoids they touch
-(``split_branches``), and slivers merge into a neighbour that can hold them (``absorb_voxels``).
+(``split_branches``), an ellipsoid whose voxels narrow along its long axis is cut there
+(``split_narrowings``), and slivers merge into a neighbour that can hold them
+(``absorb_voxels``).
 
 Implementation notes:
 
@@ -199,21 +201,25 @@ class DecompositionParams:
             voxels moved the scenes both ways by up to 0.02. Costs 2-3 ms a frame on the demo's 64³
             dancer grids.
         branch_min_voxels: voxels a piece of a slice needs to count as a branch in
-            ``split_branches`` (smaller pieces are specks of the surface). Default 4; 2 and 8
-            were within ±0.01 on the scenes above.
+            ``split_branches`` (smaller pieces are specks of the surface). Default 3. On the 14
+            captures of ``split_narrowings`` (with it, and the two defaults below) 4 gave 0.008
+            less mean ARI (the hard ``standing`` capture 0.625 -> 0.540: a forearm hanging by
+            the hip is 3-6 voxels a slice at 320×240).
         branch_min_share: share of the largest piece of its slice that a piece must hold to
-            count as a branch in ``split_branches``. Default 0.25. Our choice: near its tips,
-            where the surface runs almost along a slice, a lone solid ellipsoid's slices break
-            into a main piece and rim pieces of up to a fifth of it (24 of its 2525 voxels cut
-            off at 0; none at 0.15-0.25 in five orientations); on the scenes above 0.25 gives
-            0.003-0.015 less ARI than 0 (protocol 0.708, dog_man 0.612), 0.4 less again.
+            count as a branch in ``split_branches``. Default 0 (any piece of
+            ``branch_min_voxels``). Near its tips, where the surface runs almost along a slice, a
+            lone solid ellipsoid's slices break into a main piece and rim pieces (24 of its 2525
+            voxels at 0; none at 0.15-0.25 in five orientations), but a rim piece only moves
+            where another ellipsoid touches it. On the 14 captures 0.25 gave 0.038 less mean ARI
+            (forearms of 5 voxels a slice beside a torso of 50 were not branches: the standing
+            ARI 0.665 -> 0.57), 0.1 0.011 less.
         branch_enclosed_share: the branches ``split_branches`` takes from one ellipsoid are
             not given to another where the receiver, refitted, encloses less than this share of
             them (its refit is held by ``max_empty_ratio``; voxels outside every ellipsoid lower
-            the coverage). Default 0.8. Our choice: on one 160×120 frame of the dancer, 0 (no
-            check) cost 0.03 of coverage (0.953 -> 0.925), 0.5 cost 0.018, 0.8 nothing; on the
-            scenes above 0.8 gives 0.004-0.008 less ARI than 0 and keeps the coverage, 1.0 (all
-            enclosed) gave most of the gain back (protocol 0.687).
+            the coverage). Default 0.5. On the 14 captures 0.8 gave 0.028 less mean ARI, 0 the
+            same as 0.5 (0.686) and a 0.001 lower mean coverage; on one 160×120 dancer frame
+            (test_fused_dancer_grid_is_covered) 0 and 0.5 keep the coverage at 0.960 with
+            ``split_narrowings`` (0.930 without it).
         branch_new_ellipsoids: a branch ``split_branches`` took off and no neighbour takes
             becomes an ellipsoid of its own, if it holds ``min_voxels`` and its fit keeps
             ``max_empty_ratio``. Default False. Per frame it helps (ARI standing 0.414 -> 0.441,
@@ -221,7 +227,30 @@ class DecompositionParams:
             model over it scored lower (bench/quality_model.py: dancer 0.749 -> 0.739, protocol
             0.755 -> 0.712, dog_man 0.563 -> 0.556; voxel switches 28 / 54 / 28 -> 20 / 65 /
             32), and the model is what a tracker follows.
-        absorb_voxels: after ``split_branches``, an ellipsoid of fewer voxels than this is merged
+        split_narrowings: after ``split_branches``, cut every ellipsoid of at least twice
+            ``narrowing_min_voxels`` voxels in two at its narrowest slice (one voxel thick)
+            across its longest axis, where the ``narrowing_side_quantile`` of the slices on each
+            side holds ``1 + narrowing_depth`` times its voxels or more and each half holds
+            ``narrowing_min_voxels`` or more; the cut stands if both halves, refitted, keep
+            ``max_empty_ratio``. Default True. Not in the paper: the growth of step c stops on
+            the empty ratio, which a waist or a hip does not raise, so a torso and a pelvis
+            standing upright (or a pelvis and a thigh) came out as one ellipsoid; body joints sit
+            where the volume narrows, as ``move_cuts`` already assumes between two ellipsoids.
+            Measured on the fused grids of 14 captures (every 3rd frame; the bench scenes, the
+            ``standing`` scene and ``--hard`` ones at 10-20 frames/s, 320×240-480×360, noise
+            5-8; docs/quality.md): mean ARI 0.648 -> 0.697, no capture more than 0.004 lower
+            (standing 0.493 -> 0.668, dog_man 0.622 -> 0.744).
+        narrowing_depth: how much narrower (fraction) the cut slice of ``split_narrowings``
+            must be than the slices on each side. Default 0.1; 0.05 gave 0.009 more mean ARI
+            but cost the 20 frames/s dancer 0.02, 0.15 and 0.2 gave 0.004 and 0.010 less.
+        narrowing_side_quantile: the quantile of each side's slices that ``split_narrowings``
+            compares the cut slice with. Default 0.75. Our choice: with the widest slice (1.0),
+            a shoulder row that holds the upper arms made cuts across a dancer's torso (its
+            20 frames/s capture 0.648 -> 0.604 at depth 0.1); 0.5 found half the waists.
+        narrowing_min_voxels: voxels each half of a ``split_narrowings`` cut must hold (and
+            ``min_voxels`` at least). Default 20 (twice ``min_voxels``: a hand or a foot is not
+            cut off its limb); 40-80 changed the mean ARI by under 0.001.
+        absorb_voxels: after ``split_narrowings``, an ellipsoid of fewer voxels than this is merged
             into the touching ellipsoid whose union with it, refitted, is least empty, if that
             union keeps ``max_empty_ratio`` and encloses all of the small one's voxels (so the
             coverage stays); smallest first. 0 turns it off. Default 30 (3 × ``min_voxels``).
@@ -248,10 +277,14 @@ class DecompositionParams:
     cut_radius_scale: float = 1.0
     cut_min_depth: float = 0.1
     split_branches: bool = True
-    branch_min_voxels: int = 4
-    branch_min_share: float = 0.25
-    branch_enclosed_share: float = 0.8
+    branch_min_voxels: int = 3
+    branch_min_share: float = 0.0
+    branch_enclosed_share: float = 0.5
     branch_new_ellipsoids: bool = False
+    split_narrowings: bool = True
+    narrowing_depth: float = 0.1
+    narrowing_side_quantile: float = 0.75
+    narrowing_min_voxels: int = 20
     absorb_voxels: int = 30
 
     def __post_init__(self) -> None:
@@ -298,6 +331,20 @@ class DecompositionParams:
         if not 0.0 <= self.branch_enclosed_share <= 1.0:
             raise ValueError(
                 f"branch_enclosed_share must be in [0, 1], got {self.branch_enclosed_share!r}"
+            )
+        if not (math.isfinite(self.narrowing_depth) and self.narrowing_depth >= 0):
+            raise ValueError(
+                f"narrowing_depth must be finite and >= 0, got {self.narrowing_depth!r}"
+            )
+        if not 0.0 <= self.narrowing_side_quantile <= 1.0:
+            raise ValueError(
+                f"narrowing_side_quantile must be in [0, 1], got {self.narrowing_side_quantile!r}"
+            )
+        if int(self.narrowing_min_voxels) != self.narrowing_min_voxels or (
+            self.narrowing_min_voxels < 1
+        ):
+            raise ValueError(
+                f"narrowing_min_voxels must be an integer >= 1, got {self.narrowing_min_voxels!r}"
             )
         if int(self.absorb_voxels) != self.absorb_voxels or self.absorb_voxels < 0:
             raise ValueError(f"absorb_voxels must be an integer >= 0, got {self.absorb_voxels!r}")
@@ -566,6 +613,8 @@ def decompose(
         found = refine.move_cuts(dec, found)
     if params.split_branches:
         found = refine.split_branches(dec, found)
+    if params.split_narrowings:
+        found = refine.split_narrowings(dec, found)
     if params.absorb_voxels > 0:
         found = refine.absorb_slivers(dec, found)
     inner = tuple(slice(dec.pad, n - dec.pad) for n in dec.shape)
