@@ -191,9 +191,12 @@ def run_bag(
     progress: bool = True,
     max_frames: int | None = None,
     compression: str = "zstd",
+    stop: Callable[[], bool] | None = None,
 ) -> RunSummary:
     """Run the whole pipeline over a bag and write every output into a new bag, its chunks
-    compressed with ``compression`` (see :data:`~vgd_ros.io.bag.COMPRESSIONS`).
+    compressed with ``compression`` (see :data:`~vgd_ros.io.bag.COMPRESSIONS`). ``stop`` is
+    asked after every image: True ends the run as an interrupt does (``interrupted``), with the
+    frames so far written and the bag closed.
 
     Raises:
         BagError: a missing or damaged bag, no rig calibration, a camera without images, or an
@@ -263,6 +266,9 @@ def run_bag(
                     if show:
                         show(summary.images, summary.frames)
                     if max_frames is not None and summary.frames >= max_frames:
+                        break
+                    if stop is not None and stop():
+                        summary.interrupted = True
                         break
                 else:
                     # The bag is over: the last set waits for images that will never come.

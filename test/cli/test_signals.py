@@ -58,12 +58,15 @@ def signal_mid_run(process: subprocess.Popen, out: Path, signum: int) -> None:
     process.send_signal(signum)
 
 
-def test_sigterm_closes_the_bag_as_ctrl_c_does(long_bag, tmp_path) -> None:
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
+def test_sigterm_and_ctrl_c_close_the_bag(long_bag, tmp_path, signum) -> None:
+    # The handler asks the run to stop after the image in hand: raised inside it, the interrupt
+    # could come out of a compiled kernel as numba's SystemError (exit 1, no summary).
     out = tmp_path / "out"
     process = start_run(long_bag, out)
-    signal_mid_run(process, out, signal.SIGTERM)
+    signal_mid_run(process, out, signum)
     stdout, stderr = process.communicate(timeout=60)
-    assert process.returncode == 128 + signal.SIGTERM, stderr
+    assert process.returncode == 128 + signum, stderr
     assert '"interrupted": true' in stdout
     with BagReader(out) as bag:
         assert bag.damage == []

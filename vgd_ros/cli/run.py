@@ -39,15 +39,20 @@ def run(args: argparse.Namespace) -> int:
     if args.max_frames is not None and args.max_frames < 1:
         raise ConfigError(f"--max-frames must be >= 1, got {args.max_frames}")
     config = load_config(args.config)
-    # A service manager's SIGTERM (or a closed terminal's SIGHUP) stops the run as Ctrl-C does:
-    # the frame in hand is finished and the output bag closed, summary and metadata written.
+    # A service manager's SIGTERM, a closed terminal's SIGHUP or Ctrl-C stop the run: the frame
+    # in hand is finished and the output bag closed, summary and metadata written. The handler
+    # only asks the run to stop after the image in hand: an exception raised by a handler while
+    # a compiled kernel returns comes out as a SystemError of numba's dispatcher, not as
+    # KeyboardInterrupt. A second signal interrupts at once.
     received: list[int] = []
 
     def interrupt(signum: int, frame: object) -> None:
         received.append(signum)
-        raise KeyboardInterrupt
+        if len(received) > 1:
+            raise KeyboardInterrupt
 
-    previous = {s: signal.signal(s, interrupt) for s in (signal.SIGTERM, signal.SIGHUP)}
+    signals = (signal.SIGTERM, signal.SIGHUP, signal.SIGINT)
+    previous = {s: signal.signal(s, interrupt) for s in signals}
     try:
         summary = run_bag(
             args.bag,
@@ -58,6 +63,7 @@ def run(args: argparse.Namespace) -> int:
             progress=not args.quiet,
             max_frames=args.max_frames,
             compression=args.compression,
+            stop=lambda: bool(received),
         )
     finally:
         for sig, handler in previous.items():
