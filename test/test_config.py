@@ -30,6 +30,8 @@ def test_fine_profile_halves_the_voxel_and_scales_the_voxel_counts():
     assert fine.decomposition.decomposition.min_voxels == 8 * d_min
     d_absorb = default.decomposition.decomposition.absorb_voxels
     assert fine.decomposition.decomposition.absorb_voxels == 8 * d_absorb
+    d_narrowing = default.decomposition.decomposition.narrowing_min_voxels
+    assert fine.decomposition.decomposition.narrowing_min_voxels == 8 * d_narrowing
     # a piece of a one-voxel slice is an area: 4 fine voxels cover one default voxel's face
     d_branch = default.decomposition.decomposition.branch_min_voxels
     assert fine.decomposition.decomposition.branch_min_voxels == 4 * d_branch
@@ -44,6 +46,7 @@ def test_fine_profile_halves_the_voxel_and_scales_the_voxel_counts():
                 fine.decomposition.decomposition,
                 min_voxels=d_min,
                 absorb_voxels=d_absorb,
+                narrowing_min_voxels=d_narrowing,
                 branch_min_voxels=d_branch,
             ),
         ),
