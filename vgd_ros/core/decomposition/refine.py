@@ -299,6 +299,7 @@ def split_narrowings(dec: _Decomposer, found: Found) -> Found:
     lab = labels[idx].astype(np.int64)
     out = list(found)
     min_side = max(p.narrowing_min_voxels, p.min_voxels)  # each half is an ellipsoid (step d)
+    narrowing = (p.narrowing_depth, min_side, p.narrowing_side_quantile)
     for e, (group, (center, dirs, semi), n_voxels, _) in enumerate(found):
         if n_voxels < 2 * min_side:
             continue
@@ -307,12 +308,13 @@ def split_narrowings(dec: _Decomposer, found: Found) -> Found:
         # The profile counts the slivers on its surface too (ellipsoids mostly inside it): one
         # that took a patch of a cylinder's skin is no narrowing of the cylinder.
         inside = ((((points - center) @ dirs.T) / semi) ** 2).sum(axis=1) <= 1.0 + 1e-9
-        share = np.bincount(lab[inside], minlength=len(out)) / np.bincount(lab, minlength=len(out))
+        share = np.bincount(lab[inside], minlength=len(out)) / np.maximum(
+            np.bincount(lab, minlength=len(out)), 1
+        )
         counted = np.flatnonzero(inside & (share[lab] >= 0.5) | (lab == e))
         along_all = np.floor((points[counted] - center) @ axis).astype(np.int64)
         start = along_all.min()
-        profile = np.bincount(along_all - start)
-        neck = _narrowest_slice(profile, p.narrowing_depth, min_side, p.narrowing_side_quantile)
+        neck = _narrowest_slice(np.bincount(along_all - start), *narrowing)
         if neck is None:
             continue
         along = np.floor((points[members] - center) @ axis).astype(np.int64) - start

@@ -202,7 +202,7 @@ class DecompositionParams:
             dancer grids.
         branch_min_voxels: voxels a piece of a slice needs to count as a branch in
             ``split_branches`` (smaller pieces are specks of the surface). Default 3. On the 14
-            captures of ``split_narrowings`` (with it, and the two defaults below) 4 gave 0.008
+            captures of ``split_narrowings`` (with it and the two defaults below) 4 gave 0.003
             less mean ARI (the hard ``standing`` capture 0.625 -> 0.540: a forearm hanging by
             the hip is 3-6 voxels a slice at 320×240).
         branch_min_share: share of the largest piece of its slice that a piece must hold to
@@ -210,16 +210,16 @@ class DecompositionParams:
             ``branch_min_voxels``). Near its tips, where the surface runs almost along a slice, a
             lone solid ellipsoid's slices break into a main piece and rim pieces (24 of its 2525
             voxels at 0; none at 0.15-0.25 in five orientations), but a rim piece only moves
-            where another ellipsoid touches it. On the 14 captures 0.25 gave 0.038 less mean ARI
+            where another ellipsoid touches it. On the 14 captures 0.25 gave 0.025 less mean ARI
             (forearms of 5 voxels a slice beside a torso of 50 were not branches: the standing
-            ARI 0.665 -> 0.57), 0.1 0.011 less.
+            ARI 0.628 -> 0.469), 0.1 0.010 less.
         branch_enclosed_share: the branches ``split_branches`` takes from one ellipsoid are
             not given to another where the receiver, refitted, encloses less than this share of
             them (its refit is held by ``max_empty_ratio``; voxels outside every ellipsoid lower
-            the coverage). Default 0.5. On the 14 captures 0.8 gave 0.028 less mean ARI, 0 the
-            same as 0.5 (0.686) and a 0.001 lower mean coverage; on one 160×120 dancer frame
-            (test_fused_dancer_grid_is_covered) 0 and 0.5 keep the coverage at 0.960 with
-            ``split_narrowings`` (0.930 without it).
+            the coverage). Default 0.5. On the 14 captures 0.8 gave 0.021 less mean ARI, 0
+            0.005 more at the same mean coverage (0.963); kept at 0.5 for the frames where a
+            receiver cannot hold its branch (one 160×120 dancer frame, 0.954 at 0.5 and 0,
+            0.925-0.930 before ``split_narrowings``).
         branch_new_ellipsoids: a branch ``split_branches`` took off and no neighbour takes
             becomes an ellipsoid of its own, if it holds ``min_voxels`` and its fit keeps
             ``max_empty_ratio``. Default False. Per frame it helps (ARI standing 0.414 -> 0.441,
@@ -238,18 +238,20 @@ class DecompositionParams:
             where the volume narrows, as ``move_cuts`` already assumes between two ellipsoids.
             Measured on the fused grids of 14 captures (every 3rd frame; the bench scenes, the
             ``standing`` scene and ``--hard`` ones at 10-20 frames/s, 320×240-480×360, noise
-            5-8; docs/quality.md): mean ARI 0.648 -> 0.697, no capture more than 0.004 lower
-            (standing 0.493 -> 0.668, dog_man 0.622 -> 0.744).
+            5-8; docs/algorithms.md), with the branch defaults below: mean ARI 0.647 -> 0.678, no
+            capture lower by more than 0.001 (standing 0.493 -> 0.628, hard standing 0.463 ->
+            0.625, dog_man 0.601 -> 0.671).
         narrowing_depth: how much narrower (fraction) the cut slice of ``split_narrowings``
-            must be than the slices on each side. Default 0.1; 0.05 gave 0.009 more mean ARI
-            but cost the 20 frames/s dancer 0.02, 0.15 and 0.2 gave 0.004 and 0.010 less.
+            must be than the slices on each side. Default 0.1 (0.05 the same mean ARI on the 14
+            captures, 0.15 0.008 lower, 0.2 0.014 lower).
         narrowing_side_quantile: the quantile of each side's slices that ``split_narrowings``
-            compares the cut slice with. Default 0.75. Our choice: with the widest slice (1.0),
-            a shoulder row that holds the upper arms made cuts across a dancer's torso (its
-            20 frames/s capture 0.648 -> 0.604 at depth 0.1); 0.5 found half the waists.
+            compares the cut slice with. Default 0.75. Our choice: a lone wide slice (a shoulder
+            row holding the upper arms) is no side; with the widest slice (1.0) and depth 0.2
+            the mean ARI was 0.673 and the hard standing capture 0.547 against 0.625; 0.5
+            found half the waists (mean 0.660).
         narrowing_min_voxels: voxels each half of a ``split_narrowings`` cut must hold (and
             ``min_voxels`` at least). Default 20 (twice ``min_voxels``: a hand or a foot is not
-            cut off its limb); 40-80 changed the mean ARI by under 0.001.
+            cut off its limb); 40 changed the mean ARI by under 0.001.
         absorb_voxels: after ``split_narrowings``, an ellipsoid of fewer voxels than this is merged
             into the touching ellipsoid whose union with it, refitted, is least empty, if that
             union keeps ``max_empty_ratio`` and encloses all of the small one's voxels (so the
