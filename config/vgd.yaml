@@ -254,9 +254,9 @@
     # recent frames over which the decomposition's cuts are counted for splits and merges (10).
     model.vote_window: 10
     # frames of the window in which the decomposition cut a confirmed part into two pieces or more
-    # before it is split where the frame cuts it (6): a cut that the per-frame decomposition keeps
+    # before it is split where the frame cuts it (9): a cut that the per-frame decomposition keeps
     # making is where the part bends.
-    model.split_frames: 6
+    model.split_frames: 9
     # share of the part's voxels an ellipsoid of the frame must hold to be a piece of it (0.15; 0.3
     # and 0.2 left parts that the first frame under-segmented whole: protocol model ARI 0.68 and 0.70
     # against 0.78).

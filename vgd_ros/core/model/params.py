@@ -60,8 +60,13 @@ class LooseLimbedParams:
         vote_window: recent frames over which the decomposition's cuts are counted for splits
             and merges (10).
         split_frames: frames of the window in which the decomposition cut a confirmed part into
-            two pieces or more before it is split where the frame cuts it (6): a cut that the
-            per-frame decomposition keeps making is where the part bends.
+            two pieces or more before it is split where the frame cuts it (9): a cut that the
+            per-frame decomposition keeps making is where the part bends. With the
+            decomposition's cuts at narrowings, on 14 captures (bench scenes, standing, hard and
+            odd-rate ones) 6 / 7 / 8 / 9 / 10 gave mean model ARI 0.681 / 0.707 / 0.717 / 0.731
+            / 0.729 and voxel switches 364 / 361 / 304 / 294 / 286; 9 lost on two (standing
+            0.628 -> 0.567, a 36-frame protocol 0.749 -> 0.729) and gained up to 0.25 (the
+            20 frames/s dancer 0.549 -> 0.802, the hard dancer 0.637 -> 0.875).
         split_piece_share: share of the part's voxels an ellipsoid of the frame must hold to be a
             piece of it (0.15; 0.3 and 0.2 left parts that the first frame under-segmented whole:
             protocol model ARI 0.68 and 0.70 against 0.78).
@@ -104,7 +109,7 @@ class LooseLimbedParams:
     max_missing: int = 5
     published_missing: int = 2
     vote_window: int = 10
-    split_frames: int = 6
+    split_frames: int = 9
     split_piece_share: float = 0.15
     split_piece_voxels: int = 30
     merge_frames: int = 6
