@@ -199,18 +199,20 @@ def _return_unenclosed(
                 lab[members] = before[members]
 
 
+def _inside(fit: Accepted, points: np.ndarray) -> np.ndarray:
+    """Which of the points (voxel centres, (N, 3)) lie inside the ellipsoid of ``fit``."""
+    center, dirs, semi = fit[1]
+    return ((((points - center) @ dirs.T) / semi) ** 2).sum(axis=1) <= 1.0 + 1e-9
+
+
 def _enclosed_share(fit: Accepted, points: np.ndarray) -> float:
     """The share of the points (voxel centres, (N, 3)) inside the ellipsoid of ``fit``."""
-    center, dirs, semi = fit[1]
-    q = ((((points - center) @ dirs.T) / semi) ** 2).sum(axis=1)
-    return float(np.mean(q <= 1.0 + 1e-9))
+    return float(np.mean(_inside(fit, points)))
 
 
 def _enclosed_count(fit: Accepted, points: np.ndarray) -> int:
     """How many of the points (voxel centres, (N, 3)) lie inside the ellipsoid of ``fit``."""
-    center, dirs, semi = fit[1]
-    q = ((((points - center) @ dirs.T) / semi) ** 2).sum(axis=1)
-    return int(np.count_nonzero(q <= 1.0 + 1e-9))
+    return int(np.count_nonzero(_inside(fit, points)))
 
 
 def _encloses(fit: Accepted, points: np.ndarray) -> bool:
@@ -286,7 +288,8 @@ def _new_owners(dec: _Decomposer, idx: np.ndarray, lab: np.ndarray, cut: np.ndar
 
 def split_narrowings(dec: _Decomposer, found: Found) -> Found:
     """Cut every ellipsoid in two where its voxels narrow along its longest axis (see
-    ``DecompositionParams.narrowing_depth``); the new halves are appended, ``found``'s order kept.
+    ``DecompositionParams.split_narrowings``): the lower half keeps its place in ``found``, the
+    upper one is appended.
 
     A cut stands only if both halves, refitted, keep ``max_empty_ratio`` and enclose as many of
     their voxels as the whole did (the coverage never falls)."""
@@ -307,7 +310,7 @@ def split_narrowings(dec: _Decomposer, found: Found) -> Found:
         axis = dirs[int(np.argmax(semi))]
         # The profile counts the slivers on its surface too (ellipsoids mostly inside it): one
         # that took a patch of a cylinder's skin is no narrowing of the cylinder.
-        inside = ((((points - center) @ dirs.T) / semi) ** 2).sum(axis=1) <= 1.0 + 1e-9
+        inside = _inside(found[e], points)
         share = np.bincount(lab[inside], minlength=len(out)) / np.maximum(
             np.bincount(lab, minlength=len(out)), 1
         )
@@ -331,7 +334,7 @@ def split_narrowings(dec: _Decomposer, found: Found) -> Found:
         if max(lower_fit[3], upper_fit[3]) > p.max_empty_ratio or enclosed < _enclosed_count(
             found[e], points[members]
         ):
-            lab[upper] = e  # the halves would be emptier, or cover less, than the whole
+            lab[upper] = e  # a half breaks max_empty_ratio, or the two cover less than the whole
             continue
         out[e] = lower_fit
         out.append(upper_fit)
