@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 
@@ -411,6 +412,44 @@ def test_fused_dancer_grid_is_covered() -> None:
     truth = ground_truth_labels(truth_frame, grid.geometry)
     inside = grid.occupied & (truth >= 0)
     assert adjusted_rand_index(truth[inside], result.labels[inside]) >= 0.6
+
+
+def fused_frame(scene_name: str, time_s: float):
+    """The grid of ``scene_name`` at ``time_s`` seen through exact silhouettes at 160×120 by the
+    default 8-camera ring, fused with the default config, and its true part labels."""
+    config = load_config()
+    scene = build_scene(scene_name)
+    rig = camera_ring(8, size=(160, 120), center=scene.center, radius=scene.radius)
+    renderer = Renderer(rig, textured_background=False)
+    ingest = IngestStage(rig, config.ingest.ingest, image_kind=IMAGE_KIND_SILHOUETTES)
+    truth_frame = scene.ground_truth(time_s, stamp_ns=1)
+    sets = []
+    for index, camera in enumerate(rig.cameras):
+        _, part_ids = renderer.render(index, truth_frame)
+        sets += ingest.add_image(camera.name, 1, ((part_ids >= 0) * 255).astype(np.uint8))
+    grid = OccupancyFusion(rig, config.fusion.geometry(), config.fusion.fusion).update(sets[0])
+    names = {p.id: p.name for p in truth_frame.parts}
+    return grid, ground_truth_labels(truth_frame, grid.geometry), names
+
+
+def test_the_standing_figures_torso_and_pelvis_are_cut_apart_at_the_waist() -> None:
+    # Upright, the growth of step c takes torso and pelvis (and more) as one ellipsoid: the
+    # empty ratio does not rise at the waist. The cut at the narrowing parts them. At 0.8 s; at
+    # 0.0-0.5 s this coarse hull's pelvis and thigh tops are as narrow as its waist (a step of
+    # the profile from about 50 to 85 voxels a slice, no neck), and they stay one ellipsoid.
+    grid, truth, names = fused_frame("standing", 0.8)
+    ids = {name: part for part, name in names.items()}
+    params = load_config().decomposition.decomposition
+
+    def majority(labels: np.ndarray, part: int) -> int:
+        held = labels[(truth == part) & (labels >= 0)]
+        return int(np.bincount(held).argmax())
+
+    result = decompose(grid, params)
+    check_invariants(result, grid, params)
+    assert majority(result.labels, ids["torso"]) != majority(result.labels, ids["pelvis"])
+    without = decompose(grid, dataclasses.replace(params, split_narrowings=False))
+    assert majority(without.labels, ids["torso"]) == majority(without.labels, ids["pelvis"])
 
 
 @pytest.mark.parametrize(
