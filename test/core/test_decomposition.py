@@ -386,34 +386,6 @@ def test_dancer_scene_is_covered(time_s: float) -> None:
     assert {e.group for e in result.ellipsoids} == {0}
 
 
-def test_fused_dancer_grid_is_covered() -> None:
-    # The dancer seen by the default 8-camera ring through the real ingest and fusion stages
-    # with the default config (64³, 3.1 cm voxels), from exact silhouettes rendered at 160×120
-    # so the test stays fast; the grid is the visual hull, a little larger than the true volume.
-    # The defaults of the fat-grid tuning (centre on the extent, min_voxels 15) cover 0.93 of it;
-    # branches handed to an ellipsoid that cannot enclose them (branch_enclosed_share 0) 0.925.
-    config = load_config()
-    scene = build_scene("dancer")
-    rig = camera_ring(8, size=(160, 120), center=scene.center, radius=scene.radius)
-    renderer = Renderer(rig, textured_background=False)
-    ingest = IngestStage(rig, config.ingest.ingest, image_kind=IMAGE_KIND_SILHOUETTES)
-    truth_frame = scene.ground_truth(0.0, stamp_ns=1)
-    sets = []
-    for index, camera in enumerate(rig.cameras):
-        _, part_ids = renderer.render(index, truth_frame)
-        sets += ingest.add_image(camera.name, 1, ((part_ids >= 0) * 255).astype(np.uint8))
-    assert len(sets) == 1
-    grid = OccupancyFusion(rig, config.fusion.geometry(), config.fusion.fusion).update(sets[0])
-    params = config.decomposition.decomposition
-    result = decompose(grid, params)
-    check_invariants(result, grid, params)
-    assert coverage(result, grid) >= 0.95
-    assert 15 <= len(result.ellipsoids) <= 40
-    truth = ground_truth_labels(truth_frame, grid.geometry)
-    inside = grid.occupied & (truth >= 0)
-    assert adjusted_rand_index(truth[inside], result.labels[inside]) >= 0.6
-
-
 def fused_frame(scene_name: str, time_s: float):
     """The grid of ``scene_name`` at ``time_s`` seen through exact silhouettes at 160×120 by the
     default 8-camera ring, fused with the default config, and its true part labels."""
@@ -427,9 +399,27 @@ def fused_frame(scene_name: str, time_s: float):
     for index, camera in enumerate(rig.cameras):
         _, part_ids = renderer.render(index, truth_frame)
         sets += ingest.add_image(camera.name, 1, ((part_ids >= 0) * 255).astype(np.uint8))
+    assert len(sets) == 1
     grid = OccupancyFusion(rig, config.fusion.geometry(), config.fusion.fusion).update(sets[0])
     names = {p.id: p.name for p in truth_frame.parts}
     return grid, ground_truth_labels(truth_frame, grid.geometry), names
+
+
+def test_fused_dancer_grid_is_covered() -> None:
+    # The dancer seen by the default 8-camera ring through the real ingest and fusion stages
+    # with the default config (64³, 3.1 cm voxels), from exact silhouettes rendered at 160×120
+    # so the test stays fast; the grid is the visual hull, a little larger than the true volume.
+    # The defaults of the fat-grid tuning (centre on the extent, min_voxels 15) cover 0.93 of it;
+    # branches handed to an ellipsoid that cannot enclose them (branch_enclosed_share 0) 0.925
+    # before the cuts at narrowings.
+    grid, truth, _ = fused_frame("dancer", 0.0)
+    params = load_config().decomposition.decomposition
+    result = decompose(grid, params)
+    check_invariants(result, grid, params)
+    assert coverage(result, grid) >= 0.95
+    assert 15 <= len(result.ellipsoids) <= 40
+    inside = grid.occupied & (truth >= 0)
+    assert adjusted_rand_index(truth[inside], result.labels[inside]) >= 0.6
 
 
 def test_the_standing_figures_torso_and_pelvis_are_cut_apart_at_the_waist() -> None:
