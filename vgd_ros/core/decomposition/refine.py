@@ -303,26 +303,24 @@ def split_narrowings(dec: _Decomposer, found: Found) -> Found:
     out = list(found)
     min_side = max(p.narrowing_min_voxels, p.min_voxels)  # each half is an ellipsoid (step d)
     narrowing = (p.narrowing_depth, min_side, p.narrowing_side_quantile)
+    sizes = np.bincount(lab, minlength=len(out)).astype(float)
     for e, (group, (center, dirs, semi), n_voxels, _) in enumerate(found):
         if n_voxels < 2 * min_side:
             continue
-        members = np.flatnonzero(lab == e)
-        axis = dirs[int(np.argmax(semi))]
         # The profile counts the slivers on its surface too (ellipsoids mostly inside it): one
         # that took a patch of a cylinder's skin is no narrowing of the cylinder.
         inside = _inside(found[e], points)
-        share = np.bincount(lab[inside], minlength=len(out)) / np.maximum(
-            np.bincount(lab, minlength=len(out)), 1
-        )
+        share = np.bincount(lab[inside], minlength=len(out)) / np.maximum(sizes, 1.0)
         counted = np.flatnonzero(inside & (share[lab] >= 0.5) | (lab == e))
-        along_all = np.floor((points[counted] - center) @ axis).astype(np.int64)
-        start = along_all.min()
-        neck = _narrowest_slice(np.bincount(along_all - start), *narrowing)
+        along = np.floor((points[counted] - center) @ dirs[int(np.argmax(semi))]).astype(np.int64)
+        along -= along.min()
+        neck = _narrowest_slice(np.bincount(along), *narrowing)
         if neck is None:
             continue
-        along = np.floor((points[members] - center) @ axis).astype(np.int64) - start
-        upper = members[along > neck]
-        lower = members[along <= neck]
+        own = lab[counted] == e
+        members = counted[own]
+        upper = members[along[own] > neck]
+        lower = members[along[own] <= neck]
         if min(len(upper), len(lower)) < min_side:
             continue
         lab[upper] = len(out)
@@ -338,6 +336,8 @@ def split_narrowings(dec: _Decomposer, found: Found) -> Found:
             continue
         out[e] = lower_fit
         out.append(upper_fit)
+        sizes[e] = len(lower)
+        sizes = np.append(sizes, len(upper))
     labels[idx] = lab
     return out
 

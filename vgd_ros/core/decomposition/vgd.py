@@ -231,8 +231,10 @@ class DecompositionParams:
             ``narrowing_min_voxels`` voxels in two at its narrowest slice (one voxel thick)
             across its longest axis, where the ``narrowing_side_quantile`` of the slices on each
             side holds ``1 + narrowing_depth`` times its voxels or more and each half holds
-            ``narrowing_min_voxels`` or more; the cut stands if both halves, refitted, keep
-            ``max_empty_ratio``. Default True. Not in the paper: the growth of step c stops on
+            ``narrowing_min_voxels`` or more (the profile counts the voxels of slivers lying
+            mostly inside the ellipsoid too); the cut stands if both halves, refitted, keep
+            ``max_empty_ratio`` and enclose as many of their voxels as the whole did. Default
+            True. Not in the paper: the growth of step c stops on
             the empty ratio, which a waist or a hip does not raise, so a torso and a pelvis
             standing upright (or a pelvis and a thigh) came out as one ellipsoid; body joints sit
             where the volume narrows, as ``move_cuts`` already assumes between two ellipsoids.
