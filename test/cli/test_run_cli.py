@@ -526,3 +526,22 @@ def test_run_leaves_out_the_sets_too_thin_to_carve(tmp_path, capsys):
     assert summary["empty_frames"] == 0
     with BagReader(out) as bag:
         assert bag.topics()["occupancy"].count == summary["frames"]
+
+
+def test_a_stop_request_ends_the_run_after_the_image_in_hand(balls_bag, tmp_path):
+    # What vgd run's signal handler asks for: no exception, so none can surface from inside a
+    # compiled kernel; the run ends after the image that asked, its frames written.
+    from vgd_ros.config import load_config
+    from vgd_ros.runner import run_bag
+
+    run_bag(balls_bag, tmp_path / "full", load_config(), progress=False)
+    full = _frame_stamps(tmp_path / "full")
+    asked = []
+    stopped = run_bag(
+        balls_bag, tmp_path / "stopped", load_config(), progress=False,
+        stop=lambda: asked.append(1) or len(asked) >= 20,
+    )  # fmt: skip
+    assert stopped.interrupted
+    assert stopped.images == 20
+    assert 0 < stopped.frames < len(full)
+    assert _frame_stamps(tmp_path / "stopped") == full[: stopped.frames]
