@@ -152,9 +152,15 @@ def test_compiled_e_and_m_steps_match_their_numpy_formulas():
     r2 = ((body / semi[None]) ** 2).sum(axis=2)
     np.testing.assert_array_equal(index, np.argmin(r2, axis=1))
     np.testing.assert_allclose(radius, np.sqrt(r2.min(axis=1)), rtol=1e-12)
-    count, sums, products = part_moments(points, index, k)
+    index[::5] = -1  # left out of every part
+    count, mean, covariance = part_moments(points + 100.0, index, k + 1)
     for part in range(k):
-        mine = points[index == part]
+        mine = points[index == part] + 100.0
         assert count[part] == len(mine)
-        np.testing.assert_allclose(sums[part], mine.sum(axis=0), rtol=1e-12, atol=1e-15)
-        np.testing.assert_allclose(products[part], mine.T @ mine, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(mean[part], mine.mean(axis=0), rtol=1e-12)
+        np.testing.assert_allclose(
+            covariance[part], np.cov(mine.T, bias=True), rtol=1e-9, atol=1e-12
+        )
+    assert count[k] == 0
+    assert not mean[k].any()
+    assert not covariance[k].any()

@@ -24,20 +24,16 @@ each part's voxel count, so that a part with few or no voxels follows its neighb
 
 from __future__ import annotations
 
-import itertools
 from dataclasses import dataclass
 
 import numpy as np
 
-from vgd_ros.core.model.geometry import exp_so3_batch
-from vgd_ros.core.model.kernels import nearest_parts, part_moments
+from vgd_ros.core.model.kernels import fitted_rotations, nearest_parts, part_moments
 
 __all__ = ["MomentFit", "assign_voxels", "constrain_centres", "fit_moments"]
 
 # Variance of a uniform solid ellipsoid along a principal axis is a² / 5.
 _ELLIPSOID_VARIANCE = 5.0
-# The 6 permutations of three axes.
-_PERMUTATIONS = np.array(list(itertools.permutations(range(3))), dtype=np.intp)
 
 
 def assign_voxels(
@@ -120,33 +116,16 @@ def fit_moments(
 
     A part without voxels gets its prior rotation, a zero centre and a fill of 0.
     """
-    k = len(prior_rotations)
-    inside = index >= 0
-    idx = index[inside]
-    # Moments about the voxels' common mean, which keeps the products well conditioned.
-    origin = points[inside].mean(axis=0) if idx.size else np.zeros(3)
-    local = points[inside] - origin
-    count, sums, products = part_moments(np.ascontiguousarray(local), idx, k)
-    safe = np.maximum(count, 1.0)
-    mean = sums / safe[:, None]
-    second = products / safe[:, None, None]
-    cov = second - mean[:, :, None] * mean[:, None, :] + np.eye(3) * voxel_size**2 / 12.0
-    variances, vectors = np.linalg.eigh(cov)
-    # Match the principal axes to the prior's body axes: the permutation of largest alignment,
-    # each axis signed towards its body axis, right-handed.
-    gram = np.abs(np.einsum("kji,kjl->kil", prior_rotations, vectors))
-    score = gram[:, np.arange(3)[None, :], _PERMUTATIONS].sum(axis=2)
-    perm = _PERMUTATIONS[np.argmax(score, axis=1)]
-    observed = np.take_along_axis(vectors, perm[:, None, :], axis=2)
-    var = np.take_along_axis(variances, perm, axis=1)
-    dots = np.einsum("kij,kij->kj", observed, prior_rotations)
-    observed = observed * np.where(dots < 0, -1.0, 1.0)[:, None, :]
-    flip = np.linalg.det(observed) < 0
-    if flip.any():
-        worst = np.argmin(np.abs(dots), axis=1)
-        rows = np.flatnonzero(flip)
-        observed[rows, :, worst[rows]] *= -1.0
-    rotation = _turn_towards(prior_rotations, observed, var, observable_gap)
+    count, mean, covariance = part_moments(
+        np.ascontiguousarray(points, dtype=float),
+        np.asarray(index, dtype=np.int64),
+        len(prior_rotations),
+    )
+    cov = covariance + np.eye(3) * voxel_size**2 / 12.0
+    # The principal axes matched to the prior's body axes, the prior turned towards them.
+    rotation, variances = fitted_rotations(
+        cov, np.ascontiguousarray(prior_rotations, dtype=float), float(observable_gap)
+    )
     empty = count == 0
     rotation[empty] = prior_rotations[empty]
     # The variances along the chosen body axes (not the principal ones where they differ).
@@ -154,41 +133,7 @@ def fit_moments(
     semi_axes = np.sqrt(_ELLIPSOID_VARIANCE * np.maximum(body_var, 1e-12))
     volume = 4.0 / 3.0 * np.pi * np.prod(np.sqrt(_ELLIPSOID_VARIANCE * variances), axis=1)
     fill = np.where(empty, 0.0, count * voxel_size**3 / volume)
-    centre = np.where(empty[:, None], 0.0, mean + origin)
-    return MomentFit(centre, rotation, semi_axes, fill, count.astype(np.int64))
-
-
-def _turn_towards(
-    prior: np.ndarray, observed: np.ndarray, var: np.ndarray, observable_gap: float
-) -> np.ndarray:
-    """The prior rotations turned towards the observed principal axes, as far as these are told
-    apart: first the most distinct axis is aligned (no spin about it), then the spin about it
-    aligns the two others. Each step is taken in proportion to the relative gap of the
-    variances that define it, up to ``observable_gap``; where the variances are equal the axes
-    are arbitrary, and following them would make the rotation a random walk."""
-    rows = np.arange(len(prior))
-    others = np.array([[1, 2], [0, 2], [0, 1]])
-    peak = np.maximum(var[:, :, None], var[:, others])
-    distinct = np.min(np.abs(var[:, :, None] - var[:, others]) / peak, axis=2)
-    axis = np.argmax(distinct, axis=1)
-    a, b = prior[rows, :, axis], observed[rows, :, axis]
-    cross = np.cross(a, b)
-    norm = np.linalg.norm(cross, axis=1)
-    angle = np.arctan2(norm, np.einsum("ki,ki->k", a, b))
-    step = np.clip(distinct[rows, axis] / observable_gap, 0.0, 1.0)
-    unit = cross / np.where(norm > 1e-12, norm, 1.0)[:, None]
-    aligned = exp_so3_batch(unit * (angle * step)[:, None]) @ prior
-    i, j = others[axis, 0], others[axis, 1]
-    u = aligned[rows, :, axis]
-    seen = observed[rows, :, i]
-    target = seen - u * np.einsum("ki,ki->k", u, seen)[:, None]
-    current = aligned[rows, :, i]
-    spin = np.arctan2(
-        np.einsum("ki,ki->k", u, np.cross(current, target)), np.einsum("ki,ki->k", current, target)
-    )
-    vi, vj = var[rows, i], var[rows, j]
-    gap = np.abs(vi - vj) / np.maximum(vi, vj)
-    return exp_so3_batch(u * (spin * np.clip(gap / observable_gap, 0.0, 1.0))[:, None]) @ aligned
+    return MomentFit(mean, rotation, semi_axes, fill, count.astype(np.int64))
 
 
 def constrain_centres(

@@ -469,31 +469,40 @@ class LooseLimbedModel:
         self, contacts: dict[tuple[int, int], np.ndarray], overlap: _Overlap
     ) -> None:
         p = self.params
+        # Joint centre: min Σ_t γ^(T-t) |c_a + R_a j_a - c_b - R_b j_b|² over (j_a, j_b), with a
+        # pull (joint_prior_weight) to the contact point in each body frame; the normal
+        # equations of all connections in contact are solved in one batch.
+        identity = (1.0 + p.joint_prior_weight) * np.eye(3)
+        touched = []
         for key, point in contacts.items():
             conn = self._connections.setdefault(key, _Connection(created=self._frame))
             a, b = self._parts[key[0]], self._parts[key[1]]
             conn.support += 1
             conn.last_contact = self._frame
-            # Joint centre: min Σ_t γ^(T-t) |c_a + R_a j_a - c_b - R_b j_b|² over (j_a, j_b),
-            # with a pull (joint_prior_weight) to the contact point in each body frame.
             rab = a.rotation.T @ b.rotation
             y = b.centre - a.centre
-            normal = np.block([[np.eye(3), -rab], [-rab.T, np.eye(3)]])
-            rhs = np.concatenate([a.rotation.T @ y, -b.rotation.T @ y])
-            prior = np.concatenate(
-                [a.rotation.T @ (point - a.centre), b.rotation.T @ (point - b.centre)]
-            )
-            conn.normal = (
-                p.joint_forgetting * conn.normal + normal + p.joint_prior_weight * np.eye(6)
-            )
-            conn.rhs = p.joint_forgetting * conn.rhs + rhs + p.joint_prior_weight * prior
-            solution = np.linalg.solve(conn.normal, conn.rhs)
-            conn.joint_in_a, conn.joint_in_b = solution[:3], solution[3:]
+            normal = p.joint_forgetting * conn.normal
+            normal[:3, :3] += identity
+            normal[3:, 3:] += identity
+            normal[:3, 3:] -= rab
+            normal[3:, :3] -= rab.T
+            conn.normal = normal
+            conn.rhs = p.joint_forgetting * conn.rhs
+            conn.rhs[:3] += a.rotation.T @ (y + p.joint_prior_weight * (point - a.centre))
+            conn.rhs[3:] += b.rotation.T @ (p.joint_prior_weight * (point - b.centre) - y)
+            touched.append(conn)
             conn.window.append((a.rotation.T @ y, rab))
             conn.join_votes.append(overlap.joined(key[0], key[1], p.merge_share))
             for window in (conn.window, conn.join_votes):
                 while len(window) > p.vote_window:
                     window.popleft()
+        if touched:
+            solutions = np.linalg.solve(
+                np.array([conn.normal for conn in touched]),
+                np.array([conn.rhs for conn in touched])[:, :, None],
+            )[:, :, 0]
+            for conn, solution in zip(touched, solutions):
+                conn.joint_in_a, conn.joint_in_b = solution[:3], solution[3:]
         for key in [
             k
             for k, c in self._connections.items()
