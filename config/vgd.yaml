@@ -239,6 +239,14 @@
     # share of an ellipsoid's voxels that must be unexplained for them to start a new part (0.5):
     # matter the model covers is refitted, not detected again.
     model.new_part_share: 0.5
+    # a confirmed part that has lost its data (``lost_share``) takes over the unexplained voxels of
+    # one of the frame's ellipsoids whose centre lies within this many of its longest semi-axes of
+    # its predicted centre, instead of them starting a new part (and a new id): the decomposition re-
+    # initializes the part (2.5; 0: off). A forearm swung sideways between two frames (protocol) lost
+    # its id this way. On 14 captures voxel switches 292 → 259 at the same model ARI (0.7305 →
+    # 0.7304; protocol 22 → 16, noise 8 dancer 18 → 9); 1.0: 291, 4.0: 261; 4 held-out captures 64 →
+    # 63.
+    model.reacquire_distance: 2.5
     # share of the frame's voxels left unexplained at which the model has lost its data and restarts
     # from the frame's decomposition (new ids) (0.6).
     model.reinit_unexplained: 0.6
@@ -255,7 +263,11 @@
     model.vote_window: 10
     # frames of the window in which the decomposition cut a confirmed part into two pieces or more
     # before it is split where the frame cuts it (9): a cut that the per-frame decomposition keeps
-    # making is where the part bends.
+    # making is where the part bends. With the decomposition's cuts at narrowings, on 14 captures
+    # (bench scenes, standing, hard and odd-rate ones) 6 / 7 / 8 / 9 / 10 gave mean model ARI 0.681 /
+    # 0.707 / 0.717 / 0.731 / 0.729 and voxel switches 364 / 361 / 304 / 294 / 286; 9 lost on two
+    # (standing 0.628 -> 0.567, a 36-frame protocol 0.749 -> 0.729) and gained up to 0.25 (the 20
+    # frames/s dancer 0.549 -> 0.802, the hard dancer 0.637 -> 0.875).
     model.split_frames: 9
     # share of the part's voxels an ellipsoid of the frame must hold to be a piece of it (0.15; 0.3
     # and 0.2 left parts that the first frame under-segmented whole: protocol model ARI 0.68 and 0.70

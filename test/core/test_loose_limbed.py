@@ -166,6 +166,24 @@ def test_a_part_that_starts_moving_fast_keeps_its_id():
     assert len(set(lost[5:])) == 4  # a new part every frame once it moves
 
 
+def test_a_limb_that_jumps_sideways_is_reacquired_with_its_id():
+    """A thin limb (a forearm at 10 frames/s) that moves 7 of its radii sideways in one frame is
+    out of reach of its prediction, even at ``predicted_outlier_radius``; the detection of its
+    voxels, one limb length away, re-initializes the lost part instead of starting a new one."""
+
+    def scene(k: int) -> list[Body]:
+        x = 0.2 if k >= 5 else 0.0
+        return [body((-0.4, 0.0, 0.3), (0.12, 0.12, 0.2)), body((x, 0.0, 0.3), (0.03, 0.2, 0.03))]
+
+    frames = [frame(scene(k), shuffle=k) for k in range(9)]
+    limb_ids = [part_of_truth(s, t)[1] for s, t in run(LooseLimbedModel(), frames)]
+    assert limb_ids == [limb_ids[0]] * len(frames)
+    off = LooseLimbedParams(reacquire_distance=0.0)
+    fresh = [part_of_truth(s, t)[1] for s, t in run(LooseLimbedModel(off), frames)]
+    assert fresh[5:] == [fresh[5]] * 4
+    assert fresh[5] != fresh[4]  # without it: a new part, a new id
+
+
 def test_the_hinge_joint_is_found_at_the_rotation_centre():
     model = LooseLimbedModel()
     states = run(model, [frame(hinge(k, 0.06)) for k in range(20)])
@@ -322,6 +340,7 @@ def test_stamps_must_increase():
         ("shape_rate", 1.5),
         ("merge_share", 0.0),
         ("joint_weight", -1.0),
+        ("reacquire_distance", float("nan")),
         ("vote_window", True),
     ],
 )

@@ -14,13 +14,16 @@ One :meth:`LooseLimbedModel.update` per frame runs:
    with the connections' joint-coincidence constraints. Part ids persist by construction, and
    the cuts between parts stay where the parts' shapes put them.
 3. **Detect**: an ellipsoid of the frame's decomposition whose voxels the model mostly leaves
-   unexplained (a new object, a part coming into view or moving away from the part that held
-   it) starts a new, tentative part; on the first frame every ellipsoid does. A model that
-   leaves most of the frame unexplained has lost its data and restarts from the decomposition.
-4. **Motion reveals parts** (Kakadiaris & Metaxas' criteria, carried into 3D): a part whose
-   voxels stop being one ellipsoid (they fill a small share of their moments' ellipsoid, as a
-   leg does when the knee bends) is split where the decomposition cuts it, and the pair is
-   *articulated*: it is never merged again, so the leg stays two parts when it straightens.
+   unexplained re-initializes a confirmed part that lost its data nearby (a limb that moved
+   off its prediction keeps its id), or else starts a new, tentative part (a new object, a
+   part coming into view or moving away from the part that held it); on the first frame every
+   ellipsoid does. A model that leaves most of the frame unexplained has lost its data and
+   restarts from the decomposition.
+4. **Motion reveals parts** (Kakadiaris & Metaxas' criteria, carried into 3D): a part that the
+   decomposition keeps cutting in two or more pieces (in ``split_frames`` of the last
+   ``vote_window`` frames, as a leg once the knee bends) is split where it cuts it, and the
+   pair is *articulated*: it is never merged again, so the leg stays two parts when it
+   straightens.
    Two touching parts that keep one relative pose over ``merge_window`` frames, whose union is
    one ellipsoid, are merged (the larger keeps its id).
 5. **Connections** from the contacts of the model's own voxel labels
@@ -258,9 +261,12 @@ class LooseLimbedModel:
         ellipsoids: Sequence[Ellipsoid],
         ellipsoid_labels: np.ndarray,
     ) -> bool:
-        """New tentative parts from the frame's ellipsoids the model leaves unexplained."""
+        """The frame's ellipsoids the model leaves unexplained: each re-initializes a confirmed
+        part that lost its data near it (``reacquire_distance``), or starts a new, tentative
+        one."""
         p = self.params
         unexplained = index < 0
+        lost = self._lost_parts(index, size)
         created = False
         for e in sorted(ellipsoids, key=lambda e: e.id):
             member = ellipsoid_labels == e.id
@@ -269,13 +275,52 @@ class LooseLimbedModel:
             if n_free < p.new_part_voxels or n_free < p.new_part_share * int(member.sum()):
                 continue
             centre, rotation, semi_axes, _ = _fit_one(points[free], e.rotation, size, p)
+            unexplained &= ~free
+            created = True
+            owner = self._reacquiring(centre, n_free, lost)
+            if owner is not None:
+                # The part keeps its id and its learnt shape; its pose starts over from the
+                # detection, its velocity from rest (the prediction was what failed).
+                part = self._parts[owner]
+                self._reshape(owner, (centre, rotation, part.semi_axes))
+                part.velocity = np.zeros(3)
+                del lost[owner]
+                continue
             self._parts[self._next_id] = _Part(
                 self._next_id, centre, rotation, semi_axes, observed_axes=semi_axes
             )
             self._next_id += 1
-            unexplained &= ~free
-            created = True
         return created
+
+    def _lost_parts(self, index: np.ndarray, size: float) -> dict[int, float]:
+        """The confirmed parts holding under ``lost_share`` of the voxels their ellipsoids
+        hold, with that expected count."""
+        p = self.params
+        order = sorted(self._parts)
+        counts = np.bincount(index[index >= 0], minlength=len(order))
+        lost = {}
+        for k, pid in enumerate(order):
+            part = self._parts[pid]
+            semi = np.maximum(part.semi_axes, p.min_semi_axis_voxels * size)
+            expected = 4.0 / 3.0 * np.pi * float(np.prod(semi)) / size**3
+            if part.confirmed and counts[k] < p.lost_share * expected:
+                lost[pid] = expected
+        return lost
+
+    def _reacquiring(self, centre: np.ndarray, voxels: int, lost: dict[int, float]) -> int | None:
+        """The lost part nearest a detection at ``centre`` of ``voxels`` voxels, if that lies
+        within ``reacquire_distance`` of the part's longest semi-axes and holds ``lost_share``
+        of its expected voxels or more."""
+        p = self.params
+        best, nearest = None, np.inf
+        for pid, expected in lost.items():
+            if voxels < p.lost_share * expected:
+                continue
+            part = self._parts[pid]
+            distance = float(np.linalg.norm(centre - part.centre)) / float(part.semi_axes.max())
+            if distance <= p.reacquire_distance and distance < nearest:
+                best, nearest = pid, distance
+        return best
 
     def _settle(
         self,
