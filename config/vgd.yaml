@@ -277,6 +277,14 @@
     # foot, an upper arm of 45 voxels) where they do not bend, and a split pair is never merged
     # again.
     model.split_piece_voxels: 30
+    # largest spread (max - min) of the cut's place along the part's long axis over the cutting
+    # frames for a split, in voxels (3.0): a joint stays where it is in the part, while the
+    # decomposition's cuts through one long part wander (the protocol's upper arms were split in two
+    # by a cut that moved 6-10 voxels as a forearm left them). On 14 captures model ARI 0.7304 →
+    # 0.7327, voxel switches 259 → 262 (dog_man 0.778 → 0.794); on the 150-frame protocol switches 17
+    # → 13, ARI 0.829 → 0.816; on 4 held-out captures 63 → 56 and 0.798 → 0.806. 2: 249 switches and
+    # 0.736 on the 14, the protocol 0.798; 4 and 6: as without.
+    model.split_cut_spread: 3.0
     # frames of the window in which one ellipsoid of the frame held most of two touching parts before
     # they are merged (6).
     model.merge_frames: 6

@@ -234,6 +234,28 @@ def test_a_body_the_detector_keeps_joining_is_merged_into_the_larger_part():
     assert np.all(state.part_voxels.labels == big)
 
 
+def test_a_bar_the_detector_cuts_somewhere_else_every_frame_stays_one_part():
+    """A joint stays where it is in the part; a cut that wanders along a rigid bar (the
+    decomposition's pieces of one long part, a shoulder piece one frame, an elbow piece the
+    next) is no joint, however often it is made."""
+
+    def bar() -> list[Body]:
+        return [body((0.0, 0.0, 0.3), (0.2, 0.04, 0.04))]
+
+    def cut_at(k: int):
+        _ellipsoids, voxels, truth = frame(bar())
+        x = 0.08 * (-1) ** k  # 4 voxels either side of the middle, alternately
+        left = voxels.points[:, 0] < x
+        labels = np.where(left, 1, 0)
+        cut = [ellipsoid_of(0, voxels.points[~left]), ellipsoid_of(1, voxels.points[left])]
+        return cut, LabelledVoxels(0, voxels.points, labels, VOXEL), truth
+
+    frames = [frame(bar()) for _ in range(4)] + [cut_at(k) for k in range(14)]
+    assert {len(state.parts) for state, _ in run(LooseLimbedModel(), frames)} == {1}
+    anywhere = LooseLimbedParams(split_cut_spread=1e9)
+    assert max(len(state.parts) for state, _ in run(LooseLimbedModel(anywhere), frames)) == 2
+
+
 def test_a_limb_that_bends_is_split_and_stays_split_when_it_straightens():
     params = LooseLimbedParams()
     model = LooseLimbedModel(params)
@@ -341,6 +363,7 @@ def test_stamps_must_increase():
         ("merge_share", 0.0),
         ("joint_weight", -1.0),
         ("reacquire_distance", float("nan")),
+        ("split_cut_spread", 0.0),
         ("vote_window", True),
     ],
 )

@@ -20,10 +20,10 @@ One :meth:`LooseLimbedModel.update` per frame runs:
    ellipsoid does. A model that leaves most of the frame unexplained has lost its data and
    restarts from the decomposition.
 4. **Motion reveals parts** (Kakadiaris & Metaxas' criteria, carried into 3D): a part that the
-   decomposition keeps cutting in two or more pieces (in ``split_frames`` of the last
-   ``vote_window`` frames, as a leg once the knee bends) is split where it cuts it, and the
-   pair is *articulated*: it is never merged again, so the leg stays two parts when it
-   straightens.
+   decomposition keeps cutting in two or more pieces at one place along it (in ``split_frames``
+   of the last ``vote_window`` frames, within ``split_cut_spread``, as a leg once the knee
+   bends) is split where it cuts it, and the pair is *articulated*: it is never merged again,
+   so the leg stays two parts when it straightens.
    Two touching parts that keep one relative pose over ``merge_window`` frames, whose union is
    one ellipsoid, are merged (the larger keeps its id).
 5. **Connections** from the contacts of the model's own voxel labels
@@ -80,7 +80,8 @@ class _Part:
     hits: int = 1
     missing: int = 0
     voxels: int = 0
-    #: Per recent frame: did the frame's decomposition cut the part into two pieces or more?
+    #: Per recent frame: where along its long axis (metres from its centre, between its two
+    #: largest pieces) the frame's decomposition cut the part; NaN where it did not.
     cut_votes: deque = field(default_factory=deque)
     #: This frame's semi-axes fitted to the part's voxels; None when it had too few.
     observed_axes: np.ndarray | None = None
@@ -161,7 +162,7 @@ class LooseLimbedModel:
         overlap = _Overlap(labels, voxels.labels)
         contacts = label_contacts(points, labels, size)
         self._update_connections(contacts.as_dict(), overlap)
-        self._vote_cuts(overlap)
+        self._vote_cuts(points, labels, voxels.labels, overlap)
         settled = labels
         labels = self._restructure(points, size, labels.copy(), voxels.labels, overlap)
         if not np.array_equal(labels, settled):
@@ -361,11 +362,25 @@ class LooseLimbedModel:
 
     # -- structure ---------------------------------------------------------------------------
 
-    def _vote_cuts(self, overlap: _Overlap) -> None:
-        """Each part's vote of this frame: does the decomposition cut it in two or more?"""
+    def _vote_cuts(
+        self,
+        points: np.ndarray,
+        labels: np.ndarray,
+        ellipsoid_labels: np.ndarray,
+        overlap: _Overlap,
+    ) -> None:
+        """Each part's vote of this frame: does the decomposition cut it in two or more, and
+        where along the part's long axis (between its two largest pieces; NaN: no cut)?"""
         p = self.params
         for pid, part in self._parts.items():
-            part.cut_votes.append(len(self._pieces(pid, overlap)) >= 2)
+            pieces = self._pieces(pid, overlap)
+            where = np.nan
+            if len(pieces) >= 2:
+                mine = labels == pid
+                centres = [points[mine & (ellipsoid_labels == e)].mean(axis=0) for e in pieces[:2]]
+                axis = part.rotation[:, int(np.argmax(part.semi_axes))]
+                where = float((0.5 * (centres[0] + centres[1]) - part.centre) @ axis)
+            part.cut_votes.append(where)
             while len(part.cut_votes) > p.vote_window:
                 part.cut_votes.popleft()
 
@@ -388,7 +403,12 @@ class LooseLimbedModel:
         p = self.params
         for pid in sorted(self._parts):
             part = self._parts[pid]
-            if part.confirmed and sum(part.cut_votes) >= p.split_frames:
+            cuts = np.array([c for c in part.cut_votes if not np.isnan(c)])
+            if (
+                part.confirmed
+                and len(cuts) >= p.split_frames
+                and float(np.ptp(cuts)) <= p.split_cut_spread * size
+            ):
                 pieces = self._pieces(pid, overlap)
                 if len(pieces) >= 2:
                     labels = self._split(pid, pieces, points, size, labels, ellipsoid_labels)

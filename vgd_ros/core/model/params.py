@@ -80,6 +80,14 @@ class LooseLimbedParams:
         split_piece_voxels: voxels each piece must hold, at least (30): the decomposition keeps
             cutting some small parts (a foot, an upper arm of 45 voxels) where they do not bend,
             and a split pair is never merged again.
+        split_cut_spread: largest spread (max - min) of the cut's place along the part's long
+            axis over the cutting frames for a split, in voxels (3.0): a joint stays where it is
+            in the part, while the decomposition's cuts through one long part wander (the
+            protocol's upper arms were split in two by a cut that moved 6-10 voxels as a forearm
+            left them). On 14 captures model ARI 0.7304 → 0.7327, voxel switches 259 → 262
+            (dog_man 0.778 → 0.794); on the 150-frame protocol switches 17 → 13, ARI 0.829 →
+            0.816; on 4 held-out captures 63 → 56 and 0.798 → 0.806. 2: 249 switches and 0.736
+            on the 14, the protocol 0.798; 4 and 6: as without.
         merge_frames: frames of the window in which one ellipsoid of the frame held most of two
             touching parts before they are merged (6).
         merge_share: share of each part's voxels that ellipsoid must hold (0.5).
@@ -120,6 +128,7 @@ class LooseLimbedParams:
     split_frames: int = 9
     split_piece_share: float = 0.15
     split_piece_voxels: int = 30
+    split_cut_spread: float = 3.0
     merge_frames: int = 6
     merge_share: float = 0.5
     merge_translation_voxels: float = 3.0
@@ -153,6 +162,7 @@ class LooseLimbedParams:
             "min_semi_axis_voxels",
             "observable_gap",
             "merge_translation_voxels",
+            "split_cut_spread",
             "joint_prior_weight",
             "max_gap_s",
         )
