@@ -12,8 +12,9 @@
 # The counts of voxels are scaled by 8 so that they name the same volumes as the defaults. The
 # other parameters are in metres, radians or ratios, except some in voxels that stay on purpose:
 # `decomposition.min_semi_axis` and `extent_padding` (half a voxel: the discretisation, whatever
-# its size), the model's `min_semi_axis_voxels` and `merge_translation_voxels` (the cut's
-# jitter, a voxel or two whatever its size) and `fusion.chunk_voxels` (sized for the L2 cache).
+# its size), the model's `min_semi_axis_voxels`, `merge_translation_voxels` and
+# `split_cut_spread` (the cut's jitter, a voxel or two whatever its size) and
+# `fusion.chunk_voxels` (sized for the L2 cache).
 
 /**/occupancy_fusion:
   ros__parameters:
