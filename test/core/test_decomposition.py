@@ -800,7 +800,9 @@ def test_narrowest_slice(profile, depth, min_side, quantile, expected) -> None:
 def test_prefix_quantiles_are_numpys(q) -> None:
     values = np.random.default_rng(0).integers(0, 80, 23).astype(float)
     expected = [np.quantile(values[: k + 1], q) for k in range(len(values))]
-    np.testing.assert_allclose(refine._prefix_quantiles(values, q), expected, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(
+        label_kernels.prefix_quantiles(values, q), expected, rtol=0, atol=1e-12
+    )
 
 
 def test_absorb_slivers_merges_a_slice_into_its_neighbour_and_keeps_the_coverage() -> None:

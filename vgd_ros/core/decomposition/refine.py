@@ -309,11 +309,7 @@ def split_narrowings(dec: _Decomposer, found: Found) -> Found:
             continue
         # The profile counts the slivers on its surface too (ellipsoids mostly inside it): one
         # that took a patch of a cylinder's skin is no narrowing of the cylinder.
-        inside = _inside(found[e], points)
-        share = np.bincount(lab[inside], minlength=len(out)) / np.maximum(sizes, 1.0)
-        counted = np.flatnonzero(inside & (share[lab] >= 0.5) | (lab == e))
-        along = np.floor((points[counted] - center) @ dirs[int(np.argmax(semi))]).astype(np.int64)
-        along -= along.min()
+        counted, along = label_kernels.narrowing_profile(points, lab, e, center, dirs, semi, sizes)
         neck = _narrowest_slice(np.bincount(along), *narrowing)
         if neck is None:
             continue
@@ -350,38 +346,10 @@ def _narrowest_slice(
     ``1 + depth`` times its count or more on both sides and each side of the cut ``min_side``
     voxels or more (the slice itself goes with the lower side). None where no slice qualifies
     (lowest index on ties)."""
-    n = len(counts)
-    if n < 3:
-        return None
-    middle = counts[1:-1].astype(float)
-    below = _prefix_quantiles(counts.astype(float), side_quantile)[:-2]
-    above = _prefix_quantiles(counts[::-1].astype(float), side_quantile)[::-1][2:]
-    total = np.cumsum(counts)
-    ok = (
-        (below >= (1.0 + depth) * middle)
-        & (above >= (1.0 + depth) * middle)
-        & (np.minimum(below, above) > middle)
-        & (total[1:-1] >= min_side)
-        & (total[-1] - total[1:-1] >= min_side)
+    neck = label_kernels.narrowest_slice(
+        np.ascontiguousarray(counts, dtype=np.int64), float(depth), int(min_side), side_quantile
     )
-    if not ok.any():
-        return None
-    # Where ok, both sides hold a voxel or more (a slice with none, a gap, is the narrowest).
-    ratio = np.divide(middle, np.minimum(below, above), out=np.full(n - 2, np.inf), where=ok)
-    return int(np.argmin(ratio)) + 1
-
-
-def _prefix_quantiles(values: np.ndarray, q: float) -> np.ndarray:
-    """``np.quantile(values[:k + 1], q)`` (linear interpolation) for every k, in one sort."""
-    n = len(values)
-    prefixes = np.where(np.tri(n, dtype=bool), values[None, :], np.inf)
-    ordered = np.sort(prefixes, axis=1)
-    position = np.arange(n) * q
-    low = np.floor(position).astype(np.int64)
-    high = np.minimum(low + 1, np.arange(n))
-    rows = np.arange(n)
-    a, b = ordered[rows, low], ordered[rows, high]
-    return a + (b - a) * (position - low)
+    return None if neck < 0 else int(neck)
 
 
 def absorb_slivers(dec: _Decomposer, found: Found) -> Found:
