@@ -42,6 +42,7 @@ __all__ = [
     "move_cuts",
     "narrowest_slice",
     "narrowing_profile",
+    "off_axis_branches",
     "off_axis_pieces",
     "pieces",
     "prefix_quantiles",
@@ -358,6 +359,14 @@ def pieces(cells: np.ndarray, keys: np.ndarray, flat_offsets: np.ndarray, size: 
     where = np.full(size, -1, dtype=np.int64)
     for v in range(cells.shape[0]):
         where[cells[v]] = v
+    return _pieces_at(cells, keys, flat_offsets, where)
+
+
+@numba.njit(cache=True)
+def _pieces_at(
+    cells: np.ndarray, keys: np.ndarray, flat_offsets: np.ndarray, where: np.ndarray
+) -> np.ndarray:
+    """:func:`pieces` given ``where``: the position of each cell's voxel, -1 for the others."""
     parent = np.arange(cells.shape[0])
     for v in range(cells.shape[0]):
         for o in range(flat_offsets.shape[0]):
@@ -382,6 +391,67 @@ def pieces(cells: np.ndarray, keys: np.ndarray, flat_offsets: np.ndarray, size: 
             r = parent[r]
         parent[v] = r
     return parent
+
+
+@numba.njit(cache=True)
+def off_axis_branches(
+    cells: np.ndarray,
+    xyz: np.ndarray,
+    lab: np.ndarray,
+    centers: np.ndarray,
+    dirs: np.ndarray,
+    sliced: np.ndarray,
+    flat_offsets: np.ndarray,
+    size: int,
+    min_voxels: int,
+    min_share: float,
+    axis_radius: float,
+) -> np.ndarray:
+    """Which labelled voxels lie in a branch off their ellipsoid's axes (see
+    :func:`vgd_ros.core.decomposition.refine._off_axis_branches`): ``cells`` (N,) their flat
+    indices into an array of ``size`` cells, ``xyz`` (N, 3) their coordinates, ``lab`` (N,) their
+    ellipsoids, whose ``centers`` (E, 3) and axis ``dirs`` (E, 3, 3) are given; only the voxels
+    of the ellipsoids ``sliced`` (E,) marks can be cut. For each axis, the pieces of the slices
+    one voxel thick across it (:func:`pieces`, two voxels neighbours when their cells differ by
+    one of ``flat_offsets``), and the voxels off the axis among them
+    (:func:`off_axis_pieces`)."""
+    n = cells.shape[0]
+    where = np.full(size, -1, dtype=np.int64)
+    for v in range(n):
+        where[cells[v]] = v
+    cut = np.zeros(n, dtype=np.bool_)
+    along = np.empty(n)
+    radial = np.empty(n)
+    key = np.empty(n, dtype=np.int64)
+    for k in range(3):
+        slab_min, slab_max = 0, 0
+        for v in range(n):
+            e = lab[v]
+            r0 = xyz[v, 0] - centers[e, 0]
+            r1 = xyz[v, 1] - centers[e, 1]
+            r2 = xyz[v, 2] - centers[e, 2]
+            a0, a1, a2 = dirs[e, k, 0], dirs[e, k, 1], dirs[e, k, 2]
+            t = r0 * a0 + r1 * a1 + r2 * a2
+            o0, o1, o2 = r0 - t * a0, r1 - t * a1, r2 - t * a2
+            along[v] = t
+            radial[v] = math.sqrt(o0 * o0 + o1 * o1 + o2 * o2)
+            slab = math.floor(t)
+            key[v] = slab
+            if v == 0 or slab < slab_min:
+                slab_min = slab
+            if v == 0 or slab > slab_max:
+                slab_max = slab
+        n_slabs = slab_max - slab_min + 1
+        for v in range(n):
+            key[v] = lab[v] * n_slabs + (key[v] - slab_min)  # one slice of one ellipsoid
+        piece = _pieces_at(cells, key, flat_offsets, where)
+        off = off_axis_pieces(
+            piece, key, radial, centers.shape[0] * n_slabs, min_voxels, min_share, axis_radius
+        )
+        for v in range(n):
+            if off[v] and sliced[lab[v]]:
+                cut[v] = True
+    return cut
 
 
 @numba.njit(cache=True)

@@ -127,9 +127,9 @@ def split_branches(dec: _Decomposer, found: Found) -> Found:
     idx = np.flatnonzero(labels >= 0)
     if len(idx) == 0:
         return found
-    xyz = np.array(np.unravel_index(idx, dec.shape)).T
+    points = np.ascontiguousarray(np.array(np.unravel_index(idx, dec.shape), dtype=float).T)
     lab = labels[idx].astype(np.int64)
-    cut = _off_axis_branches(dec, idx, xyz, lab, found)
+    cut = _off_axis_branches(dec, idx, points, lab, found)
     if not cut.any():
         return found
     before = lab.copy()
@@ -139,7 +139,6 @@ def split_branches(dec: _Decomposer, found: Found) -> Found:
     short = (left > 0) & (left < dec.p.min_voxels)
     undo = short[before] & (lab != before)
     lab[undo] = before[undo]
-    points = np.ascontiguousarray(xyz, dtype=float)
     _return_unenclosed(dec, points, lab, before, found)
     out = list(found)
     if dec.p.branch_new_ellipsoids:
@@ -221,7 +220,7 @@ def _encloses(fit: Accepted, points: np.ndarray) -> bool:
 
 
 def _off_axis_branches(
-    dec: _Decomposer, idx: np.ndarray, xyz: np.ndarray, lab: np.ndarray, found: Found
+    dec: _Decomposer, idx: np.ndarray, points: np.ndarray, lab: np.ndarray, found: Found
 ) -> np.ndarray:
     """Which labelled voxels lie in a branch off their ellipsoid's axes: in a slice one voxel
     thick across any of its three axes where the ellipsoid's voxels form two or more 26-connected
@@ -231,24 +230,13 @@ def _off_axis_branches(
     Ellipsoids of fewer than twice ``branch_min_voxels`` are left."""
     p = dec.p
     centers = np.array([fit[0] for _, fit, _, _ in found])
-    small_enough = (np.bincount(lab, minlength=len(found)) >= 2 * p.branch_min_voxels)[lab]
-    offsets = _half_neighbourhood(dec)
-    cut = np.zeros(len(idx), dtype=bool)
-    rel = xyz - centers[lab]
-    for k in range(3):
-        axes = np.array([fit[1][k] for _, fit, _, _ in found])
-        along = np.einsum("ij,ij->i", rel, axes[lab])
-        radial = np.linalg.norm(rel - along[:, None] * axes[lab], axis=1)
-        slab = np.floor(along).astype(np.int64)
-        slab -= slab.min()
-        n_slabs = int(slab.max()) + 1
-        key = lab * n_slabs + slab  # one slice of one ellipsoid
-        piece = label_kernels.pieces(idx, key, offsets, dec.labels.size)
-        cut |= label_kernels.off_axis_pieces(
-            piece, key, radial, len(found) * n_slabs, p.branch_min_voxels,
-            p.branch_min_share, _AXIS_RADIUS,
-        ) & small_enough  # fmt: skip
-    return cut
+    dirs = np.array([fit[1] for _, fit, _, _ in found])
+    sliced = np.bincount(lab, minlength=len(found)) >= 2 * p.branch_min_voxels
+    return label_kernels.off_axis_branches(
+        idx, points, lab, centers, dirs, sliced,
+        _half_neighbourhood(dec), dec.labels.size, p.branch_min_voxels, p.branch_min_share,
+        _AXIS_RADIUS,
+    )  # fmt: skip
 
 
 #: How near the axis (voxels) a piece of a slice must come to be the one the axis runs through.
