@@ -248,6 +248,33 @@ def _inside_z(m: np.ndarray, q_xy: float, dx: float, dy: float, dz: float) -> bo
     return q_xy + dz * (lin + m[2, 2] * dz) <= INSIDE_EPS
 
 
+# How far above INSIDE_EPS the minimum of the quadratic form along a column must lie for the
+# column to hold no inside point: far above the rounding of the form (1e-13 for the boxes here),
+# far below the change of the form between lattice points.
+_COLUMN_MARGIN = 1e-6
+
+
+@numba.njit(cache=True)
+def _z_span(
+    m: np.ndarray, q_xy: float, dx: float, dy: float, center_z: float, z_lo: int, z_hi: int
+) -> tuple[int, int]:
+    """The lattice z in [z_lo, z_hi] of one (x, y) column that may be inside (p - c)ᵀ M (p - c)
+    <= 1: those between the roots of the form along the column, widened by one on each side,
+    so that only they are tested with :func:`_inside_z` (a rotated ellipsoid fills a small
+    share of its box). Every z the exact test passes lies in it: the roots are off by the
+    form's rounding only, a tiny fraction of a voxel. ``(z_lo, z_lo - 1)`` when none can be."""
+    lin = (2.0 * m[0, 2]) * dx + (2.0 * m[1, 2]) * dy
+    a = m[2, 2]
+    vertex = -lin / (2.0 * a)  # where the form is smallest along the column, relative to c
+    q_min = q_xy - lin * lin / (4.0 * a)
+    if q_min > INSIDE_EPS + _COLUMN_MARGIN:
+        return z_lo, z_lo - 1
+    half = math.sqrt(max(INSIDE_EPS - q_min, 0.0) / a)
+    first = max(z_lo, math.floor(center_z + vertex - half) - 1)
+    last = min(z_hi, math.ceil(center_z + vertex + half) + 1)
+    return first, last
+
+
 @numba.njit(cache=True)
 def inside_box(lo: np.ndarray, hi: np.ndarray, center: np.ndarray, m: np.ndarray) -> np.ndarray:
     """Boolean mask over the integer box [lo, hi] of the lattice points inside the ellipsoid
@@ -291,7 +318,8 @@ def _enclosed(
             gy = y + seed_xyz[1]
             q_xy = _q_xy(m, dx, dy)
             row_in = 0 <= gx < shape[0] and 0 <= gy < shape[1]
-            for z in range(lo[2], hi[2] + 1):
+            z_first, z_last = _z_span(m, q_xy, dx, dy, center[2], lo[2], hi[2])
+            for z in range(z_first, z_last + 1):
                 if not _inside_z(m, q_xy, dx, dy, float(z) - center[2]):
                     continue
                 n_inside += 1
@@ -546,11 +574,13 @@ def refit_enclosing(
     extent_padding: float,
     center_on_extent: bool,
     max_empty_ratio: float,
+    min_shrink: float,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, float]:
     """The refit of ``move_cuts`` for ellipsoid ``e``: the fit of step c to the voxels labelled
     ``e`` (rows of ``xyz`` (N, 3), labels ``lab``), scaled up towards enclosing them all as far
-    as the empty ratio allows (:func:`enclosing_scale`). Returns its centre, directions and
-    semi-axes, its voxel count and its empty ratio."""
+    as the empty ratio allows (:func:`enclosing_scale`), or, where the fit itself breaks
+    ``max_empty_ratio``, shrunk by a factor down to ``min_shrink`` until it keeps it. Returns its
+    centre, directions and semi-axes, its voxel count and its empty ratio."""
     n = 0
     for j in range(lab.shape[0]):
         if lab[j] == e:
@@ -591,7 +621,23 @@ def refit_enclosing(
     scale, ratio = enclosing_scale(
         center, dirs, semi, math.sqrt(q_max), state, shape, max_empty_ratio
     )
-    return center, dirs, semi * scale, n, ratio
+    semi = semi * scale
+    if ratio > max_empty_ratio:
+        # The fit is too empty even before it is scaled to enclose its voxels: the largest
+        # smaller ellipsoid (down to min_shrink) that keeps the criterion, by a 6-step
+        # bisection; unchanged if none does.
+        lo, hi = min_shrink, 1.0
+        shrunk, shrunk_ratio = -1.0, ratio
+        for _ in range(6):
+            mid = 0.5 * (lo + hi)
+            mid_ratio = empty_ratio(center, dirs, semi * mid, state, shape)
+            if mid_ratio <= max_empty_ratio:
+                lo, shrunk, shrunk_ratio = mid, mid, mid_ratio
+            else:
+                hi = mid
+        if shrunk > 0.0:
+            semi, ratio = semi * shrunk, shrunk_ratio
+    return center, dirs, semi, n, ratio
 
 
 @numba.njit(cache=True)
@@ -610,7 +656,8 @@ def empty_ratio(
             dy = float(y) - center[1]
             q_xy = _q_xy(m, dx, dy)
             row_in = 0 <= x < shape[0] and 0 <= y < shape[1]
-            for z in range(lo[2], hi[2] + 1):
+            z_first, z_last = _z_span(m, q_xy, dx, dy, center[2], lo[2], hi[2])
+            for z in range(z_first, z_last + 1):
                 if not _inside_z(m, q_xy, dx, dy, float(z) - center[2]):
                     continue
                 n_inside += 1
@@ -636,13 +683,13 @@ def enclosing_scale(
     ellipsoid that encloses its voxels at ``full``: ``full`` if the :func:`empty_ratio` stays
     within ``max_empty_ratio`` there, else the largest passing factor a 6-step bisection finds
     (1 if none), with the ellipsoid's empty ratio at that factor."""
-    ratio = empty_ratio(center, dirs, semi, state, shape)
     if full <= 1.0:
-        return 1.0, ratio
+        return 1.0, empty_ratio(center, dirs, semi, state, shape)
     full_ratio = empty_ratio(center, dirs, semi * full, state, shape)
     if full_ratio <= max_empty_ratio:
         return full, full_ratio
     lo, hi = 1.0, full
+    ratio = -1.0  # the ratio at lo, computed only if no factor above 1 passes
     for _ in range(6):
         mid = 0.5 * (lo + hi)
         mid_ratio = empty_ratio(center, dirs, semi * mid, state, shape)
@@ -650,4 +697,6 @@ def enclosing_scale(
             lo, ratio = mid, mid_ratio
         else:
             hi = mid
+    if ratio < 0.0:
+        ratio = empty_ratio(center, dirs, semi, state, shape)
     return lo, ratio

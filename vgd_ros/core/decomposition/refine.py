@@ -80,7 +80,9 @@ def move_cuts(dec: _Decomposer, found: Found) -> Found:
 
 
 def refit(dec: _Decomposer, xyz: np.ndarray, lab: np.ndarray, e: int, group: int) -> Accepted:
-    """Ellipsoid ``e`` refitted to its voxels after its cuts moved."""
+    """Ellipsoid ``e`` refitted to its voxels after its cuts moved; where the fit to them is too
+    empty even before it is scaled to enclose them, the largest smaller ellipsoid (down to
+    ``MIN_SHRINK``) that keeps the criterion, its voxels staying as the cut put them."""
     p = dec.p
     center, dirs, semi, n_vox, ratio = ellipsoid_kernels.refit_enclosing(
         xyz,
@@ -93,24 +95,8 @@ def refit(dec: _Decomposer, xyz: np.ndarray, lab: np.ndarray, e: int, group: int
         p.extent_padding,
         p.center == "extent",
         p.max_empty_ratio,
+        MIN_SHRINK,
     )
-    if ratio > p.max_empty_ratio:
-        # The fit to the moved voxels is too empty even before it is scaled to enclose them:
-        # the largest smaller ellipsoid (down to half) that keeps the criterion, found by
-        # bisection; its voxels stay as the cut put them.
-        lo, hi = MIN_SHRINK, 1.0
-        shrunk = None
-        for _ in range(6):
-            mid = 0.5 * (lo + hi)
-            mid_ratio = ellipsoid_kernels.empty_ratio(
-                center, dirs, semi * mid, dec.state, dec.shape_arr
-            )
-            if mid_ratio <= p.max_empty_ratio:
-                lo, shrunk = mid, (mid, mid_ratio)
-            else:
-                hi = mid
-        if shrunk is not None:
-            semi, ratio = semi * shrunk[0], shrunk[1]
     return (group, (center, dirs, semi), n_vox, ratio)
 
 
