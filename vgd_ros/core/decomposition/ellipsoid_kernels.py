@@ -2,7 +2,8 @@
 
 The objects an ellipsoid may grow in (the labelling of the occupied cells), its fit (c.1, c.2),
 the inside tests of eq. (1)-(2) and an ellipsoid's bounding box and quadratic form, the expansion
-with its refits and stop rules (step c), and the refits and empty ratio of ``move_cuts``. The
+with its refits and stop rules (step c), the refits and empty ratio of the passes after it, the
+count of voxels an ellipsoid encloses and the choice of ``absorb_slivers``' union. The
 search for a component and its seed, and the loops over labels, are in
 :mod:`vgd_ros.core.decomposition.label_kernels`; :mod:`vgd_ros.core.decomposition.vgd` keeps the
 algorithm's outer structure in numpy. In numpy these loops cost a dozen small array calls per BFS
@@ -41,8 +42,10 @@ __all__ = [
     "EMPTY",
     "FREE",
     "INSIDE_EPS",
+    "best_union",
     "box_quadratic",
     "correct_axes",
+    "count_inside",
     "empty_ratio",
     "enclosing_scale",
     "fit",
@@ -700,3 +703,63 @@ def enclosing_scale(
     if ratio < 0.0:
         ratio = empty_ratio(center, dirs, semi, state, shape)
     return lo, ratio
+
+
+@numba.njit(cache=True)
+def count_inside(
+    points: np.ndarray, rows: np.ndarray, center: np.ndarray, dirs: np.ndarray, semi: np.ndarray
+) -> int:
+    """How many of the points ``points[rows]`` ((N, 3) voxel centres) lie inside the ellipsoid
+    (``INSIDE_EPS`` on the surface)."""
+    n_in = 0
+    for j in range(rows.shape[0]):
+        r = rows[j]
+        d0, d1, d2 = points[r, 0] - center[0], points[r, 1] - center[1], points[r, 2] - center[2]
+        q = 0.0
+        for i in range(3):
+            t = (d0 * dirs[i, 0] + d1 * dirs[i, 1] + d2 * dirs[i, 2]) / semi[i]
+            q = q + t * t
+        if q <= 1.0 + INSIDE_EPS:
+            n_in += 1
+    return n_in
+
+
+@numba.njit(cache=True)
+def best_union(
+    xyz: np.ndarray,
+    lab: np.ndarray,
+    e: int,
+    others: np.ndarray,
+    state: np.ndarray,
+    shape: np.ndarray,
+    sigma_scale: float,
+    min_semi_axis: float,
+    extent_padding: float,
+    center_on_extent: bool,
+    max_empty_ratio: float,
+    min_shrink: float,
+) -> tuple[int, np.ndarray, np.ndarray, np.ndarray, int, float]:
+    """The ellipsoid of ``others`` (ascending ids) that ``absorb_slivers`` merges ellipsoid ``e``
+    into: the one whose union with it, refitted (:func:`refit_enclosing`), keeps
+    ``max_empty_ratio``, encloses all of ``e``'s voxels and is least empty (the first on ties).
+    Returns its id (-1 for none) and the union's refit; ``lab`` is left as it came."""
+    mine = np.flatnonzero(lab == e)
+    best = -1
+    best_center, best_dirs, best_semi = np.zeros(3), np.eye(3), np.ones(3)
+    best_n, best_ratio = 0, 1.0
+    for k in range(others.shape[0]):
+        other = others[k]
+        for j in range(mine.shape[0]):
+            lab[mine[j]] = other
+        center, dirs, semi, n, ratio = refit_enclosing(
+            xyz, lab, other, state, shape, sigma_scale, min_semi_axis, extent_padding,
+            center_on_extent, max_empty_ratio, min_shrink,
+        )  # fmt: skip
+        if ratio > max_empty_ratio or count_inside(xyz, mine, center, dirs, semi) < mine.shape[0]:
+            continue
+        if best < 0 or ratio < best_ratio:
+            best, best_center, best_dirs, best_semi = other, center, dirs, semi
+            best_n, best_ratio = n, ratio
+    for j in range(mine.shape[0]):
+        lab[mine[j]] = e
+    return best, best_center, best_dirs, best_semi, best_n, best_ratio

@@ -180,29 +180,16 @@ def _return_unenclosed(
         taken = moved[lab[moved] == e]
         for source in np.unique(before[taken]):
             members = taken[before[taken] == source]
-            if _enclosed_share(fit, points[members]) < dec.p.branch_enclosed_share:
+            share = _enclosed_count(fit, points, members) / len(members)
+            if share < dec.p.branch_enclosed_share:
                 lab[members] = before[members]
 
 
-def _inside(fit: Accepted, points: np.ndarray) -> np.ndarray:
-    """Which of the points (voxel centres, (N, 3)) lie inside the ellipsoid of ``fit``."""
+def _enclosed_count(fit: Accepted, points: np.ndarray, rows: np.ndarray) -> int:
+    """How many of the points ``points[rows]`` (voxel centres) lie inside the ellipsoid of
+    ``fit``."""
     center, dirs, semi = fit[1]
-    return ((((points - center) @ dirs.T) / semi) ** 2).sum(axis=1) <= 1.0 + 1e-9
-
-
-def _enclosed_share(fit: Accepted, points: np.ndarray) -> float:
-    """The share of the points (voxel centres, (N, 3)) inside the ellipsoid of ``fit``."""
-    return float(np.mean(_inside(fit, points)))
-
-
-def _enclosed_count(fit: Accepted, points: np.ndarray) -> int:
-    """How many of the points (voxel centres, (N, 3)) lie inside the ellipsoid of ``fit``."""
-    return int(np.count_nonzero(_inside(fit, points)))
-
-
-def _encloses(fit: Accepted, points: np.ndarray) -> bool:
-    """Whether the ellipsoid of ``fit`` holds every point (voxel centres, (N, 3))."""
-    return _enclosed_share(fit, points) == 1.0
+    return int(ellipsoid_kernels.count_inside(points, rows, center, dirs, semi))
 
 
 def _off_axis_branches(
@@ -296,11 +283,11 @@ def split_narrowings(dec: _Decomposer, found: Found) -> Found:
         lab[upper] = len(out)
         lower_fit = refit(dec, points, lab, e, group)
         upper_fit = refit(dec, points, lab, len(out), group)
-        enclosed = _enclosed_count(lower_fit, points[lower]) + _enclosed_count(
-            upper_fit, points[upper]
+        enclosed = _enclosed_count(lower_fit, points, lower) + _enclosed_count(
+            upper_fit, points, upper
         )
         if max(lower_fit[3], upper_fit[3]) > p.max_empty_ratio or enclosed < _enclosed_count(
-            found[e], points[members]
+            found[e], points, members
         ):
             lab[upper] = e  # a half breaks max_empty_ratio, or the two cover less than the whole
             continue
@@ -349,20 +336,25 @@ def absorb_slivers(dec: _Decomposer, found: Found) -> Found:
     for _, e in small:
         if out[e][2] >= p.absorb_voxels:
             continue  # it has absorbed enough itself
-        mine = lab == e
-        best = None
-        for other in sorted(neighbours[e]):
-            lab[mine] = other
-            union = refit(dec, xyz, lab, other, out[other][0])
-            if union[3] > p.max_empty_ratio or not _encloses(union, xyz[mine]):
-                continue
-            if best is None or union[3] < best[1][3]:
-                best = (other, union)
-        lab[mine] = e
-        if best is None:
+        # The candidates' unions are refitted in one compiled call (a few dozen a frame).
+        other, center, dirs, semi, n_vox, ratio = ellipsoid_kernels.best_union(
+            xyz,
+            lab,
+            e,
+            np.array(sorted(neighbours[e]), dtype=np.int64),
+            dec.state,
+            dec.shape_arr,
+            p.sigma_scale,
+            p.min_semi_axis,
+            p.extent_padding,
+            p.center == "extent",
+            p.max_empty_ratio,
+            MIN_SHRINK,
+        )
+        if other < 0:
             continue
-        other, out[other] = best
-        lab[mine] = other
+        out[other] = (out[other][0], (center, dirs, semi), n_vox, ratio)
+        lab[lab == e] = other
         alive[e] = False
         for n in neighbours.pop(e):
             neighbours[n].discard(e)
