@@ -446,7 +446,9 @@ class _Decomposer:
         unit = np.argwhere(inside) + lo
         # Padding: one voxel for the neighbour offsets, and enough for the lone-voxel ellipsoid.
         self.pad = int(max(1, np.abs(unit).max()))
-        occ = np.pad(occupied, self.pad)
+        # np.pad costs ten times this on the 64³ grids.
+        occ = np.zeros(tuple(n + 2 * self.pad for n in occupied.shape), dtype=bool)
+        occ[tuple(slice(self.pad, self.pad + n) for n in occupied.shape)] = occupied
         self.shape = occ.shape
         self.shape_arr = np.array(occ.shape, dtype=np.int64)
         strides = np.array([occ.shape[1] * occ.shape[2], occ.shape[2], 1], dtype=np.int64)
@@ -571,6 +573,19 @@ class _Decomposer:
                     rejected = 0
 
 
+def _occupied_box(occupied: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The lowest and highest index (3,) each of the occupied voxels of a mask with at least
+    one, from one scan in the mask's memory order (the pipeline's grids are Fortran-ordered)
+    rather than a reduction over each pair of axes."""
+    if occupied.flags.f_contiguous and not occupied.flags.c_contiguous:
+        flat = np.flatnonzero(occupied.T)  # the C-order view of a Fortran-order mask
+        ijk = np.array(np.unravel_index(flat, occupied.T.shape))[::-1]
+    else:
+        flat = np.flatnonzero(occupied)
+        ijk = np.array(np.unravel_index(flat, occupied.shape))
+    return ijk.min(axis=1), ijk.max(axis=1)
+
+
 def decompose(
     grid: OccupancyGrid, params: DecompositionParams | None = None
 ) -> DecompositionResult:
@@ -607,9 +622,7 @@ def decompose(
         return DecompositionResult(grid.stamp_ns, geometry, (), (), labels)
     # Work on the occupied bounding box only: cells outside it are empty, as are cells outside
     # the grid, so the result is the same and the cost follows the object, not the grid.
-    spans = [np.flatnonzero(occupied.any(axis=ax)) for ax in ((1, 2), (0, 2), (0, 1))]
-    lo = np.array([s[0] for s in spans])
-    hi = np.array([s[-1] for s in spans])
+    lo, hi = _occupied_box(occupied)
     box = tuple(slice(a, b + 1) for a, b in zip(lo, hi, strict=True))
     dec = _Decomposer(occupied[box], params)
     found = dec.run()
