@@ -251,33 +251,6 @@ def _inside_z(m: np.ndarray, q_xy: float, dx: float, dy: float, dz: float) -> bo
     return q_xy + dz * (lin + m[2, 2] * dz) <= INSIDE_EPS
 
 
-# How far above INSIDE_EPS the minimum of the quadratic form along a column must lie for the
-# column to hold no inside point: far above the rounding of the form (1e-13 for the boxes here),
-# far below the change of the form between lattice points.
-_COLUMN_MARGIN = 1e-6
-
-
-@numba.njit(cache=True)
-def _z_span(
-    m: np.ndarray, q_xy: float, dx: float, dy: float, center_z: float, z_lo: int, z_hi: int
-) -> tuple[int, int]:
-    """The lattice z in [z_lo, z_hi] of one (x, y) column that may be inside (p - c)ᵀ M (p - c)
-    <= 1: those between the roots of the form along the column, widened by one on each side,
-    so that only they are tested with :func:`_inside_z` (a rotated ellipsoid fills a small
-    share of its box). Every z the exact test passes lies in it: the roots are off by the
-    form's rounding only, a tiny fraction of a voxel. ``(z_lo, z_lo - 1)`` when none can be."""
-    lin = (2.0 * m[0, 2]) * dx + (2.0 * m[1, 2]) * dy
-    a = m[2, 2]
-    vertex = -lin / (2.0 * a)  # where the form is smallest along the column, relative to c
-    q_min = q_xy - lin * lin / (4.0 * a)
-    if q_min > INSIDE_EPS + _COLUMN_MARGIN:
-        return z_lo, z_lo - 1
-    half = math.sqrt(max(INSIDE_EPS - q_min, 0.0) / a)
-    first = max(z_lo, math.floor(center_z + vertex - half) - 1)
-    last = min(z_hi, math.ceil(center_z + vertex + half) + 1)
-    return first, last
-
-
 @numba.njit(cache=True)
 def inside_box(lo: np.ndarray, hi: np.ndarray, center: np.ndarray, m: np.ndarray) -> np.ndarray:
     """Boolean mask over the integer box [lo, hi] of the lattice points inside the ellipsoid
@@ -321,8 +294,7 @@ def _enclosed(
             gy = y + seed_xyz[1]
             q_xy = _q_xy(m, dx, dy)
             row_in = 0 <= gx < shape[0] and 0 <= gy < shape[1]
-            z_first, z_last = _z_span(m, q_xy, dx, dy, center[2], lo[2], hi[2])
-            for z in range(z_first, z_last + 1):
+            for z in range(lo[2], hi[2] + 1):
                 if not _inside_z(m, q_xy, dx, dy, float(z) - center[2]):
                     continue
                 n_inside += 1
@@ -659,8 +631,7 @@ def empty_ratio(
             dy = float(y) - center[1]
             q_xy = _q_xy(m, dx, dy)
             row_in = 0 <= x < shape[0] and 0 <= y < shape[1]
-            z_first, z_last = _z_span(m, q_xy, dx, dy, center[2], lo[2], hi[2])
-            for z in range(z_first, z_last + 1):
+            for z in range(lo[2], hi[2] + 1):
                 if not _inside_z(m, q_xy, dx, dy, float(z) - center[2]):
                     continue
                 n_inside += 1
