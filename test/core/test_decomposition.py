@@ -628,9 +628,11 @@ def test_mode_tie_break_picks_the_seed_of_a_flat_component(tie_break: str, expec
     dec = _Decomposer(
         np.ones((10, 1, 1), dtype=bool), DecompositionParams(mode_tie_break=tie_break)
     )
-    component = dec._component(int(dec.occupied_idx[0]))
-    assert len(component) == 10
-    seed = dec._seed(component)
+    _, n_component, seed = label_kernels.next_seed(
+        dec.seed_mark, dec.occupied_idx, 0, dec.offs, dec.component_stamp, dec.comp_buffer,
+        dec.obj, dec.obj_free, dec.p.min_voxels, dec.shape_arr, dec.tie_break,
+    )  # fmt: skip
+    assert n_component == 10
     assert np.unravel_index(seed, dec.shape)[0] - dec.pad == expected
 
 
@@ -675,19 +677,18 @@ def test_a_sparse_component_of_noise_is_given_up_after_max_rejections(monkeypatc
     rng = np.random.default_rng(0)
     occupancy = (rng.random((24, 24, 24)) < 0.2).astype(np.float32)
     grid = OccupancyGrid(0, GridGeometry(np.zeros(3), 0.03, (24, 24, 24)), occupancy, 0.5)
-    searches = []
-    original = vgd._Decomposer._component
+    searches = []  # component searches of each decomposition (the stamp counts them)
+    original = vgd._Decomposer.run
 
-    def counted(self, first):
-        searches.append(first)
-        return original(self, first)
+    def counted(self):
+        found = original(self)
+        searches.append(int(self.component_stamp[0]))
+        return found
 
-    monkeypatch.setattr(vgd._Decomposer, "_component", counted)
+    monkeypatch.setattr(vgd._Decomposer, "run", counted)
     bounded = decompose(grid, DecompositionParams(max_rejections=5))
-    n_bounded = len(searches)
-    searches.clear()
     unbounded = decompose(grid, DecompositionParams(max_rejections=10**9))
-    assert n_bounded * 10 < len(searches)
+    assert searches[0] * 10 < searches[1]
     # What it gives up is noise: at most a stray small ellipsoid the unbounded search finds.
     assert len(bounded.ellipsoids) <= len(unbounded.ellipsoids) <= 1
 

@@ -42,6 +42,7 @@ __all__ = [
     "move_cuts",
     "narrowest_slice",
     "narrowing_profile",
+    "next_seed",
     "off_axis_branches",
     "off_axis_pieces",
     "pieces",
@@ -91,6 +92,41 @@ def component(
                 out[n] = nb
                 n += 1
     return n
+
+
+@numba.njit(cache=True)
+def next_seed(
+    seed_mark: np.ndarray,
+    occupied_idx: np.ndarray,
+    start: int,
+    offsets: np.ndarray,
+    counters: np.ndarray,
+    out: np.ndarray,
+    obj: np.ndarray,
+    obj_free: np.ndarray,
+    min_voxels: int,
+    shape: np.ndarray,
+    tie_break: int,
+) -> tuple[int, int, int]:
+    """Steps a and b in one call: from position ``start`` of ``occupied_idx``, the first voxel
+    that may still seed (:func:`first_seedable`), its component (:func:`component`, stamped
+    with ``counters[0]``, advanced here, and written to ``out``) and the component's seed
+    (:func:`seed_voxel`). A component of an object with fewer than ``min_voxels`` free voxels
+    (``obj_free``, per object ``obj``) cannot yield an ellipsoid: it is marked NOT_FREE and
+    the search goes on. Returns the position, the component's size and the seed; the size is
+    0 when no voxel is left to seed."""
+    position = start
+    while True:
+        position = first_seedable(seed_mark, occupied_idx, position)
+        if position == occupied_idx.shape[0]:
+            return position, 0, -1
+        first = occupied_idx[position]
+        counters[0] += 1
+        n = component(seed_mark, offsets, first, counters[0], out)
+        if obj_free[obj[first]] >= min_voxels:
+            return position, n, seed_voxel(out[:n], shape, tie_break)
+        for j in range(n):
+            seed_mark[out[j]] = NOT_FREE
 
 
 @numba.njit(cache=True)

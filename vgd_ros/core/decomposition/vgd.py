@@ -482,33 +482,10 @@ class _Decomposer:
         self.in_v = np.zeros(occ.size, dtype=np.int32)
         self.bfs_mark = self.seed_mark.copy()  # the free voxels are the occupied ones
         self.counters = np.zeros(2, dtype=np.int64)  # [expansion stamp, BFS id]
-        self.n_components = 0
-        self.tie_break = {
-            "lowest": label_kernels.TIE_LOWEST,
-            "middle": label_kernels.TIE_MIDDLE,
-            "highest": label_kernels.TIE_HIGHEST,
-        }[params.mode_tie_break]
-
-    def _component(self, first: int) -> np.ndarray:
-        """Step a: flat indices of the seedable voxels connected to ``first``."""
-        self.n_components += 1
-        n = label_kernels.component(
-            self.seed_mark, self.offs, first, self.n_components, self.comp_buffer
-        )
-        return self.comp_buffer[:n]
-
-    def _seed(self, component: np.ndarray) -> int:
-        # Step b: the mode of the voxel positions, computed separately per axis (footnote 1),
-        # then the component voxel nearest to it.
-        return int(label_kernels.seed_voxel(component, self.shape_arr, self.tie_break))
-
-    def _grow(self, seed: int) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, ...], float]:
-        """Expand an ellipsoid from ``seed`` (step c). Returns the voxels it was fitted to and
-        the free voxels it encloses (flat indices), its ``(center, directions, semi_axes)`` in
-        padded voxel coordinates, and its empty ratio."""
-        p = self.p
-        support, enclosed, center, dirs, semi, ratio = ellipsoid_kernels.grow(
-            seed,
+        self.component_stamp = np.zeros(1, dtype=np.int64)  # of the last component search
+        p = params
+        # The arguments of every expansion but its seed (the arrays are updated in place).
+        self.grow_args = (
             self.state,
             self.obj,
             self.bfs_mark,
@@ -527,6 +504,19 @@ class _Decomposer:
             p.extent_padding,
             p.center == "extent",
         )
+        self.tie_break = {
+            "lowest": label_kernels.TIE_LOWEST,
+            "middle": label_kernels.TIE_MIDDLE,
+            "highest": label_kernels.TIE_HIGHEST,
+        }[params.mode_tie_break]
+
+    def _grow(self, seed: int) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, ...], float]:
+        """Expand an ellipsoid from ``seed`` (step c). Returns the voxels it was fitted to and
+        the free voxels it encloses (flat indices), its ``(center, directions, semi_axes)`` in
+        padded voxel coordinates, and its empty ratio."""
+        support, enclosed, center, dirs, semi, ratio = ellipsoid_kernels.grow(
+            seed, *self.grow_args
+        )
         return support, enclosed, (center, dirs, semi), ratio
 
     # -- the whole loop --------------------------------------------------------------------
@@ -540,16 +530,27 @@ class _Decomposer:
         rejected = 0
         # "The process is repeated until all voxels have been analyzed" (Algorithm 1).
         while True:
-            position = label_kernels.first_seedable(self.seed_mark, self.occupied_idx, position)
-            if position == len(self.occupied_idx):
+            # Steps a and b; the components of objects with fewer than min_voxels free voxels
+            # are marked analyzed at once (the same outcome as rejecting their ellipsoids one
+            # by one, without the work).
+            position, n_component, seed = label_kernels.next_seed(
+                self.seed_mark,
+                self.occupied_idx,
+                position,
+                self.offs,
+                self.component_stamp,
+                self.comp_buffer,
+                self.obj,
+                self.obj_free,
+                self.p.min_voxels,
+                self.shape_arr,
+                self.tie_break,
+            )
+            if n_component == 0:
                 return out
-            first = int(self.occupied_idx[position])
-            group = self.obj[first]
-            component = self._component(first)
-            if self.obj_free[group] < self.p.min_voxels:
-                self.seed_mark[component] = label_kernels.NOT_FREE
-                continue
-            support, voxels, fit, ratio = self._grow(self._seed(component))
+            component = self.comp_buffer[:n_component]
+            group = self.obj[seed]
+            support, voxels, fit, ratio = self._grow(seed)
             # Step d: accepted if it encloses at least min_voxels occupied voxels, which become
             # assigned; otherwise they are only marked analyzed (they never seed again). The
             # ratio test matters for the seed's own lone-voxel shape, kept when the very first
