@@ -303,10 +303,10 @@ def _enclosed(
                     n_empty += 1
                     continue
                 flat = (gx * shape[1] + gy) * shape[2] + gz
-                cell = state[flat]
+                cell = state[np.uint64(flat)]
                 if cell == EMPTY:
                     n_empty += 1
-                elif cell == FREE and obj[flat] == group:
+                elif cell == FREE and obj[np.uint64(flat)] == group:
                     out[n_out] = flat
                     n_out += 1
     if n_inside == 0:
@@ -341,8 +341,8 @@ def label_objects(
             head += 1
             for k in range(offsets.shape[0]):
                 nb = v + offsets[k]
-                if obj[nb] == 0 and state[nb] != EMPTY:
-                    obj[nb] = n_obj
+                if obj[np.uint64(nb)] == 0 and state[np.uint64(nb)] != EMPTY:
+                    obj[np.uint64(nb)] = n_obj
                     queue[n] = nb
                     n += 1
     return n_obj
@@ -433,12 +433,15 @@ def grow(
                 v = frontier[f]
                 for k in range(offsets.shape[0]):
                     nb = v + offsets[k]
-                    if bfs_mark[nb] < bfs_id:
-                        bfs_mark[nb] = bfs_id
+                    # An unsigned index skips the wraparound of negative ones (a quarter of
+                    # the BFS's time); the padding keeps every neighbour in the array.
+                    u = np.uint64(nb)
+                    if bfs_mark[u] < bfs_id:
+                        bfs_mark[u] = bfs_id
                         next_frontier[n_next] = nb
                         n_next += 1
-                        if in_v[nb] != stamp:
-                            in_v[nb] = stamp
+                        if in_v[u] != stamp:
+                            in_v[u] = stamp
                             n = _append(nb, seed_xyz, shape, v_flat, v_xyz, n, s1, s2)
             frontier, next_frontier = next_frontier, frontier
             n_front = n_next

@@ -87,8 +87,10 @@ def component(
         # Indexed loops: iterating over an array directly compiles to slower code.
         for k in range(offsets.shape[0]):
             nb = v + offsets[k]
-            if seed_mark[nb] < stamp:
-                seed_mark[nb] = stamp
+            # An unsigned index skips the wraparound of negative ones; the padding keeps every
+            # neighbour in the array.
+            if seed_mark[np.uint64(nb)] < stamp:
+                seed_mark[np.uint64(nb)] = stamp
                 out[n] = nb
                 n += 1
     return n
@@ -150,7 +152,7 @@ def contacts(
         la = flat_labels[idx[v]]
         bits = 0
         for o in range(flat_offsets.shape[0]):
-            lb = flat_labels[idx[v] + flat_offsets[o]]
+            lb = flat_labels[np.uint64(idx[v] + flat_offsets[o])]
             if lb >= 0 and lb != la:
                 bits |= 1 << o
                 n_hits += 1
@@ -406,7 +408,7 @@ def _pieces_at(
     parent = np.arange(cells.shape[0])
     for v in range(cells.shape[0]):
         for o in range(flat_offsets.shape[0]):
-            u = where[cells[v] + flat_offsets[o]]
+            u = where[np.uint64(cells[v] + flat_offsets[o])]
             if u < 0 or keys[u] != keys[v]:
                 continue
             # Union by the lower root, so each root is its piece's first voxel.
