@@ -125,17 +125,18 @@ def split_branches(dec: _Decomposer, found: Found) -> Found:
     short = (left > 0) & (left < dec.p.min_voxels)
     undo = short[before] & (lab != before)
     lab[undo] = before[undo]
-    _return_unenclosed(dec, points, lab, before, found)
+    refitted = _return_unenclosed(dec, points, lab, before, found)
     out = list(found)
     if dec.p.branch_new_ellipsoids:
         _branches_of_their_own(dec, points, lab, before, cut, out)
+        refitted = {}  # their own branches left other ellipsoids
     changed = np.zeros(len(out), dtype=bool)
     differs = lab != before
     changed[lab[differs]] = True
     changed[before[differs]] = True
     counts = np.bincount(lab, minlength=len(out))
     for e in np.flatnonzero(changed & (counts > 0)):
-        out[e] = refit(dec, points, lab, int(e), out[e][0])
+        out[e] = refitted.get(int(e)) or refit(dec, points, lab, int(e), out[e][0])
     return _renumber(dec, idx, lab, out, counts > 0)
 
 
@@ -171,18 +172,23 @@ def _branches_of_their_own(
 
 def _return_unenclosed(
     dec: _Decomposer, points: np.ndarray, lab: np.ndarray, before: np.ndarray, found: Found
-) -> None:
+) -> dict[int, Accepted]:
     """Give back, in ``lab``, the voxels an ellipsoid took from another where its refit
-    encloses less than ``branch_enclosed_share`` of them (they would leave the coverage)."""
+    encloses less than ``branch_enclosed_share`` of them (they would leave the coverage).
+    Returns the refits whose ellipsoid's voxels did not change after them, by id."""
     moved = np.flatnonzero(lab != before)
+    refitted = {}
     for e in np.unique(lab[moved]):
-        fit = refit(dec, points, lab, int(e), found[e][0])
+        fit = refitted[int(e)] = refit(dec, points, lab, int(e), found[e][0])
         taken = moved[lab[moved] == e]
         for source in np.unique(before[taken]):
             members = taken[before[taken] == source]
             share = _enclosed_count(fit, points, members) / len(members)
             if share < dec.p.branch_enclosed_share:
                 lab[members] = before[members]
+                refitted.pop(int(e), None)
+                refitted.pop(int(source), None)
+    return refitted
 
 
 def _enclosed_count(fit: Accepted, points: np.ndarray, rows: np.ndarray) -> int:
@@ -319,11 +325,13 @@ def absorb_slivers(dec: _Decomposer, found: Found) -> Found:
     encloses all of the small one's voxels (see ``DecompositionParams.absorb_voxels``).
     Smallest first (lowest id on ties)."""
     p = dec.p
+    small = sorted((n, e) for e, (_, _, n, _) in enumerate(found) if n < p.absorb_voxels)
+    if not small:
+        return found
     labels = dec.labels
     idx = np.flatnonzero(labels >= 0)
     pairs, _, _ = contacts(labels, idx, dec.shape, p.connectivity)
-    small = sorted((n, e) for e, (_, _, n, _) in enumerate(found) if n < p.absorb_voxels)
-    if len(pairs) == 0 or not small:
+    if len(pairs) == 0:
         return found
     xyz = np.ascontiguousarray(np.array(np.unravel_index(idx, dec.shape), dtype=float).T)
     lab = labels[idx].astype(np.int64)
