@@ -1,7 +1,7 @@
 """Decomposition time and quality of the working tree against a git revision, in the same run.
 
 Run: ``python bench/bench_decomposition_revision.py [--revision REV] [--repeats N]
-[--noise-sizes N ...] [--timeout S]``.
+[--rounds N] [--noise-sizes N ...] [--timeout S]``.
 The targets of issue 17 are ratios against today's decomposition measured in the same run
 (≤ 10 ms a frame at 64³; linear time on a large sparse component of noise). This bench builds
 the grids once and times ``decompose`` on them in two fresh processes: one importing the working
@@ -17,7 +17,9 @@ kernels compiled before timing. The grids:
 
 Per grid it prints the minimum wall time over the repeats of each side, their ratio, the
 ellipsoid counts and, for the scenes, the ARIs. Times are single-threaded and noisy on a shared
-machine: compare the ratio, and say the load.
+machine: compare the ratio, and say the load. On a loaded machine one process can run a third
+slower than the next throughout, so the two sides' processes alternate for ``--rounds`` rounds
+and each time is the minimum over all of them.
 """
 
 from __future__ import annotations
@@ -162,10 +164,13 @@ def main() -> None:
     parser.add_argument("--revision", default="main", help="git revision to compare with")
     parser.add_argument("--repeats", type=int, default=5, help="repeats per scene grid (min)")
     parser.add_argument(
+        "--rounds", type=int, default=3, help="alternating processes per side (min over them)"
+    )
+    parser.add_argument(
         "--noise-sizes", type=int, nargs="*", default=[32, 48, 64], help="noise cube edges"
     )
     parser.add_argument(
-        "--timeout", type=float, default=600.0, help="seconds each side may take in all"
+        "--timeout", type=float, default=600.0, help="seconds each process may take"
     )
     args = parser.parse_args()
     grids = {**scene_grids(load_config()), **noise_grids(args.noise_sizes)}
@@ -181,13 +186,21 @@ def main() -> None:
             }
         np.savez(archive, **arrays)
         revision_root = export_revision(args.revision, (work / "revision").resolve())
-        sides = {}
-        for side, root in (("tree", REPO), ("rev", revision_root)):
-            sides[side] = run_side(root, archive, work / side, args.repeats, args.timeout)
+        sides: dict[str, dict] = {}
+        for _ in range(args.rounds):
+            for side, root in (("tree", REPO), ("rev", revision_root)):
+                run = run_side(root, archive, work / side, args.repeats, args.timeout)
+                if side in sides:
+                    best = sides[side]["ms"]
+                    run["ms"] = {name: min(ms, best[name]) for name, ms in run["ms"].items()}
+                sides[side] = run
     head = subprocess.run(
         ["git", "rev-parse", "--short", "HEAD"], cwd=REPO, capture_output=True, text=True
     ).stdout.strip()
-    print(f"working tree (HEAD {head}) against {args.revision}; min of {args.repeats} runs.\n")
+    print(
+        f"working tree (HEAD {head}) against {args.revision}; min of {args.repeats} runs in "
+        f"each of {args.rounds} alternating processes a side.\n"
+    )
     print(
         "| grid | voxels | tree ms | rev ms | tree / rev | ellipsoids tree / rev "
         "| ARI tree / rev |"
