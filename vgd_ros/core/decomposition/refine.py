@@ -35,11 +35,10 @@ def move_cuts(dec: _Decomposer, found: Found) -> Found:
     refitted to them."""
     p = dec.p
     labels = dec.labels
-    idx = np.flatnonzero(labels >= 0)
+    idx, xyz = dec.labelled()
     pairs, _, _ = contacts(labels, idx, dec.shape, p.connectivity)
     if len(pairs) == 0:
         return found
-    xyz = np.ascontiguousarray(np.array(np.unravel_index(idx, dec.shape), dtype=float).T)
     lab = labels[idx].astype(np.int64)
     # The pair loop is sequential (a moved cut changes the next pair's voxels) and costs a few
     # dozen small array calls per pair in numpy: compiled, with the same float expressions.
@@ -110,10 +109,9 @@ def split_branches(dec: _Decomposer, found: Found) -> Found:
     touches most if that one's refit encloses it, else (with ``branch_new_ellipsoids``) becomes
     an ellipsoid of its own where it can, else stays."""
     labels = dec.labels
-    idx = np.flatnonzero(labels >= 0)
+    idx, points = dec.labelled()
     if len(idx) == 0:
         return found
-    points = np.ascontiguousarray(np.array(np.unravel_index(idx, dec.shape), dtype=float).T)
     lab = labels[idx].astype(np.int64)
     cut = _off_axis_branches(dec, idx, points, lab, found)
     if not cut.any():
@@ -155,7 +153,7 @@ def _branches_of_their_own(
     stay = np.flatnonzero(cut & (lab == before))
     if len(stay) < p.min_voxels:
         return
-    cells = np.flatnonzero(dec.labels >= 0)[stay]
+    cells = dec.labelled()[0][stay]
     roots = label_kernels.pieces(cells, before[stay], _half_neighbourhood(dec), dec.labels.size)
     for root in np.unique(roots):
         members = stay[roots == root]
@@ -262,10 +260,9 @@ def split_narrowings(dec: _Decomposer, found: Found) -> Found:
     their voxels as the whole did (the coverage never falls)."""
     p = dec.p
     labels = dec.labels
-    idx = np.flatnonzero(labels >= 0)
+    idx, points = dec.labelled()
     if len(idx) == 0:
         return found
-    points = np.ascontiguousarray(np.array(np.unravel_index(idx, dec.shape), dtype=float).T)
     lab = labels[idx].astype(np.int64)
     out = list(found)
     min_side = max(p.narrowing_min_voxels, p.min_voxels)  # each half is an ellipsoid (step d)
@@ -329,11 +326,10 @@ def absorb_slivers(dec: _Decomposer, found: Found) -> Found:
     if not small:
         return found
     labels = dec.labels
-    idx = np.flatnonzero(labels >= 0)
+    idx, xyz = dec.labelled()
     pairs, _, _ = contacts(labels, idx, dec.shape, p.connectivity)
     if len(pairs) == 0:
         return found
-    xyz = np.ascontiguousarray(np.array(np.unravel_index(idx, dec.shape), dtype=float).T)
     lab = labels[idx].astype(np.int64)
     neighbours: dict[int, set[int]] = {e: set() for e in range(len(found))}
     for a, b in pairs:

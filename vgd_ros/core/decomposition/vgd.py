@@ -474,6 +474,7 @@ class _Decomposer:
         # (the same outcome as rejecting their ellipsoids one by one, without the work).
         self.obj_free = np.bincount(self.obj[self.occupied_idx], minlength=n_obj + 1)
         self.labels = np.full(occ.size, -1, dtype=np.int32)
+        self._labelled: tuple[np.ndarray, np.ndarray] | None = None
         # Visit stamps (an int stamp avoids clearing arrays between searches): of the voxels
         # gathered per expansion, and of the expansion's BFS, where voxels that are not free
         # carry label_kernels.NOT_FREE.
@@ -509,6 +510,17 @@ class _Decomposer:
             "middle": label_kernels.TIE_MIDDLE,
             "highest": label_kernels.TIE_HIGHEST,
         }[params.mode_tie_break]
+
+    def labelled(self) -> tuple[np.ndarray, np.ndarray]:
+        """The labelled voxels once step d is done: their flat indices (ascending) and their
+        (N, 3) coordinates (float). The passes after step d move voxels between ellipsoids but
+        never label or unlabel one, so the set is found once for all of them (a scan of the
+        box each)."""
+        if self._labelled is None:
+            idx = np.flatnonzero(self.labels >= 0)
+            points = np.array(np.unravel_index(idx, self.shape), dtype=float).T
+            self._labelled = (idx, np.ascontiguousarray(points))
+        return self._labelled
 
     def _grow(self, seed: int) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, ...], float]:
         """Expand an ellipsoid from ``seed`` (step c). Returns the voxels it was fitted to and
@@ -652,9 +664,8 @@ def decompose(
             )
         )
     ell = tuple(ellipsoids)
-    assigned = np.flatnonzero(dec.labels >= 0)
     joints = _joints(
-        dec.labels, assigned, dec.shape, lo - dec.pad, ell, geometry, params.connectivity
+        dec.labels, dec.labelled()[0], dec.shape, lo - dec.pad, ell, geometry, params.connectivity
     )
     return DecompositionResult(
         stamp_ns=grid.stamp_ns, geometry=geometry, ellipsoids=ell, joints=joints, labels=labels
