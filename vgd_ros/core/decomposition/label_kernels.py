@@ -454,11 +454,10 @@ def off_axis_branches(
     one of ``flat_offsets``), and the voxels off the axis among them
     (:func:`off_axis_pieces`)."""
     n = cells.shape[0]
-    where = np.full(size, -1, dtype=np.int64)
+    where = np.full(size, -1, dtype=np.int32)
     for v in range(n):
         where[cells[v]] = v
     cut = np.zeros(n, dtype=np.bool_)
-    along = np.empty(n)
     radial = np.empty(n)
     key = np.empty(n, dtype=np.int64)
     for k in range(3):
@@ -471,7 +470,6 @@ def off_axis_branches(
             a0, a1, a2 = dirs[e, k, 0], dirs[e, k, 1], dirs[e, k, 2]
             t = r0 * a0 + r1 * a1 + r2 * a2
             o0, o1, o2 = r0 - t * a0, r1 - t * a1, r2 - t * a2
-            along[v] = t
             radial[v] = math.sqrt(o0 * o0 + o1 * o1 + o2 * o2)
             slab = math.floor(t)
             key[v] = slab
