@@ -418,21 +418,25 @@ def _joints(
     unlabelled; ``idx`` = flat indices of the labelled voxels, ``offset`` = grid index of the
     array's voxel (0, 0, 0)."""
     pairs, counts, midpoints = contacts(flat_labels, idx, shape, connectivity)
-    joints = []
-    for j, ((ea, eb), cnt, mid) in enumerate(zip(pairs, counts, midpoints, strict=True)):
-        pos = geometry.centers((mid + offset)[None])[0]
-        joints.append(
-            Joint(
-                id=j,
-                ellipsoid_a=int(ea),
-                ellipsoid_b=int(eb),
-                position=pos,
-                v1=np.asarray(ellipsoids[ea].center) - pos,
-                v2=np.asarray(ellipsoids[eb].center) - pos,
-                n_contacts=int(cnt),
-            )
+    if len(pairs) == 0:
+        return ()
+    # All joints at once: the same arithmetic per row as one at a time.
+    positions = geometry.centers(midpoints + offset)
+    centers = np.array([np.asarray(e.center, dtype=float) for e in ellipsoids])
+    v1 = centers[pairs[:, 0]] - positions
+    v2 = centers[pairs[:, 1]] - positions
+    return tuple(
+        Joint(
+            id=j,
+            ellipsoid_a=int(pairs[j, 0]),
+            ellipsoid_b=int(pairs[j, 1]),
+            position=positions[j],
+            v1=v1[j],
+            v2=v2[j],
+            n_contacts=int(counts[j]),
         )
-    return tuple(joints)
+        for j in range(len(pairs))
+    )
 
 
 class _Decomposer:
@@ -652,11 +656,13 @@ def decompose(
     res = float(geometry.resolution)
     groups: dict[int, int] = {}
     ellipsoids = []
-    for eid, (obj, (center, dirs, semi), n_vox, ratio) in enumerate(found):
+    if found:  # the centres in one call, pad and crop undone
+        centers = geometry.centers(np.array([fit[0] for _, fit, _, _ in found]) - dec.pad + lo)
+    for eid, (obj, (_, dirs, semi), n_vox, ratio) in enumerate(found):
         ellipsoids.append(
             Ellipsoid(
                 id=eid,
-                center=geometry.centers((center - dec.pad + lo)[None])[0],  # undo pad and crop
+                center=centers[eid],
                 axes=dirs * (semi * res)[:, None],
                 n_voxels=n_vox,
                 empty_ratio=ratio,
