@@ -8,7 +8,7 @@ import numpy as np
 
 from vgd_ros.core.decomposition import label_kernels
 
-__all__ = ["contacts", "neighbour_offsets"]
+__all__ = ["contacts", "half_neighbour_offsets", "neighbour_offsets"]
 
 
 @lru_cache(maxsize=3)
@@ -23,6 +23,16 @@ def neighbour_offsets(connectivity: int) -> np.ndarray:
     return offsets
 
 
+@lru_cache(maxsize=3)
+def half_neighbour_offsets(connectivity: int) -> np.ndarray:
+    """The lexicographically positive half of :func:`neighbour_offsets` (each voxel pair once);
+    read-only, shared between calls."""
+    offsets = neighbour_offsets(connectivity)
+    half = offsets[[tuple(o) > (0, 0, 0) for o in offsets]]
+    half.flags.writeable = False
+    return half
+
+
 def contacts(
     flat_labels: np.ndarray, idx: np.ndarray, shape: tuple[int, ...], connectivity: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -32,9 +42,10 @@ def contacts(
     Returns ``(pairs, counts, midpoints)``: (K, 2) label pairs ``a < b`` in lexicographic
     order, (K,) neighbouring voxel pairs of each, (K, 3) mean of their midpoints in the array's
     voxel indices."""
-    offs = neighbour_offsets(connectivity)
     # Half of the neighbourhood (lexicographically positive offsets) visits each pair once.
-    offs = offs[[tuple(o) > (0, 0, 0) for o in offs]]
     return label_kernels.contacts(
-        flat_labels, np.asarray(idx, dtype=np.int64), offs, np.array(shape, dtype=np.int64)
+        flat_labels,
+        np.asarray(idx, dtype=np.int64),
+        half_neighbour_offsets(connectivity),
+        np.array(shape, dtype=np.int64),
     )

@@ -14,7 +14,11 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from vgd_ros.core.decomposition import ellipsoid_kernels, label_kernels
-from vgd_ros.core.decomposition.adjacency import contacts, neighbour_offsets
+from vgd_ros.core.decomposition.adjacency import (
+    contacts,
+    half_neighbour_offsets,
+    neighbour_offsets,
+)
 
 if TYPE_CHECKING:
     from vgd_ros.core.decomposition.vgd import _Decomposer
@@ -224,8 +228,7 @@ def _half_neighbourhood(dec: _Decomposer) -> np.ndarray:
     """Flat offsets of half of the 26-neighbourhood (each voxel pair once) in the decomposer's
     box: enough for the connected pieces, since joining is symmetric."""
     strides = np.array([dec.shape[1] * dec.shape[2], dec.shape[2], 1], dtype=np.int64)
-    offsets = neighbour_offsets(26)
-    return offsets[[tuple(o) > (0, 0, 0) for o in offsets]] @ strides
+    return half_neighbour_offsets(26) @ strides
 
 
 def _new_owners(dec: _Decomposer, idx: np.ndarray, lab: np.ndarray, cut: np.ndarray) -> np.ndarray:
