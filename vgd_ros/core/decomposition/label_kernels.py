@@ -36,6 +36,7 @@ __all__ = [
     "TIE_HIGHEST",
     "TIE_LOWEST",
     "TIE_MIDDLE",
+    "branch_owners",
     "component",
     "contacts",
     "first_seedable",
@@ -429,6 +430,53 @@ def _pieces_at(
             r = parent[r]
         parent[v] = r
     return parent
+
+
+@numba.njit(cache=True)
+def branch_owners(
+    cells: np.ndarray,
+    own: np.ndarray,
+    flat_labels: np.ndarray,
+    half_offsets: np.ndarray,
+    offsets: np.ndarray,
+    n_labels: int,
+) -> np.ndarray:
+    """The ellipsoid each cut voxel goes to (see
+    :func:`vgd_ros.core.decomposition.refine._new_owners`): ``cells`` (N,) the cut voxels' flat
+    indices into ``flat_labels`` (their ellipsoids ``own``, labels below ``n_labels``, an
+    unlabelled border), grouped into 26-connected branches over ``half_offsets``; per branch,
+    the ellipsoid other than a voxel's own that the branch's voxels touch most over the
+    neighbour ``offsets`` (cut voxels not counted; the lowest id on ties), else each voxel's
+    own."""
+    n = cells.shape[0]
+    roots = pieces(cells, np.zeros(n, dtype=np.int64), half_offsets, flat_labels.shape[0])
+    branch = np.full(n, -1, dtype=np.int64)  # branches numbered in order of their roots
+    n_branches = 0
+    for v in range(n):
+        if roots[v] == v:
+            branch[v] = n_branches
+            n_branches += 1
+    cut = np.zeros(flat_labels.shape[0], dtype=np.bool_)
+    for v in range(n):
+        branch[v] = branch[roots[v]]
+        cut[cells[v]] = True
+    votes = np.zeros((n_branches, n_labels), dtype=np.int64)
+    for v in range(n):
+        for o in range(offsets.shape[0]):
+            nb = np.uint64(cells[v] + offsets[o])
+            other = flat_labels[nb]
+            if other >= 0 and not cut[nb] and other != own[v]:
+                votes[branch[v], other] += 1
+    out = own.copy()
+    for v in range(n):
+        row = votes[branch[v]]
+        best = 0
+        for e in range(1, n_labels):
+            if row[e] > row[best]:
+                best = e
+        if row[best] > 0:
+            out[v] = best
+    return out
 
 
 @numba.njit(cache=True)

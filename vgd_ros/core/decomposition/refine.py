@@ -234,24 +234,15 @@ def _half_neighbourhood(dec: _Decomposer) -> np.ndarray:
 def _new_owners(dec: _Decomposer, idx: np.ndarray, lab: np.ndarray, cut: np.ndarray) -> np.ndarray:
     """The ellipsoid each cut voxel goes to: per 26-connected branch of cut voxels, the other
     ellipsoid whose voxels it touches most (the lowest id on ties), else its own."""
-    cells = idx[cut]
-    roots = label_kernels.pieces(
-        cells, np.zeros(len(cells), dtype=np.int64), _half_neighbourhood(dec), dec.labels.size
-    )
-    branch = np.unique(roots, return_inverse=True)[1]
-    kept = dec.labels.copy()
-    kept[cells] = -1
     strides = np.array([dec.shape[1] * dec.shape[2], dec.shape[2], 1], dtype=np.int64)
-    offsets = neighbour_offsets(dec.p.connectivity) @ strides
-    touching = kept[cells[:, None] + offsets[None, :]]
-    own = lab[cut]
-    valid = (touching >= 0) & (touching != own[:, None])
-    n_labels = int(lab.max()) + 1
-    keys = (np.broadcast_to(branch[:, None], touching.shape) * n_labels + touching)[valid]
-    votes = np.bincount(keys, minlength=(int(branch.max()) + 1) * n_labels)
-    votes = votes.reshape(-1, n_labels)
-    owner = np.where(votes.max(axis=1) > 0, votes.argmax(axis=1), -1)[branch]
-    return np.where(owner >= 0, owner, own)
+    return label_kernels.branch_owners(
+        idx[cut],
+        lab[cut],
+        dec.labels,
+        _half_neighbourhood(dec),
+        neighbour_offsets(dec.p.connectivity) @ strides,
+        int(lab.max()) + 1,
+    )
 
 
 def split_narrowings(dec: _Decomposer, found: Found) -> Found:
