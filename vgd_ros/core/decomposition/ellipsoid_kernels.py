@@ -251,6 +251,34 @@ def _inside_z(m: np.ndarray, q_xy: float, dx: float, dy: float, dz: float) -> bo
     return q_xy + dz * (lin + m[2, 2] * dz) <= INSIDE_EPS
 
 
+# How far above INSIDE_EPS the minimum of the quadratic form along a column must lie for the
+# column to hold no inside point: far above the rounding of the form (1e-13 for the boxes here),
+# far below the change of the form between lattice points.
+_COLUMN_MARGIN = 1e-6
+
+
+@numba.njit(cache=True)
+def _z_span(
+    m: np.ndarray, q_xy: float, dx: float, dy: float, center_z: float, z_lo: int, z_hi: int
+) -> tuple[int, int]:
+    """The lattice z in [z_lo, z_hi] of one (x, y) column that may be inside (p - c)ᵀ M (p - c)
+    <= 1: those between the roots of the form along the column, widened by one on each side,
+    so that only they are tested with :func:`_inside_z` (a rotated ellipsoid fills a small
+    share of its box). Every z the exact test passes lies in it: the roots are off by the
+    form's rounding only, a tiny fraction of a voxel. ``(z_lo, z_lo - 1)`` when none can be.
+    Worth it in the bisections of the refits (about 15 % of their time), not in a lone call."""
+    lin = (2.0 * m[0, 2]) * dx + (2.0 * m[1, 2]) * dy
+    a = m[2, 2]
+    vertex = -lin / (2.0 * a)  # where the form is smallest along the column, relative to c
+    q_min = q_xy - lin * lin / (4.0 * a)
+    if q_min > INSIDE_EPS + _COLUMN_MARGIN:
+        return z_lo, z_lo - 1
+    half = math.sqrt(max(INSIDE_EPS - q_min, 0.0) / a)
+    first = max(z_lo, math.floor(center_z + vertex - half) - 1)
+    last = min(z_hi, math.ceil(center_z + vertex + half) + 1)
+    return first, last
+
+
 @numba.njit(cache=True)
 def inside_box(lo: np.ndarray, hi: np.ndarray, center: np.ndarray, m: np.ndarray) -> np.ndarray:
     """Boolean mask over the integer box [lo, hi] of the lattice points inside the ellipsoid
@@ -559,28 +587,33 @@ def refit_enclosing(
     as the empty ratio allows (:func:`enclosing_scale`), or, where the fit itself breaks
     ``max_empty_ratio``, shrunk by a factor down to ``min_shrink`` until it keeps it. Returns its
     centre, directions and semi-axes, its voxel count and its empty ratio."""
+    # Moments about the first voxel (exact: small integers, in any order), as fit_ellipsoid
+    # takes them, gathered in one pass over the labels into room for all of them.
+    rel = np.empty((3, lab.shape[0]))
+    r0, r1, r2 = 0.0, 0.0, 0.0
+    m1 = np.zeros(3)
+    m2 = np.zeros(6)  # xx, xy, xz, yy, yz, zz
     n = 0
-    for j in range(lab.shape[0]):
-        if lab[j] == e:
-            n += 1
-    # Moments about the first voxel (exact: small integers), as fit_ellipsoid takes them.
-    rel = np.empty((3, n))
-    ref = np.empty(3)
-    s1 = np.zeros(3)
-    s2 = np.zeros((3, 3))
-    k = 0
     for j in range(lab.shape[0]):
         if lab[j] != e:
             continue
-        if k == 0:
-            ref[:] = xyz[j]
-        for a in range(3):
-            rel[a, k] = xyz[j, a] - ref[a]
-            s1[a] += rel[a, k]
-        for a in range(3):
-            for b in range(3):
-                s2[a, b] += rel[a, k] * rel[b, k]
-        k += 1
+        if n == 0:
+            r0, r1, r2 = xyz[j, 0], xyz[j, 1], xyz[j, 2]
+        x, y, z = xyz[j, 0] - r0, xyz[j, 1] - r1, xyz[j, 2] - r2
+        rel[0, n], rel[1, n], rel[2, n] = x, y, z
+        m1[0] += x
+        m1[1] += y
+        m1[2] += z
+        m2[0] += x * x
+        m2[1] += x * y
+        m2[2] += x * z
+        m2[3] += y * y
+        m2[4] += y * z
+        m2[5] += z * z
+        n += 1
+    ref = np.array([r0, r1, r2])
+    s1 = m1
+    s2 = np.array([[m2[0], m2[1], m2[2]], [m2[1], m2[3], m2[4]], [m2[2], m2[4], m2[5]]])
     center, dirs, semi = fit(
         rel, n, s1, s2, sigma_scale, min_semi_axis, extent_padding, center_on_extent
     )
@@ -634,7 +667,8 @@ def empty_ratio(
             dy = float(y) - center[1]
             q_xy = _q_xy(m, dx, dy)
             row_in = 0 <= x < shape[0] and 0 <= y < shape[1]
-            for z in range(lo[2], hi[2] + 1):
+            z_first, z_last = _z_span(m, q_xy, dx, dy, center[2], lo[2], hi[2])
+            for z in range(z_first, z_last + 1):
                 if not _inside_z(m, q_xy, dx, dy, float(z) - center[2]):
                     continue
                 n_inside += 1
