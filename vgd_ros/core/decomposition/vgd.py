@@ -45,7 +45,8 @@ Implementation notes:
   checks.
 * The per-voxel loops (the labelling of the objects, the component search, the seed, the
   expansion with its refits and inside tests, the contacts between ellipsoids, the pair loop of
-  ``move_cuts``, the refits and the pieces of ``split_branches``' slices) are compiled with
+  ``move_cuts``, the refits, the slicings and new owners of ``split_branches``, the profile of
+  ``split_narrowings``, the candidate unions of ``absorb_slivers``) are compiled with
   numba: an ellipsoid's in
   :mod:`vgd_ros.core.decomposition.ellipsoid_kernels`, the searches and loops over labels in
   :mod:`vgd_ros.core.decomposition.label_kernels`; this module keeps the loop over components,
