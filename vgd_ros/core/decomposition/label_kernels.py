@@ -177,7 +177,7 @@ def contacts(
                 mids[h, 1] = y + offsets[o, 1] / 2.0
                 mids[h, 2] = z + offsets[o, 2] / 2.0
                 h += 1
-    order = np.argsort(keys, kind="mergesort")
+    order = _order_by_pair(keys, n)
     n_pairs = 0
     for h in range(n_hits):
         if h == 0 or keys[order[h]] != keys[order[h - 1]]:
@@ -198,6 +198,35 @@ def contacts(
         for d in range(3):
             sums[k, d] = sums[k, d] / counts[k]
     return pairs, counts, sums
+
+
+@numba.njit(cache=True)
+def _order_by_pair(keys: np.ndarray, n: int) -> np.ndarray:
+    """The stable ascending order of ``keys`` = ``a * n + b`` (0 <= a, b < n): two counting
+    sorts, by b then by a, each linear in the keys and ``n``."""
+    m = keys.shape[0]
+    by_b = np.empty(m, dtype=np.int64)
+    start = np.zeros(n + 1, dtype=np.int64)
+    for h in range(m):
+        start[keys[h] % n + 1] += 1
+    for k in range(n):
+        start[k + 1] += start[k]
+    for h in range(m):
+        b = keys[h] % n
+        by_b[start[b]] = h
+        start[b] += 1
+    order = np.empty(m, dtype=np.int64)
+    start[:] = 0
+    for h in range(m):
+        start[keys[h] // n + 1] += 1
+    for k in range(n):
+        start[k + 1] += start[k]
+    for i in range(m):
+        h = by_b[i]
+        a = keys[h] // n
+        order[start[a]] = h
+        start[a] += 1
+    return order
 
 
 @numba.njit(cache=True)
