@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from vgd_ros.config import DEFAULT_CONFIG, load_config
-from vgd_ros.core.decomposition import label_kernels, refine
+from vgd_ros.core.decomposition import label_kernels, narrowing_kernels, refine
 from vgd_ros.core.decomposition.adjacency import contacts
 from vgd_ros.core.decomposition.ellipsoids import (
     correct_axes,
@@ -802,7 +802,7 @@ def test_prefix_quantiles_are_numpys(q) -> None:
     values = np.random.default_rng(0).integers(0, 80, 23).astype(float)
     expected = [np.quantile(values[: k + 1], q) for k in range(len(values))]
     np.testing.assert_allclose(
-        label_kernels.prefix_quantiles(values, q), expected, rtol=0, atol=1e-12
+        narrowing_kernels.prefix_quantiles(values, q), expected, rtol=0, atol=1e-12
     )
 
 

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from vgd_ros.core.decomposition import ellipsoid_kernels, label_kernels
+from vgd_ros.core.decomposition import ellipsoid_kernels, label_kernels, narrowing_kernels
 from vgd_ros.core.decomposition.adjacency import (
     contacts,
     half_neighbour_offsets,
@@ -267,7 +267,9 @@ def split_narrowings(dec: _Decomposer, found: Found) -> Found:
             continue
         # The profile counts the slivers on its surface too (ellipsoids mostly inside it): one
         # that took a patch of a cylinder's skin is no narrowing of the cylinder.
-        counted, along = label_kernels.narrowing_profile(points, lab, e, center, dirs, semi, sizes)
+        counted, along = narrowing_kernels.narrowing_profile(
+            points, lab, e, center, dirs, semi, sizes
+        )
         neck = _narrowest_slice(np.bincount(along), *narrowing)
         if neck is None:
             continue
@@ -304,7 +306,7 @@ def _narrowest_slice(
     ``1 + depth`` times its count or more on both sides and each side of the cut ``min_side``
     voxels or more (the slice itself goes with the lower side). None where no slice qualifies
     (lowest index on ties)."""
-    neck = label_kernels.narrowest_slice(
+    neck = narrowing_kernels.narrowest_slice(
         np.ascontiguousarray(counts, dtype=np.int64), float(depth), int(min_side), side_quantile
     )
     return None if neck < 0 else int(neck)

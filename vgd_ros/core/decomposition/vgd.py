@@ -49,7 +49,8 @@ Implementation notes:
   ``split_narrowings``, the candidate unions of ``absorb_slivers``) are compiled with
   numba: an ellipsoid's in
   :mod:`vgd_ros.core.decomposition.ellipsoid_kernels`, the searches and loops over labels in
-  :mod:`vgd_ros.core.decomposition.label_kernels`; this module keeps the loop over components,
+  :mod:`vgd_ros.core.decomposition.label_kernels`, the narrowing profile in
+  :mod:`vgd_ros.core.decomposition.narrowing_kernels`; this module keeps the loop over components,
   the acceptance and the joints. The kernels evaluate every float expression in the order written
   (no fastmath): results are bit-reproducible on one machine and LAPACK build (the SVD's
   kernels, OpenBLAS's, are chosen per CPU: other CPUs may differ in the last bits of an axis).
