@@ -86,11 +86,16 @@ def refit(dec: _Decomposer, xyz: np.ndarray, lab: np.ndarray, e: int, group: int
     """Ellipsoid ``e`` refitted to its voxels after its cuts moved; where the fit to them is too
     empty even before it is scaled to enclose them, the largest smaller ellipsoid (down to
     ``MIN_SHRINK``) that keeps the criterion, its voxels staying as the cut put them."""
-    p = dec.p
     center, dirs, semi, n_vox, ratio = ellipsoid_kernels.refit_enclosing(
-        xyz,
-        lab,
-        e,
+        xyz, lab, e, *_refit_arguments(dec)
+    )
+    return (group, (center, dirs, semi), n_vox, ratio)
+
+
+def _refit_arguments(dec: _Decomposer) -> tuple:
+    """The grid and the fit's parameters, as the refitting kernels take them after the voxels."""
+    p = dec.p
+    return (
         dec.state,
         dec.shape_arr,
         p.sigma_scale,
@@ -100,7 +105,6 @@ def refit(dec: _Decomposer, xyz: np.ndarray, lab: np.ndarray, e: int, group: int
         p.max_empty_ratio,
         MIN_SHRINK,
     )
-    return (group, (center, dirs, semi), n_vox, ratio)
 
 
 #: Smallest factor a refitted ellipsoid is shrunk by to keep max_empty_ratio.
@@ -338,18 +342,7 @@ def absorb_slivers(dec: _Decomposer, found: Found) -> Found:
             continue  # it has absorbed enough itself
         # The candidates' unions are refitted in one compiled call (a few dozen a frame).
         other, center, dirs, semi, n_vox, ratio = ellipsoid_kernels.best_union(
-            xyz,
-            lab,
-            e,
-            np.array(sorted(neighbours[e]), dtype=np.int64),
-            dec.state,
-            dec.shape_arr,
-            p.sigma_scale,
-            p.min_semi_axis,
-            p.extent_padding,
-            p.center == "extent",
-            p.max_empty_ratio,
-            MIN_SHRINK,
+            xyz, lab, e, np.array(sorted(neighbours[e]), dtype=np.int64), *_refit_arguments(dec)
         )
         if other < 0:
             continue
