@@ -225,7 +225,7 @@ class LooseLimbedModel:
         holds (a limb that moved or turned off its prediction) claims the unexplained voxels
         out to ``predicted_outlier_radius``, in ``index`` (in place)."""
         p = self.params
-        expected = 4.0 / 3.0 * np.pi * np.prod(semi_axes, axis=1) / size**3
+        expected = _expected_voxels(semi_axes, size)
         counts = np.bincount(index[index >= 0], minlength=len(centres))
         lost = np.flatnonzero(counts < p.lost_share * expected)
         free = np.flatnonzero(index < 0)
@@ -298,15 +298,16 @@ class LooseLimbedModel:
         hold, with that expected count."""
         p = self.params
         order = sorted(self._parts)
+        if not order:
+            return {}
         counts = np.bincount(index[index >= 0], minlength=len(order))
-        lost = {}
-        for k, pid in enumerate(order):
-            part = self._parts[pid]
-            semi = np.maximum(part.semi_axes, p.min_semi_axis_voxels * size)
-            expected = 4.0 / 3.0 * np.pi * float(np.prod(semi)) / size**3
-            if part.confirmed and counts[k] < p.lost_share * expected:
-                lost[pid] = expected
-        return lost
+        semi = np.array([self._parts[pid].semi_axes for pid in order])
+        expected = _expected_voxels(np.maximum(semi, p.min_semi_axis_voxels * size), size)
+        return {
+            pid: float(expected[k])
+            for k, pid in enumerate(order)
+            if self._parts[pid].confirmed and counts[k] < p.lost_share * expected[k]
+        }
 
     def _reacquiring(self, centre: np.ndarray, voxels: int, lost: dict[int, float]) -> int | None:
         """The lost part nearest a detection at ``centre`` of ``voxels`` voxels, if that lies
@@ -770,6 +771,11 @@ class _Overlap:
             n / max(self.part_size(b), 1) >= share and in_a.get(e, 0.0) >= share
             for e, n in self.of_part(b)
         )
+
+
+def _expected_voxels(semi_axes: np.ndarray, size: float) -> np.ndarray:
+    """(K,) voxels of edge ``size`` that solid ellipsoids of (K, 3) ``semi_axes`` hold."""
+    return 4.0 / 3.0 * np.pi * np.prod(semi_axes, axis=1) / size**3
 
 
 def _fit_one(
