@@ -171,6 +171,34 @@ def test_rclpy_cdr_equals_rosbags_cdr(type_name):
     assert_same_fields(msg, again, type_name)
 
 
+# The foreign types the runner, the importer and the synthetic capture write besides vgd_msgs.
+WRITTEN_TYPES = (
+    *(f"vgd_msgs/msg/{t}" for t in VGD_TYPES),
+    "sensor_msgs/msg/Image",
+    "sensor_msgs/msg/CameraInfo",
+    "sensor_msgs/msg/PointCloud2",
+    "visualization_msgs/msg/MarkerArray",
+    "tf2_msgs/msg/TFMessage",
+)
+
+
+@pytest.mark.parametrize("msgtype", WRITTEN_TYPES)
+def test_bag_writer_bytes_are_rclpy_cdr_with_zeroed_padding(tmp_path, msgtype):
+    from rclpy.serialization import serialize_message
+
+    store = vgd_typestore()
+    msg = sample(msgtype.replace("/msg/", "/"))
+    with BagWriter(tmp_path / "bag") as bag:
+        bag.add_topic("t", msgtype)
+        bag.write("t", 1, msg)
+    with BagReader(tmp_path / "bag") as bag:
+        (written,) = [bytes(m.raw) for m in bag.messages(["t"])]
+    rclpy_bytes = serialize_message(msg)
+    canonical = bytes(store.serialize_cdr(store.deserialize_cdr(rclpy_bytes, msgtype), msgtype))
+    assert written == canonical
+    assert len(written) == len(rclpy_bytes)
+
+
 def test_core_imports_without_rclpy():
     script = textwrap.dedent(
         """

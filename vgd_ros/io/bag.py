@@ -14,8 +14,10 @@ rest from a recovered copy; :func:`repair_bag` rebuilds the bag in place (``vgd 
 
 from __future__ import annotations
 
+import array
 import contextlib
 import errno
+import functools
 import importlib
 import logging
 import os
@@ -29,6 +31,7 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any
 
+import numpy as np
 from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
 from rosbags.highlevel import AnyReader
@@ -237,19 +240,16 @@ class BagWriter:
         return tuple(self._topics)
 
     def write(self, topic: str, log_time_ns: int, message: Any) -> None:
-        """Serialize an rclpy message object to CDR (as a publisher would) and write it.
+        """Serialize an rclpy message object to CDR (the bytes a publisher sends) and write it.
 
-        rclpy's ``serialize_message`` leaves the CDR alignment padding uninitialized (whatever
-        was in memory), so the same message would give different bytes from run to run. One pass
-        through the rosbags typestore (same layout, zeroed padding) makes bags reproducible.
+        The typestore serializes it, not rclpy: rclpy's ``serialize_message`` leaves the CDR
+        alignment padding uninitialized (whatever was in memory), so the same message would
+        give different bytes from run to run; the typestore zeroes it (the same layout
+        otherwise), and reading the rclpy message directly costs a fifth of serializing it
+        twice and parsing it once.
         """
-        from rclpy.serialization import serialize_message
-
         msgtype = self._record(topic).msgtype
-        store = self._typestore
-        canonical = store.serialize_cdr(
-            store.deserialize_cdr(serialize_message(message), msgtype), msgtype
-        )
+        canonical = self._typestore.serialize_cdr(_CdrView(message), msgtype)
         self.write_raw(topic, log_time_ns, canonical)
 
     def write_raw(self, topic: str, log_time_ns: int, data: bytes | memoryview) -> None:
@@ -317,6 +317,46 @@ class BagWriter:
     def _write_metadata(self) -> None:
         text = metadata_yaml(self._file_name, list(self._topics.values()), *self._times())
         write_metadata(self.path, text)
+
+
+class _CdrView:
+    """An rclpy message as the typestore's serializer reads it: the same fields, with the
+    primitive sequences that rclpy keeps as ``array.array`` seen as numpy arrays (no copy)."""
+
+    __slots__ = ("_message",)
+
+    def __init__(self, message: Any) -> None:
+        self._message = message
+
+    def __getattr__(self, name: str) -> Any:
+        return _cdr_value(getattr(self._message, name))
+
+
+def _cdr_value(value: Any) -> Any:
+    if isinstance(value, array.array):
+        return np.frombuffer(value, dtype=value.typecode)
+    if isinstance(value, list):
+        return [_cdr_value(item) for item in value]
+    if hasattr(type(value), "get_fields_and_field_types") and _holds_arrays(type(value)):
+        return _CdrView(value)
+    return value
+
+
+@functools.cache
+def _holds_arrays(message_class: type) -> bool:
+    """Whether an rclpy message class holds a primitive sequence at any depth (a Point, a
+    Header need no view: the typestore reads them as they are)."""
+    for kind in message_class.get_fields_and_field_types().values():
+        sequence = kind.startswith("sequence<")
+        element = kind.removeprefix("sequence<").split(",")[0].rstrip(">").split("[")[0]
+        if "/" in element:
+            package, name = element.split("/")
+            nested = getattr(importlib.import_module(f"{package}.msg"), name)
+            if _holds_arrays(nested):
+                return True
+        elif sequence and not element.startswith(("string", "wstring")):
+            return True
+    return False
 
 
 def _qos_text(qos: Qos) -> str:
