@@ -142,6 +142,8 @@ class RunSummary:
     carve_cameras: int = 0
     #: The ingest synchronizer's counters at the end (images no set took, partial sets).
     sync: SyncStats = field(default_factory=SyncStats)
+    #: Images left out per camera that missed the background interval (IngestStage).
+    without_background: dict[str, int] = field(default_factory=dict)
     interrupted: bool = False
 
     @property
@@ -286,6 +288,7 @@ def run_bag(
     summary.wall_s = time.perf_counter() - start
     summary.stage_s = dict(pipeline.seconds)
     summary.sync = pipeline.ingest.sync_stats
+    summary.without_background = dict(pipeline.ingest.without_background)
     summary.thin_sets = pipeline.thin_sets
     summary.carve_cameras = pipeline.fusion.min_cameras
     return summary

@@ -118,11 +118,35 @@ def test_a_camera_of_another_size_or_image_kind_starts_afresh() -> None:
     assert resized._models["cam00"] is old._models["cam00"]
     assert resized._models["cam01"].n_learned == 0
     assert resized.add_image("cam01", 200, _subject(250, size=(16, 12))) == []  # learning
+    assert resized.without_background == {}  # a changed camera learns, as its warning says
     text = resized.background_source(newest_stamp_ns=200)
     assert text.startswith("background_until is past, so its background is learned from its")
     assert "stamped before" in resized.background_source(newest_stamp_ns=50)
     silhouettes = IngestStage(old.rig, old.params, image_kind=IMAGE_KIND_SILHOUETTES, previous=old)
     assert silhouettes.changed == ("cam00", "cam01")
+
+
+def test_a_camera_whose_background_frames_were_lost_is_left_out_of_the_sets() -> None:
+    rig = camera_ring(4, size=(8, 6), center=np.zeros(3), radius=1.0)
+    stage = IngestStage(rig, IngestParams(), background_until_ns=100)
+    for stamp in (0, 50):
+        for name in rig.names[:3]:  # cam03's background frames never arrive
+            assert stage.add_image(name, stamp, _subject(90)) == []
+    sets = []
+    for stamp in (200, 300, 400, 500):
+        for name in rig.names:
+            sets += stage.add_image(name, stamp, _subject(250))
+    sets += stage.flush()
+    assert [s.stamp_ns for s in sets] == [200, 300, 400, 500]
+    assert stage.without_background == {"cam03": 4}
+    for silhouettes in sets:
+        assert silhouettes.names == ("cam00", "cam01", "cam02")
+        for p in silhouettes.probabilities:
+            assert p[2:4, 2:6].min() > 0.9 * 255  # the subject stays foreground in the others
+    # Without any camera's background frames, every camera learns from its first frames.
+    none_learned = IngestStage(rig, IngestParams(), background_until_ns=100)
+    assert none_learned.add_image("cam00", 200, _subject(250)) == []
+    assert none_learned.without_background == {}
 
 
 def test_sets_carry_each_camera_s_source_stamp_and_optical_frame() -> None:

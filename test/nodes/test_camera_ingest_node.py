@@ -482,6 +482,26 @@ def test_a_camera_whose_image_size_changed_starts_afresh_with_a_warning(make_nod
     assert node.problems.counts == {}
 
 
+def test_a_camera_without_background_frames_is_left_out_with_one_warning(make_node, capfd) -> None:
+    node = make_node(**{"ingest.min_cameras": 2.0})
+    node._on_calibration(_frames_calibration())
+    for i in range(3):
+        for name in ("cam00", "cam01"):  # cam02's background frames were dropped
+            node._on_image(name, _frame(i * FRAME, subject=False))
+    for i in range(12, 16):
+        for name in ("cam00", "cam01", "cam02"):
+            node._on_image(name, _frame(i * FRAME, subject=True))
+    (line,) = warnings_about(capfd.readouterr().err, "has no background")
+    assert "'cam02'" in line and "left out of the sets" in line
+    assert node.problems.counts == {"no-background:cam02": 4}
+    assert node._sync_counters()["no background cam02"] == 4
+    node._publish(node.stage, node.stage.flush())
+    assert published_stamps(node) == [i * FRAME for i in range(12, 16)]
+    for msg in node.publisher.messages:
+        assert list(msg.camera_names) == ["cam00", "cam01"]
+        assert _subject_is_foreground(msg)
+
+
 @pytest.mark.parametrize("frame", ["", "map"])
 def test_a_calibration_in_another_frame_is_rejected(make_node, capfd, frame) -> None:
     node = make_node()

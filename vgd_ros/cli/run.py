@@ -86,6 +86,7 @@ def run(args: argparse.Namespace) -> int:
             "thin_sets": summary.thin_sets,
             "dropped_images": {n: s.dropped for n, s in sorted(summary.sync.streams.items())},
             "left_out": {n: s.left_out for n, s in sorted(summary.sync.streams.items())},
+            "no_background": dict(sorted(summary.without_background.items())),
         },
         "interrupted": summary.interrupted,
     }
@@ -95,6 +96,13 @@ def run(args: argparse.Namespace) -> int:
             f"vgd run: warning: {summary.images} images read but no frame came out: without "
             f"background images the first {learn} frames of each camera only teach the "
             "background (ingest.background.learn_frames); is the capture that long?",
+            file=sys.stderr,
+        )
+    if summary.without_background:
+        print(
+            f"vgd run: warning: cameras {sorted(summary.without_background)} have no background "
+            "image (none before the rig's background_until, from which the other cameras "
+            "learned theirs: dropped?): their images were left out of the sets",
             file=sys.stderr,
         )
     if summary.thin_sets:

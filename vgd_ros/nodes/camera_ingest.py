@@ -267,6 +267,14 @@ class CameraIngestNode(GuardedNode):
             self.problems.report(f"image:{topic}.{err.cause}", f"image dropped: {field}: {err}")
             return
         self._idle_since = time.monotonic()
+        if camera in stage.without_background:
+            self.problems.report(
+                f"no-background:{camera}",
+                f"camera {camera!r} has no background: none of its images came before "
+                f"background_until ({stage.background_until_ns} ns), from which the other "
+                "cameras learned theirs; its images are left out of the sets (learned from "
+                "frames with the subject in view, its silhouettes would carve the subject away)",
+            )
         self._check_frame_id(stage, camera, msg.header.frame_id)
         self._publish(stage, sets)
 
@@ -302,6 +310,9 @@ class CameraIngestNode(GuardedNode):
         stats = self.stage.sync_stats
         out = {f"dropped {name}": s.dropped for name, s in sorted(stats.streams.items())}
         out |= {f"left out {name}": s.left_out for name, s in sorted(stats.streams.items())}
+        out |= {
+            f"no background {name}": n for name, n in sorted(self.stage.without_background.items())
+        }
         out["partial sets"] = stats.partial_sets
         out["queue images"] = sum(s.queued for s in stats.streams.values())
         return out
