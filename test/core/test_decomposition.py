@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -475,6 +476,25 @@ def test_every_ellipsoid_of_the_scenes_keeps_the_validity_criterion(scene_name, 
         result = decompose(grid, params)
         check_invariants(result, grid, params)
         assert np.all(empty_ratios(result, grid) <= params.max_empty_ratio + 1e-12)
+
+
+def test_a_branch_split_that_leaves_its_ellipsoid_too_empty_is_undone():
+    # The fused grid of a hard capture (dog_man, 320x240, noise 5, one background frame): taking
+    # a branch off an oblique limb left a thin rest whose refit, even shrunk, was 0.58 empty.
+    from vgd_ros.core.evaluation.metrics import empty_ratios
+
+    stored = np.load(Path(__file__).parents[1] / "data" / "oblique_branch_grid.npz")
+    shape = tuple(int(n) for n in stored["shape"])
+    occupied = np.unpackbits(stored["bits"])[: math.prod(shape)].reshape(shape).astype(bool)
+    padded = np.pad(occupied, 1)
+    geometry = GridGeometry(
+        origin=np.zeros(3), resolution=float(stored["resolution"]), shape=padded.shape
+    )
+    grid = OccupancyGrid(0, geometry, padded.astype(np.float32), threshold=0.5)
+    params = load_config().decomposition.decomposition
+    result = decompose(grid, params)
+    check_invariants(result, grid, params)
+    assert np.all(empty_ratios(result, grid) <= params.max_empty_ratio + 1e-12)
 
 
 @pytest.mark.parametrize("move_cuts", [False, True])

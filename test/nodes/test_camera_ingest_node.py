@@ -492,7 +492,8 @@ def test_a_camera_without_background_frames_is_left_out_with_one_warning(make_no
         for name in ("cam00", "cam01", "cam02"):
             node._on_image(name, _frame(i * FRAME, subject=True))
     (line,) = warnings_about(capfd.readouterr().err, "has no background")
-    assert "'cam02'" in line and "left out of the sets" in line
+    assert "'cam02'" in line
+    assert "left out of the sets" in line
     assert node.problems.counts == {"no-background:cam02": 4}
     assert node._sync_counters()["no background cam02"] == 4
     node._publish(node.stage, node.stage.flush())

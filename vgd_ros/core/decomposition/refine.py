@@ -136,14 +136,25 @@ def split_branches(dec: _Decomposer, found: Found) -> Found:
     if dec.p.branch_new_ellipsoids:
         _branches_of_their_own(dec, points, lab, before, cut, out)
         refitted = {}  # their own branches left other ellipsoids
-    changed = np.zeros(len(out), dtype=bool)
-    differs = lab != before
-    changed[lab[differs]] = True
-    changed[before[differs]] = True
-    counts = np.bincount(lab, minlength=len(out))
-    for e in np.flatnonzero(changed & (counts > 0)):
-        out[e] = refitted.get(int(e)) or refit(dec, points, lab, int(e), out[e][0])
-    return _renumber(dec, idx, lab, out, counts > 0)
+    while True:
+        changed = np.zeros(len(out), dtype=bool)
+        differs = lab != before
+        changed[lab[differs]] = True
+        changed[before[differs]] = True
+        counts = np.bincount(lab, minlength=len(out))
+        out[: len(found)] = [out[e] if changed[e] else found[e] for e in range(len(found))]
+        refits = np.flatnonzero(changed & (counts > 0))
+        for e in refits:
+            out[e] = refitted.get(int(e)) or refit(dec, points, lab, int(e), out[e][0])
+        # A refit that even shrunk stays emptier than the criterion allows (a branch of an
+        # oblique limb taken, the ellipsoid left with a thin rest): the moves into and out of
+        # it are undone, and the others refitted again.
+        too_empty = [int(e) for e in refits if out[e][3] > dec.p.max_empty_ratio]
+        if not too_empty:
+            return _renumber(dec, idx, lab, out, counts > 0)
+        undo = differs & (np.isin(lab, too_empty) | np.isin(before, too_empty))
+        lab[undo] = before[undo]
+        refitted = {}
 
 
 def _branches_of_their_own(
