@@ -7,9 +7,15 @@ and the bag's log time, so a Foxglove or ``ros2 bag play`` of the output lines u
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
+import multiprocessing
+import os
+import queue
+import signal
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -90,26 +96,27 @@ class Pipeline:
         #: Sets of fewer cameras than the fusion needs to make a voxel occupied: left out.
         self.thin_sets = 0
 
-    def add_image(self, camera: str, stamp_ns: int, pixels) -> list[FrameResult]:
+    def ingest_image(self, camera: str, stamp_ns: int, pixels) -> list[Silhouettes]:
+        """Segment one camera image; return the silhouette sets it completes."""
         t0 = time.perf_counter()
         sets = self.ingest.add_image(camera, stamp_ns, pixels)
         self.seconds["ingest"] += time.perf_counter() - t0
-        return self._process_carvable(sets)
+        return sets
 
-    def flush(self) -> list[FrameResult]:
-        """End of input: the results of the sets the synchronizer still holds."""
+    def flush_ingest(self) -> list[Silhouettes]:
+        """End of input: the sets the synchronizer still holds."""
         t0 = time.perf_counter()
         sets = self.ingest.flush()
         self.seconds["ingest"] += time.perf_counter() - t0
-        return self._process_carvable(sets)
+        return sets
 
-    def _process_carvable(self, sets: list[Silhouettes]) -> list[FrameResult]:
-        """The results of the sets with enough cameras for the fusion to carve; the partial
-        sets with fewer are counted (``thin_sets``), as occupancy_fusion counts them. (A rig
-        too small for the fusion gives empty grids, which the run's summary warns of.)"""
+    def carvable(self, sets: list[Silhouettes]) -> list[Silhouettes]:
+        """The sets with enough cameras for the fusion to carve; the partial sets with fewer
+        are counted (``thin_sets``), as occupancy_fusion counts them. (A rig too small for the
+        fusion gives empty grids, which the run's summary warns of.)"""
         carvable = [s for s in sets if self.fusion.can_fill(len(s.names))]
         self.thin_sets += len(sets) - len(carvable)
-        return [self.process(s) for s in carvable]
+        return carvable
 
     def process(self, silhouettes: Silhouettes) -> FrameResult:
         t0 = time.perf_counter()
@@ -194,11 +201,14 @@ def run_bag(
     max_frames: int | None = None,
     compression: str = "zstd",
     stop: Callable[[], bool] | None = None,
+    ingest_process: bool | None = None,
 ) -> RunSummary:
     """Run the whole pipeline over a bag and write every output into a new bag, its chunks
     compressed with ``compression`` (see :data:`~vgd_ros.io.bag.COMPRESSIONS`). ``stop`` is
     asked after every image: True ends the run as an interrupt does (``interrupted``), with the
-    frames so far written and the bag closed.
+    frames so far written and the bag closed. ``ingest_process``: read and segment the images
+    in a process of their own, ahead of the rest (the same output, faster); None: where the
+    machine has more than one core.
 
     Raises:
         BagError: a missing or damaged bag, no rig calibration, a camera without images, or an
@@ -247,51 +257,182 @@ def run_bag(
             truth = _TruthCopy(out, bag, truth_topic, topics)
             out.write("rig_calibration", bag.start_ns, calibration)
             previous_markers = 0
+            finished = False
+            summary.sync = pipeline.ingest.sync_stats
             try:
-                # The images read as views of the bag's bytes, as camera_ingest reads them.
-                for message in bag.messages(image_topics):
-                    camera = image_topics[message.topic]
-                    summary.images += 1
-                    try:
-                        image = image_from_cdr(message.raw)
-                        pixels = image_to_array(image, field=f"{message.topic}")
-                        stamp = image.header.stamp.sec * 1_000_000_000 + image.header.stamp.nanosec
-                        results = pipeline.add_image(camera, stamp, pixels)
-                    except (ValueError, VgdError) as err:
-                        raise BagError(f"{message.topic}: {err}") from None
-                    for r in results:
-                        truth.up_to(r.grid.stamp_ns)
-                        _write_frame(out, r, frame_id, previous_markers, write_silhouettes)
-                        previous_markers = len(r.decomposition.ellipsoids)
-                        summary.frames += 1
-                        summary.empty_frames += not r.decomposition.ellipsoids
-                    if show:
-                        show(summary.images, summary.frames)
-                    if max_frames is not None and summary.frames >= max_frames:
-                        break
-                    if stop is not None and stop():
-                        summary.interrupted = True
-                        break
-                else:
-                    # The bag is over: the last set waits for images that will never come.
-                    left = None if max_frames is None else max_frames - summary.frames
-                    for r in pipeline.flush()[:left]:
-                        truth.up_to(r.grid.stamp_ns)
-                        _write_frame(out, r, frame_id, previous_markers, write_silhouettes)
-                        previous_markers = len(r.decomposition.ellipsoids)
-                        summary.frames += 1
-                        summary.empty_frames += not r.decomposition.ellipsoids
-                    if left is None:
-                        truth.rest()
+                if ingest_process is None:
+                    ingest_process = len(os.sched_getaffinity(0)) > 1
+                with _ingesting(bag, image_topics, pipeline, ingest_process) as ingested:
+                    for step in ingested:
+                        summary.images = step.images
+                        pipeline.seconds["ingest"] = step.seconds
+                        summary.sync = step.sync
+                        summary.without_background = dict(step.without_background)
+                        for silhouettes in pipeline.carvable(step.sets):
+                            if max_frames is not None and summary.frames >= max_frames:
+                                break
+                            r = pipeline.process(silhouettes)
+                            truth.up_to(r.grid.stamp_ns)
+                            _write_frame(out, r, frame_id, previous_markers, write_silhouettes)
+                            previous_markers = len(r.decomposition.ellipsoids)
+                            summary.frames += 1
+                            summary.empty_frames += not r.decomposition.ellipsoids
+                        if show:
+                            show(summary.images, summary.frames)
+                        if max_frames is not None and summary.frames >= max_frames:
+                            break
+                        if stop is not None and stop():
+                            summary.interrupted = True
+                            break
+                        finished = step.last
+                if finished and max_frames is None:
+                    truth.rest()
             except KeyboardInterrupt:
                 summary.interrupted = True
     summary.wall_s = time.perf_counter() - start
     summary.stage_s = dict(pipeline.seconds)
-    summary.sync = pipeline.ingest.sync_stats
-    summary.without_background = dict(pipeline.ingest.without_background)
     summary.thin_sets = pipeline.thin_sets
     summary.carve_cameras = pipeline.fusion.min_cameras
     return summary
+
+
+#: Images the ingest process may run ahead of the rest of the pipeline (two sets of 8 cameras).
+_AHEAD_IMAGES = 16
+
+
+@dataclass
+class _Ingested:
+    """What the ingest has done after one image (or, ``last``, after the end of input)."""
+
+    images: int
+    sets: list[Silhouettes]
+    last: bool
+    #: The ingest's counters so far: its seconds, the synchronizer's, the images left out per
+    #: camera for want of a background.
+    seconds: float
+    sync: SyncStats
+    without_background: dict[str, int]
+
+
+def _ingested(
+    bag: BagReader, image_topics: dict[str, str], pipeline: Pipeline
+) -> Iterator[_Ingested]:
+    """Read and segment the bag's images in log-time order, one :class:`_Ingested` after each,
+    and one for the sets that the end of input completes."""
+    images = 0
+
+    def done(sets: list[Silhouettes], last: bool) -> _Ingested:
+        ingest = pipeline.ingest
+        seconds = pipeline.seconds["ingest"]
+        return _Ingested(images, sets, last, seconds, ingest.sync_stats, ingest.without_background)
+
+    # The images read as views of the bag's bytes, as camera_ingest reads them.
+    for message in bag.messages(image_topics):
+        images += 1
+        try:
+            image = image_from_cdr(message.raw)
+            pixels = image_to_array(image, field=f"{message.topic}")
+            stamp = image.header.stamp.sec * 1_000_000_000 + image.header.stamp.nanosec
+            sets = pipeline.ingest_image(image_topics[message.topic], stamp, pixels)
+        except (ValueError, VgdError) as err:
+            raise BagError(f"{message.topic}: {err}") from None
+        yield done(sets, False)
+    # The bag is over: the last set waits for images that will never come.
+    yield done(pipeline.flush_ingest(), True)
+
+
+@contextlib.contextmanager
+def _ingesting(
+    bag: BagReader, image_topics: dict[str, str], pipeline: Pipeline, in_process: bool
+) -> Iterator[Iterator[_Ingested]]:
+    """:func:`_ingested`, in a process of its own (``in_process``) or in line.
+
+    The ingest is a third to a half of a frame's work and needs nothing of the rest: a forked
+    process (it inherits the open bag and the stages; the parent reads the bag no more) reads
+    and segments the next images while this one fuses, decomposes, models and writes. The sets
+    come in the same order, so the output is the same. (A thread does not do: the stages hold
+    the GIL for most of a frame, and two threads ran at 118 % of a core, no faster.)
+    """
+    if not in_process:
+        yield _ingested(bag, image_topics, pipeline)
+        return
+    context = multiprocessing.get_context("fork")
+    results = context.Queue(maxsize=_AHEAD_IMAGES)
+    stop = context.Event()
+    worker = context.Process(
+        target=_ingest_worker,
+        args=(_ingested(bag, image_topics, pipeline), results, stop, os.getpid()),
+        name="vgd-run-ingest",
+        daemon=True,
+    )
+    worker.start()
+    try:
+        yield _received(results, worker)
+    finally:
+        stop.set()
+        worker.join(timeout=5)
+        if worker.is_alive():
+            worker.terminate()
+            worker.join()
+
+
+def _ingest_worker(items: Iterator[_Ingested], results, stop, parent: int) -> None:
+    # The run's process handles the signals (the whole process group receives a Ctrl-C) and
+    # stops this one; a run killed outright takes it along (Linux's parent-death signal; the
+    # checks of the parent below cover the moment before it is set).
+    for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(signum, signal.SIG_IGN)
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
+
+    def wanted() -> bool:
+        return not stop.is_set() and os.getppid() == parent
+
+    try:
+        for item in items:
+            if not _put(results, wanted, (True, item)):
+                break
+        else:
+            _put(results, wanted, (False, None))
+    except BaseException as err:  # raised in the reader, where the item would have come
+        _put(results, wanted, (False, err))
+    finally:
+        # The queue's last items reach the reader only while this process lives: it ends when
+        # the reader says it took what it wanted (or is gone), and drops the rest.
+        while wanted():
+            stop.wait(0.5)
+        results.cancel_join_thread()
+
+
+#: prctl's option that names the signal a process gets when its parent dies (linux/prctl.h).
+_PR_SET_PDEATHSIG = 1
+
+
+def _put(results, wanted: Callable[[], bool], entry: tuple) -> bool:
+    while wanted():
+        try:
+            results.put(entry, timeout=0.1)
+            return True
+        except queue.Full:
+            continue
+    return False
+
+
+def _received(results, worker) -> Iterator[_Ingested]:
+    while True:
+        try:
+            ok, value = results.get(timeout=1.0)
+        except queue.Empty:
+            if not worker.is_alive():
+                raise BagError(
+                    f"the ingest process ended without a word (exit code {worker.exitcode})"
+                ) from None
+            continue
+        if not ok:
+            if value is not None:
+                raise value
+            return
+        yield value
 
 
 class _TruthCopy:

@@ -545,3 +545,46 @@ def test_a_stop_request_ends_the_run_after_the_image_in_hand(balls_bag, tmp_path
     assert stopped.images == 20
     assert 0 < stopped.frames < len(full)
     assert _frame_stamps(tmp_path / "stopped") == full[: stopped.frames]
+
+
+def test_the_ingest_process_writes_the_bag_the_ingest_in_line_writes(balls_bag, tmp_path):
+    from vgd_ros.config import load_config
+    from vgd_ros.runner import run_bag
+
+    summaries, contents = [], []
+    for in_process in (False, True):
+        out = tmp_path / f"out-{in_process}"
+        summary = run_bag(balls_bag, out, load_config(), progress=False, ingest_process=in_process)
+        summaries.append((summary.frames, summary.images, summary.sync, summary.thin_sets))
+        with BagReader(out) as bag:
+            contents.append([(m.topic, m.log_time_ns, m.raw) for m in bag.messages()])
+    assert summaries[0] == summaries[1]
+    assert summaries[0][0] == 4
+    assert contents[0] == contents[1]
+
+
+@pytest.mark.parametrize("in_process", [False, True])
+def test_an_image_of_the_wrong_size_ends_the_run_with_its_topic(balls_bag, tmp_path, in_process):
+    from vgd_ros.config import load_config
+    from vgd_ros.conversions.camera import array_to_image
+    from vgd_ros.errors import BagError
+    from vgd_ros.io.bag import BagWriter
+    from vgd_ros.runner import run_bag
+
+    bad = tmp_path / "bad"
+    with BagReader(balls_bag) as source, BagWriter(bad) as target:
+        for name, summary in source.topics().items():
+            target.add_topic(name, summary.msgtype)
+        images = 0
+        for message in source.messages():
+            if message.topic == "cam02/image_raw" and (images := images + 1) == 5:
+                small = np.zeros((6, 8, 3), np.uint8)
+                stamp = message.log_time_ns
+                image = array_to_image(small, encoding="bgr8", stamp_ns=stamp, frame_id="cam02")
+                target.write(message.topic, message.log_time_ns, image)
+            else:
+                target.write_raw(message.topic, message.log_time_ns, message.raw)
+    with pytest.raises(BagError, match=r"^cam02/image_raw: .*8x6"):
+        run_bag(bad, tmp_path / "out", load_config(), progress=False, ingest_process=in_process)
+    with BagReader(tmp_path / "out") as written:  # the frames before it are kept
+        assert written.topics()["ellipsoids"].count >= 1
