@@ -45,6 +45,12 @@ class Recorder:
     msg_type: type | None = None
     messages: list[Any] = field(default_factory=list)
 
+    #: Subscribers it reports (a node may publish only while someone listens).
+    listeners: int = 1
+
+    def get_subscription_count(self) -> int:
+        return self.listeners
+
     def publish(self, msg: Any) -> None:
         if isinstance(msg, bytes):
             from rclpy.serialization import deserialize_message

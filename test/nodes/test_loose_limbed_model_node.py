@@ -59,6 +59,19 @@ def make_node(ros_context):
         node.destroy_node()
 
 
+def test_markers_are_built_only_while_someone_listens(make_node) -> None:
+    node = make_node()
+    node.marker_pub.listeners = 0
+    for k in range(2):
+        ellipsoids, _, voxels = frame_msgs(FRAME + k * 100_000_000, k)
+        node._on_voxels(voxels)
+        node._on_ellipsoids(ellipsoids)
+        node.marker_pub.listeners = 1
+    assert len(node.model_pub.messages) == 2
+    (markers,) = node.marker_pub.messages  # the second frame's, once a viewer listened
+    assert markers.markers[0].header.stamp == node.model_pub.messages[1].header.stamp
+
+
 def test_a_frame_comes_out_once_its_ellipsoids_and_voxels_are_in(make_node, capfd) -> None:
     node = make_node()
     ellipsoids, _, voxels = frame_msgs(FRAME, 0)

@@ -86,10 +86,14 @@ class DecompositionNode(GuardedNode):
                 ellipsoid_voxels(result, grid), frame_id=frame_id, field="ellipsoid"
             )
         )
-        self.marker_pub.publish(
-            decomposition_markers(result, frame_id=frame_id, previous_count=self._previous_count)
-        )
-        self._previous_count = len(result.ellipsoids)
+        # Markers are for viewers: built only while one listens (a tracker needs none; they
+        # took 2-4 ms a frame at 30 Hz).
+        if self.marker_pub.get_subscription_count():
+            markers = decomposition_markers(
+                result, frame_id=frame_id, previous_count=self._previous_count
+            )
+            self.marker_pub.publish(markers)
+            self._previous_count = len(result.ellipsoids)
 
 
 def main(args=None) -> int:

@@ -119,9 +119,10 @@ class LooseLimbedModelNode(GuardedNode):
         frame_id = ellipsoid_msg.header.frame_id
         self.model_pub.publish(model_to_msg(state, frame_id=frame_id))
         self.diagnostics.sent("loose_limbed_model")
-        self.marker_pub.publish(
-            model_markers(state, frame_id=frame_id, voxel_size=ellipsoid_msg.voxel_size)
-        )
+        if self.marker_pub.get_subscription_count():  # for viewers only, as the decomposition's
+            self.marker_pub.publish(
+                model_markers(state, frame_id=frame_id, voxel_size=ellipsoid_msg.voxel_size)
+            )
         self.tf_pub.publish(parts_to_tf(state.parts, frame_id=frame_id, stamp_ns=stamp))
         if self.voxel_pub is not None:
             self.voxel_pub.publish(
