@@ -208,7 +208,7 @@ def run_bag(
     asked after every image: True ends the run as an interrupt does (``interrupted``), with the
     frames so far written and the bag closed. ``ingest_process``: read and segment the images
     in a process of their own, ahead of the rest (the same output, faster); None: where the
-    machine has more than one core.
+    machine has more than one core and the bag at least :data:`_PROCESS_FROM_IMAGES` images.
 
     Raises:
         BagError: a missing or damaged bag, no rig calibration, a camera without images, or an
@@ -261,7 +261,9 @@ def run_bag(
             summary.sync = pipeline.ingest.sync_stats
             try:
                 if ingest_process is None:
-                    ingest_process = len(os.sched_getaffinity(0)) > 1
+                    ingest_process = (
+                        len(os.sched_getaffinity(0)) > 1 and total >= _PROCESS_FROM_IMAGES
+                    )
                 with _ingesting(bag, image_topics, pipeline, ingest_process) as ingested:
                     for step in ingested:
                         summary.images = step.images
@@ -296,6 +298,9 @@ def run_bag(
     return summary
 
 
+#: Images from which a run forks the ingest process by default: forking a large process costs
+#: about a tenth of a second, which a shorter capture does not win back.
+_PROCESS_FROM_IMAGES = 100
 #: Images the ingest process may run ahead of the rest of the pipeline (two sets of 8 cameras).
 _AHEAD_IMAGES = 16
 
