@@ -588,3 +588,17 @@ def test_an_image_of_the_wrong_size_ends_the_run_with_its_topic(balls_bag, tmp_p
         run_bag(bad, tmp_path / "out", load_config(), progress=False, ingest_process=in_process)
     with BagReader(tmp_path / "out") as written:  # the frames before it are kept
         assert written.topics()["ellipsoids"].count >= 1
+
+
+def test_a_rig_too_small_for_the_fusion_threshold_is_named_with_the_threshold_it_reaches(
+    tmp_path, capsys
+):
+    bag = tmp_path / "three"
+    write_scene_bag("balls", bag, cameras=3, frames=2, size=(160, 120), background_frames=1)
+    assert main(["run", str(bag), "--out", str(tmp_path / "out"), "--quiet"]) == 0
+    warnings = [line for line in capsys.readouterr().err.splitlines() if "warning" in line]
+    (line,) = [w for w in warnings if "the rig has 3 cameras" in w]
+    # 3 views of P_D 0.99 against P_FA 0.5: 1 / (1 + (0.5 / 0.99)^3), under the threshold 0.9.
+    assert "needs the votes of 4 to reach fusion.threshold 0.9" in line
+    assert "at most P = 0.886" in line
+    assert not any("no ellipsoid in any" in w for w in warnings)  # the one cause, said once

@@ -411,5 +411,12 @@ def test_min_cameras_is_the_fewest_views_that_can_fill_a_voxel(
     # A voxel every present camera sees as foreground: occupied with min_cameras of them,
     # never with one fewer.
     assert fusion.update(first(cameras)).occupied.any()
+    # The most those views can give a voxel: the grid's own maximum, at the threshold or above.
+    grid = fusion.update(first(cameras))
+    assert float(grid.probability.max()) == pytest.approx(
+        fusion.max_probability(cameras), abs=1e-5
+    )
+    assert fusion.max_probability(cameras) >= params.threshold
     if cameras > 1:
         assert not fusion.update(first(cameras - 1)).occupied.any()
+        assert fusion.max_probability(cameras - 1) < params.threshold

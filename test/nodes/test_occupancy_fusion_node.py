@@ -354,3 +354,15 @@ def test_a_partial_set_too_thin_to_fill_a_voxel_is_left_out_and_counted(make_nod
     # A whole set of a rig smaller than the fusion needs is still fused (its grid is empty).
     node._on_silhouettes("silhouettes", silhouettes_msg(2 * FRAME))
     assert grid_stamps(node) == [2 * FRAME]
+
+
+@pytest.mark.parametrize(("threshold", "warned"), [(0.9, True), (0.85, False)])
+def test_a_rig_too_small_for_the_threshold_is_said_once(make_node, capfd, threshold, warned):
+    node = make_node(**{"fusion.threshold": threshold})
+    for _ in range(2):  # a re-sent calibration says nothing new
+        node._on_calibration(calibration(small_rig()))
+    lines = warnings_about(capfd.readouterr().err, "the rig has 3 cameras")
+    assert len(lines) == warned
+    if warned:
+        assert "needs the votes of 4" in lines[0]
+        assert "at most P = 0.886" in lines[0]

@@ -331,6 +331,12 @@ class OccupancyFusion:
             return len(self._rig.cameras) + 1
         return max(1, math.ceil(needed / vote - 1e-9))
 
+    def max_probability(self, n_cameras: int) -> float:
+        """The occupancy probability that ``n_cameras`` full-foreground views give a voxel (and
+        no other view): the most such a set can reach."""
+        p = self._params
+        return 1.0 / (1.0 + (p.p_false_alarm / p.p_detection) ** n_cameras)
+
     def can_fill(self, n_cameras: int) -> bool:
         """Whether a set of ``n_cameras`` of the rig is worth fusing: at least
         :attr:`min_cameras`, or the whole rig (a rig too small for the threshold still gives its
