@@ -501,9 +501,30 @@ def test_a_run_that_finds_nothing_says_so(tmp_path, capsys):
     captured = capsys.readouterr()
     report = json.loads(captured.out)
     assert report["empty_frames"] == report["frames"] == 2
-    assert "warning: no ellipsoid in any of the 2 frames" in captured.err
+    warnings = [line for line in captured.err.splitlines() if "warning" in line]
+    (line,) = [w for w in warnings if "the rig has 3 cameras" in w]
+    # 3 views of P_D 0.99 against P_FA 0.5: 1 / (1 + (0.5 / 0.99)^3), under the threshold 0.9.
+    assert "needs the votes of 4 to reach fusion.threshold 0.9" in line
+    assert "at most P = 0.886" in line
+    assert not any("no ellipsoid in any" in w for w in warnings)  # the one cause, said once
     assert main(["eval", str(out), "--json", "--no-baselines"]) == 0
     assert "warning: no frame has an ellipsoid" in capsys.readouterr().err
+
+
+def test_a_run_whose_grid_misses_the_objects_says_where_to_look(balls_bag, tmp_path, capsys):
+    config = tmp_path / "elsewhere.yaml"
+    config.write_text(
+        "/**/occupancy_fusion:\n  ros__parameters:\n"
+        "    grid_min: [5.0, 5.0, 0.0]\n    grid_max: [6.0, 6.0, 1.0]\n"
+    )
+    out = tmp_path / "run"
+    assert (
+        main(["run", str(balls_bag), "--out", str(out), "--config", str(config), "--quiet"]) == 0
+    )
+    err = capsys.readouterr().err
+    assert "warning: no ellipsoid in any of the 4 frames" in err
+    assert f"vgd bounds {balls_bag}" in err
+    assert "the rig has" not in err
 
 
 def test_run_leaves_out_the_sets_too_thin_to_carve(tmp_path, capsys):
@@ -588,17 +609,3 @@ def test_an_image_of_the_wrong_size_ends_the_run_with_its_topic(balls_bag, tmp_p
         run_bag(bad, tmp_path / "out", load_config(), progress=False, ingest_process=in_process)
     with BagReader(tmp_path / "out") as written:  # the frames before it are kept
         assert written.topics()["ellipsoids"].count >= 1
-
-
-def test_a_rig_too_small_for_the_fusion_threshold_is_named_with_the_threshold_it_reaches(
-    tmp_path, capsys
-):
-    bag = tmp_path / "three"
-    write_scene_bag("balls", bag, cameras=3, frames=2, size=(160, 120), background_frames=1)
-    assert main(["run", str(bag), "--out", str(tmp_path / "out"), "--quiet"]) == 0
-    warnings = [line for line in capsys.readouterr().err.splitlines() if "warning" in line]
-    (line,) = [w for w in warnings if "the rig has 3 cameras" in w]
-    # 3 views of P_D 0.99 against P_FA 0.5: 1 / (1 + (0.5 / 0.99)^3), under the threshold 0.9.
-    assert "needs the votes of 4 to reach fusion.threshold 0.9" in line
-    assert "at most P = 0.886" in line
-    assert not any("no ellipsoid in any" in w for w in warnings)  # the one cause, said once

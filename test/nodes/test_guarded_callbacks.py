@@ -33,7 +33,9 @@ def test_a_camera_name_that_is_no_topic_name_is_refused_by_every_node(
     from vgd_ros.nodes.common import LATCHED_QOS
     from vgd_ros.nodes.occupancy_fusion import OccupancyFusionNode
 
-    overrides = [Parameter(n, value=v) for n, v in GRID.items()]
+    # A threshold the 3-camera rig can reach: its only problems are the bad names.
+    params = {**GRID, "fusion.threshold": 0.6}
+    overrides = [Parameter(n, value=v) for n, v in params.items()]
     ingest = CameraIngestNode(context=ros_context)
     fusion = OccupancyFusionNode(context=ros_context, parameter_overrides=overrides)
     source, pub = publisher(ros_context, RigCalibration, "rig_calibration", LATCHED_QOS)
