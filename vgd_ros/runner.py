@@ -11,6 +11,7 @@ import contextlib
 import ctypes
 import multiprocessing
 import os
+import pickle
 import queue
 import signal
 import sys
@@ -405,13 +406,23 @@ def _ingest_worker(items: Iterator[_Ingested], results, stop, parent: int) -> No
         else:
             _put(results, wanted, (False, None))
     except BaseException as err:  # raised in the reader, where the item would have come
-        _put(results, wanted, (False, err))
+        _put(results, wanted, (False, _portable(err)))
     finally:
         # The queue's last items reach the reader only while this process lives: it ends when
         # the reader says it took what it wanted (or is gone), and drops the rest.
         while wanted():
             stop.wait(0.5)
         results.cancel_join_thread()
+
+
+def _portable(err: BaseException) -> BaseException:
+    """``err`` if it survives pickling (the queue pickles it), else its text in a RuntimeError:
+    an exception lost on the way would leave the reader waiting for the process to end."""
+    try:
+        pickle.loads(pickle.dumps(err))
+    except Exception:
+        return RuntimeError(f"the ingest process failed: {type(err).__name__}: {err}")
+    return err
 
 
 #: prctl's option that names the signal a process gets when its parent dies (linux/prctl.h).

@@ -609,3 +609,20 @@ def test_an_image_of_the_wrong_size_ends_the_run_with_its_topic(balls_bag, tmp_p
         run_bag(bad, tmp_path / "out", load_config(), progress=False, ingest_process=in_process)
     with BagReader(tmp_path / "out") as written:  # the frames before it are kept
         assert written.topics()["ellipsoids"].count >= 1
+
+
+def test_an_error_the_ingest_process_cannot_pickle_still_ends_the_run(
+    balls_bag, tmp_path, monkeypatch
+):
+    from vgd_ros.config import load_config
+    from vgd_ros.runner import Pipeline, run_bag
+
+    class LocalError(Exception):  # a local class: its instances cannot be pickled
+        pass
+
+    def broken(self, camera, stamp_ns, pixels):
+        raise LocalError("the kernel broke")
+
+    monkeypatch.setattr(Pipeline, "ingest_image", broken)
+    with pytest.raises(RuntimeError, match="LocalError: the kernel broke"):
+        run_bag(balls_bag, tmp_path / "out", load_config(), progress=False, ingest_process=True)
