@@ -8,12 +8,7 @@ and the bag's log time, so a Foxglove or ``ros2 bag play`` of the output lines u
 from __future__ import annotations
 
 import contextlib
-import ctypes
-import multiprocessing
 import os
-import pickle
-import queue
-import signal
 import sys
 import time
 from collections.abc import Callable, Iterator
@@ -41,6 +36,7 @@ from vgd_ros.core.model.loose_limbed import LooseLimbedModel
 from vgd_ros.core.model.state import ModelState
 from vgd_ros.core.types import DecompositionResult, LabelledVoxels, OccupancyGrid, Rig, Silhouettes
 from vgd_ros.errors import BagError, CalibrationError, VgdError
+from vgd_ros.forked import run_ahead
 from vgd_ros.io.bag import QOS_LATCHED, QOS_RELIABLE, BagReader, BagWriter
 
 __all__ = ["OUTPUT_TOPICS", "FrameResult", "Pipeline", "RunSummary", "run_bag"]
@@ -356,104 +352,20 @@ def _ingested(
 def _ingesting(
     bag: BagReader, image_topics: dict[str, str], pipeline: Pipeline, in_process: bool
 ) -> Iterator[Iterator[_Ingested]]:
-    """:func:`_ingested`, in a process of its own (``in_process``) or in line.
+    """:func:`_ingested`, in a forked process of its own (``in_process``) or in line.
 
-    The ingest is a third to a half of a frame's work and needs nothing of the rest: a forked
-    process (it inherits the open bag and the stages; the parent reads the bag no more) reads
-    and segments the next images while this one fuses, decomposes, models and writes. The sets
-    come in the same order, so the output is the same. (A thread does not do: the stages hold
-    the GIL for most of a frame, and two threads ran at 118 % of a core, no faster.)
+    The ingest is a third to a half of a frame's work and needs nothing of the rest: the forked
+    process (it inherits the open bag and the stages; this one reads the bag no more) reads and
+    segments the next images while this one fuses, decomposes, models and writes. The sets come
+    in the same order, so the output is the same. (A thread does not do: the stages hold the GIL
+    for most of a frame, and two threads ran at 118 % of a core, no faster.)
     """
+    items = _ingested(bag, image_topics, pipeline)
     if not in_process:
-        yield _ingested(bag, image_topics, pipeline)
+        yield items
         return
-    context = multiprocessing.get_context("fork")
-    results = context.Queue(maxsize=_AHEAD_IMAGES)
-    stop = context.Event()
-    worker = context.Process(
-        target=_ingest_worker,
-        args=(_ingested(bag, image_topics, pipeline), results, stop, os.getpid()),
-        name="vgd-run-ingest",
-        daemon=True,
-    )
-    worker.start()
-    try:
-        yield _received(results, worker)
-    finally:
-        stop.set()
-        worker.join(timeout=5)
-        if worker.is_alive():
-            worker.terminate()
-            worker.join()
-
-
-def _ingest_worker(items: Iterator[_Ingested], results, stop, parent: int) -> None:
-    # The run's process handles the signals (the whole process group receives a Ctrl-C) and
-    # stops this one; a run killed outright takes it along (Linux's parent-death signal; the
-    # checks of the parent below cover the moment before it is set).
-    for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
-        signal.signal(signum, signal.SIG_IGN)
-    with contextlib.suppress(OSError, AttributeError):
-        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
-
-    def wanted() -> bool:
-        return not stop.is_set() and os.getppid() == parent
-
-    try:
-        for item in items:
-            if not _put(results, wanted, (True, item)):
-                break
-        else:
-            _put(results, wanted, (False, None))
-    except BaseException as err:  # raised in the reader, where the item would have come
-        _put(results, wanted, (False, _portable(err)))
-    finally:
-        # The queue's last items reach the reader only while this process lives: it ends when
-        # the reader says it took what it wanted (or is gone), and drops the rest.
-        while wanted():
-            stop.wait(0.5)
-        results.cancel_join_thread()
-
-
-def _portable(err: BaseException) -> BaseException:
-    """``err`` if it survives pickling (the queue pickles it), else its text in a RuntimeError:
-    an exception lost on the way would leave the reader waiting for the process to end."""
-    try:
-        pickle.loads(pickle.dumps(err))
-    except Exception:
-        return RuntimeError(f"the ingest process failed: {type(err).__name__}: {err}")
-    return err
-
-
-#: prctl's option that names the signal a process gets when its parent dies (linux/prctl.h).
-_PR_SET_PDEATHSIG = 1
-
-
-def _put(results, wanted: Callable[[], bool], entry: tuple) -> bool:
-    while wanted():
-        try:
-            results.put(entry, timeout=0.1)
-            return True
-        except queue.Full:
-            continue
-    return False
-
-
-def _received(results, worker) -> Iterator[_Ingested]:
-    while True:
-        try:
-            ok, value = results.get(timeout=1.0)
-        except queue.Empty:
-            if not worker.is_alive():
-                raise BagError(
-                    f"the ingest process ended without a word (exit code {worker.exitcode})"
-                ) from None
-            continue
-        if not ok:
-            if value is not None:
-                raise value
-            return
-        yield value
+    with run_ahead(items, _AHEAD_IMAGES, name="vgd-run-ingest") as ahead:
+        yield ahead
 
 
 class _TruthCopy:
