@@ -230,6 +230,12 @@ def _evaluate_output(
             )
             fm = metrics.frame_metrics(result, grid, truth, true_joints)
             row = {"stamp_ns": grid.stamp_ns, "ms": ms, **fm.to_dict()}
+            if not grid.occupied.any():
+                # Nothing to cover or to cut: no score (an empty grid's 1.0 would read as a
+                # perfect frame, and a run of empty grids as a perfect run).
+                row["coverage"] = None
+                if row.get("segmentation"):
+                    row["segmentation"]["ari"] = None
             if truth is not None:
                 n = len(result.ellipsoids)
                 content = part_content(
@@ -254,22 +260,24 @@ def _evaluate_output(
                 seq_model.append(np.asarray(state.association, dtype=np.int64))
                 seq_weights.append(np.array([e.n_voxels for e in result.ellipsoids], float))
                 occupied = grid.occupied & (truth >= 0)
-                ari_frame.append(
-                    metrics.adjusted_rand_index(truth[occupied], result.labels[occupied])
-                )
-                ari_frame_bodies.append(
-                    metrics.adjusted_rand_index(body_truth[occupied], result.labels[occupied])
-                )
+                if occupied.any():  # a frame without a true voxel in the grid is not scored
+                    ari_frame.append(
+                        metrics.adjusted_rand_index(truth[occupied], result.labels[occupied])
+                    )
+                    ari_frame_bodies.append(
+                        metrics.adjusted_rand_index(body_truth[occupied], result.labels[occupied])
+                    )
                 # The model's labels: every occupied voxel's part, as the model explains it.
                 # In the voxels' order: the occupied ones, x fastest (voxel_points). They score
                 # the model's ARI and map its parts to true parts for the structure metrics.
                 voxel_truth = truth.ravel(order="F")[grid.occupied.ravel(order="F")]
                 known = voxel_truth >= 0
                 known_truth, known_parts = voxel_truth[known], parts.labels[known]
-                ari_model.append(metrics.adjusted_rand_index(known_truth, known_parts))
-                ari_model_bodies.append(
-                    metrics.adjusted_rand_index(body_of[known_truth], known_parts)
-                )
+                if known.any():
+                    ari_model.append(metrics.adjusted_rand_index(known_truth, known_parts))
+                    ari_model_bodies.append(
+                        metrics.adjusted_rand_index(body_of[known_truth], known_parts)
+                    )
                 holder = sequence_metrics.holding_parts(known_truth, known_parts)
                 voxel_true.append(np.fromiter(holder.keys(), np.int64, len(holder)))
                 voxel_model.append(np.fromiter(holder.values(), np.int64, len(holder)))

@@ -508,7 +508,14 @@ def test_a_run_that_finds_nothing_says_so(tmp_path, capsys):
     assert "at most P = 0.886" in line
     assert not any("no ellipsoid in any" in w for w in warnings)  # the one cause, said once
     assert main(["eval", str(out), "--json", "--no-baselines"]) == 0
-    assert "warning: no frame has an ellipsoid" in capsys.readouterr().err
+    captured = capsys.readouterr()
+    assert "warning: no frame has an ellipsoid" in captured.err
+    # Empty grids are not scored: no coverage or ARI of 1.0 for a run that found nothing.
+    summary = json.loads(captured.out)
+    assert summary["coverage"] is None
+    assert summary["ari"] is None
+    assert summary["model"]["ari_refined"] is None
+    assert summary["model"]["ari_per_frame"] is None
 
 
 def test_a_run_whose_grid_misses_the_objects_says_where_to_look(balls_bag, tmp_path, capsys):
