@@ -343,16 +343,15 @@ def _cdr_value(value: Any) -> Any:
 
 
 @functools.cache
-def _holds_arrays(message_class: type) -> bool:
+def _holds_arrays(rclpy_class: type) -> bool:
     """Whether an rclpy message class holds a primitive sequence at any depth (a Point, a
     Header need no view: the typestore reads them as they are)."""
-    for kind in message_class.get_fields_and_field_types().values():
+    for kind in rclpy_class.get_fields_and_field_types().values():
         sequence = kind.startswith("sequence<")
         element = kind.removeprefix("sequence<").split(",")[0].rstrip(">").split("[")[0]
         if "/" in element:
             package, name = element.split("/")
-            nested = getattr(importlib.import_module(f"{package}.msg"), name)
-            if _holds_arrays(nested):
+            if _holds_arrays(message_class(f"{package}/msg/{name}")):
                 return True
         elif sequence and not element.startswith(("string", "wstring")):
             return True
