@@ -144,9 +144,8 @@ class RunSummary:
     thin_sets: int = 0
     #: That need: the fewest cameras whose views can fill a voxel.
     carve_cameras: int = 0
-    #: The cameras the run served, and the probability all of them together can give a voxel.
-    cameras: int = 0
-    rig_probability: float = 0.0
+    #: Why the rig can fill no voxel at all (too few cameras for the threshold), or None.
+    too_few_cameras: str | None = None
     #: The ingest synchronizer's counters at the end (images no set took, partial sets).
     sync: SyncStats = field(default_factory=SyncStats)
     #: Images left out per camera that missed the background interval (IngestStage).
@@ -295,8 +294,7 @@ def run_bag(
     summary.stage_s = dict(pipeline.seconds)
     summary.thin_sets = pipeline.thin_sets
     summary.carve_cameras = pipeline.fusion.min_cameras
-    summary.cameras = len(pipeline.ingest.names)
-    summary.rig_probability = pipeline.fusion.max_probability(summary.cameras)
+    summary.too_few_cameras = pipeline.fusion.too_few_cameras()
     return summary
 
 

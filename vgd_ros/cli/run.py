@@ -113,16 +113,8 @@ def run(args: argparse.Namespace) -> int:
             f"left out; an ingest.min_cameras of {summary.carve_cameras} forms no such set",
             file=sys.stderr,
         )
-    threshold = config.fusion.fusion.threshold
-    if summary.frames and summary.cameras < summary.carve_cameras:
-        print(
-            f"vgd run: warning: the rig has {summary.cameras} cameras, but a voxel needs the "
-            f"votes of {summary.carve_cameras} to reach fusion.threshold {threshold:g}: "
-            f"{summary.cameras} full-foreground views give at most P = "
-            f"{summary.rig_probability:.3f}, so every grid is empty; a fusion.threshold below "
-            "that lets this rig fill voxels (a looser hull), or add cameras",
-            file=sys.stderr,
-        )
+    if summary.frames and summary.too_few_cameras:
+        print(f"vgd run: warning: {summary.too_few_cameras}", file=sys.stderr)
     elif summary.frames and summary.empty_frames == summary.frames:
         print(
             f"vgd run: warning: no ellipsoid in any of the {summary.frames} frames: the occupancy "

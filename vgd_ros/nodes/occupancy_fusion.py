@@ -113,17 +113,9 @@ class OccupancyFusionNode(GuardedNode):
             return
         self._calibration = msg
         self._frame_id = rig.frame_id
-        fusion, cameras = self.fusion, len(rig.cameras)
-        if cameras < fusion.min_cameras:
-            threshold = self.settings.fusion.threshold
-            self.problems.report(
-                f"rig-too-small:{cameras}",
-                f"the rig has {cameras} cameras, but a voxel needs the votes of "
-                f"{fusion.min_cameras} to reach fusion.threshold {threshold:g}: {cameras} "
-                f"full-foreground views give at most P = {fusion.max_probability(cameras):.3f}, "
-                "so every grid will be empty; a fusion.threshold below that lets this rig fill "
-                "voxels (a looser hull), or add cameras",
-            )
+        too_few = self.fusion.too_few_cameras()
+        if too_few is not None:
+            self.problems.report(f"rig-too-small:{len(rig.cameras)}", too_few)
 
     def _check_health(self) -> None:
         if self.fusion is None:

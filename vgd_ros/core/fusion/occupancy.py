@@ -337,6 +337,20 @@ class OccupancyFusion:
         p = self._params
         return 1.0 / (1.0 + (p.p_false_alarm / p.p_detection) ** n_cameras)
 
+    def too_few_cameras(self) -> str | None:
+        """Why no voxel can ever be filled, where the whole rig has fewer cameras than
+        :attr:`min_cameras` (None otherwise): a sentence for a warning, with the way out."""
+        cameras = len(self._rig.cameras)
+        if cameras >= self.min_cameras:
+            return None
+        return (
+            f"the rig has {cameras} cameras, but a voxel needs the votes of {self.min_cameras} "
+            f"to reach fusion.threshold {self._params.threshold:g}: {cameras} full-foreground "
+            f"views give at most P = {self.max_probability(cameras):.3f}, so every grid is "
+            "empty; a fusion.threshold below that lets this rig fill voxels (a looser hull), or "
+            "add cameras"
+        )
+
     def can_fill(self, n_cameras: int) -> bool:
         """Whether a set of ``n_cameras`` of the rig is worth fusing: at least
         :attr:`min_cameras`, or the whole rig (a rig too small for the threshold still gives its
